@@ -1,0 +1,242 @@
+"""The one typed scenario: every tunable of a run, loaded from YAML with errors that name the key.
+
+A scenario file is a YAML mapping whose keys mirror the dataclasses below; any key may be
+left out (the default applies). The default scenario is ``models/default.scenarios.yaml``.
+Units are SI (metres, seconds, kilograms, pascals) except where a name ends in ``_deg``
+(degrees) or ``_px`` (pixels). World frame W: the UR5 base frame, z up; the table top is
+z = 0 and the rod moves in the plane z = ``rod.height``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+DEFAULT_SCENARIO = MODELS_DIR / "default.scenarios.yaml"
+
+
+class ScenarioError(ValueError):
+    """A scenario key is unknown or holds a bad value; the message names the key."""
+
+
+@dataclass
+class RodConfig:
+    """The elastic rod: a chain of rigid links joined by revolute joints about world z."""
+
+    length: float = 0.5
+    diameter: float = 0.004
+    youngs_modulus: float = 3.0e9
+    density: float = 1150.0
+    num_links: int = 20
+    """Number of full-length links; the chain has half-length links at both ends."""
+    damping: float = 0.02
+    """Joint damping (N m s / rad) of every rod joint."""
+    rest_curvature: float = 0.0
+    """Curvature (1/m) of the unloaded rod; 0 is straight."""
+    clamp_position: list[float] = field(default_factory=lambda: [0.55, -0.30])
+    """Fixed end (x, y) in the world frame."""
+    clamp_angle_deg: float = 90.0
+    """Direction of the rod's tangent at the fixed end, from world x."""
+    height: float = 0.05
+    grip_mass: float = 0.2
+    """Mass of the gripper jaws added to the grasped link (keeps the weld tight)."""
+    color: list[float] = field(default_factory=lambda: [0.1, 0.3, 0.95, 1.0])
+
+
+@dataclass
+class RobotConfig:
+    """The UR5 and its planar motion interface r = (x, y) or (x, y, yaw)."""
+
+    start: list[float] = field(default_factory=lambda: [0.50, 0.06, 90.0])
+    """Start grip pose: x, y of the held end and yaw_deg of its tangent (away from the clamp)."""
+    num_commands: int = 2
+    """q: 2 moves x, y at fixed yaw; 3 also turns the tool about z."""
+    kp: list[float] = field(
+        default_factory=lambda: [10000.0, 10000.0, 8000.0, 1500.0, 1500.0, 800.0]
+    )
+    kd: list[float] = field(default_factory=lambda: [300.0, 300.0, 250.0, 50.0, 50.0, 30.0])
+    max_tool_speed: float = 0.1
+    """Cartesian speed limit of differential IK (m/s)."""
+    stretch_margin: float = 0.03
+    """The grip point stays at least this much closer to the clamp than the rod length."""
+    min_clamp_distance: float = 0.10
+    """The grip point stays at least this far from the clamp (no collision)."""
+
+
+@dataclass
+class CameraConfig:
+    """A static RGB camera above the table looking down (eye-to-hand)."""
+
+    width: int = 640
+    height: int = 480
+    fov_y_deg: float = 50.0
+    position: list[float] = field(default_factory=lambda: [0.45, -0.10, 0.85])
+    rpy_deg: list[float] = field(default_factory=lambda: [180.0, 0.0, 90.0])
+    """Roll-pitch-yaw of the camera frame C (z along the optical axis, x right, y down)."""
+    rate_hz: float = 30.0
+    renderer: str = "vtk"
+    """"vtk" works headless everywhere; "gl" is faster but needs an X display."""
+    render_robot: bool = False
+    """Render the arm links too; off by default since the paper assumes no occlusion."""
+
+
+@dataclass
+class PlantConfig:
+    time_step: float = 0.002
+    diff_ik_time_step: float = 0.01
+
+
+@dataclass
+class Scenario:
+    """A whole run. This docstring and the dataclasses above define the YAML format."""
+
+    rod: RodConfig = field(default_factory=RodConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+
+
+def _convert(tp, value, path: str):
+    """Convert a YAML value to type tp, raising ScenarioError naming `path`."""
+    if dataclasses.is_dataclass(tp):
+        return _from_dict(tp, value, path)
+    origin = typing.get_origin(tp)
+    if origin is list:
+        (item_tp,) = typing.get_args(tp)
+        if not isinstance(value, list):
+            raise ScenarioError(f"{path}: expected a list, got {value!r}")
+        return [_convert(item_tp, v, f"{path}[{i}]") for i, v in enumerate(value)]
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{path}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{path}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{path}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ScenarioError(f"{path}: must be finite, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{path}: expected a string, got {value!r}")
+        return value
+    raise TypeError(f"unsupported scenario field type {tp} at {path}")  # a bug, not bad input
+
+
+def _from_dict(cls, data, path: str = ""):
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{path or 'scenario'}: expected a mapping, got {data!r}")
+    prefix = f"{path}." if path else ""
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in data:
+        if key not in names:
+            close = difflib.get_close_matches(str(key), names, n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise ScenarioError(f"{prefix}{key}: unknown key{hint}; known keys: {', '.join(names)}")
+    return cls(**{k: _convert(hints[k], v, f"{prefix}{k}") for k, v in data.items()})
+
+
+def _check(cond: bool, key: str, message: str, value) -> None:
+    if not cond:
+        raise ScenarioError(f"{key}: {message}, got {value!r}")
+
+
+def validate(s: Scenario) -> Scenario:
+    """Check values that parse but make no sense; raise ScenarioError naming the key."""
+    r = s.rod
+    for key in ("length", "diameter", "youngs_modulus", "density", "height"):
+        _check(getattr(r, key) > 0, f"rod.{key}", "must be > 0", getattr(r, key))
+    _check(r.num_links >= 2, "rod.num_links", "must be at least 2", r.num_links)
+    _check(r.damping >= 0, "rod.damping", "must be >= 0", r.damping)
+    _check(r.grip_mass >= 0, "rod.grip_mass", "must be >= 0", r.grip_mass)
+    _check(len(r.clamp_position) == 2, "rod.clamp_position", "must be [x, y]", r.clamp_position)
+    _check(len(r.color) == 4, "rod.color", "must be [r, g, b, a]", r.color)
+    _check(
+        abs(r.rest_curvature) * r.length < math.pi,
+        "rod.rest_curvature",
+        "must bend the rod by less than 180 degrees",
+        r.rest_curvature,
+    )
+    b = s.robot
+    _check(len(b.start) == 3, "robot.start", "must be [x, y, yaw_deg]", b.start)
+    _check(b.num_commands in (2, 3), "robot.num_commands", "must be 2 or 3", b.num_commands)
+    _check(len(b.kp) == 6 and min(b.kp) > 0, "robot.kp", "must be 6 positive gains", b.kp)
+    _check(len(b.kd) == 6 and min(b.kd) >= 0, "robot.kd", "must be 6 gains >= 0", b.kd)
+    _check(b.max_tool_speed > 0, "robot.max_tool_speed", "must be > 0", b.max_tool_speed)
+    _check(
+        0 <= b.stretch_margin < r.length,
+        "robot.stretch_margin",
+        "must lie in [0, rod.length)",
+        b.stretch_margin,
+    )
+    _check(
+        b.min_clamp_distance >= 0, "robot.min_clamp_distance", "must be >= 0", b.min_clamp_distance
+    )
+    dist = math.dist(b.start[:2], r.clamp_position)
+    _check(
+        dist <= r.length - b.stretch_margin,
+        "robot.start",
+        f"grip point is {dist:.3f} m from the clamp, farther than rod.length - "
+        f"robot.stretch_margin = {r.length - b.stretch_margin:.3f} m allows",
+        b.start,
+    )
+    _check(
+        dist >= b.min_clamp_distance,
+        "robot.start",
+        f"grip point is {dist:.3f} m from the clamp, nearer than robot.min_clamp_distance",
+        b.start,
+    )
+    c = s.camera
+    _check(
+        c.width >= 16 and c.height >= 16,
+        "camera.width",
+        "image must be at least 16x16",
+        (c.width, c.height),
+    )
+    _check(0 < c.fov_y_deg < 170, "camera.fov_y_deg", "must lie in (0, 170)", c.fov_y_deg)
+    _check(len(c.position) == 3, "camera.position", "must be [x, y, z]", c.position)
+    _check(len(c.rpy_deg) == 3, "camera.rpy_deg", "must be [roll, pitch, yaw]", c.rpy_deg)
+    _check(c.rate_hz > 0, "camera.rate_hz", "must be > 0", c.rate_hz)
+    _check(c.renderer in ("vtk", "gl"), "camera.renderer", "must be 'vtk' or 'gl'", c.renderer)
+    p = s.plant
+    _check(0 < p.time_step <= 0.01, "plant.time_step", "must lie in (0, 0.01]", p.time_step)
+    _check(
+        p.diff_ik_time_step >= p.time_step,
+        "plant.diff_ik_time_step",
+        "must be >= plant.time_step",
+        p.diff_ik_time_step,
+    )
+    return s
+
+
+def load_scenario(path: str | Path | None = None, text: str | None = None) -> Scenario:
+    """Load and validate a scenario from a YAML file (default: the default scenario) or text."""
+    if text is None:
+        path = Path(path) if path is not None else DEFAULT_SCENARIO
+        if not path.is_file():
+            raise ScenarioError(f"scenario file not found: {path}")
+        text = path.read_text()
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"scenario is not valid YAML: {e}") from e
+    return validate(_from_dict(Scenario, data))
+
+
+def dump_scenario(s: Scenario) -> str:
+    """The scenario as YAML text that load_scenario reads back to an equal Scenario."""
+    return yaml.safe_dump(dataclasses.asdict(s), sort_keys=False)

@@ -1,0 +1,346 @@
+"""The simulated world as one Drake Diagram: UR5 + elastic rod + clamp + table + camera.
+
+``build_scene(scenario)`` returns a :class:`Scene` whose diagram exports
+
+- input ``command``: planar grip command r = (x, y) or (x, y, yaw) (world frame, m, rad);
+- output ``color_image``: the camera's RGBA image (the only output a controller may use);
+- output ``command_clipped``: 1.0 when the workspace guard moved the last command;
+- outputs ``gripper_pose`` (x, y, yaw of the held end) and ``true_centerline``
+  (2 (N + 2) world x, y of the chain points, fixed end first), for tests, targets and
+  plots only: nothing downstream of the camera reads them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (
+    ClippingRange,
+    ColorRenderCamera,
+    DepthRange,
+    DepthRenderCamera,
+    MakeRenderEngineGl,
+    MakeRenderEngineVtk,
+    RenderCameraCore,
+    RenderEngineGlParams,
+    RenderEngineVtkParams,
+    Role,
+)
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.inverse_kinematics import (
+    DifferentialInverseKinematicsIntegrator,
+    DifferentialInverseKinematicsParameters,
+)
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.tree import JacobianWrtVariable, PdControllerGains
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import ConstantVectorSource, StateInterpolatorWithDiscreteDerivative
+from pydrake.systems.sensors import CameraInfo, RgbdSensor
+
+from drake_rodservo import ur5_model
+from drake_rodservo.rod import RodHandles, add_elastic_rod, chain_points, static_equilibrium
+from drake_rodservo.scenario import MODELS_DIR, Scenario
+from drake_rodservo.workspace import WorkspaceGuard
+
+PACKAGE_XML = MODELS_DIR / "package.xml"
+UR5_URL = "package://drake_rodservo/ur5/ur5.sdf"
+SCENE_URL = "package://drake_rodservo/scene.dmd.yaml"
+
+
+def make_parser(plant: MultibodyPlant) -> Parser:
+    parser = Parser(plant)
+    parser.package_map().AddPackageXml(str(PACKAGE_XML))
+    return parser
+
+
+def X_W_clamp(s: Scenario) -> RigidTransform:
+    """Pose of the rod's fixed end: x along its tangent, in the plane z = rod.height."""
+    x, y = s.rod.clamp_position
+    return RigidTransform(
+        RotationMatrix.MakeZRotation(np.radians(s.rod.clamp_angle_deg)), [x, y, s.rod.height]
+    )
+
+
+def X_W_grip(s: Scenario, r: np.ndarray) -> RigidTransform:
+    """Grip frame pose for a planar command r = (x, y[, yaw]); q = 2 keeps the start yaw."""
+    yaw = r[2] if len(r) == 3 else np.radians(s.robot.start[2])
+    return RigidTransform(RotationMatrix.MakeZRotation(yaw), [r[0], r[1], s.rod.height])
+
+
+def start_command(s: Scenario) -> np.ndarray:
+    """The start grip pose as a command vector of size robot.num_commands."""
+    x, y, yaw_deg = s.robot.start
+    return np.array([x, y, np.radians(yaw_deg)][: s.robot.num_commands])
+
+
+def workspace_guard(s: Scenario) -> WorkspaceGuard:
+    return WorkspaceGuard(
+        clamp_xy=np.array(s.rod.clamp_position),
+        max_distance=s.rod.length - s.robot.stretch_margin,
+        min_distance=s.robot.min_clamp_distance,
+    )
+
+
+class PlanarMotionCommand(LeafSystem):
+    """Planar grip command r -> desired grip pose, through the workspace guard.
+
+    .. pydrake_system::
+
+        name: PlanarMotionCommand
+        input_ports:
+        - command
+        output_ports:
+        - X_WG_desired
+        - clipped
+    """
+
+    def __init__(self, scenario: Scenario):
+        super().__init__()
+        self._scenario = scenario
+        self._guard = workspace_guard(scenario)
+        self.command_port = self.DeclareVectorInputPort("command", scenario.robot.num_commands)
+        self.DeclareAbstractOutputPort(
+            "X_WG_desired", lambda: AbstractValue.Make(RigidTransform()), self._calc_pose
+        )
+        self.DeclareVectorOutputPort("clipped", 1, self._calc_clipped)
+
+    def _calc_pose(self, context, output):
+        r, _ = self._guard.clip(self.command_port.Eval(context))
+        output.set_value(X_W_grip(self._scenario, r))
+
+    def _calc_clipped(self, context, output):
+        output.SetAtIndex(0, float(self._guard.clip(self.command_port.Eval(context))[1]))
+
+
+class GroundTruth(LeafSystem):
+    """Plant body poses -> true rod centerline and held-end pose (evaluation only)."""
+
+    def __init__(self, plant: MultibodyPlant, rod: RodHandles, grip_frame):
+        super().__init__()
+        self._rod = rod
+        self._indices = [b.index() for b in rod.bodies]
+        self._grip_body = grip_frame.body().index()
+        self._X_BG = grip_frame.GetFixedPoseInBodyFrame()
+        self.poses_port = self.DeclareAbstractInputPort(
+            "body_poses", AbstractValue.Make([RigidTransform()])
+        )
+        n = len(rod.bodies) + 1
+        self.DeclareVectorOutputPort("true_centerline", 2 * n, self._calc_centerline)
+        self.DeclareVectorOutputPort("gripper_pose", 3, self._calc_gripper)
+
+    def _calc_centerline(self, context, output):
+        poses = self.poses_port.Eval(context)
+        starts = [poses[int(i)].translation()[:2] for i in self._indices]
+        last = poses[int(self._indices[-1])]
+        end = last.multiply([self._rod.geometry.link_lengths[-1], 0, 0])[:2]
+        output.SetFromVector(np.concatenate(starts + [end]))
+
+    def _calc_gripper(self, context, output):
+        X_WG = self.poses_port.Eval(context)[int(self._grip_body)].multiply(self._X_BG)
+        yaw = RollPitchYaw(X_WG.rotation()).yaw_angle()
+        output.SetFromVector([*X_WG.translation()[:2], yaw])
+
+
+@dataclass
+class Scene:
+    """The built diagram and the handles needed to initialise and inspect it."""
+
+    scenario: Scenario
+    diagram: Diagram
+    plant: MultibodyPlant
+    controller_plant: MultibodyPlant
+    rod: RodHandles
+    ur5: object
+    diff_ik: DifferentialInverseKinematicsIntegrator
+    camera: RgbdSensor
+
+    def set_start_state(self, context) -> None:
+        """Put robot, rod and IK at the scenario's start pose with the rod at equilibrium."""
+        s = self.scenario
+        r0 = start_command(s)
+        X_WG = X_W_grip(s, r0)
+        q_ur5 = solve_ur5_ik(self.controller_plant, X_WG)
+        X_WC = X_W_clamp(s)
+        base_angle = np.radians(s.rod.clamp_angle_deg)
+        yaw = RollPitchYaw(X_WG.rotation()).yaw_angle()
+        angles = static_equilibrium(
+            self.rod.geometry, X_WC.translation()[:2], base_angle, X_WG.translation()[:2], yaw
+        )
+        plant_context = self.plant.GetMyMutableContextFromRoot(context)
+        self.plant.SetPositions(plant_context, self.ur5, q_ur5)
+        self.plant.SetPositions(plant_context, self.rod.instance, angles)
+        self.diff_ik.SetPositions(self.diff_ik.GetMyMutableContextFromRoot(context), q_ur5)
+        self.diagram.GetInputPort("command").FixValue(context, r0)
+
+    def weld_gap(self, context) -> float:
+        """Distance (m) between the rod's held end and the gripper's grip point."""
+        pc = self.plant.GetMyContextFromRoot(context)
+        last = self.rod.bodies[-1]
+        p_end = self.plant.EvalBodyPoseInWorld(pc, last).multiply(
+            [self.rod.geometry.link_lengths[-1], 0, 0]
+        )
+        p_grip = self.plant.GetFrameByName("grip", self.ur5).CalcPoseInWorld(pc).translation()
+        return float(np.linalg.norm(p_end - p_grip))
+
+
+def solve_ur5_ik(plant: MultibodyPlant, X_WG: RigidTransform, tol: float = 1e-9) -> np.ndarray:
+    """UR5 joint angles placing the grip frame at X_WG (damped Newton, elbow up, tool down)."""
+    context = plant.CreateDefaultContext()
+    grip = plant.GetFrameByName("grip")
+    p = X_WG.translation()
+    q = np.array([np.arctan2(p[1], p[0]) - np.pi, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0])
+    for _ in range(200):
+        plant.SetPositions(context, q)
+        X = grip.CalcPoseInWorld(context)
+        err_rot = (X_WG.rotation() @ X.rotation().inverse()).ToAngleAxis()
+        err = np.concatenate([err_rot.angle() * err_rot.axis(), p - X.translation()])
+        if np.linalg.norm(err) < tol:
+            return q
+        J = plant.CalcJacobianSpatialVelocity(
+            context,
+            JacobianWrtVariable.kQDot,
+            grip,
+            [0, 0, 0],
+            plant.world_frame(),
+            plant.world_frame(),
+        )
+        q = q + np.linalg.solve(J.T @ J + 1e-6 * np.eye(6), J.T @ err)
+    raise ValueError(
+        f"the UR5 cannot reach the grip pose at {p} (IK residual {np.linalg.norm(err):.2e})"
+    )
+
+
+def _add_ur5_controller_plant(s: Scenario) -> MultibodyPlant:
+    plant = MultibodyPlant(0.0)
+    make_parser(plant).AddModels(url=UR5_URL)
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base_link"))
+    plant.Finalize()
+    return plant
+
+
+def _make_camera(s: Scenario, scene_graph) -> RgbdSensor:
+    c = s.camera
+    renderer = "rodservo_renderer"
+    if c.renderer == "gl":
+        scene_graph.AddRenderer(renderer, MakeRenderEngineGl(RenderEngineGlParams()))
+    else:
+        scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(RenderEngineVtkParams()))
+    core = RenderCameraCore(
+        renderer,
+        CameraInfo(c.width, c.height, np.radians(c.fov_y_deg)),
+        ClippingRange(0.05, 5.0),
+        RigidTransform(),
+    )
+    X_WC = RigidTransform(RollPitchYaw(np.radians(c.rpy_deg)), c.position)
+    return RgbdSensor(
+        scene_graph.world_frame_id(),
+        X_WC,
+        ColorRenderCamera(core, False),
+        DepthRenderCamera(core, DepthRange(0.06, 4.9)),
+    )
+
+
+def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
+    """Build the world Diagram for scenario s (see the module docstring for its ports)."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=s.plant.time_step, discrete_contact_approximation="sap"),
+        builder,
+    )
+    parser = make_parser(plant)
+    parser.AddModels(url=SCENE_URL)
+    ur5 = plant.GetModelInstanceByName("ur5")
+    clamp = plant.GetModelInstanceByName("clamp")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("clamp_base", clamp), X_W_clamp(s))
+    rod = add_elastic_rod(plant, s.rod, X_W_clamp(s))
+    # The SDFormat parser made one actuator per joint (with its effort limit): make them PD.
+    for i, joint_name in enumerate(ur5_model.JOINT_NAMES):
+        actuator = plant.GetJointActuatorByName(joint_name, ur5)
+        actuator.set_controller_gains(PdControllerGains(p=s.robot.kp[i], d=s.robot.kd[i]))
+    grip = plant.GetFrameByName("grip", ur5)
+    X_BG = grip.GetFixedPoseInBodyFrame()
+    plant.AddWeldConstraint(
+        rod.bodies[-1], RigidTransform([rod.geometry.link_lengths[-1], 0, 0]), grip.body(), X_BG
+    )
+    # A position-controlled UR5 compensates its own weight; the rod moves in a horizontal
+    # plane whose joints carry its weight.
+    plant.set_gravity_enabled(ur5, False)
+    plant.set_gravity_enabled(rod.instance, False)
+    plant.Finalize()
+
+    rest = np.concatenate([rod.geometry.rest_angles, np.zeros(rod.geometry.num_joints)])
+    rod_target = builder.AddSystem(ConstantVectorSource(rest))
+    builder.Connect(rod_target.get_output_port(), plant.get_desired_state_input_port(rod.instance))
+
+    controller_plant = _add_ur5_controller_plant(s)
+    diff_ik = builder.AddSystem(
+        DifferentialInverseKinematicsIntegrator(
+            controller_plant,
+            controller_plant.world_frame(),
+            controller_plant.GetFrameByName("grip"),
+            s.plant.diff_ik_time_step,
+            _diff_ik_parameters(s, controller_plant),
+        )
+    )
+    command = builder.AddSystem(PlanarMotionCommand(s))
+    builder.Connect(command.GetOutputPort("X_WG_desired"), diff_ik.GetInputPort("X_AE_desired"))
+    to_state = builder.AddSystem(
+        StateInterpolatorWithDiscreteDerivative(6, s.plant.diff_ik_time_step, True)
+    )
+    builder.Connect(diff_ik.get_output_port(), to_state.get_input_port())
+    builder.Connect(to_state.get_output_port(), plant.get_desired_state_input_port(ur5))
+    builder.ExportInput(command.command_port, "command")
+    builder.ExportOutput(command.GetOutputPort("clipped"), "command_clipped")
+
+    truth = builder.AddSystem(GroundTruth(plant, rod, grip))
+    builder.Connect(plant.get_body_poses_output_port(), truth.poses_port)
+    builder.ExportOutput(truth.GetOutputPort("true_centerline"), "true_centerline")
+    builder.ExportOutput(truth.GetOutputPort("gripper_pose"), "gripper_pose")
+
+    camera = None
+    if with_camera:
+        if not s.camera.render_robot:
+            _hide_arm_from_camera(plant, scene_graph, ur5)
+        camera = builder.AddSystem(_make_camera(s, scene_graph))
+        builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
+        builder.ExportOutput(camera.color_image_output_port(), "color_image")
+        builder.ExportOutput(camera.label_image_output_port(), "label_image")
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer
+
+        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
+    diagram = builder.Build()
+    diagram.set_name("rodservo_scene")
+    return Scene(s, diagram, plant, controller_plant, rod, ur5, diff_ik, camera)
+
+
+def _diff_ik_parameters(s: Scenario, plant: MultibodyPlant):
+    params = DifferentialInverseKinematicsParameters(6, 6)
+    v_max = ur5_model.JOINT_SPEED_LIMIT
+    params.set_joint_velocity_limits((-np.full(6, v_max), np.full(6, v_max)))
+    v = s.robot.max_tool_speed
+    params.set_end_effector_translational_velocity_limits([-v] * 3, [v] * 3)
+    return params
+
+
+def _hide_arm_from_camera(plant, scene_graph, ur5) -> None:
+    """Drop the perception role of the robot's geometry except the fiducial marker."""
+    inspector = scene_graph.model_inspector()
+    for body_index in plant.GetBodyIndices(ur5):
+        for geometry_id in plant.GetVisualGeometriesForBody(plant.get_body(body_index)):
+            if not inspector.GetName(geometry_id).endswith("fiducial_marker"):
+                scene_graph.RemoveRole(plant.get_source_id(), geometry_id, Role.kPerception)
+
+
+def true_chain(scene: Scene, angles: np.ndarray) -> np.ndarray:
+    """Chain points of the rod for given joint angles (a helper for tests and plots)."""
+    s = scene.scenario
+    return chain_points(
+        scene.rod.geometry,
+        angles,
+        np.array(s.rod.clamp_position),
+        np.radians(s.rod.clamp_angle_deg),
+    )
