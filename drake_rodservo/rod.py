@@ -144,7 +144,7 @@ def add_elastic_rod(plant, rod: RodConfig, X_W_clamp) -> RodHandles:
     radius = rod.diameter / 2
     bodies = []
     X_capsule = RotationMatrix.MakeYRotation(np.pi / 2)  # capsule z axis -> body x axis
-    for j, (length, mass) in enumerate(zip(geo.link_lengths, geo.link_masses)):
+    for j, (length, mass) in enumerate(zip(geo.link_lengths, geo.link_masses, strict=True)):
         if j == len(geo.link_lengths) - 1:
             mass += rod.grip_mass
         M = SpatialInertia.SolidCylinderWithMass(mass, radius, length, [1.0, 0.0, 0.0])

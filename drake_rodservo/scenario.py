@@ -239,4 +239,4 @@ def load_scenario(path: str | Path | None = None, text: str | None = None) -> Sc
 
 def dump_scenario(s: Scenario) -> str:
     """The scenario as YAML text that load_scenario reads back to an equal Scenario."""
-    return yaml.safe_dump(dataclasses.asdict(s), sort_keys=False)
+    return yaml.safe_dump(dataclasses.asdict(s), sort_keys=False, default_flow_style=None)

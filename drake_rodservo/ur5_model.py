@@ -119,7 +119,9 @@ def _link_sdf(i: int) -> str:
         visuals = f"""
       <visual name="{name}_visual">
         <pose>{pose}</pose>
-        <geometry><capsule><radius>{LINK_RADII[i] * 0.8:.4f}</radius><length>{seg:.6f}</length></capsule></geometry>
+        <geometry><capsule>
+          <radius>{LINK_RADII[i] * 0.8:.4f}</radius><length>{seg:.6f}</length>
+        </capsule></geometry>
         <material><diffuse>0.55 0.6 0.65 1</diffuse></material>
       </visual>"""
     visuals += f"""

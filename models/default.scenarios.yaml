@@ -1,0 +1,32 @@
+# The default scenario (see drake_rodservo/scenario.py for every key and its unit).
+rod:
+  length: 0.5
+  diameter: 0.004
+  youngs_modulus: 3000000000.0
+  density: 1150.0
+  num_links: 20
+  damping: 0.02
+  rest_curvature: 0.0
+  clamp_position: [0.55, -0.3]
+  clamp_angle_deg: 90.0
+  height: 0.05
+  grip_mass: 0.2
+  color: [0.1, 0.3, 0.95, 1.0]
+robot:
+  start: [0.5, 0.06, 90.0]
+  num_commands: 2
+  kp: [10000.0, 10000.0, 8000.0, 1500.0, 1500.0, 800.0]
+  kd: [300.0, 300.0, 250.0, 50.0, 50.0, 30.0]
+  max_tool_speed: 0.1
+  stretch_margin: 0.03
+  min_clamp_distance: 0.1
+camera:
+  width: 640
+  height: 480
+  fov_y_deg: 50.0
+  position: [0.45, -0.1, 0.85]
+  rpy_deg: [180.0, 0.0, 90.0]
+  rate_hz: 30.0
+  renderer: vtk
+  render_robot: false
+plant: {time_step: 0.002, diff_ik_time_step: 0.01}

@@ -1,0 +1,47 @@
+import pytest
+
+from drake_rodservo.scenario import (
+    DEFAULT_SCENARIO,
+    Scenario,
+    ScenarioError,
+    dump_scenario,
+    load_scenario,
+)
+
+
+def test_default_scenario_file_equals_the_dataclass_defaults():
+    assert load_scenario(DEFAULT_SCENARIO) == Scenario()
+
+
+def test_round_trip_through_yaml():
+    s = load_scenario(text="rod: {length: 0.6}\ncamera: {width: 320, height: 240}")
+    assert load_scenario(text=dump_scenario(s)) == s
+
+
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        ("rod: {lenght: 0.5}", "rod.lenght"),
+        ("rod: {length: -0.5}", "rod.length"),
+        ("rod: {num_links: 0}", "rod.num_links"),
+        ("rod: {num_links: 2.5}", "rod.num_links"),
+        ("rod: {length: .nan}", "rod.length"),
+        ("robot: {start: [0.55, 0.3, 90.0]}", "robot.start"),
+        ("robot: {start: [0.55, -0.28, 90.0]}", "robot.start"),
+        ("robot: {num_commands: 4}", "robot.num_commands"),
+        ("camera: {renderer: opengl}", "camera.renderer"),
+        ("camera: {position: [0, 0]}", "camera.position"),
+        ("plant: {time_step: 0.1}", "plant.time_step"),
+        ("cameraa: {}", "cameraa"),
+        ("rod: 3", "rod"),
+    ],
+)
+def test_bad_values_name_the_key(text, key):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(text=text)
+    assert str(info.value).startswith(key)
+
+
+def test_missing_file_is_named(tmp_path):
+    with pytest.raises(ScenarioError, match="not found"):
+        load_scenario(tmp_path / "nope.yaml")

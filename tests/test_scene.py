@@ -1,0 +1,114 @@
+"""The world diagram: ports, quasi-static motion, weld gap, camera image."""
+
+import numpy as np
+import pytest
+
+from drake_rodservo.motion import SceneRun, UnreachableGripError
+from drake_rodservo.scene import build_scene, start_command
+
+
+@pytest.fixture(scope="module")
+def moved_run():
+    """One camera scene moved along a short path; samples of gap, length and pose."""
+    from drake_rodservo.scenario import Scenario, validate
+
+    scene = build_scene(validate(Scenario()))
+    run = SceneRun.start(scene)
+    samples = []
+
+    def sample(r):
+        pts = np.asarray(r.output("true_centerline")).reshape(-1, 2)
+        samples.append((r.scene.weld_gap(r.context), pts, np.asarray(r.output("gripper_pose"))))
+
+    r0 = start_command(scene.scenario)
+    run.move_to(r0 + [-0.06, -0.05], speed=0.05, on_step=sample)
+    run.move_to(r0 + [0.02, -0.10], speed=0.05, on_step=sample)
+    run.settle(0.5)
+    return run, samples
+
+
+def test_exported_ports(scenario):
+    scene = build_scene(scenario)
+    d = scene.diagram
+    assert d.GetInputPort("command").size() == 2
+    n = scenario.rod.num_links + 2
+    assert d.GetOutputPort("true_centerline").size() == 2 * n
+    for name in ("color_image", "gripper_pose", "command_clipped", "label_image"):
+        assert d.HasOutputPort(name)
+
+
+def test_quasi_static_motion_keeps_the_weld_tight_and_the_length(moved_run, scenario):
+    run, samples = moved_run
+    assert len(samples) > 50
+    gaps = np.array([g for g, _, _ in samples])
+    assert np.all(np.isfinite(gaps))
+    assert gaps.max() < 0.5e-3, f"weld gap reached {gaps.max() * 1e3:.3f} mm"
+    for _, pts, pose in samples:
+        assert np.all(np.isfinite(pts)) and np.all(np.isfinite(pose))
+        length = np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1))
+        assert length == pytest.approx(scenario.rod.length, abs=1e-9)
+        np.testing.assert_allclose(pts[0], scenario.rod.clamp_position, atol=1e-6)
+
+
+def test_gripper_tracks_the_command(moved_run):
+    run, _ = moved_run
+    pose = np.asarray(run.output("gripper_pose"))
+    assert np.linalg.norm(pose[:2] - run.command[:2]) < 1e-3
+    assert pose[2] == pytest.approx(np.pi / 2, abs=5e-3)
+
+
+def _project(scene, p_W):
+    """Pixel (u, v) of world points, using the camera's true pose and intrinsics."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    c = scene.scenario.camera
+    X_WC = RigidTransform(RollPitchYaw(np.radians(c.rpy_deg)), c.position)
+    info = scene.camera.default_color_render_camera().core().intrinsics()
+    p_C = X_WC.inverse().multiply(np.asarray(p_W).T)
+    u = info.focal_x() * p_C[0] / p_C[2] + info.center_x()
+    v = info.focal_y() * p_C[1] / p_C[2] + info.center_y()
+    return np.c_[u, v]
+
+
+def test_camera_sees_the_rod_along_its_true_centerline_and_the_marker(moved_run):
+    run, _ = moved_run
+    scene = run.scene
+    rgb = np.array(run.output("color_image").data)[:, :, :3].astype(int)
+    blue = (rgb[:, :, 2] > 150) & (rgb[:, :, 0] < 100) & (rgb[:, :, 1] < 140)
+    red = (rgb[:, :, 0] > 150) & (rgb[:, :, 1] < 80) & (rgb[:, :, 2] < 80)
+    pts = np.asarray(run.output("true_centerline")).reshape(-1, 2)
+    # Points along the rod, but not under the gripper's end (the last 1.5 cm).
+    dense = np.array([np.interp(np.linspace(0, 1, 200)[:-6], np.linspace(0, 1, len(pts)), pts[:, k])
+                      for k in range(2)]).T
+    p_W = np.c_[dense, np.full(len(dense), scene.scenario.rod.height)]
+    hits = 0
+    for u, v in _project(scene, p_W):
+        iu, iv = int(round(u)), int(round(v))
+        hits += blue[iv - 2 : iv + 3, iu - 2 : iu + 3].any()
+    assert hits / len(dense) > 0.97
+    assert blue.sum() > 200
+    # The marker: red pixels near the projection of the gripper's marker point.
+    from drake_rodservo import ur5_model
+
+    pose = np.asarray(run.output("gripper_pose"))
+    p_marker = pose[:2] + ur5_model.MARKER_OFFSET * np.array([np.cos(pose[2]), np.sin(pose[2])])
+    (u, v), = _project(scene, [[*p_marker, scene.scenario.rod.height + 0.01]])
+    iu, iv = int(round(u)), int(round(v))
+    assert red[iv - 3 : iv + 4, iu - 3 : iu + 4].sum() > 20
+    assert red.sum() < 2000  # only the marker is red
+
+
+def test_unreachable_grip_is_refused_before_moving(scenario):
+    scene = build_scene(scenario, with_camera=False)
+    run = SceneRun.start(scene)
+    with pytest.raises(UnreachableGripError, match="from the clamp"):
+        run.move_to([0.55, 0.30])
+    assert run.time == 0.0
+
+
+def test_command_guard_reports_clipping(scenario):
+    scene = build_scene(scenario, with_camera=False)
+    run = SceneRun.start(scene)
+    assert run.output("command_clipped")[0] == 0.0
+    run.set_command([0.55, 0.40])
+    assert run.output("command_clipped")[0] == 1.0
