@@ -94,6 +94,69 @@ def cmd_scene_demo(args) -> int:
     return 0
 
 
+def draw_overlay(rgb: np.ndarray, centerline, reconstruction: np.ndarray) -> np.ndarray:
+    """The image with the skeleton path (yellow), the N points (green), the first point
+    (magenta ring), the marker (cyan cross) and the reconstruction B s (red)."""
+    import cv2
+
+    out = np.ascontiguousarray(rgb.copy())
+    cv2.polylines(out, [centerline.path.astype(np.int32)], False, (255, 220, 0), 1)
+    cv2.polylines(out, [np.round(reconstruction).astype(np.int32)], False, (255, 0, 0), 1)
+    for u, v in np.round(centerline.points).astype(int):
+        cv2.circle(out, (int(u), int(v)), 2, (0, 200, 0), -1)
+    u0, v0 = np.round(centerline.points[0]).astype(int)
+    cv2.circle(out, (int(u0), int(v0)), 6, (255, 0, 255), 2)
+    if centerline.marker is not None:
+        mu, mv = np.round(centerline.marker).astype(int)
+        cv2.drawMarker(out, (int(mu), int(mv)), (0, 255, 255), cv2.MARKER_CROSS, 12, 2)
+    return out
+
+
+def cmd_extract(args) -> int:
+    import cv2
+
+    from drake_rodservo.features import FeatureBasis, FeatureError, fit
+    from drake_rodservo.perception import PerceptionError, PerceptionParams, extract_centerline
+
+    bgr = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
+    if bgr is None:
+        print(f"rodservo extract: cannot read image {args.image}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    try:
+        kwargs = {"num_points": args.points}
+        if args.hsv_lower is not None:
+            kwargs["rod_hsv_lower"] = tuple(args.hsv_lower)
+        if args.hsv_upper is not None:
+            kwargs["rod_hsv_upper"] = tuple(args.hsv_upper)
+        params = PerceptionParams(**kwargs)
+        basis = FeatureBasis(args.basis, args.order)
+        centerline = extract_centerline(rgb, params, start=args.start)
+        result = fit(centerline.points, centerline.rho, basis)
+    except (PerceptionError, FeatureError) as e:
+        print(f"rodservo extract: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    record = {
+        "image": str(args.image),
+        "basis": basis.name,
+        "order": basis.order,
+        "centerline": centerline.points.tolist(),
+        "rho": centerline.rho.tolist(),
+        "marker": None if centerline.marker is None else centerline.marker.tolist(),
+        "features": result.features.tolist(),
+        "reconstruction_error_px": result.residual,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(record, indent=2))
+    if args.overlay is not None:
+        _write_png(args.overlay, draw_overlay(rgb, centerline, result.reconstruction))
+    print(
+        f"wrote {args.out}: {len(centerline.points)} points, "
+        f"reconstruction error {result.residual:.3f} px"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="rodservo",
@@ -102,16 +165,57 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     sh = sub.add_parser("shape", help="move the gripper to a grip pose and record the rod shape")
-    sh.add_argument("--grip", nargs=2, type=float, metavar=("X", "Y"), required=True,
-                    help="grip point in the world frame (m)")
-    sh.add_argument("--yaw", type=float, default=None,
-                    help="yaw of the held end's tangent (deg); turns the tool (q = 3)")
+    sh.add_argument(
+        "--grip",
+        nargs=2,
+        type=float,
+        metavar=("X", "Y"),
+        required=True,
+        help="grip point in the world frame (m)",
+    )
+    sh.add_argument(
+        "--yaw",
+        type=float,
+        default=None,
+        help="yaw of the held end's tangent (deg); turns the tool (q = 3)",
+    )
     sh.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: models/)")
     sh.add_argument("--out", type=Path, required=True, help="output JSON file")
     sh.add_argument("--image", type=Path, default=None, help="also save the camera frame (PNG)")
     sh.add_argument("--speed", type=float, default=0.05, help="gripper speed (m/s)")
     sh.add_argument("--settle", type=float, default=1.0, help="settling time at the goal (s)")
     sh.set_defaults(func=cmd_shape)
+
+    ex = sub.add_parser("extract", help="centerline and features of a rod in any image file")
+    ex.add_argument("image", type=Path, help="image file (PNG, JPEG, ...)")
+    ex.add_argument("--points", type=int, default=50, help="number of centerline points N")
+    ex.add_argument(
+        "--basis",
+        default="nurbs",
+        help="polynomial, bezier, nurbs, sinusoidal or bspline (default nurbs)",
+    )
+    ex.add_argument("--order", type=int, default=8, help="fitting order n (default 8)")
+    ex.add_argument(
+        "--start",
+        nargs=2,
+        type=float,
+        metavar=("U", "V"),
+        default=None,
+        help="start the centerline at the rod end nearest this pixel "
+        "(default: nearest the red marker)",
+    )
+    ex.add_argument(
+        "--hsv-lower",
+        nargs=3,
+        type=int,
+        metavar=("H", "S", "V"),
+        default=None,
+        help="lower HSV bound of the rod colour (OpenCV units)",
+    )
+    ex.add_argument("--hsv-upper", nargs=3, type=int, metavar=("H", "S", "V"), default=None)
+    ex.add_argument("--out", type=Path, required=True, help="output JSON file")
+    ex.add_argument("--overlay", type=Path, default=None, help="save a drawing of what was found")
+    ex.set_defaults(func=cmd_extract)
 
     sd = sub.add_parser("scene-demo", help="move along a short path; save frames and shapes")
     sd.add_argument("--scenario", type=Path, default=None)

@@ -27,8 +27,13 @@ def plot_world_shapes(shapes, path, scenario=None, labels=None, title="Rod shape
     for i, pts in enumerate(shapes):
         pts = np.asarray(pts).reshape(-1, 2)
         color = "k" if i == 0 else ("r" if i == n - 1 else plt.cm.viridis(i / max(n - 1, 1)))
-        ax.plot(pts[:, 0], pts[:, 1], color=color, lw=2 if i in (0, n - 1) else 1,
-                label=labels[i] if labels else None)
+        ax.plot(
+            pts[:, 0],
+            pts[:, 1],
+            color=color,
+            lw=2 if i in (0, n - 1) else 1,
+            label=labels[i] if labels else None,
+        )
     if scenario is not None:
         ax.plot(*scenario.rod.clamp_position, "s", color="0.3", ms=9, label="clamp")
     ax.set_xlabel("x [m]")

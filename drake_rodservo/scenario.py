@@ -31,8 +31,8 @@ class RodConfig:
     """The elastic rod: a chain of rigid links joined by revolute joints about world z."""
 
     length: float = 0.5
-    diameter: float = 0.004
-    youngs_modulus: float = 3.0e9
+    diameter: float = 0.006
+    youngs_modulus: float = 0.6e9
     density: float = 1150.0
     num_links: int = 20
     """Number of full-length links; the chain has half-length links at both ends."""
@@ -77,7 +77,7 @@ class CameraConfig:
     width: int = 640
     height: int = 480
     fov_y_deg: float = 50.0
-    position: list[float] = field(default_factory=lambda: [0.45, -0.10, 0.85])
+    position: list[float] = field(default_factory=lambda: [0.45, -0.10, 0.75])
     rpy_deg: list[float] = field(default_factory=lambda: [180.0, 0.0, 90.0])
     """Roll-pitch-yaw of the camera frame C (z along the optical axis, x right, y down)."""
     rate_hz: float = 30.0
@@ -85,6 +85,32 @@ class CameraConfig:
     """"vtk" works headless everywhere; "gl" is faster but needs an X display."""
     render_robot: bool = False
     """Render the arm links too; off by default since the paper assumes no occlusion."""
+
+
+@dataclass
+class PerceptionConfig:
+    """Centerline extraction (Section IV-A); HSV in OpenCV units (H 0-180, S, V 0-255)."""
+
+    num_points: int = 50
+    rod_hsv_lower: list[int] = field(default_factory=lambda: [100, 120, 60])
+    rod_hsv_upper: list[int] = field(default_factory=lambda: [130, 255, 255])
+    marker_hsv_lower: list[int] = field(default_factory=lambda: [0, 150, 100])
+    marker_hsv_upper: list[int] = field(default_factory=lambda: [10, 255, 255])
+    opening_kernel: int = 3
+    max_gap: float = 2.9
+    roi_margin: int = 12
+
+
+@dataclass
+class FeatureConfig:
+    """Regression features s (Section III-A); see drake_rodservo/features.py."""
+
+    basis: str = "nurbs"
+    order: int = 8
+    weights: list[float] = field(default_factory=list)
+    """NURBS weights w_0..w_n; empty means all equal (the paper's 0.327, which cancel)."""
+    degree: int = 3
+    frequency_scale: float = 1.0
 
 
 @dataclass
@@ -101,6 +127,8 @@ class Scenario:
     robot: RobotConfig = field(default_factory=RobotConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    features: FeatureConfig = field(default_factory=FeatureConfig)
 
 
 def _convert(tp, value, path: str):
@@ -220,7 +248,56 @@ def validate(s: Scenario) -> Scenario:
         "must be >= plant.time_step",
         p.diff_ik_time_step,
     )
+    _check_via(s.perception, "perception", perception_params)
+    _check_via(s.features, "features", feature_basis)
+    _check(
+        s.features.order + 1 < s.perception.num_points,
+        "features.order",
+        f"needs order + 1 < perception.num_points = {s.perception.num_points}",
+        s.features.order,
+    )
     return s
+
+
+def _check_via(config, key: str, build) -> None:
+    """Build a core object from a config section, renaming its error to the full key."""
+    try:
+        build(config)
+    except ValueError as e:
+        raise ScenarioError(f"{key}.{e}") from e
+
+
+def perception_params(c: PerceptionConfig):
+    """The perception core's parameters for a scenario section."""
+    from drake_rodservo.perception import PerceptionParams
+
+    for name in ("rod_hsv_lower", "rod_hsv_upper", "marker_hsv_lower", "marker_hsv_upper"):
+        v = getattr(c, name)
+        if len(v) != 3 or not all(0 <= x <= 255 for x in v):
+            raise ValueError(f"{name}: must be 3 values in [0, 255], got {v!r}")
+    return PerceptionParams(
+        num_points=c.num_points,
+        rod_hsv_lower=tuple(c.rod_hsv_lower),
+        rod_hsv_upper=tuple(c.rod_hsv_upper),
+        marker_hsv_lower=tuple(c.marker_hsv_lower),
+        marker_hsv_upper=tuple(c.marker_hsv_upper),
+        opening_kernel=c.opening_kernel,
+        max_gap=c.max_gap,
+        roi_margin=c.roi_margin,
+    )
+
+
+def feature_basis(c: FeatureConfig):
+    """The feature basis of a scenario section."""
+    from drake_rodservo.features import FeatureBasis
+
+    return FeatureBasis(
+        name=c.basis,
+        order=c.order,
+        weights=tuple(c.weights) if c.weights else None,
+        degree=c.degree,
+        frequency_scale=c.frequency_scale,
+    )
 
 
 def load_scenario(path: str | Path | None = None, text: str | None = None) -> Scenario:

@@ -1,8 +1,8 @@
 # The default scenario (see drake_rodservo/scenario.py for every key and its unit).
 rod:
   length: 0.5
-  diameter: 0.004
-  youngs_modulus: 3000000000.0
+  diameter: 0.006
+  youngs_modulus: 600000000.0
   density: 1150.0
   num_links: 20
   damping: 0.02
@@ -24,9 +24,24 @@ camera:
   width: 640
   height: 480
   fov_y_deg: 50.0
-  position: [0.45, -0.1, 0.85]
+  position: [0.45, -0.1, 0.75]
   rpy_deg: [180.0, 0.0, 90.0]
   rate_hz: 30.0
   renderer: vtk
   render_robot: false
 plant: {time_step: 0.002, diff_ik_time_step: 0.01}
+perception:
+  num_points: 50
+  rod_hsv_lower: [100, 120, 60]
+  rod_hsv_upper: [130, 255, 255]
+  marker_hsv_lower: [0, 150, 100]
+  marker_hsv_upper: [10, 255, 255]
+  opening_kernel: 3
+  max_gap: 2.9
+  roi_margin: 12
+features:
+  basis: nurbs
+  order: 8
+  weights: []
+  degree: 3
+  frequency_scale: 1.0

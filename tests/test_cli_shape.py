@@ -8,8 +8,23 @@ from drake_rodservo.cli import main
 
 def test_shape_writes_the_rod_shape(tmp_path):
     out, image = tmp_path / "shape.json", tmp_path / "frame.png"
-    assert main(["shape", "--grip", "0.45", "0.0", "--out", str(out), "--image", str(image),
-                 "--settle", "0.5"]) == 0
+    assert (
+        main(
+            [
+                "shape",
+                "--grip",
+                "0.45",
+                "0.0",
+                "--out",
+                str(out),
+                "--image",
+                str(image),
+                "--settle",
+                "0.5",
+            ]
+        )
+        == 0
+    )
     record = json.loads(out.read_text())
     assert set(record) >= {"rod_length", "clamp", "grip", "centerline"}
     pts = np.array(record["centerline"])
@@ -30,6 +45,19 @@ def test_unreachable_grip_exits_with_code_2(tmp_path, capsys):
 def test_bad_scenario_exits_with_code_2(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("rod: {diamter: 0.01}\n")
-    assert main(["shape", "--grip", "0.45", "0.0", "--scenario", str(bad),
-                 "--out", str(tmp_path / "x.json")]) == 2
+    assert (
+        main(
+            [
+                "shape",
+                "--grip",
+                "0.45",
+                "0.0",
+                "--scenario",
+                str(bad),
+                "--out",
+                str(tmp_path / "x.json"),
+            ]
+        )
+        == 2
+    )
     assert "rod.diamter" in capsys.readouterr().err

@@ -64,7 +64,9 @@ def test_static_equilibrium_meets_both_ends(rng):
     geo = RodGeometry.from_config(RodConfig())
     base = np.array([0.55, -0.3])
     for _ in range(5):
-        end = base + rng.uniform(0.1, 0.32) * np.array([np.cos(a := rng.uniform(1.2, 1.9)), np.sin(a)])
+        end = base + rng.uniform(0.1, 0.32) * np.array(
+            [np.cos(a := rng.uniform(1.2, 1.9)), np.sin(a)]
+        )
         yaw = rng.uniform(np.pi / 2 - 0.6, np.pi / 2 + 0.6)
         angles = static_equilibrium(geo, base, np.pi / 2, end, yaw)
         pts = chain_points(geo, angles, base, np.pi / 2)

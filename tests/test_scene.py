@@ -78,8 +78,12 @@ def test_camera_sees_the_rod_along_its_true_centerline_and_the_marker(moved_run)
     red = (rgb[:, :, 0] > 150) & (rgb[:, :, 1] < 80) & (rgb[:, :, 2] < 80)
     pts = np.asarray(run.output("true_centerline")).reshape(-1, 2)
     # Points along the rod, but not under the gripper's end (the last 1.5 cm).
-    dense = np.array([np.interp(np.linspace(0, 1, 200)[:-6], np.linspace(0, 1, len(pts)), pts[:, k])
-                      for k in range(2)]).T
+    dense = np.array(
+        [
+            np.interp(np.linspace(0, 1, 200)[:-6], np.linspace(0, 1, len(pts)), pts[:, k])
+            for k in range(2)
+        ]
+    ).T
     p_W = np.c_[dense, np.full(len(dense), scene.scenario.rod.height)]
     hits = 0
     for u, v in _project(scene, p_W):
@@ -92,7 +96,7 @@ def test_camera_sees_the_rod_along_its_true_centerline_and_the_marker(moved_run)
 
     pose = np.asarray(run.output("gripper_pose"))
     p_marker = pose[:2] + ur5_model.MARKER_OFFSET * np.array([np.cos(pose[2]), np.sin(pose[2])])
-    (u, v), = _project(scene, [[*p_marker, scene.scenario.rod.height + 0.01]])
+    ((u, v),) = _project(scene, [[*p_marker, scene.scenario.rod.height + 0.01]])
     iu, iv = int(round(u)), int(round(v))
     assert red[iv - 3 : iv + 4, iu - 3 : iu + 4].sum() > 20
     assert red.sum() < 2000  # only the marker is red

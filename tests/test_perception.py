@@ -1,0 +1,114 @@
+"""Centerline extraction on synthetic images drawn from known curves."""
+
+import numpy as np
+import pytest
+from synthetic import distance_to_polyline, draw_rod
+
+from drake_rodservo.perception import (
+    PerceptionError,
+    PerceptionParams,
+    extract_centerline,
+    farthest_point_sampling,
+)
+
+PARAMS = PerceptionParams()
+
+
+def _rms_px(c, true_pts):
+    return float(np.sqrt(np.mean(distance_to_polyline(c.points, true_pts) ** 2)))
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        dict(thickness=3),
+        dict(thickness=5),
+        dict(thickness=9),
+        dict(thickness=5, noise=10.0),
+        dict(thickness=5, spur=True),
+        dict(thickness=5, gap=True),
+        dict(thickness=5, specks=300, noise=4.0),
+    ],
+    ids=["thin", "medium", "thick", "noise", "spur", "gap", "specks"],
+)
+def test_centerline_lies_on_the_true_curve_and_starts_at_the_marker(case):
+    img, true_pts, marker_px = draw_rod(**case)
+    c = extract_centerline(img, PARAMS)
+    assert c.points.shape == (50, 2)
+    assert _rms_px(c, true_pts) < 1.0
+    # Starts at the marker end and ends at the other end (within the thinning's shrinkage).
+    assert np.linalg.norm(c.points[0] - true_pts[0]) < case["thickness"] + 2
+    assert np.linalg.norm(c.points[-1] - true_pts[-1]) < case["thickness"] + 2
+    np.testing.assert_allclose(c.marker, marker_px, atol=3.0)
+    assert c.rho[0] == 0.0 and c.rho[-1] == 1.0 and np.all(np.diff(c.rho) > 0)
+    # rho is the arc length: compare with the true curve's normalised arc length.
+    arc = np.r_[0, np.cumsum(np.linalg.norm(np.diff(c.points, axis=0), axis=1))]
+    np.testing.assert_allclose(c.rho, arc / arc[-1], atol=0.02)
+
+
+def test_rod_touching_the_border():
+    def off_edge(t):
+        return np.c_[600 - 640 * t, 200 + 60 * np.sin(3 * t)]
+
+    img, true_pts, _ = draw_rod(curve=off_edge, thickness=5)
+    c = extract_centerline(img, PARAMS)
+    inside = true_pts[true_pts[:, 0] >= 0]
+    assert _rms_px(c, inside) < 1.0
+    assert c.points[-1][0] < 3  # the far end is cut by the image border
+
+
+def test_start_pixel_overrides_the_marker():
+    img, true_pts, _ = draw_rod(thickness=5, marker=False)
+    c = extract_centerline(img, PARAMS, start=true_pts[-1])
+    assert c.marker is None
+    assert np.linalg.norm(c.points[0] - true_pts[-1]) < 7
+
+
+def test_rgba_input_is_accepted():
+    img, true_pts, _ = draw_rod(thickness=5)
+    rgba = np.dstack([img, np.full(img.shape[:2], 255, np.uint8)])
+    np.testing.assert_array_equal(extract_centerline(rgba).points, extract_centerline(img).points)
+
+
+def test_farthest_point_sampling_keeps_both_ends_and_spreads():
+    path = np.c_[np.arange(200.0), np.zeros(200)]
+    idx = farthest_point_sampling(path, 11)
+    assert idx[0] == 0 and idx[-1] == 199
+    ideal = 199 / 10  # FPS covers within twice the optimal spacing
+    assert np.max(np.diff(idx)) <= 2 * ideal and np.min(np.diff(idx)) >= ideal / 2
+
+
+def test_image_without_a_rod_is_an_error():
+    img = np.full((480, 640, 3), 200, np.uint8)
+    with pytest.raises(PerceptionError, match="no rod-coloured pixels"):
+        extract_centerline(img)
+
+
+def test_mask_too_small_for_n_points():
+    def stub(t):
+        return np.c_[300 + 20 * t, 240 + 0 * t]
+
+    img, _, _ = draw_rod(curve=stub, thickness=5)
+    with pytest.raises(PerceptionError, match="fewer than num_points"):
+        extract_centerline(img)
+
+
+@pytest.mark.parametrize(
+    "image, match",
+    [
+        (np.zeros((480, 640, 3), np.float32), "dtype uint8"),
+        (np.zeros((480, 640), np.uint8), "shape"),
+        (np.zeros((480, 640, 2), np.uint8), "shape"),
+        ([[1, 2, 3]], "numpy array"),
+    ],
+)
+def test_bad_images_are_named(image, match):
+    with pytest.raises(PerceptionError, match=match):
+        extract_centerline(image)
+
+
+def test_bad_parameters():
+    with pytest.raises(PerceptionError, match="num_points"):
+        PerceptionParams(num_points=2)
+    with pytest.raises(PerceptionError, match="max_gap"):
+        PerceptionParams(max_gap=1.0)
