@@ -22,7 +22,7 @@ def test_extract_writes_centerline_features_and_overlay(tmp_path):
                 "--basis",
                 "bezier",
                 "--order",
-                "6",
+                "10",
                 "--out",
                 str(out),
                 "--overlay",
