@@ -1,0 +1,53 @@
+"""Perception and feature speed: extraction on a 640x480 frame, one fit, a batch of 10000.
+
+Goals (issue 3): extraction <= 3 ms median; one fit (N = 50, n = 8) <= 30 us;
+10000 centerlines fitted in batch <= 0.2 s. The frame is rendered by the default scene.
+Run: .venv/bin/python benchmarks/bench_perception.py
+"""
+
+from __future__ import annotations
+
+import gc
+import time
+import timeit
+
+import numpy as np
+
+from drake_rodservo.features import FeatureBasis, fit, fit_batch
+from drake_rodservo.motion import SceneRun
+from drake_rodservo.perception import PerceptionParams, extract_centerline
+from drake_rodservo.scenario import Scenario, validate
+from drake_rodservo.scene import build_scene
+
+
+def per_call(fn, number: int, repeat: int = 15) -> float:
+    """Median over `repeat` runs of the mean time of `number` calls (seconds)."""
+    return float(np.median(timeit.repeat(fn, number=number, repeat=repeat)) / number)
+
+
+def main() -> None:
+    s = validate(Scenario())
+    run = SceneRun.start(build_scene(s))
+    frame = np.array(run.output("color_image").data)
+    del run  # free the renderer before timing
+    gc.collect()
+    params = PerceptionParams()
+    c = extract_centerline(frame, params)
+    t_extract = per_call(lambda: extract_centerline(frame, params), number=20)
+    basis = FeatureBasis("nurbs", 8)
+    t_fit = per_call(lambda: fit(c.points, c.rho, basis), number=2000)
+    rng = np.random.default_rng(0)
+    points = c.points[None] + rng.normal(0, 0.5, (10000, 50, 2))
+    rho = np.repeat(c.rho[None], 10000, axis=0)
+    t0 = time.perf_counter()
+    fit_batch(points, rho, basis)
+    fit_batch(points, rho, basis)
+    t_batch = (time.perf_counter() - t0) / 2
+    print(f"perception, {frame.shape[1]}x{frame.shape[0]} frame from the default scene")
+    print(f"  centerline extraction : {t_extract * 1e3:6.2f} ms median   (goal <= 3 ms)")
+    print(f"  one fit N=50 n=8      : {t_fit * 1e6:6.1f} us           (goal <= 30 us)")
+    print(f"  10000 fits in batch   : {t_batch:6.3f} s            (goal <= 0.2 s)")
+
+
+if __name__ == "__main__":
+    main()

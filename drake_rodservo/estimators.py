@@ -1,0 +1,197 @@
+"""Online estimators of the deformation Jacobian J (ds = J dr, eq. 15-18), no pydrake.
+
+State x = vec of J's rows (eq. 17): x = [ds_1/dr, ..., ds_p/dr] in R^{pq}; the measurement
+is y_k = ds_k = M_k x_k with M_k = diag(dr_k^T, ..., dr_k^T) (eq. 18). Every estimator is a
+pure function on a flat state vector (what a Drake LeafSystem keeps as discrete state):
+``initial_state(J0)``, ``update(state, ds, dr) -> (state, updated)``, ``jacobian(state)``.
+
+- ``UKF``: the paper's unscented Kalman filter, eq. (31), (19), (21), with scaling a,
+  process noise U, stabilising term dU and measurement noise W. With an identity process
+  model and a linear measurement its sigma points reproduce P exactly, so it equals a
+  linear Kalman filter with process noise U + dU (tests/test_estimators.py shows it).
+- ``LinearKF``: Qian and Su (2002), the same state-space model with process noise Q and
+  measurement noise R.
+- ``RLS``: Hosoda and Asada (1994), exponentially weighted recursive least squares on the
+  rows of J with forgetting factor rho (a q x q covariance shared by all rows).
+
+An update is skipped (``updated`` False) when ||dr|| < min_motion: such a motion carries
+no information about J. NaN or infinite input raises EstimatorError.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class EstimatorError(ValueError):
+    """Bad input to an estimator (NaN, wrong size); the message names it."""
+
+
+def measurement_matrix(dr: np.ndarray, p: int) -> np.ndarray:
+    """M_k = diag(dr^T, ..., dr^T) of eq. (18), shape (p, p q)."""
+    return np.kron(np.eye(p), np.asarray(dr, dtype=float)[None, :])
+
+
+def _symmetric_pd(P: np.ndarray, floor: float) -> np.ndarray:
+    """P symmetrised, with eigenvalues raised to `floor` if round-off pushed them below."""
+    P = 0.5 * (P + P.T)
+    try:
+        np.linalg.cholesky(P - floor * np.eye(len(P)))
+        return P
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(P)
+        return (V * np.maximum(w, floor)) @ V.T
+
+
+@dataclass(frozen=True)
+class _KalmanBase:
+    p: int
+    q: int
+    initial_covariance: float = 1.0
+    min_motion: float = 1e-3
+    covariance_floor: float = 1e-9
+
+    @property
+    def n(self) -> int:
+        return self.p * self.q
+
+    @property
+    def state_size(self) -> int:
+        return self.n + self.n * self.n
+
+    def initial_state(self, J0: np.ndarray) -> np.ndarray:
+        J0 = np.asarray(J0, dtype=float)
+        if J0.shape != (self.p, self.q):
+            raise EstimatorError(f"J0: expected shape ({self.p}, {self.q}), got {J0.shape}")
+        return np.concatenate([J0.reshape(-1), (self.initial_covariance * np.eye(self.n)).ravel()])
+
+    def unpack(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return state[: self.n], state[self.n :].reshape(self.n, self.n)
+
+    def jacobian(self, state: np.ndarray) -> np.ndarray:
+        return np.asarray(state[: self.n]).reshape(self.p, self.q)
+
+    def covariance(self, state: np.ndarray) -> np.ndarray:
+        return self.unpack(np.asarray(state))[1]
+
+    def _check(self, ds, dr):
+        ds, dr = np.asarray(ds, dtype=float), np.asarray(dr, dtype=float)
+        if ds.shape != (self.p,):
+            raise EstimatorError(f"ds: expected shape ({self.p},), got {ds.shape}")
+        if dr.shape != (self.q,):
+            raise EstimatorError(f"dr: expected shape ({self.q},), got {dr.shape}")
+        if not np.all(np.isfinite(ds)):
+            raise EstimatorError(f"ds: feature change is not finite: {ds}")
+        if not np.all(np.isfinite(dr)):
+            raise EstimatorError(f"dr: motion is not finite: {dr}")
+        return ds, dr
+
+    def _kalman_update(self, x, P_pred, ds, dr, W):
+        """Measurement update of eq. (21) with the block structure of M_k (eq. 18)."""
+        p, q = self.p, self.q
+        # P M^T (pq x p) and M P M^T (p x p) without forming M: M x = J dr row by row.
+        PMt = P_pred.reshape(self.n, p, q) @ dr
+        Pyy = np.einsum("ibj,b->ij", PMt.reshape(p, q, p), dr) + W * np.eye(p)
+        y_hat = x.reshape(p, q) @ dr
+        K = np.linalg.solve(Pyy, PMt.T).T  # Kalman gain P_xy P_yy^-1 (Pyy symmetric)
+        x_new = x + K @ (ds - y_hat)
+        P_new = P_pred - K @ Pyy @ K.T
+        return x_new, _symmetric_pd(P_new, self.covariance_floor)
+
+    def _pack(self, x, P):
+        return np.concatenate([x, P.ravel()])
+
+
+@dataclass(frozen=True)
+class UKF(_KalmanBase):
+    """The paper's UKF, eq. (31), (19), (21)."""
+
+    a: float = 1.0
+    U: float = 1e-4
+    dU: float = 1e-4
+    W: float = 0.1
+
+    def weights(self) -> np.ndarray:
+        """Sigma-point weights of eq. (19): w_0 = 1 - 1/a^2, w_i = 1 / (2 p q a^2)."""
+        n, a = self.n, self.a
+        return np.r_[1.0 - 1.0 / a**2, np.full(2 * n, 1.0 / (2 * n * a**2))]
+
+    def sigma_points(self, x: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """Eq. (31): x and x +- the columns of a chol(p q P); shape (2 p q + 1, p q)."""
+        L = self.a * np.linalg.cholesky(self.n * P)
+        return np.vstack([x, x + L.T, x - L.T])
+
+    def predict(self, x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. (19): identity process model through the unscented transform, plus U + dU."""
+        chi = self.sigma_points(x, P)  # chi_{k|k-1} = chi_{k-1}
+        w = self.weights()
+        x_pred = w @ chi
+        d = chi - x_pred
+        P_pred = (d.T * w) @ d + (self.U + self.dU) * np.eye(self.n)
+        return x_pred, P_pred
+
+    def update(self, state, ds, dr):
+        ds, dr = self._check(ds, dr)
+        if np.linalg.norm(dr) < self.min_motion:
+            return np.asarray(state, dtype=float), False
+        x, P = self.unpack(np.asarray(state, dtype=float))
+        x_pred, P_pred = self.predict(x, P)
+        return self._pack(*self._kalman_update(x_pred, P_pred, ds, dr, self.W)), True
+
+
+@dataclass(frozen=True)
+class LinearKF(_KalmanBase):
+    """Qian and Su (2002): x_k = x_k-1 + eta (cov Q), y_k = M_k x_k + nu (cov R)."""
+
+    Q: float = 1e-4
+    R: float = 0.1
+
+    def update(self, state, ds, dr):
+        ds, dr = self._check(ds, dr)
+        if np.linalg.norm(dr) < self.min_motion:
+            return np.asarray(state, dtype=float), False
+        x, P = self.unpack(np.asarray(state, dtype=float))
+        P_pred = P + self.Q * np.eye(self.n)
+        return self._pack(*self._kalman_update(x, P_pred, ds, dr, self.R)), True
+
+
+@dataclass(frozen=True)
+class RLS(_KalmanBase):
+    """Hosoda and Asada (1994): exponentially weighted RLS, forgetting factor `forgetting`."""
+
+    forgetting: float = 0.95
+
+    @property
+    def state_size(self) -> int:
+        return self.n + self.q * self.q
+
+    def initial_state(self, J0):
+        J0 = np.asarray(J0, dtype=float)
+        if J0.shape != (self.p, self.q):
+            raise EstimatorError(f"J0: expected shape ({self.p}, {self.q}), got {J0.shape}")
+        return np.concatenate([J0.reshape(-1), (self.initial_covariance * np.eye(self.q)).ravel()])
+
+    def unpack(self, state):
+        return state[: self.n], state[self.n :].reshape(self.q, self.q)
+
+    def update(self, state, ds, dr):
+        ds, dr = self._check(ds, dr)
+        if np.linalg.norm(dr) < self.min_motion:
+            return np.asarray(state, dtype=float), False
+        x, P = self.unpack(np.asarray(state, dtype=float))
+        J = x.reshape(self.p, self.q)
+        Pdr = P @ dr
+        denom = self.forgetting + dr @ Pdr
+        J = J + np.outer(ds - J @ dr, Pdr) / denom
+        P = (P - np.outer(Pdr, Pdr) / denom) / self.forgetting
+        return self._pack(J.reshape(-1), _symmetric_pd(P, self.covariance_floor)), True
+
+
+def make_estimator(kind: str, p: int, q: int, **settings):
+    """An estimator by name: 'ukf', 'lkf' or 'rls'."""
+    classes = {"ukf": UKF, "lkf": LinearKF, "rls": RLS}
+    if kind not in classes:
+        raise EstimatorError(f"kind: unknown estimator {kind!r}; choose ukf, lkf or rls")
+    return classes[kind](p=p, q=q, **settings)

@@ -1,0 +1,122 @@
+"""Jacobian estimators: the UKF's sigma points, UKF = LKF, convergence on a linear system."""
+
+import numpy as np
+import pytest
+
+from drake_rodservo.estimators import (
+    RLS,
+    UKF,
+    EstimatorError,
+    LinearKF,
+    make_estimator,
+    measurement_matrix,
+)
+
+P_, Q_ = 18, 2
+
+
+def _random_spd(rng, n):
+    A = rng.normal(size=(n, n))
+    return A @ A.T / n + 0.1 * np.eye(n)
+
+
+def test_weights_sum_to_one_and_match_eq_19():
+    ukf = UKF(p=P_, q=Q_, a=1.7)
+    w = ukf.weights()
+    assert w.sum() == pytest.approx(1.0, abs=1e-14)
+    assert w[0] == pytest.approx(1 - 1 / 1.7**2)
+    np.testing.assert_allclose(w[1:], 1 / (2 * 36 * 1.7**2))
+
+
+@pytest.mark.parametrize("a", [0.5, 1.0, 2.0])
+def test_unscented_transform_reproduces_mean_and_covariance(rng, a):
+    ukf = UKF(p=P_, q=Q_, a=a, U=0.0, dU=0.0)
+    x, P = rng.normal(size=36), _random_spd(rng, 36)
+    x_pred, P_pred = ukf.predict(x, P)
+    np.testing.assert_allclose(x_pred, x, atol=1e-12)
+    np.testing.assert_allclose(P_pred, P, atol=1e-12)
+
+
+def test_measurement_matrix_is_eq_18(rng):
+    J = rng.normal(size=(P_, Q_))
+    dr = rng.normal(size=Q_)
+    np.testing.assert_allclose(measurement_matrix(dr, P_) @ J.reshape(-1), J @ dr)
+
+
+def test_ukf_equals_linear_kf_with_process_noise_u_plus_du(rng):
+    ukf = UKF(p=P_, q=Q_, a=1.3, U=2e-3, dU=5e-4, W=0.3, initial_covariance=2.0)
+    lkf = LinearKF(p=P_, q=Q_, Q=2e-3 + 5e-4, R=0.3, initial_covariance=2.0)
+    J0 = rng.normal(size=(P_, Q_))
+    su, sl = ukf.initial_state(J0), lkf.initial_state(J0)
+    for _ in range(50):
+        ds, dr = rng.normal(size=P_), rng.normal(size=Q_)
+        su, _ = ukf.update(su, ds, dr)
+        sl, _ = lkf.update(sl, ds, dr)
+    np.testing.assert_allclose(su, sl, rtol=1e-9, atol=1e-11)
+    # With the same U, W but no dU they differ: only the noise settings separate them.
+    lkf_u = LinearKF(p=P_, q=Q_, Q=2e-3, R=0.3, initial_covariance=2.0)
+    s2 = lkf_u.update(lkf_u.initial_state(J0), rng.normal(size=P_), rng.normal(size=Q_))[0]
+    s1 = ukf.update(ukf.initial_state(J0), *[rng.normal(size=n) for n in (P_, Q_)])[0]
+    assert not np.allclose(s1, s2)
+
+
+def test_kalman_update_equals_the_textbook_form(rng):
+    """The block-structured update equals eq. (21) written with the full M_k."""
+    lkf = LinearKF(p=4, q=2, Q=1e-2, R=0.5)
+    state = lkf.initial_state(rng.normal(size=(4, 2)))
+    x, P = lkf.unpack(state)
+    ds, dr = rng.normal(size=4), rng.normal(size=2)
+    M = measurement_matrix(dr, 4)
+    Pp = P + 1e-2 * np.eye(8)
+    S = M @ Pp @ M.T + 0.5 * np.eye(4)
+    K = Pp @ M.T @ np.linalg.inv(S)
+    x_ref, P_ref = x + K @ (ds - M @ x), Pp - K @ S @ K.T
+    x_new, P_new = lkf.unpack(lkf.update(state, ds, dr)[0])
+    np.testing.assert_allclose(x_new, x_ref, atol=1e-12)
+    np.testing.assert_allclose(P_new, P_ref, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["ukf", "lkf", "rls"])
+def test_each_estimator_recovers_a_constant_jacobian(kind, rng):
+    J_true = rng.normal(0, 2, size=(P_, Q_))
+    est = make_estimator(kind, P_, Q_)
+    state = est.initial_state(np.zeros((P_, Q_)))
+    for k in range(300):
+        dr = 0.3 * np.array([np.cos(0.7 * k), np.sin(1.3 * k)])  # persistently exciting
+        ds = J_true @ dr + rng.normal(0, 0.01, P_)
+        state, updated = est.update(state, ds, dr)
+        assert updated
+    err = np.linalg.norm(est.jacobian(state) - J_true) / np.linalg.norm(J_true)
+    assert err < 0.02
+    P = est.covariance(state)
+    np.testing.assert_allclose(P, P.T)
+    assert np.linalg.eigvalsh(P).min() > 0
+
+
+@pytest.mark.parametrize("kind", ["ukf", "lkf", "rls"])
+def test_tiny_motions_are_skipped_and_nan_refused(kind):
+    est = make_estimator(kind, 3, 2)
+    state = est.initial_state(np.ones((3, 2)))
+    new, updated = est.update(state, np.ones(3), np.array([1e-5, 0.0]))
+    assert not updated and np.array_equal(new, state)
+    with pytest.raises(EstimatorError, match="ds"):
+        est.update(state, np.array([np.nan, 0, 0]), np.ones(2))
+    with pytest.raises(EstimatorError, match="dr"):
+        est.update(state, np.zeros(3), np.array([np.inf, 0]))
+    with pytest.raises(EstimatorError, match="ds"):
+        est.update(state, np.zeros(4), np.ones(2))
+
+
+def test_covariance_stays_positive_definite_over_long_runs(rng):
+    ukf = UKF(p=P_, q=Q_)
+    state = ukf.initial_state(np.zeros((P_, Q_)))
+    for _ in range(2000):  # nearly collinear motions drain the covariance in one direction
+        state, _ = ukf.update(state, rng.normal(size=P_), np.array([1.0, 1e-6 * rng.normal()]))
+    assert np.linalg.eigvalsh(ukf.covariance(state)).min() > 0
+
+
+def test_unknown_estimator_and_bad_j0():
+    with pytest.raises(EstimatorError, match="kind"):
+        make_estimator("ekf", 2, 2)
+    with pytest.raises(EstimatorError, match="J0"):
+        RLS(p=2, q=2).initial_state(np.zeros(3))
