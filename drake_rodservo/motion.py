@@ -30,9 +30,11 @@ class SceneRun:
     def start(scene: Scene) -> SceneRun:
         context = scene.diagram.CreateDefaultContext()
         scene.set_start_state(context)
+        r0 = start_command(scene.scenario)
+        scene.diagram.GetInputPort("command").FixValue(context, r0)
         simulator = Simulator(scene.diagram, context)
         simulator.Initialize()
-        return SceneRun(scene, simulator, start_command(scene.scenario))
+        return SceneRun(scene, simulator, r0)
 
     @property
     def context(self):

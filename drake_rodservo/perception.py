@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
@@ -36,6 +37,13 @@ class PerceptionParams:
     max_gap: float = 2.9
     """Skeleton pixels nearer than this (px) are neighbours; 2.9 bridges a 1 px gap."""
     roi_margin: int = 12
+    sampling: str = "fps"
+    """fps: farthest point sampling of skeleton pixels (the paper); uniform: N points at
+    equal arc length along the smoothed path (far less frame-to-frame jitter)."""
+    smoothing: float = 0.0
+    """Gaussian smoothing (px) of the ordered path before sampling; 0 keeps raw pixels."""
+    refine_ends: bool = False
+    """Extend the path ends to the rod's ends estimated from the mask area (sub-pixel)."""
 
     def __post_init__(self):
         if self.max_gap < 1.5:
@@ -44,6 +52,10 @@ class PerceptionParams:
             )
         if self.num_points < 3:
             raise PerceptionError(f"num_points: must be >= 3, got {self.num_points}")
+        if self.sampling not in ("fps", "uniform"):
+            raise PerceptionError(f"sampling: must be fps or uniform, got {self.sampling!r}")
+        if self.smoothing < 0:
+            raise PerceptionError(f"smoothing: must be >= 0, got {self.smoothing}")
         if self.opening_kernel < 1:
             raise PerceptionError(f"opening_kernel: must be >= 1, got {self.opening_kernel}")
 
@@ -196,8 +208,53 @@ def extract_centerline(
         raise PerceptionError(
             f"the rod skeleton has {len(path)} pixels, fewer than num_points = {params.num_points}"
         )
+    if params.refine_ends:
+        path = refine_ends(path, mask, offset)
+    if params.smoothing > 0:
+        path = smooth_path(path, params.smoothing)
     arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    if params.sampling == "uniform":
+        rho = np.linspace(0.0, 1.0, params.num_points)
+        points = np.c_[
+            np.interp(rho * arc[-1], arc, path[:, 0]), np.interp(rho * arc[-1], arc, path[:, 1])
+        ]
+        return Centerline(points=points, rho=rho, marker=marker, path=path)
     idx = farthest_point_sampling(path, params.num_points)
     if idx[-1] != len(path) - 1 or len(np.unique(idx)) < params.num_points:
         raise PerceptionError("farthest point sampling did not reach both rod ends")
     return Centerline(points=path[idx], rho=arc[idx] / arc[-1], marker=marker, path=path)
+
+
+def refine_ends(path: np.ndarray, mask: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Extend both path ends to the rod's ends, measured from the mask's area.
+
+    Thinning stops about half a rod width short of each end, at a pixel that jitters from
+    frame to frame. The mask area beyond the end (along the end tangent, within a rod
+    width of the axis) divided by the rod width is a sub-pixel estimate of the missing
+    length, far steadier than the skeleton's last pixel.
+    """
+    rows, cols = np.nonzero(mask)
+    pixels = np.c_[cols, rows] + offset
+    length = np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))
+    width = len(pixels) / max(length, 1.0)
+    k = min(8, len(path) - 1)
+    ends = []
+    for end, inner in ((path[0], path[k]), (path[-1], path[-1 - k])):
+        t = (end - inner) / max(np.linalg.norm(end - inner), 1e-9)
+        rel = pixels - end
+        along, across = rel @ t, rel @ np.array([-t[1], t[0]])
+        beyond = (along > 0) & (along < 3 * width) & (np.abs(across) <= width)
+        ends.append(end + t * (np.count_nonzero(beyond) / width))
+    return np.vstack([ends[0], path, ends[1]])
+
+
+def smooth_path(path: np.ndarray, sigma: float) -> np.ndarray:
+    """The pixel path resampled every pixel of arc length and Gaussian-smoothed (sigma px).
+
+    Removes the staircase of the skeleton, whose jitter from frame to frame would otherwise
+    dominate the change of the features between two frames.
+    """
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    s = np.linspace(0.0, arc[-1], max(int(np.ceil(arc[-1])) + 1, 2))
+    dense = np.c_[np.interp(s, arc, path[:, 0]), np.interp(s, arc, path[:, 1])]
+    return gaussian_filter1d(dense, sigma, axis=0, mode="nearest")

@@ -61,7 +61,9 @@ class RobotConfig:
     kp: list[float] = field(
         default_factory=lambda: [10000.0, 10000.0, 8000.0, 1500.0, 1500.0, 800.0]
     )
-    kd: list[float] = field(default_factory=lambda: [300.0, 300.0, 250.0, 50.0, 50.0, 30.0])
+    kd: list[float] = field(default_factory=lambda: [240.0, 240.0, 200.0, 40.0, 40.0, 24.0])
+    reflected_inertia: list[float] = field(default_factory=lambda: [0.4, 0.4, 0.3, 0.1, 0.1, 0.1])
+    """Rotor inertia times gear ratio squared (kg m^2) of each joint's drive."""
     max_tool_speed: float = 0.1
     """Cartesian speed limit of differential IK (m/s)."""
     stretch_margin: float = 0.03
@@ -99,6 +101,11 @@ class PerceptionConfig:
     opening_kernel: int = 3
     max_gap: float = 2.9
     roi_margin: int = 12
+    sampling: str = "uniform"
+    """uniform (equal arc length on the smoothed path) or fps (the paper's farthest point
+    sampling of skeleton pixels, 2-3x more frame-to-frame feature jitter)."""
+    smoothing: float = 2.0
+    refine_ends: bool = True
 
 
 @dataclass
@@ -111,6 +118,84 @@ class FeatureConfig:
     """NURBS weights w_0..w_n; empty means all equal (the paper's 0.327, which cancel)."""
     degree: int = 3
     frequency_scale: float = 1.0
+
+
+@dataclass
+class EstimatorConfig:
+    """Jacobian estimator (Section III-B); J is in pixels per controller motion unit."""
+
+    kind: str = "ukf"
+    """ukf (the paper's), lkf (Qian and Su 2002) or rls (Hosoda and Asada 1994)."""
+    initial_covariance: float = 1.0
+    min_motion: float = 0.02
+    """Updates are skipped for ||dr|| below this (controller units)."""
+    ukf_a: float = 1.0
+    ukf_U: float = 1e-4
+    ukf_dU: float = 1e-4
+    ukf_W: float = 5.0
+    """Feature noise variance (px^2): NURBS n = 8 features jitter about 8 px^2 per step in
+    the default scene, B-spline features about 0.05 px^2 (benchmarks/bench_perception.py)."""
+    lkf_Q: float = 1e-4
+    lkf_R: float = 5.0
+    rls_forgetting: float = 0.95
+    initial_jacobian: str = "zeros"
+    """zeros, or random (seeded by seed): a J0 that babbling corrects or, without it, not."""
+    seed: int = 0
+
+
+@dataclass
+class BabblingConfig:
+    """Small motions around the start pose that initialise the estimator (Remark 2)."""
+
+    steps: int = 48
+    """Control steps of babbling; 0 skips it (the paper's fault case 1)."""
+    amplitude: float = 0.002
+    """Radius (m) of the small circle the grip point babbles along."""
+    yaw_amplitude_deg: float = 1.0
+    """Yaw babbling amplitude when robot.num_commands is 3."""
+
+
+@dataclass
+class GainConfig:
+    """The gain lambda of eq. (30): fixed (fix) or adapted by eq. (33) (ise, iae, jeu)."""
+
+    criterion: str = "fix"
+    lambda0: float = 2.8
+    d: float = 0.001
+    eps: float = 0.01
+    w1: float = 0.5
+    w2: float = 0.5
+
+
+@dataclass
+class ControllerConfig:
+    """The control law of eq. (30), its bound, and when a run ends."""
+
+    v_max: float = 0.01
+    """Velocity bound per motion coordinate (m/s, rad/s for yaw): |dr_i| <= v_max T."""
+    motion_unit: float = 0.001
+    """Metres (radians) per unit of dr seen by estimator, gain and control law: with
+    millimetres, J^T J is O(1) and the paper's lambda values (2.8, 7.2) are comparable."""
+    tolerance_px: float = 1.0
+    """Converged when the RMS pixel distance of B s to B s* stays below this ..."""
+    settle_steps: int = 15
+    """... for this many consecutive steps."""
+    stall_window: int = 120
+    """Stalled when the best error of the last window steps ..."""
+    stall_improvement: float = 0.03
+    """... improved on the best before it by less than this fraction."""
+    max_steps: int = 2400
+    stop_on_clip: bool = True
+    """End the run when the workspace guard clips a command."""
+
+
+@dataclass
+class TaskConfig:
+    """A target is a grip pose: s* is recorded there, then the servo starts from robot.start."""
+
+    target: list[float] = field(default_factory=lambda: [0.44, -0.02, 90.0])
+    """x, y (m) and yaw_deg of the grip pose whose image gives s*."""
+    name: str = "default"
 
 
 @dataclass
@@ -129,6 +214,11 @@ class Scenario:
     plant: PlantConfig = field(default_factory=PlantConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    babbling: BabblingConfig = field(default_factory=BabblingConfig)
+    gain: GainConfig = field(default_factory=GainConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
 
 
 def _convert(tp, value, path: str):
@@ -204,6 +294,12 @@ def validate(s: Scenario) -> Scenario:
     _check(b.num_commands in (2, 3), "robot.num_commands", "must be 2 or 3", b.num_commands)
     _check(len(b.kp) == 6 and min(b.kp) > 0, "robot.kp", "must be 6 positive gains", b.kp)
     _check(len(b.kd) == 6 and min(b.kd) >= 0, "robot.kd", "must be 6 gains >= 0", b.kd)
+    _check(
+        len(b.reflected_inertia) == 6 and min(b.reflected_inertia) >= 0,
+        "robot.reflected_inertia",
+        "must be 6 values >= 0",
+        b.reflected_inertia,
+    )
     _check(b.max_tool_speed > 0, "robot.max_tool_speed", "must be > 0", b.max_tool_speed)
     _check(
         0 <= b.stretch_margin < r.length,
@@ -284,7 +380,31 @@ def perception_params(c: PerceptionConfig):
         opening_kernel=c.opening_kernel,
         max_gap=c.max_gap,
         roi_margin=c.roi_margin,
+        sampling=c.sampling,
+        smoothing=c.smoothing,
+        refine_ends=c.refine_ends,
     )
+
+
+def gain_adapter(c: GainConfig):
+    """The gain adapter of a scenario section."""
+    from drake_rodservo.gains import GainAdapter
+
+    return GainAdapter(c.criterion, c.lambda0, c.d, c.eps, c.w1, c.w2)
+
+
+def estimator_of(s: Scenario):
+    """The Jacobian estimator of a scenario, for p features and q motion coordinates."""
+    from drake_rodservo.estimators import make_estimator
+
+    e = s.estimator
+    p, q = 2 * (s.features.order + 1), s.robot.num_commands
+    common = dict(initial_covariance=e.initial_covariance, min_motion=e.min_motion)
+    if e.kind == "ukf":
+        return make_estimator("ukf", p, q, a=e.ukf_a, U=e.ukf_U, dU=e.ukf_dU, W=e.ukf_W, **common)
+    if e.kind == "lkf":
+        return make_estimator("lkf", p, q, Q=e.lkf_Q, R=e.lkf_R, **common)
+    return make_estimator("rls", p, q, forgetting=e.rls_forgetting, **common)
 
 
 def feature_basis(c: FeatureConfig):

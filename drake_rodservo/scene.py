@@ -37,7 +37,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import JacobianWrtVariable, PdControllerGains
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import ConstantVectorSource, StateInterpolatorWithDiscreteDerivative
+from pydrake.systems.primitives import ConstantVectorSource, Multiplexer
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from drake_rodservo import ur5_model
@@ -158,7 +158,10 @@ class Scene:
     camera: RgbdSensor
 
     def set_start_state(self, context) -> None:
-        """Put robot, rod and IK at the scenario's start pose with the rod at equilibrium."""
+        """Put robot, rod and IK at the scenario's start pose with the rod at equilibrium.
+
+        `context` is the scene diagram's own context or that of a diagram containing it.
+        """
         s = self.scenario
         r0 = start_command(s)
         X_WG = X_W_grip(s, r0)
@@ -173,7 +176,6 @@ class Scene:
         self.plant.SetPositions(plant_context, self.ur5, q_ur5)
         self.plant.SetPositions(plant_context, self.rod.instance, angles)
         self.diff_ik.SetPositions(self.diff_ik.GetMyMutableContextFromRoot(context), q_ur5)
-        self.diagram.GetInputPort("command").FixValue(context, r0)
 
     def weld_gap(self, context) -> float:
         """Distance (m) between the rod's held end and the gripper's grip point."""
@@ -260,6 +262,8 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
     for i, joint_name in enumerate(ur5_model.JOINT_NAMES):
         actuator = plant.GetJointActuatorByName(joint_name, ur5)
         actuator.set_controller_gains(PdControllerGains(p=s.robot.kp[i], d=s.robot.kd[i]))
+        actuator.set_default_gear_ratio(1.0)
+        actuator.set_default_rotor_inertia(s.robot.reflected_inertia[i])
     grip = plant.GetFrameByName("grip", ur5)
     X_BG = grip.GetFixedPoseInBodyFrame()
     plant.AddWeldConstraint(
@@ -287,11 +291,14 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
     )
     command = builder.AddSystem(PlanarMotionCommand(s))
     builder.Connect(command.GetOutputPort("X_WG_desired"), diff_ik.GetInputPort("X_AE_desired"))
-    to_state = builder.AddSystem(
-        StateInterpolatorWithDiscreteDerivative(6, s.plant.diff_ik_time_step, True)
-    )
-    builder.Connect(diff_ik.get_output_port(), to_state.get_input_port())
-    builder.Connect(to_state.get_output_port(), plant.get_desired_state_input_port(ur5))
+    # PD toward the IK joint targets with zero desired speed: a well-damped position servo.
+    # (The staircase derivative of the IK output as desired speed made the tool overshoot
+    # a 0.3 mm step by 29 % one camera period later.)
+    zero_speed = builder.AddSystem(ConstantVectorSource(np.zeros(6)))
+    desired = builder.AddSystem(Multiplexer([6, 6]))
+    builder.Connect(diff_ik.get_output_port(), desired.get_input_port(0))
+    builder.Connect(zero_speed.get_output_port(), desired.get_input_port(1))
+    builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(ur5))
     builder.ExportInput(command.command_port, "command")
     builder.ExportOutput(command.GetOutputPort("clipped"), "command_clipped")
 

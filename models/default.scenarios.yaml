@@ -16,7 +16,8 @@ robot:
   start: [0.5, 0.06, 90.0]
   num_commands: 2
   kp: [10000.0, 10000.0, 8000.0, 1500.0, 1500.0, 800.0]
-  kd: [300.0, 300.0, 250.0, 50.0, 50.0, 30.0]
+  kd: [240.0, 240.0, 200.0, 40.0, 40.0, 24.0]
+  reflected_inertia: [0.4, 0.4, 0.3, 0.1, 0.1, 0.1]
   max_tool_speed: 0.1
   stretch_margin: 0.03
   min_clamp_distance: 0.1
@@ -39,9 +40,22 @@ perception:
   opening_kernel: 3
   max_gap: 2.9
   roi_margin: 12
+  sampling: uniform
+  smoothing: 2.0
+  refine_ends: true
 features:
   basis: nurbs
   order: 8
   weights: []
   degree: 3
   frequency_scale: 1.0
+estimator: {kind: ukf, initial_covariance: 1.0, min_motion: 0.02, ukf_a: 1.0, ukf_U: 0.0001,
+  ukf_dU: 0.0001, ukf_W: 5.0, lkf_Q: 0.0001, lkf_R: 5.0, rls_forgetting: 0.95, initial_jacobian: zeros,
+  seed: 0}
+babbling: {steps: 48, amplitude: 0.002, yaw_amplitude_deg: 1.0}
+gain: {criterion: fix, lambda0: 2.8, d: 0.001, eps: 0.01, w1: 0.5, w2: 0.5}
+controller: {v_max: 0.01, motion_unit: 0.001, tolerance_px: 1.0, settle_steps: 15,
+  stall_window: 120, stall_improvement: 0.03, max_steps: 2400, stop_on_clip: true}
+task:
+  target: [0.44, -0.02, 90.0]
+  name: default

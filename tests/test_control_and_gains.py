@@ -24,7 +24,7 @@ def _random_case(seed):
     return J, e, lam
 
 
-def _fd(cost, lam, h=1e-6):
+def _fd(cost, lam, h=1e-4):
     return (cost(lam + h * lam) - cost(lam - h * lam)) / (2 * h * lam)
 
 
