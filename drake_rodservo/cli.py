@@ -157,6 +157,59 @@ def cmd_extract(args) -> int:
     return 0
 
 
+def _summary(metrics: dict, out: Path) -> str:
+    m = metrics
+    return (
+        f"{m['end_reason']}: {m['message']}\n"
+        f"  servo steps {m['servo_steps']} (+{m['babbling_steps']} babbling), final error "
+        f"{m['final_error_px']:.2f} px (from {m['initial_error_px']:.1f} px), true shape error "
+        f"{m['true_shape_error_m'] * 1e3:.2f} mm, real-time factor {m['real_time_factor']:.2f}\n"
+        f"  results in {out}/ (metrics.json, history.npz, error.png, dr.png, gain.png, "
+        "shapes.png, world_shapes.png)"
+    )
+
+
+def _run_scenario(s, out: Path, use_meshcat: bool) -> int:
+    from drake_rodservo.motion import UnreachableGripError
+    from drake_rodservo.perception import PerceptionError
+    from drake_rodservo.report import run_task
+
+    meshcat = None
+    if use_meshcat:
+        from pydrake.geometry import Meshcat, MeshcatParams
+
+        meshcat = Meshcat(MeshcatParams(host="localhost"))
+        print(f"meshcat: {meshcat.web_url()}")
+    try:
+        metrics = run_task(s, out, meshcat=meshcat)
+    except UnreachableGripError as e:
+        print(f"rodservo: unreachable target: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except PerceptionError as e:
+        print(f"rodservo: the target image has no usable rod: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(_summary(metrics, out))
+    if meshcat is not None:
+        input("press Enter to close meshcat ")
+    return 0
+
+
+def cmd_run(args) -> int:
+    s = load_scenario(args.scenario)
+    if args.estimator is not None:
+        s.estimator.kind = args.estimator
+    if args.gain is not None:
+        s.gain.criterion = args.gain
+    return _run_scenario(s, args.out, args.meshcat)
+
+
+def cmd_demo(args) -> int:
+    s = load_scenario(args.scenario)
+    s.estimator.kind = "ukf"
+    print("demo: default scenario, UKF estimator; recording the target, then servoing ...")
+    return _run_scenario(s, args.out, False)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="rodservo",
@@ -216,6 +269,33 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--out", type=Path, required=True, help="output JSON file")
     ex.add_argument("--overlay", type=Path, default=None, help="save a drawing of what was found")
     ex.set_defaults(func=cmd_extract)
+
+    rn = sub.add_parser("run", help="servo the rod to the scenario's target through the camera")
+    rn.add_argument(
+        "scenario",
+        type=Path,
+        nargs="?",
+        default=None,
+        help="scenario YAML (default: models/default.scenarios.yaml)",
+    )
+    rn.add_argument(
+        "--estimator", choices=["ukf", "lkf", "rls"], default=None, help="override estimator.kind"
+    )
+    rn.add_argument(
+        "--gain", choices=["fix", "ise", "iae", "jeu"], default=None, help="override gain.criterion"
+    )
+    rn.add_argument("--out", type=Path, default=Path("out/run"), help="results folder")
+    rn.add_argument(
+        "--meshcat",
+        action="store_true",
+        help="show the run in Meshcat (localhost) and wait for Enter at the end",
+    )
+    rn.set_defaults(func=cmd_run)
+
+    dm = sub.add_parser("demo", help="the default scenario with the UKF, end to end")
+    dm.add_argument("--scenario", type=Path, default=None)
+    dm.add_argument("--out", type=Path, default=Path("out/demo"))
+    dm.set_defaults(func=cmd_demo)
 
     sd = sub.add_parser("scene-demo", help="move along a short path; save frames and shapes")
     sd.add_argument("--scenario", type=Path, default=None)

@@ -10,7 +10,8 @@ dr_k -> CartesianCommand (r_k = r_k-1 + dr_k) -> scene.command
 Every stage updates at the camera period T; stage i runs at offset i * STAGE_OFFSET, so
 one frame crosses the loop within the period in which it was taken. Exported ports:
 input ``target`` (s*); outputs ``features``, ``feature_valid``, ``centerline``, ``rho``,
-``jacobian``, ``gain``, ``dr``, ``error``, ``saturated``, ``hold``, ``babbling``,
+``jacobian``, ``gain``, ``dr``, ``error``, ``saturated``, ``hold``, ``babbling`` (this
+step's dr came from babbling),
 ``prediction_error``, ``command``, ``command_clipped``, and the scene's evaluation outputs
 ``true_centerline`` and ``gripper_pose`` (never read by the loop).
 """
@@ -136,7 +137,7 @@ def build_closed_loop(s: Scenario, meshcat=None) -> ClosedLoop:
         "error": controller.GetOutputPort("error"),
         "saturated": controller.GetOutputPort("saturated"),
         "hold": controller.GetOutputPort("hold"),
-        "babbling": babbling.GetOutputPort("active"),
+        "babbling": controller.GetOutputPort("babbled"),
         "command": command.GetOutputPort("command"),
     }
     for name in ("command_clipped", "true_centerline", "gripper_pose", "color_image"):

@@ -44,3 +44,96 @@ def plot_world_shapes(shapes, path, scenario=None, labels=None, title="Rod shape
     if labels or scenario is not None:
         ax.legend(fontsize=8)
     return _save(fig, path)
+
+
+def _servo_span(ax, history):
+    """Shade the babbling phase."""
+    babbling = np.asarray(history["babbling"])[:, 0] > 0.5
+    if babbling.any():
+        ax.axvspan(0, int(np.nonzero(babbling)[0][-1]) + 1, color="0.9", label="babbling")
+
+
+def plot_error(history, path, tolerance_px=None, title="Shape error") -> Path:
+    """||e_k|| (feature units, pixels) and the RMS pixel error of B s against B s*."""
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+    steps = np.arange(len(history["pixel_error"]))
+    for ax in (ax1, ax2):
+        _servo_span(ax, history)
+        ax.grid(alpha=0.3)
+    ax1.plot(steps, np.linalg.norm(history["error"], axis=1), "b")
+    ax1.set_ylabel("||e_k|| [px, feature units]")
+    ax1.set_title(title)
+    ax2.semilogy(steps, np.maximum(history["pixel_error"], 1e-3), "k")
+    if tolerance_px is not None:
+        ax2.axhline(tolerance_px, color="r", ls="--", label=f"tolerance {tolerance_px} px")
+    ax2.set_ylabel("RMS |B(s - s*)| [px]")
+    ax2.set_xlabel("step k")
+    ax2.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def plot_motion(history, path, motion_unit: float, bound_m=None) -> Path:
+    """The motion command dr_k per coordinate (mm, mrad for yaw)."""
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    _servo_span(ax, history)
+    dr_mm = np.asarray(history["dr"]) * motion_unit * 1e3
+    for i, name in enumerate(["dx", "dy", "dyaw [mrad]"][: dr_mm.shape[1]]):
+        ax.plot(dr_mm[:, i], label=name)
+    if bound_m is not None:
+        for sign in (-1, 1):
+            ax.axhline(sign * bound_m * 1e3, color="r", ls="--", lw=0.8)
+    ax.set_xlabel("step k")
+    ax.set_ylabel("dr_k [mm]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=3)
+    return _save(fig, path)
+
+
+def plot_gain(history, path) -> Path:
+    """The gain lambda_k of eq. (30) per step."""
+    fig, ax = plt.subplots(figsize=(6, 3))
+    _servo_span(ax, history)
+    ax.plot(np.asarray(history["gain"])[:, 0], "m")
+    ax.set_xlabel("step k")
+    ax.set_ylabel("lambda_k")
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_image_shapes(history, target_centerline, path, transitions: int = 6, title=None) -> Path:
+    """Initial (black), transition (green) and target (red) centerlines in the image (px)."""
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    c = np.asarray(history["centerline"])
+    pts = c.reshape(len(c), -1, 2)
+    for k in np.linspace(0, len(pts) - 1, transitions + 2).astype(int)[1:-1]:
+        ax.plot(pts[k, :, 0], pts[k, :, 1], color="g", lw=1, alpha=0.7)
+    ax.plot(pts[0, :, 0], pts[0, :, 1], "k", lw=2, label="initial")
+    ax.plot(pts[-1, :, 0], pts[-1, :, 1], "b--", lw=1.5, label="final")
+    t = np.asarray(target_centerline)
+    ax.plot(t[:, 0], t[:, 1], "r", lw=2, label="target")
+    ax.plot(*pts[0, 0], "ko", ms=4)
+    ax.invert_yaxis()
+    ax.set_aspect("equal")
+    ax.set_xlabel("u [px]")
+    ax.set_ylabel("v [px]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title)
+    return _save(fig, path)
+
+
+def plot_estimator_metrics(curves: dict, path, title="Jacobian estimation") -> Path:
+    """T1 and T2 of eq. (24) per step, one line per estimator: {name: (T1, T2)}."""
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+    for name, (t1, t2) in curves.items():
+        ax1.plot(t1, label=name)
+        ax2.plot(t2, label=name)
+    ax1.set_ylabel("T1 = ||B s^ - c|| [px]")
+    ax2.set_ylabel("T2 = ||ds - J dr|| [px]")
+    ax2.set_xlabel("step k")
+    ax1.set_title(title)
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return _save(fig, path)

@@ -135,7 +135,7 @@ def add_elastic_rod(plant, rod: RodConfig, X_W_clamp) -> RodHandles:
     Body 0 is welded to the world at X_W_clamp (x along the rod's fixed-end tangent).
     The caller connects the returned instance's desired state (rest angles, zero speed).
     """
-    from pydrake.geometry import Capsule
+    from pydrake.geometry import Cylinder
     from pydrake.math import RigidTransform, RotationMatrix
     from pydrake.multibody.tree import PdControllerGains, RevoluteJoint, SpatialInertia
 
@@ -143,16 +143,21 @@ def add_elastic_rod(plant, rod: RodConfig, X_W_clamp) -> RodHandles:
     instance = plant.AddModelInstance("rod")
     radius = rod.diameter / 2
     bodies = []
-    X_capsule = RotationMatrix.MakeYRotation(np.pi / 2)  # capsule z axis -> body x axis
+    X_cylinder = RotationMatrix.MakeYRotation(np.pi / 2)  # cylinder z axis -> body x axis
+    last = len(geo.link_lengths) - 1
     for j, (length, mass) in enumerate(zip(geo.link_lengths, geo.link_masses, strict=True)):
-        if j == len(geo.link_lengths) - 1:
+        if j == last:
             mass += rod.grip_mass
         M = SpatialInertia.SolidCylinderWithMass(mass, radius, length, [1.0, 0.0, 0.0])
         body = plant.AddRigidBody(f"rod_link_{j}", instance, M.Shift([-length / 2, 0, 0]))
+        # Cylinders (cheaper to render than capsules by 3x) overlap by half a radius at each
+        # joint so that a bent joint shows no gap; the rod's two ends stay flush.
+        start = 0.0 if j == 0 else -radius / 2
+        end = length + (0.0 if j == last else radius / 2)
         plant.RegisterVisualGeometry(
             body,
-            RigidTransform(X_capsule, [length / 2, 0, 0]),
-            Capsule(radius, length),
+            RigidTransform(X_cylinder, [(start + end) / 2, 0, 0]),
+            Cylinder(radius, end - start),
             f"rod_visual_{j}",
             np.array(rod.color),
         )

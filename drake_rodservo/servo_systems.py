@@ -191,6 +191,7 @@ class ShapeServoController(LeafSystem):
         - error
         - saturated
         - hold
+        - babbled
     """
 
     def __init__(self, p: int, q: int, bound: float, period: float, offset: float):
@@ -207,12 +208,14 @@ class ShapeServoController(LeafSystem):
         self._error = self.DeclareDiscreteState(p)
         self._saturated = self.DeclareDiscreteState(1)
         self._hold = self.DeclareDiscreteState(1)
+        self._babbled = self.DeclareDiscreteState(1)
         self.DeclarePeriodicDiscreteUpdateEvent(period, offset, self._update)
         for name, index in (
             ("dr", self._dr),
             ("error", self._error),
             ("saturated", self._saturated),
             ("hold", self._hold),
+            ("babbled", self._babbled),
         ):
             self.DeclareStateOutputPort(name, index)
 
@@ -220,7 +223,9 @@ class ShapeServoController(LeafSystem):
         e = np.asarray(self.features_port.Eval(context)) - self.target_port.Eval(context)
         state.get_mutable_vector(self._error).SetFromVector(e)
         hold = 0.0
-        if self.babbling_port.Eval(context)[0] > 0.5:
+        babbling = self.babbling_port.Eval(context)[0] > 0.5
+        state.get_mutable_vector(self._babbled).SetAtIndex(0, float(babbling))
+        if babbling:
             dr = np.asarray(self.babbling_dr_port.Eval(context))
         elif self.valid_port.Eval(context)[0] < 0.5:
             dr, hold = np.zeros(self._shape[1]), 1.0

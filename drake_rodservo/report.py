@@ -1,0 +1,53 @@
+"""One servo task end to end: record the target, servo, write metrics, log and plots."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from drake_rodservo import plots
+from drake_rodservo.scenario import Scenario, dump_scenario
+from drake_rodservo.servo import ServoResult, Target, record_target, run_servo
+
+
+def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> dict:
+    """Write metrics.json, history.npz, scenario.yaml and the plots of a run into out/."""
+    import cv2
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(result.metrics, indent=2))
+    (out / "scenario.yaml").write_text(dump_scenario(s))
+    np.savez_compressed(
+        out / "history.npz",
+        **{k: v for k, v in result.history.items()},
+        target_features=target.features,
+        target_centerline=target.centerline,
+        target_true_centerline=target.true_centerline,
+    )
+    unit = s.controller.motion_unit
+    bound = s.controller.v_max / s.camera.rate_hz
+    title = f"{s.task.name}: {s.estimator.kind.upper()}, {s.gain.criterion.upper()}"
+    plots.plot_error(result.history, out / "error.png", s.controller.tolerance_px, title)
+    plots.plot_motion(result.history, out / "dr.png", unit, bound)
+    plots.plot_gain(result.history, out / "gain.png")
+    plots.plot_image_shapes(result.history, target.centerline, out / "shapes.png", title=title)
+    true_final = result.history["true_centerline"][-1].reshape(-1, 2)
+    true_start = result.history["true_centerline"][0].reshape(-1, 2)
+    plots.plot_world_shapes(
+        [true_start, true_final, target.true_centerline],
+        out / "world_shapes.png",
+        s,
+        labels=["start", "final", "target"],
+        title="True rod shapes (evaluation only)",
+    )
+    cv2.imwrite(str(out / "target.png"), cv2.cvtColor(target.image, cv2.COLOR_RGB2BGR))
+    return result.metrics
+
+
+def run_task(s: Scenario, out: Path, meshcat=None, target: Target | None = None) -> dict:
+    """Record task.target's s* (unless given), servo to it from robot.start, save all."""
+    target = record_target(s) if target is None else target
+    result = run_servo(s, target, meshcat=meshcat)
+    return save_result(s, target, result, Path(out))

@@ -1,0 +1,76 @@
+"""Short closed-loop runs, camera and all: an easy target converges, an unreachable stalls."""
+
+import json
+
+import numpy as np
+import pytest
+
+from drake_rodservo.cli import main
+from drake_rodservo.closed_loop import build_closed_loop
+from drake_rodservo.control import pixel_error
+from drake_rodservo.scenario import feature_basis, load_scenario
+from drake_rodservo.servo import record_target, run_servo
+
+EASY = """
+task: {target: [0.475, 0.03, 90.0], name: easy}
+babbling: {steps: 24}
+controller: {tolerance_px: 1.5, settle_steps: 5, max_steps: 400}
+"""
+
+
+@pytest.fixture(scope="module")
+def easy_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("easy")
+    scenario = folder / "easy.yaml"
+    scenario.write_text(EASY)
+    assert main(["run", str(scenario), "--estimator", "ukf", "--out", str(folder / "out")]) == 0
+    return load_scenario(scenario), folder / "out"
+
+
+def test_easy_target_converges_below_2_px(easy_run):
+    s, out = easy_run
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["end_reason"] == "converged"
+    history = np.load(out / "history.npz")
+    final = pixel_error(
+        feature_basis(s.features), history["features"][-1], history["target_features"]
+    )
+    assert final < 2.0
+    assert metrics["initial_error_px"] > 10 * final  # it had somewhere to go
+    assert metrics["true_shape_error_m"] < 0.003
+    assert metrics["max_abs_dr_m"] <= s.controller.v_max / s.camera.rate_hz + 1e-12
+    for name in ("error.png", "dr.png", "gain.png", "shapes.png", "world_shapes.png"):
+        assert (out / name).stat().st_size > 1000
+
+
+def test_loop_never_reads_the_plant(easy_run):
+    """The servo's inputs come only from the camera image (and s*)."""
+    s, _ = easy_run
+    loop = build_closed_loop(s)
+    scene = loop.diagram.GetSubsystemByName("rodservo_scene")
+    graph = loop.diagram.GetGraphvizString()
+    assert "true_centerline" in graph  # exported for evaluation ...
+    for name in ("true_centerline", "gripper_pose", "label_image"):
+        port = scene.GetOutputPort(name)
+        # ... but wired to no subsystem of the loop.
+        for system in loop.diagram.GetSystems():
+            if system is scene:
+                continue
+            for i in range(system.num_input_ports()):
+                assert loop.diagram.AreConnected(port, system.get_input_port(i)) is False
+
+
+def test_unreachable_target_ends_as_stalled():
+    s = load_scenario(
+        text="""
+babbling: {steps: 24}
+controller: {stall_window: 30, max_steps: 600}
+"""
+    )
+    # A shape made with the tool turned by 30 degrees: the x, y servo cannot turn it.
+    target = record_target(s, grip=[0.50, 0.06, 120.0])
+    result = run_servo(s, target)
+    assert result.end_reason == "stalled"
+    assert "unreachable" in result.message
+    assert result.metrics["servo_steps"] < 600
+    assert result.metrics["final_error_px"] > 2.0
