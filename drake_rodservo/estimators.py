@@ -35,10 +35,10 @@ def measurement_matrix(dr: np.ndarray, p: int) -> np.ndarray:
 
 
 def _symmetric_pd(P: np.ndarray, floor: float) -> np.ndarray:
-    """P symmetrised, with eigenvalues raised to `floor` if round-off pushed them below."""
+    """P symmetrised; if round-off made it indefinite, its eigenvalues raised to `floor`."""
     P = 0.5 * (P + P.T)
     try:
-        np.linalg.cholesky(P - floor * np.eye(len(P)))
+        np.linalg.cholesky(P)
         return P
     except np.linalg.LinAlgError:
         w, V = np.linalg.eigh(P)
@@ -93,7 +93,8 @@ class _KalmanBase:
         p, q = self.p, self.q
         # P M^T (pq x p) and M P M^T (p x p) without forming M: M x = J dr row by row.
         PMt = P_pred.reshape(self.n, p, q) @ dr
-        Pyy = np.einsum("ibj,b->ij", PMt.reshape(p, q, p), dr) + W * np.eye(p)
+        Pyy = dr @ PMt.reshape(p, q, p)  # [i, j] = sum_b dr_b (P M^T)[(i, b), j]
+        Pyy.flat[:: p + 1] += W
         y_hat = x.reshape(p, q) @ dr
         K = np.linalg.solve(Pyy, PMt.T).T  # Kalman gain P_xy P_yy^-1 (Pyy symmetric)
         x_new = x + K @ (ds - y_hat)
@@ -120,8 +121,13 @@ class UKF(_KalmanBase):
 
     def sigma_points(self, x: np.ndarray, P: np.ndarray) -> np.ndarray:
         """Eq. (31): x and x +- the columns of a chol(p q P); shape (2 p q + 1, p q)."""
-        L = self.a * np.linalg.cholesky(self.n * P)
-        return np.vstack([x, x + L.T, x - L.T])
+        n = self.n
+        L_T = self.a * np.linalg.cholesky(n * P).T
+        chi = np.empty((2 * n + 1, n))
+        chi[0] = x
+        np.add(x, L_T, out=chi[1 : n + 1])
+        np.subtract(x, L_T, out=chi[n + 1 :])
+        return chi
 
     def predict(self, x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Eq. (19): identity process model through the unscented transform, plus U + dU."""
@@ -129,7 +135,8 @@ class UKF(_KalmanBase):
         w = self.weights()
         x_pred = w @ chi
         d = chi - x_pred
-        P_pred = (d.T * w) @ d + (self.U + self.dU) * np.eye(self.n)
+        P_pred = (d.T * w) @ d
+        P_pred.flat[:: self.n + 1] += self.U + self.dU
         return x_pred, P_pred
 
     def update(self, state, ds, dr):
@@ -153,7 +160,8 @@ class LinearKF(_KalmanBase):
         if np.linalg.norm(dr) < self.min_motion:
             return np.asarray(state, dtype=float), False
         x, P = self.unpack(np.asarray(state, dtype=float))
-        P_pred = P + self.Q * np.eye(self.n)
+        P_pred = P.copy()
+        P_pred.flat[:: self.n + 1] += self.Q
         return self._pack(*self._kalman_update(x, P_pred, ds, dr, self.R)), True
 
 

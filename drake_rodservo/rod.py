@@ -83,14 +83,24 @@ def static_equilibrium(
     def end_error(theta):
         return chain_points(geometry, theta, p_base, base_angle)[-1] - p_end
 
+    def end_jacobian(theta):
+        # Turning joint i (at chain point i + 1) swings the end about it: z x (end - joint).
+        pts = chain_points(geometry, theta, p_base, base_angle)
+        lever = pts[-1] - pts[1:-1]
+        return np.vstack([-lever[:, 1], lever[:, 0]])
+
     def solve(x0):
         return minimize(
             lambda th: 0.5 * np.sum((th - rest) ** 2),
             x0,
             jac=lambda th: th - rest,
             constraints=[
-                {"type": "eq", "fun": end_error},
-                {"type": "eq", "fun": lambda th: np.array([th.sum() - turn])},
+                {"type": "eq", "fun": end_error, "jac": end_jacobian},
+                {
+                    "type": "eq",
+                    "fun": lambda th: np.array([th.sum() - turn]),
+                    "jac": lambda th: np.ones((1, len(th))),
+                },
             ],
             method="SLSQP",
             options={"maxiter": 500, "ftol": 1e-14},

@@ -1,0 +1,50 @@
+"""Servo-loop speed: one UKF update (p = 18, q = 2), and the closed loop in real time.
+
+Goals (issue 4): UKF update < 100 us median; closed loop with the camera at 640x480 and
+30 Hz at least 1.5x real time. Run: .venv/bin/python benchmarks/bench_servo.py
+"""
+
+from __future__ import annotations
+
+import os
+import timeit
+
+import numpy as np
+
+from drake_rodservo.estimators import RLS, UKF, LinearKF
+from drake_rodservo.scenario import load_scenario
+from drake_rodservo.servo import record_target, run_servo
+
+
+def update_time(est) -> float:
+    rng = np.random.default_rng(0)
+    state = est.initial_state(rng.normal(size=(est.p, est.q)))
+    ds, dr = rng.normal(size=est.p), np.array([0.3, -0.2])
+    timeit.repeat(lambda: est.update(state, ds, dr), number=500, repeat=3)  # warm up
+    runs = timeit.repeat(lambda: est.update(state, ds, dr), number=500, repeat=15)
+    return float(np.median(runs) / 500)
+
+
+def closed_loop_rtf(renderer: str) -> tuple[float, str]:
+    s = load_scenario()
+    s.camera.renderer = renderer
+    target = record_target(s)
+    result = run_servo(s, target)
+    return result.metrics["real_time_factor"], result.end_reason
+
+
+def main() -> None:
+    print("servo loop (goals: UKF update < 100 us; closed loop 640x480 @ 30 Hz >= 1.5x)")
+    for est in (UKF(p=18, q=2), LinearKF(p=18, q=2), RLS(p=18, q=2)):
+        print(f"  {type(est).__name__:8s} update p=18 q=2 : {update_time(est) * 1e6:7.1f} us")
+    rtf, reason = closed_loop_rtf("vtk")
+    print(f"  closed loop, vtk 640x480 @ 30 Hz: {rtf:5.2f} x real time ({reason})")
+    if os.environ.get("DISPLAY"):
+        rtf, reason = closed_loop_rtf("gl")
+        print(f"  closed loop, gl  640x480 @ 30 Hz: {rtf:5.2f} x real time ({reason})")
+    else:
+        print("  closed loop, gl: skipped (no DISPLAY; run under Xvfb to measure it)")
+
+
+if __name__ == "__main__":
+    main()
