@@ -137,3 +137,84 @@ def plot_estimator_metrics(curves: dict, path, title="Jacobian estimation") -> P
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return _save(fig, path)
+
+
+def plot_feature_comparison(curves: dict, path, count: int) -> Path:
+    """Mean reconstruction error and fit time against the order n, one line per basis."""
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    for label, (orders, errors, times) in curves.items():
+        ax1.semilogy(orders, errors, "o-", ms=3, label=label)
+        ax2.plot(orders, np.array(times) * 1e6, "o-", ms=3, label=label)
+    ax1.set_xlabel("fitting order n")
+    ax1.set_ylabel("mean ||c - B s|| [px]")
+    ax1.set_title(f"Reconstruction error, {count} centerlines")
+    ax2.set_xlabel("fitting order n")
+    ax2.set_ylabel("fit time per centerline [us] (batch)")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def plot_task_grid(histories: dict, path) -> Path:
+    """Fig. 16: image-space shapes per task (columns) and estimator (rows)."""
+    tasks = sorted({t for t, _ in histories})
+    kinds = sorted({k for _, k in histories}, key=["RLS", "LKF", "UKF"].index)
+    fig, axes = plt.subplots(len(kinds), len(tasks), figsize=(2.6 * len(tasks), 2.3 * len(kinds)),
+                             squeeze=False)  # fmt: skip
+    for i, kind in enumerate(kinds):
+        for j, task in enumerate(tasks):
+            ax = axes[i, j]
+            history, target = histories[(task, kind)]
+            pts = np.asarray(history["centerline"]).reshape(len(history["centerline"]), -1, 2)
+            for k in np.linspace(0, len(pts) - 1, 6).astype(int)[1:-1]:
+                ax.plot(pts[k, :, 0], pts[k, :, 1], "g", lw=0.8, alpha=0.7)
+            ax.plot(pts[0, :, 0], pts[0, :, 1], "k", lw=1.5)
+            ax.plot(np.asarray(target)[:, 0], np.asarray(target)[:, 1], "r", lw=1.5)
+            ax.plot(pts[-1, :, 0], pts[-1, :, 1], "b--", lw=1)
+            ax.invert_yaxis()
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(f"{task}-{kind}", fontsize=8)
+    fig.suptitle("initial (black), transitions (green), final (blue dashed), target (red)")
+    return _save(fig, path)
+
+
+def plot_task_profiles(histories: dict, path, motion_unit: float) -> Path:
+    """Fig. 17: pixel error and |dr| per step for each task, one line per estimator."""
+    tasks = sorted({t for t, _ in histories})
+    fig, axes = plt.subplots(2, len(tasks), figsize=(2.8 * len(tasks), 5), squeeze=False)
+    for j, task in enumerate(tasks):
+        for (t, kind), (history, _) in histories.items():
+            if t != task:
+                continue
+            axes[0, j].semilogy(np.maximum(history["pixel_error"], 1e-2), label=kind)
+            dr = np.linalg.norm(np.asarray(history["dr"]), axis=1) * motion_unit * 1e3
+            axes[1, j].plot(dr, label=kind, lw=0.8)
+        axes[0, j].set_title(task, fontsize=9)
+        axes[1, j].set_xlabel("step k")
+    axes[0, 0].set_ylabel("RMS |B(s - s*)| [px]")
+    axes[1, 0].set_ylabel("||dr_k|| [mm]")
+    for ax in axes.ravel():
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    return _save(fig, path)
+
+
+def plot_gain_comparison(histories: dict, path, motion_unit: float) -> Path:
+    """Fig. 19: pixel error, ||dr_k|| and lambda_k per step for each gain criterion."""
+    fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
+    for label, history in histories.items():
+        ax1.semilogy(np.maximum(history["pixel_error"], 1e-2), label=label)
+        ax2.plot(np.linalg.norm(np.asarray(history["dr"]), axis=1) * motion_unit * 1e3, lw=0.8,
+                 label=label)  # fmt: skip
+        ax3.plot(np.asarray(history["gain"])[:, 0], label=label)
+    ax1.set_ylabel("RMS |B(s - s*)| [px]")
+    ax2.set_ylabel("||dr_k|| [mm]")
+    ax3.set_ylabel("lambda_k")
+    ax3.set_xlabel("step k")
+    for ax in (ax1, ax2, ax3):
+        ax.grid(alpha=0.3)
+    ax1.legend(fontsize=8, ncol=3)
+    return _save(fig, path)

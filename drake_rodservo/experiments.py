@@ -1,0 +1,287 @@
+"""The experiments of Section IV, each a function that writes its figures and a table.
+
+- ``feature_comparison`` (IV-B): reconstruction error and fit time of every basis and
+  order over centerlines observed while the robot deforms the rod;
+- ``jacobian_circle`` (IV-C): T1 and T2 (eq. 24) of UKF, LKF and RLS along a circle;
+- ``servo_tasks`` (IV-D): six shape-servo tasks with each estimator, fixed lambda = 2.8;
+- ``fault_cases`` (IV-D): no babbling with a wrong J0; an infeasible target;
+- ``gain_comparison`` (IV-E): FIX, ISE, IAE and three JEU weightings with the LKF.
+
+The scripts in examples/ call these with their defaults; every number in a table is
+measured by the run that writes it.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from drake_rodservo import plots
+from drake_rodservo.features import BASES, FeatureBasis, fit_batch
+from drake_rodservo.motion import SceneRun
+from drake_rodservo.perception import PerceptionError, extract_centerline
+from drake_rodservo.report import save_result
+from drake_rodservo.scenario import (
+    Scenario,
+    estimator_of,
+    feature_basis,
+    perception_params,
+    validate,
+)
+from drake_rodservo.scene import build_scene, start_command
+from drake_rodservo.servo import estimator_metrics, record_target, run_servo
+
+
+@dataclass(frozen=True)
+class Task:
+    name: str
+    start: tuple[float, float, float]  # grip pose x, y (m), yaw (deg) where the servo starts
+    target: tuple[float, float, float]  # grip pose whose image gives s*
+
+
+# Six tasks with varied initial and target shapes (cf. Fig. 16), all inside the set the
+# default rod allows.
+TASKS = (
+    Task("task1", (0.50, 0.06, 90.0), (0.44, -0.02, 90.0)),
+    Task("task2", (0.50, 0.06, 90.0), (0.40, 0.08, 90.0)),
+    Task("task3", (0.42, 0.02, 90.0), (0.52, -0.06, 90.0)),
+    Task("task4", (0.45, -0.05, 90.0), (0.36, 0.00, 90.0)),
+    Task("task5", (0.52, -0.02, 90.0), (0.47, 0.12, 90.0)),
+    Task("task6", (0.40, 0.06, 90.0), (0.56, 0.02, 90.0)),
+)
+
+
+def for_task(s: Scenario, task: Task) -> Scenario:
+    s = copy.deepcopy(s)
+    s.robot.start = list(task.start)
+    s.task.target = list(task.target)
+    s.task.name = task.name
+    return validate(s)
+
+
+def _write_table(rows: list[dict], columns: list[str], path: Path, title: str) -> str:
+    """A Markdown table of rows (and the same rows as JSON beside it)."""
+    lines = [f"# {title}", "", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for row in rows:
+        cells = []
+        for c in columns:
+            v = row.get(c)
+            cells.append(f"{v:.4g}" if isinstance(v, float) else str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    text = "\n".join(lines) + "\n"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    path.with_suffix(".json").write_text(json.dumps(rows, indent=2))
+    return text
+
+
+def _wander(k: int, count: int, r0: np.ndarray, amplitude: float) -> np.ndarray:
+    """A smooth Lissajous wander of the grip point around r0 (k of count steps)."""
+    t = 2 * np.pi * k / count
+    offset = amplitude * np.array(
+        [np.sin(3 * t) - 0.3, 0.8 * np.sin(2 * t + 0.5) - 0.5 * np.sin(t)]
+    )
+    return np.r_[r0[:2] + offset, r0[2:]]
+
+
+def observe_centerlines(s: Scenario, frames: int, amplitude: float = 0.07):
+    """Centerlines (frames, N, 2) and rho seen while the gripper wanders (Section IV-B)."""
+    run = SceneRun.start(build_scene(s))
+    params, r0 = perception_params(s.perception), start_command(s)
+    run.move_to(_wander(0, frames, r0, amplitude), speed=0.05)
+    points, rhos = [], []
+    for k in range(frames):
+        run.set_command(_wander(k, frames, r0, amplitude))
+        run.advance(1.0 / s.camera.rate_hz)
+        try:
+            c = extract_centerline(np.array(run.output("color_image").data), params)
+        except PerceptionError:
+            continue
+        points.append(c.points)
+        rhos.append(c.rho)
+    return np.array(points), np.array(rhos)
+
+
+def feature_comparison(s: Scenario, out: Path, frames: int = 2000, orders=range(2, 13)) -> str:
+    """Mean reconstruction error mean(||c - B s||) and fit time per basis and order."""
+    points, rhos = observe_centerlines(s, frames)
+    bases = {name: {} for name in BASES}
+    bases["sinusoidal"] = {"frequency_scale": 1.0}
+    variants = [(n, kw) for n, kw in bases.items()] + [("sinusoidal", {"frequency_scale": np.pi})]
+    rows, curves = [], {}
+    for name, kw in variants:
+        label = name if kw.get("frequency_scale", 1.0) == 1.0 else f"{name} (x pi)"
+        errors, times = [], []
+        for n in orders:
+            basis = FeatureBasis(name, n, degree=min(3, n - 1), **kw)
+            t0 = time.perf_counter()
+            _, residuals = fit_batch(points, rhos, basis)
+            elapsed = (time.perf_counter() - t0) / len(points)
+            errors.append(float(np.mean(residuals)))
+            times.append(elapsed)
+            rows.append({"basis": label, "order": n, "mean_error_px": errors[-1],
+                         "fit_time_us": elapsed * 1e6})  # fmt: skip
+        curves[label] = (list(orders), errors, times)
+    out.mkdir(parents=True, exist_ok=True)
+    plots.plot_feature_comparison(curves, out / "feature_comparison.png", len(points))
+    return _write_table(
+        rows,
+        ["basis", "order", "mean_error_px", "fit_time_us"],
+        out / "feature_comparison.md",
+        f"Feature comparison over {len(points)} observed centerlines (IV-B)",
+    )
+
+
+def jacobian_circle(s: Scenario, out: Path, steps: int = 600, radius: float = 0.04) -> str:
+    """Estimate J along a circle of the grip point with UKF, LKF and RLS (Section IV-C).
+
+    The estimators do not move the robot, so running them on the recorded stream of
+    features and motions equals running them side by side online.
+    """
+    run = SceneRun.start(build_scene(s))
+    params, basis = perception_params(s.perception), feature_basis(s.features)
+    unit, r0 = s.controller.motion_unit, start_command(s)
+    center = r0[:2] - [radius, 0.0]
+    log = {"features": [], "dr": [], "centerline": [], "rho": []}
+    previous = r0.copy()
+    for k in range(steps):
+        phase = 2 * np.pi * k / steps
+        r = np.r_[center + radius * np.array([np.cos(phase), np.sin(phase)]), r0[2:]]
+        run.set_command(r)
+        run.advance(1.0 / s.camera.rate_hz)
+        c = extract_centerline(np.array(run.output("color_image").data), params)
+        f = fit_batch(c.points[None], c.rho[None], basis)[0][0]
+        log["features"].append(f)
+        log["dr"].append((r - previous) / unit)
+        log["centerline"].append(c.flat)
+        log["rho"].append(c.rho)
+        previous = r
+    history = {k: np.array(v) for k, v in log.items()}
+    # dr logged at step k moved the rod from frame k-1 to k; estimator_metrics expects the
+    # motion of step k - 1 at index k - 1, so shift by one.
+    history["dr"] = np.vstack([history["dr"][1:], np.zeros((1, history["dr"].shape[1]))])
+    curves, rows = {}, []
+    p, q = basis.size, s.robot.num_commands
+    for kind in ("ukf", "lkf", "rls"):
+        est = estimator_of(_with_kind(s, kind))
+        state = est.initial_state(np.zeros((p, q)))
+        jacobians = [state[: p * q]]
+        for k in range(1, steps):
+            state, _ = est.update(state, history["features"][k] - history["features"][k - 1],
+                                  history["dr"][k - 1])  # fmt: skip
+            jacobians.append(est.jacobian(state).reshape(-1))
+        t1, t2 = estimator_metrics({**history, "jacobian": np.array(jacobians)}, basis)
+        curves[kind.upper()] = (t1, t2)
+        half = steps // 2
+        rows.append({"estimator": kind.upper(), "T1_mean_second_half_px": float(t1[half:].mean()),
+                     "T2_mean_second_half_px": float(t2[half:].mean()),
+                     "T2_median_px": float(np.median(t2[1:]))})  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    plots.plot_estimator_metrics(
+        curves, out / "jacobian_circle.png", f"J estimation along a {radius * 100:.0f} cm circle"
+    )
+    columns = ["estimator", "T1_mean_second_half_px", "T2_mean_second_half_px", "T2_median_px"]
+    return _write_table(
+        rows,
+        columns,
+        out / "jacobian_circle.md",
+        f"Jacobian estimation along a circle, {steps} steps (IV-C)",
+    )
+
+
+def _with_kind(s: Scenario, kind: str) -> Scenario:
+    s = copy.deepcopy(s)
+    s.estimator.kind = kind
+    return s
+
+
+METRIC_COLUMNS = ["end_reason", "servo_steps", "settling_step", "initial_error_px",
+                  "final_error_px", "true_shape_error_m", "max_abs_dr_m", "smoothness_m",
+                  "final_gain"]  # fmt: skip
+
+
+def servo_tasks(s: Scenario, out: Path, tasks=TASKS, estimators=("rls", "lkf", "ukf")) -> str:
+    """Each task with each estimator at fixed lambda (Section IV-D, Fig. 16 and 17)."""
+    rows, histories = [], {}
+    for task in tasks:
+        st = for_task(s, task)
+        target = record_target(st)
+        for kind in estimators:
+            sk = _with_kind(st, kind)
+            result = run_servo(sk, target)
+            save_result(sk, target, result, out / task.name / kind)
+            rows.append({"task": task.name, "estimator": kind.upper(), **result.metrics})
+            histories[(task.name, kind.upper())] = (result.history, target.centerline)
+    plots.plot_task_grid(histories, out / "servo_tasks_shapes.png")
+    plots.plot_task_profiles(histories, out / "servo_tasks_profiles.png", s.controller.motion_unit)
+    return _write_table(
+        rows,
+        ["task", "estimator", *METRIC_COLUMNS],
+        out / "servo_tasks.md",
+        "Shape servoing, six tasks x three estimators, fixed lambda (IV-D)",
+    )
+
+
+def fault_cases(s: Scenario, out: Path) -> str:
+    """Fault 1: no babbling and a wrong (random) J0. Fault 2: an infeasible target."""
+    rows = []
+    task = TASKS[0]
+    st = for_task(s, task)
+    target = record_target(st)
+    f1 = copy.deepcopy(st)
+    f1.babbling.steps = 0
+    f1.estimator.initial_jacobian = "random"
+    f1.task.name = "fault1_no_babbling"
+    result = run_servo(f1, target)
+    save_result(f1, target, result, out / "fault1")
+    rows.append({"case": "1: no babbling, random J0", **result.metrics})
+    f2 = copy.deepcopy(st)
+    f2.task.name = "fault2_infeasible"
+    # A shape made with the tool turned by 35 degrees: x, y motions cannot reproduce it.
+    infeasible = record_target(f2, grip=[task.target[0], task.target[1], task.target[2] + 35.0])
+    result = run_servo(f2, infeasible)
+    save_result(f2, infeasible, result, out / "fault2")
+    rows.append({"case": "2: infeasible target", **result.metrics})
+    return _write_table(
+        rows, ["case", *METRIC_COLUMNS, "message"], out / "fault_cases.md", "Fault cases (IV-D)"
+    )
+
+
+GAIN_SETTINGS = (
+    ("FIX", "fix", 0.5, 0.5),
+    ("ISE", "ise", 0.5, 0.5),
+    ("IAE", "iae", 0.5, 0.5),
+    ("JEU-1", "jeu", 0.5, 0.5),
+    ("JEU-2", "jeu", 0.1, 0.9),
+    ("JEU-3", "jeu", 0.9, 0.1),
+)
+
+
+def gain_comparison(s: Scenario, out: Path, task: Task = TASKS[1]) -> str:
+    """FIX (lambda = 7.2) against ISE, IAE, JEU-1..3 (lambda0 = 7.2, d = 0.001), with the
+    LKF and v_max = 0.02 m/s (Section IV-E, Fig. 18 and 19)."""
+    st = for_task(s, task)
+    st.estimator.kind = "lkf"
+    st.controller.v_max = 0.02
+    st.gain.lambda0, st.gain.d = 7.2, 0.001
+    target = record_target(st)
+    rows, histories = [], {}
+    for label, criterion, w1, w2 in GAIN_SETTINGS:
+        sg = copy.deepcopy(st)
+        sg.gain.criterion, sg.gain.w1, sg.gain.w2 = criterion, w1, w2
+        result = run_servo(sg, target)
+        save_result(sg, target, result, out / label)
+        rows.append({"gain": label, **result.metrics})
+        histories[label] = result.history
+    plots.plot_gain_comparison(histories, out / "gain_comparison.png", st.controller.motion_unit)
+    return _write_table(
+        rows,
+        ["gain", *METRIC_COLUMNS],
+        out / "gain_comparison.md",
+        "Gain criteria with the LKF, lambda0 = 7.2, d = 0.001 (IV-E)",
+    )

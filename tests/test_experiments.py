@@ -1,0 +1,36 @@
+"""The Section IV experiment functions on tiny sizes (the full runs live in examples/)."""
+
+import json
+
+import numpy as np
+
+from drake_rodservo import experiments
+from drake_rodservo.scenario import Scenario, validate
+from drake_rodservo.scene import workspace_guard
+
+
+def test_feature_comparison_small(tmp_path):
+    table = experiments.feature_comparison(validate(Scenario()), tmp_path, frames=12,
+                                           orders=[3, 8])  # fmt: skip
+    rows = json.loads((tmp_path / "feature_comparison.json").read_text())
+    assert "| nurbs | 8 |" in table
+    by = {(r["basis"], r["order"]): r["mean_error_px"] for r in rows}
+    # Same space, same reconstruction (DESIGN.md); higher order fits better.
+    assert np.isclose(by[("polynomial", 8)], by[("nurbs", 8)], rtol=1e-6)
+    assert np.isclose(by[("bezier", 8)], by[("nurbs", 8)], rtol=1e-9)
+    assert by[("nurbs", 8)] < by[("nurbs", 3)]
+    assert (tmp_path / "feature_comparison.png").stat().st_size > 1000
+
+
+def test_jacobian_circle_small(tmp_path):
+    experiments.jacobian_circle(validate(Scenario()), tmp_path, steps=40, radius=0.01)
+    rows = json.loads((tmp_path / "jacobian_circle.json").read_text())
+    assert [r["estimator"] for r in rows] == ["UKF", "LKF", "RLS"]
+    assert all(np.isfinite(r["T2_median_px"]) for r in rows)
+
+
+def test_tasks_are_valid_scenarios():
+    for task in experiments.TASKS:
+        s = experiments.for_task(Scenario(), task)  # validates: start inside the rod's reach
+        assert s.task.name == task.name
+        assert workspace_guard(s).allows(np.array(task.target[:2]))
