@@ -58,17 +58,24 @@ class _KalmanBase:
         return self.p * self.q
 
     @property
+    def covariance_size(self) -> int:
+        """Side of the covariance matrix kept in the state (p q for the Kalman filters)."""
+        return self.n
+
+    @property
     def state_size(self) -> int:
-        return self.n + self.n * self.n
+        return self.n + self.covariance_size**2
 
     def initial_state(self, J0: np.ndarray) -> np.ndarray:
         J0 = np.asarray(J0, dtype=float)
         if J0.shape != (self.p, self.q):
             raise EstimatorError(f"J0: expected shape ({self.p}, {self.q}), got {J0.shape}")
-        return np.concatenate([J0.reshape(-1), (self.initial_covariance * np.eye(self.n)).ravel()])
+        P0 = self.initial_covariance * np.eye(self.covariance_size)
+        return np.concatenate([J0.reshape(-1), P0.ravel()])
 
     def unpack(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return state[: self.n], state[self.n :].reshape(self.n, self.n)
+        m = self.covariance_size
+        return state[: self.n], state[self.n :].reshape(m, m)
 
     def jacobian(self, state: np.ndarray) -> np.ndarray:
         return np.asarray(state[: self.n]).reshape(self.p, self.q)
@@ -172,17 +179,8 @@ class RLS(_KalmanBase):
     forgetting: float = 0.95
 
     @property
-    def state_size(self) -> int:
-        return self.n + self.q * self.q
-
-    def initial_state(self, J0):
-        J0 = np.asarray(J0, dtype=float)
-        if J0.shape != (self.p, self.q):
-            raise EstimatorError(f"J0: expected shape ({self.p}, {self.q}), got {J0.shape}")
-        return np.concatenate([J0.reshape(-1), (self.initial_covariance * np.eye(self.q)).ravel()])
-
-    def unpack(self, state):
-        return state[: self.n], state[self.n :].reshape(self.q, self.q)
+    def covariance_size(self) -> int:
+        return self.q  # one q x q covariance shared by the rows of J
 
     def update(self, state, ds, dr):
         ds, dr = self._check(ds, dr)

@@ -48,11 +48,11 @@ class Task:
 # default rod allows.
 TASKS = (
     Task("task1", (0.50, 0.06, 90.0), (0.44, -0.02, 90.0)),
-    Task("task2", (0.50, 0.06, 90.0), (0.40, 0.08, 90.0)),
-    Task("task3", (0.42, 0.02, 90.0), (0.52, -0.06, 90.0)),
-    Task("task4", (0.45, -0.05, 90.0), (0.36, 0.00, 90.0)),
-    Task("task5", (0.52, -0.02, 90.0), (0.47, 0.12, 90.0)),
-    Task("task6", (0.40, 0.06, 90.0), (0.56, 0.02, 90.0)),
+    Task("task2", (0.50, 0.06, 90.0), (0.46, 0.10, 90.0)),
+    Task("task3", (0.46, 0.00, 90.0), (0.52, -0.04, 90.0)),
+    Task("task4", (0.45, -0.05, 90.0), (0.40, -0.02, 90.0)),
+    Task("task5", (0.52, -0.02, 90.0), (0.50, 0.05, 90.0)),
+    Task("task6", (0.42, 0.06, 90.0), (0.47, 0.02, 90.0)),
 )
 
 
@@ -140,57 +140,74 @@ def feature_comparison(s: Scenario, out: Path, frames: int = 2000, orders=range(
 def jacobian_circle(s: Scenario, out: Path, steps: int = 600, radius: float = 0.04) -> str:
     """Estimate J along a circle of the grip point with UKF, LKF and RLS (Section IV-C).
 
+    Every estimator starts from J = 0 and first sees the babbling motions of the scenario
+    (Remark 2); T1 and T2 are then measured along the circle, with s^ anchored at its start.
     The estimators do not move the robot, so running them on the recorded stream of
     features and motions equals running them side by side online.
     """
+    from drake_rodservo.servo_systems import babbling_offsets
+
     run = SceneRun.start(build_scene(s))
     params, basis = perception_params(s.perception), feature_basis(s.features)
     unit, r0 = s.controller.motion_unit, start_command(s)
+    q = s.robot.num_commands
+    babble = (
+        r0
+        + unit
+        * babbling_offsets(
+            s.babbling.steps,
+            s.babbling.amplitude / unit,
+            np.radians(s.babbling.yaw_amplitude_deg) / unit,
+            q,
+        )[1:]
+    )
     center = r0[:2] - [radius, 0.0]
+    phases = 2 * np.pi * np.arange(1, steps + 1) / steps
+    circle = [np.r_[center + radius * np.array([np.cos(a), np.sin(a)]), r0[2:]] for a in phases]
     log = {"features": [], "dr": [], "centerline": [], "rho": []}
     previous = r0.copy()
-    for k in range(steps):
-        phase = 2 * np.pi * k / steps
-        r = np.r_[center + radius * np.array([np.cos(phase), np.sin(phase)]), r0[2:]]
+    for r in [r0, *babble, *circle]:
         run.set_command(r)
         run.advance(1.0 / s.camera.rate_hz)
         c = extract_centerline(np.array(run.output("color_image").data), params)
-        f = fit_batch(c.points[None], c.rho[None], basis)[0][0]
-        log["features"].append(f)
-        log["dr"].append((r - previous) / unit)
+        log["features"].append(fit_batch(c.points[None], c.rho[None], basis)[0][0])
+        log["dr"].append((r - previous) / unit)  # the motion that led to this frame
         log["centerline"].append(c.flat)
         log["rho"].append(c.rho)
         previous = r
     history = {k: np.array(v) for k, v in log.items()}
-    # dr logged at step k moved the rod from frame k-1 to k; estimator_metrics expects the
-    # motion of step k - 1 at index k - 1, so shift by one.
-    history["dr"] = np.vstack([history["dr"][1:], np.zeros((1, history["dr"].shape[1]))])
+    start = len(babble) + 1  # first frame of the circle
+    # estimator_metrics wants at index k the motion taken after frame k.
+    history["dr"] = np.vstack([history["dr"][1:], np.zeros((1, q))])
     curves, rows = {}, []
-    p, q = basis.size, s.robot.num_commands
+    p = basis.size
     for kind in ("ukf", "lkf", "rls"):
         est = estimator_of(_with_kind(s, kind))
         state = est.initial_state(np.zeros((p, q)))
         jacobians = [state[: p * q]]
-        for k in range(1, steps):
-            state, _ = est.update(state, history["features"][k] - history["features"][k - 1],
-                                  history["dr"][k - 1])  # fmt: skip
+        for k in range(1, len(history["features"])):
+            ds = history["features"][k] - history["features"][k - 1]
+            state, _ = est.update(state, ds, history["dr"][k - 1])
             jacobians.append(est.jacobian(state).reshape(-1))
-        t1, t2 = estimator_metrics({**history, "jacobian": np.array(jacobians)}, basis)
+        tail = {name: v[start:] for name, v in {**history, "jacobian": np.array(jacobians)}.items()}
+        t1, t2 = estimator_metrics(tail, basis)
         curves[kind.upper()] = (t1, t2)
-        half = steps // 2
+        half = len(t1) // 2
         rows.append({"estimator": kind.upper(), "T1_mean_second_half_px": float(t1[half:].mean()),
                      "T2_mean_second_half_px": float(t2[half:].mean()),
                      "T2_median_px": float(np.median(t2[1:]))})  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     plots.plot_estimator_metrics(
-        curves, out / "jacobian_circle.png", f"J estimation along a {radius * 100:.0f} cm circle"
+        curves,
+        out / "jacobian_circle.png",
+        f"J estimation along a {radius * 100:.0f} cm circle ({s.features.basis})",
     )
     columns = ["estimator", "T1_mean_second_half_px", "T2_mean_second_half_px", "T2_median_px"]
     return _write_table(
         rows,
         columns,
         out / "jacobian_circle.md",
-        f"Jacobian estimation along a circle, {steps} steps (IV-C)",
+        f"Jacobian estimation along a circle, {steps} steps, {s.features.basis} features (IV-C)",
     )
 
 

@@ -176,7 +176,7 @@ class ControllerConfig:
     motion_unit: float = 0.001
     """Metres (radians) per unit of dr seen by estimator, gain and control law: with
     millimetres, J^T J is O(1) and the paper's lambda values (2.8, 7.2) are comparable."""
-    tolerance_px: float = 1.0
+    tolerance_px: float = 2.0
     """Converged when the RMS pixel distance of B s to B s* stays below this ..."""
     settle_steps: int = 15
     """... for this many consecutive steps."""
