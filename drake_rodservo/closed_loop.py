@@ -62,7 +62,8 @@ def initial_jacobian(s: Scenario) -> np.ndarray:
     p, q = 2 * (s.features.order + 1), s.robot.num_commands
     if s.estimator.initial_jacobian == "zeros":
         return np.zeros((p, q))
-    return np.random.default_rng(s.estimator.seed).normal(0.0, 1.0, (p, q))
+    rng = np.random.default_rng(s.estimator.seed)
+    return rng.normal(0.0, s.estimator.initial_jacobian_scale, (p, q))
 
 
 def build_closed_loop(s: Scenario, meshcat=None) -> ClosedLoop:

@@ -232,7 +232,7 @@ def servo_tasks(s: Scenario, out: Path, tasks=TASKS, estimators=("rls", "lkf", "
             sk = _with_kind(st, kind)
             result = run_servo(sk, target)
             save_result(sk, target, result, out / task.name / kind)
-            rows.append({"task": task.name, "estimator": kind.upper(), **result.metrics})
+            rows.append({**result.metrics, "task": task.name, "estimator": kind.upper()})
             histories[(task.name, kind.upper())] = (result.history, target.centerline)
     plots.plot_task_grid(histories, out / "servo_tasks_shapes.png")
     plots.plot_task_profiles(histories, out / "servo_tasks_profiles.png", s.controller.motion_unit)
@@ -245,7 +245,8 @@ def servo_tasks(s: Scenario, out: Path, tasks=TASKS, estimators=("rls", "lkf", "
 
 
 def fault_cases(s: Scenario, out: Path) -> str:
-    """Fault 1: no babbling and a wrong (random) J0. Fault 2: an infeasible target."""
+    """Fault 1: no babbling and a wrong J0 held with confidence (random entries, small
+    initial covariance). Fault 2: an infeasible target."""
     rows = []
     task = TASKS[0]
     st = for_task(s, task)
@@ -253,17 +254,25 @@ def fault_cases(s: Scenario, out: Path) -> str:
     f1 = copy.deepcopy(st)
     f1.babbling.steps = 0
     f1.estimator.initial_jacobian = "random"
+    f1.estimator.initial_jacobian_scale = 3.0
+    f1.estimator.initial_covariance = 0.01
     f1.task.name = "fault1_no_babbling"
     result = run_servo(f1, target)
     save_result(f1, target, result, out / "fault1")
-    rows.append({"case": "1: no babbling, random J0", **result.metrics})
+    rows.append({**result.metrics, "case": "1: no babbling, confident random J0"})
+    f1b = copy.deepcopy(f1)
+    f1b.estimator.initial_covariance = st.estimator.initial_covariance
+    f1b.estimator.initial_jacobian_scale = 1.0
+    result = run_servo(f1b, target)
+    save_result(f1b, target, result, out / "fault1_uncertain")
+    rows.append({**result.metrics, "case": "1b: no babbling, uncertain random J0"})
     f2 = copy.deepcopy(st)
     f2.task.name = "fault2_infeasible"
     # A shape made with the tool turned by 35 degrees: x, y motions cannot reproduce it.
     infeasible = record_target(f2, grip=[task.target[0], task.target[1], task.target[2] + 35.0])
     result = run_servo(f2, infeasible)
     save_result(f2, infeasible, result, out / "fault2")
-    rows.append({"case": "2: infeasible target", **result.metrics})
+    rows.append({**result.metrics, "case": "2: infeasible target"})
     return _write_table(
         rows, ["case", *METRIC_COLUMNS, "message"], out / "fault_cases.md", "Fault cases (IV-D)"
     )
@@ -293,7 +302,7 @@ def gain_comparison(s: Scenario, out: Path, task: Task = TASKS[1]) -> str:
         sg.gain.criterion, sg.gain.w1, sg.gain.w2 = criterion, w1, w2
         result = run_servo(sg, target)
         save_result(sg, target, result, out / label)
-        rows.append({"gain": label, **result.metrics})
+        rows.append({**result.metrics, "gain": label})
         histories[label] = result.history
     plots.plot_gain_comparison(histories, out / "gain_comparison.png", st.controller.motion_unit)
     return _write_table(

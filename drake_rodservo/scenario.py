@@ -140,6 +140,8 @@ class EstimatorConfig:
     rls_forgetting: float = 0.95
     initial_jacobian: str = "zeros"
     """zeros, or random (seeded by seed): a J0 that babbling corrects or, without it, not."""
+    initial_jacobian_scale: float = 1.0
+    """Standard deviation (px per motion unit) of the entries of a random J0."""
     seed: int = 0
 
 
