@@ -189,7 +189,7 @@ def _run_scenario(s, out: Path, use_meshcat: bool) -> int:
         print(f"rodservo: the target image has no usable rod: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     print(_summary(metrics, out))
-    if meshcat is not None:
+    if meshcat is not None and sys.stdin.isatty():
         input("press Enter to close meshcat ")
     return 0
 

@@ -9,6 +9,8 @@ robot.start and uses the image alone. A run ends as
 - ``stalled``: over controller.stall_window steps the best error improved by less than
   controller.stall_improvement: the target is probably unreachable (the paper's fault
   case 2 and its stated limitation: the method cannot tell whether a shape is feasible);
+- ``diverged``: the error grew to 1.5 times its value at the start of servoing (and by
+  10 px): the Jacobian estimate points the wrong way (the paper's fault case 1);
 - ``workspace``: the workspace guard clipped a command (controller.stop_on_clip);
 - ``lost_rod``: perception failed for 30 consecutive frames;
 - ``max_steps``: controller.max_steps servo steps without any of the above.
@@ -32,6 +34,7 @@ from drake_rodservo.scenario import Scenario, feature_basis, perception_params
 from drake_rodservo.scene import build_scene
 
 LOST_ROD_FRAMES = 30
+DIVERGED_PX = 10.0
 LOGGED = (
     "features", "error", "dr", "gain", "jacobian", "prediction_error", "saturated", "hold",
     "babbling", "command", "command_clipped", "feature_valid", "true_centerline",
@@ -77,10 +80,15 @@ class ServoResult:
     metrics: dict = field(default_factory=dict)
 
 
-def _end_check(s: Scenario, errors_px: list[float], servo_steps: int, lost: int, clipped: bool):
+def end_check(s: Scenario, errors_px: list[float], servo_steps: int, lost: int, clipped: bool):
     k = s.controller
     if len(errors_px) >= k.settle_steps and max(errors_px[-k.settle_steps :]) < k.tolerance_px:
         return "converged", f"pixel error below {k.tolerance_px} px for {k.settle_steps} steps"
+    if errors_px[-1] > max(1.5 * errors_px[0], errors_px[0] + DIVERGED_PX):
+        return "diverged", (
+            f"the error grew from {errors_px[0]:.1f} px to {errors_px[-1]:.1f} px: the Jacobian "
+            "estimate drives the rod the wrong way (was babbling skipped?)"
+        )
     if clipped and k.stop_on_clip:
         return "workspace", "the workspace guard clipped a command (rod stretch or clamp)"
     if lost >= LOST_ROD_FRAMES:
@@ -91,7 +99,8 @@ def _end_check(s: Scenario, errors_px: list[float], servo_steps: int, lost: int,
         if recent > (1 - k.stall_improvement) * before:
             return "stalled", (
                 f"no progress in {w} steps (best {recent:.2f} px vs {before:.2f} px before): "
-                "the target is probably unreachable; the method cannot tell feasible shapes"
+                "the target is probably unreachable (or the Jacobian estimate is poor); the "
+                "method cannot tell feasible shapes"
             )
     if servo_steps >= k.max_steps:
         return "max_steps", f"{k.max_steps} servo steps without converging"
@@ -128,7 +137,7 @@ def run_servo(s: Scenario, target: Target, meshcat=None, on_step=None) -> ServoR
         servo_steps += 1
         lost = lost + 1 if sample["feature_valid"][0] < 0.5 else 0
         errors_px.append(sample["pixel_error"])
-        reason, message = _end_check(
+        reason, message = end_check(
             s, errors_px, servo_steps, lost, sample["command_clipped"][0] > 0.5
         )
     wall = time.perf_counter() - wall0

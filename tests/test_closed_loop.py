@@ -74,3 +74,17 @@ controller: {stall_window: 30, max_steps: 600}
     assert "unreachable" in result.message
     assert result.metrics["servo_steps"] < 600
     assert result.metrics["final_error_px"] > 2.0
+
+
+def test_end_reasons_from_error_sequences():
+    from drake_rodservo.servo import end_check
+
+    s = load_scenario(text="controller: {settle_steps: 3, stall_window: 10, max_steps: 100}")
+    assert end_check(s, [30.0, 10.0, 1.0, 1.0, 1.0], 5, 0, False)[0] == "converged"
+    assert end_check(s, [30.0, 50.0], 2, 0, False)[0] == "diverged"
+    assert end_check(s, [30.0, 29.0], 2, 0, True)[0] == "workspace"
+    assert end_check(s, [30.0, 29.0], 2, 30, False)[0] == "lost_rod"
+    flat = list(np.linspace(30, 20, 10)) + [20.0] * 10
+    assert end_check(s, flat, 20, 0, False)[0] == "stalled"
+    assert end_check(s, list(np.linspace(30, 3, 20)), 20, 0, False)[0] is None
+    assert end_check(s, list(np.linspace(30, 3, 100)), 100, 0, False)[0] == "max_steps"
