@@ -10,6 +10,7 @@ import os
 import timeit
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from drake_rodservo.estimators import RLS, UKF, LinearKF
 from drake_rodservo.scenario import load_scenario
@@ -17,6 +18,12 @@ from drake_rodservo.servo import record_target, run_servo
 
 
 def update_time(est) -> float:
+    """Median time of one update, with single-threaded BLAS as in the servo loop."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _update_time(est)
+
+
+def _update_time(est) -> float:
     rng = np.random.default_rng(0)
     state = est.initial_state(rng.normal(size=(est.p, est.q)))
     ds, dr = rng.normal(size=est.p), np.array([0.3, -0.2])

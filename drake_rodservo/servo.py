@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
+from threadpoolctl import threadpool_limits
 
 from drake_rodservo.closed_loop import build_closed_loop
 from drake_rodservo.control import pixel_error
@@ -108,7 +109,17 @@ def end_check(s: Scenario, errors_px: list[float], servo_steps: int, lost: int, 
 
 
 def run_servo(s: Scenario, target: Target, meshcat=None, on_step=None) -> ServoResult:
-    """Servo from robot.start to target.features through the camera; log every step."""
+    """Servo from robot.start to target.features through the camera; log every step.
+
+    BLAS runs single-threaded meanwhile: the loop's matrices are tiny, and idle OpenBLAS
+    threads spinning on the second core slowed the CPU renderer from 13 to 20 ms a frame
+    (closed loop 1.0x instead of 1.5x real time).
+    """
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run_servo(s, target, meshcat, on_step)
+
+
+def _run_servo(s: Scenario, target: Target, meshcat, on_step) -> ServoResult:
     loop = build_closed_loop(s, meshcat=meshcat)
     basis = feature_basis(s.features)
     context = loop.diagram.CreateDefaultContext()

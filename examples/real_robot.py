@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from drake_rodservo.control import bound_command, damped_command, pixel_error
 from drake_rodservo.features import fit
@@ -99,4 +100,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with threadpool_limits(limits=1, user_api="blas"):  # tiny matrices: no BLAS threads
+        main()
