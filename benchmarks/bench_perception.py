@@ -39,14 +39,18 @@ def main() -> None:
     rng = np.random.default_rng(0)
     points = c.points[None] + rng.normal(0, 0.5, (10000, 50, 2))
     rho = np.repeat(c.rho[None], 10000, axis=0)
-    t0 = time.perf_counter()
-    fit_batch(points, rho, basis)
-    fit_batch(points, rho, basis)
-    t_batch = (time.perf_counter() - t0) / 2
+    cold = time.perf_counter()
+    fit_batch(points, rho, basis)  # the first call pays numpy's one-time set-up
+    cold = time.perf_counter() - cold
+    t_batch = float(
+        np.median(timeit.repeat(lambda: fit_batch(points, rho, basis), number=1, repeat=3))
+    )
     print(f"perception, {frame.shape[1]}x{frame.shape[0]} frame from the default scene")
     print(f"  centerline extraction : {t_extract * 1e3:6.2f} ms median   (goal <= 3 ms)")
     print(f"  one fit N=50 n=8      : {t_fit * 1e6:6.1f} us           (goal <= 30 us)")
-    print(f"  10000 fits in batch   : {t_batch:6.3f} s            (goal <= 0.2 s)")
+    print(
+        f"  10000 fits in batch   : {t_batch:6.3f} s            (goal <= 0.2 s; 1st {cold:.3f} s)"
+    )
 
 
 if __name__ == "__main__":
