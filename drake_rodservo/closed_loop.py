@@ -26,6 +26,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from drake_rodservo.perception_systems import CenterlineExtractor, ShapeFeatureSystem
 from drake_rodservo.scenario import (
     Scenario,
+    command_bound,
     estimator_of,
     feature_basis,
     gain_adapter,
@@ -98,7 +99,7 @@ def build_closed_loop(s: Scenario, meshcat=None) -> ClosedLoop:
         q,
     )
     babbling = builder.AddSystem(BabblingSource(offsets, period, 4 * STAGE_OFFSET))
-    bound = s.controller.v_max * period / unit  # |dr_i| <= v_max T, in controller units
+    bound = command_bound(s)  # |dr_i| <= v_max T, in controller units
     controller = builder.AddSystem(ShapeServoController(p, q, bound, period, 4 * STAGE_OFFSET))
     command = builder.AddSystem(CartesianCommand(start_command(s), unit, period, 5 * STAGE_OFFSET))
 

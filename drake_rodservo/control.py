@@ -32,8 +32,9 @@ def damped_command(J: np.ndarray, e: np.ndarray, lam: float) -> np.ndarray:
         ) from err
 
 
-def bound_command(dr: np.ndarray, bound: float) -> tuple[np.ndarray, bool]:
-    """Clip each coordinate to [-bound, bound]; report whether anything was clipped."""
+def bound_command(dr: np.ndarray, bound) -> tuple[np.ndarray, bool]:
+    """Clip coordinate i to [-bound_i, bound_i] (bound: a scalar or one per coordinate);
+    report whether anything was clipped."""
     clipped = np.clip(dr, -bound, bound)
     return clipped, bool(np.any(clipped != dr))
 

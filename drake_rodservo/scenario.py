@@ -174,7 +174,9 @@ class ControllerConfig:
     """The control law of eq. (30), its bound, and when a run ends."""
 
     v_max: float = 0.01
-    """Velocity bound per motion coordinate (m/s, rad/s for yaw): |dr_i| <= v_max T."""
+    """Velocity bound per planar coordinate (m/s): |dr_i| <= v_max T."""
+    v_max_yaw: float = 0.1
+    """Velocity bound of the yaw coordinate (rad/s) when robot.num_commands is 3."""
     motion_unit: float = 0.001
     """Metres (radians) per unit of dr seen by estimator, gain and control law: with
     millimetres, J^T J is O(1) and the paper's lambda values (2.8, 7.2) are comparable."""
@@ -407,6 +409,15 @@ def estimator_of(s: Scenario):
     if e.kind == "lkf":
         return make_estimator("lkf", p, q, Q=e.lkf_Q, R=e.lkf_R, **common)
     return make_estimator("rls", p, q, forgetting=e.rls_forgetting, **common)
+
+
+def command_bound(s: Scenario):
+    """Per-coordinate bound |dr_i| <= v_max T of one control period, in controller units."""
+    import numpy as np
+
+    k, period = s.controller, 1.0 / s.camera.rate_hz
+    speeds = [k.v_max, k.v_max, k.v_max_yaw][: s.robot.num_commands]
+    return np.array(speeds) * period / k.motion_unit
 
 
 def feature_basis(c: FeatureConfig):

@@ -194,9 +194,9 @@ class ShapeServoController(LeafSystem):
         - babbled
     """
 
-    def __init__(self, p: int, q: int, bound: float, period: float, offset: float):
+    def __init__(self, p: int, q: int, bound, period: float, offset: float):
         super().__init__()
-        self._shape, self._bound = (p, q), bound
+        self._shape, self._bound = (p, q), np.broadcast_to(np.asarray(bound, float), (q,))
         self.features_port = self.DeclareVectorInputPort("features", p)
         self.valid_port = self.DeclareVectorInputPort("valid", 1)
         self.jacobian_port = self.DeclareVectorInputPort("jacobian", p * q)

@@ -20,6 +20,7 @@ from drake_rodservo.control import bound_command, damped_command, pixel_error
 from drake_rodservo.features import fit
 from drake_rodservo.perception import PerceptionError, extract_centerline
 from drake_rodservo.scenario import (
+    command_bound,
     estimator_of,
     feature_basis,
     gain_adapter,
@@ -54,10 +55,7 @@ def main() -> None:
     s = load_scenario()
     params, basis = perception_params(s.perception), feature_basis(s.features)
     estimator, adapter = estimator_of(s), gain_adapter(s.gain)
-    unit, bound = (
-        s.controller.motion_unit,
-        s.controller.v_max / s.camera.rate_hz / s.controller.motion_unit,
-    )
+    unit, bound = s.controller.motion_unit, command_bound(s)
 
     # The target: drive there once (here with the simulator's own motion) and keep s*.
     from drake_rodservo.servo import record_target

@@ -54,7 +54,7 @@ estimator: {kind: ukf, initial_covariance: 1.0, min_motion: 0.02, ukf_a: 1.0, uk
   initial_jacobian_scale: 1.0, seed: 0}
 babbling: {steps: 48, amplitude: 0.002, yaw_amplitude_deg: 1.0}
 gain: {criterion: fix, lambda0: 2.8, d: 0.001, eps: 0.01, w1: 0.5, w2: 0.5}
-controller: {v_max: 0.01, motion_unit: 0.001, tolerance_px: 2.0, settle_steps: 15,
+controller: {v_max: 0.01, v_max_yaw: 0.1, motion_unit: 0.001, tolerance_px: 2.0, settle_steps: 15,
   stall_window: 120, stall_improvement: 0.03, max_steps: 2400, stop_on_clip: true}
 task:
   target: [0.44, -0.02, 90.0]

@@ -88,3 +88,20 @@ def test_end_reasons_from_error_sequences():
     assert end_check(s, flat, 20, 0, False)[0] == "stalled"
     assert end_check(s, list(np.linspace(30, 3, 20)), 20, 0, False)[0] is None
     assert end_check(s, list(np.linspace(30, 3, 100)), 100, 0, False)[0] == "max_steps"
+
+
+def test_yaw_servo_reaches_a_shape_the_planar_servo_cannot():
+    """With q = 3 the servo also turns the tool: a turned-tool target becomes reachable."""
+    s = load_scenario(
+        text="""
+robot: {num_commands: 3}
+task: {target: [0.50, 0.06, 120.0]}
+controller: {max_steps: 400}
+"""
+    )
+    result = run_servo(s, record_target(s))
+    assert result.end_reason == "converged", result.message
+    assert result.metrics["final_error_px"] < 2.0
+    assert result.history["dr"].shape[1] == 3
+    bound = s.controller.v_max_yaw / s.camera.rate_hz / s.controller.motion_unit
+    assert np.abs(result.history["dr"][:, 2]).max() <= bound + 1e-12
