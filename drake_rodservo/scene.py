@@ -41,7 +41,7 @@ from pydrake.systems.primitives import ConstantVectorSource, Multiplexer
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from drake_rodservo import ur5_model
-from drake_rodservo.rod import RodHandles, add_elastic_rod, chain_points, static_equilibrium
+from drake_rodservo.rod import RodHandles, add_elastic_rod, static_equilibrium
 from drake_rodservo.scenario import MODELS_DIR, Scenario
 from drake_rodservo.workspace import WorkspaceGuard
 
@@ -340,14 +340,3 @@ def _hide_arm_from_camera(plant, scene_graph, ur5) -> None:
         for geometry_id in plant.GetVisualGeometriesForBody(plant.get_body(body_index)):
             if not inspector.GetName(geometry_id).endswith("fiducial_marker"):
                 scene_graph.RemoveRole(plant.get_source_id(), geometry_id, Role.kPerception)
-
-
-def true_chain(scene: Scene, angles: np.ndarray) -> np.ndarray:
-    """Chain points of the rod for given joint angles (a helper for tests and plots)."""
-    s = scene.scenario
-    return chain_points(
-        scene.rod.geometry,
-        angles,
-        np.array(s.rod.clamp_position),
-        np.radians(s.rod.clamp_angle_deg),
-    )
