@@ -61,3 +61,11 @@ def test_bad_scenario_exits_with_code_2(tmp_path, capsys):
         == 2
     )
     assert "rod.diamter" in capsys.readouterr().err
+
+
+def test_shape_with_yaw_turns_the_held_end(tmp_path):
+    out = tmp_path / "shape.json"
+    assert main(["shape", "--grip", "0.48", "0.02", "--yaw", "110", "--out", str(out),
+                 "--settle", "0.5"]) == 0  # fmt: skip
+    tangent = json.loads(out.read_text())["grip"]["tangent"]
+    assert np.degrees(np.arctan2(tangent[1], tangent[0])) == pytest.approx(110, abs=1.5)
