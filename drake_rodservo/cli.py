@@ -165,7 +165,7 @@ def _summary(metrics: dict, out: Path) -> str:
         f"{m['final_error_px']:.2f} px (from {m['initial_error_px']:.1f} px), true shape error "
         f"{m['true_shape_error_m'] * 1e3:.2f} mm, real-time factor {m['real_time_factor']:.2f}\n"
         f"  results in {out}/ (metrics.json, history.npz, error.png, dr.png, gain.png, "
-        "shapes.png, world_shapes.png)"
+        "shapes.png, world_shapes.png, estimator.png)"
     )
 
 

@@ -33,6 +33,11 @@ def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> 
     plots.plot_motion(result.history, out / "dr.png", unit, bound)
     plots.plot_gain(result.history, out / "gain.png")
     plots.plot_image_shapes(result.history, target.centerline, out / "shapes.png", title=title)
+    plots.plot_estimator_metrics(
+        {s.estimator.kind.upper(): (result.history["T1"], result.history["T2"])},
+        out / "estimator.png",
+        f"{title}: T1, T2 of eq. (24)",
+    )
     true_final = result.history["true_centerline"][-1].reshape(-1, 2)
     true_start = result.history["true_centerline"][0].reshape(-1, 2)
     plots.plot_world_shapes(

@@ -191,6 +191,7 @@ def run_metrics(s: Scenario, result: ServoResult, target: Target, wall: float) -
     if len(err_px) and err_px[-1] < tol:
         settling = int(above[-1] + 1) if len(above) else 0
     t1, t2 = estimator_metrics(h, feature_basis(s.features))
+    h["T1"], h["T2"] = t1, t2  # eq. (24) per step, saved with the log
     true_final = h["true_centerline"][-1].reshape(-1, 2)
     sim_time = float(h["time"][-1]) if len(h["time"]) else 0.0
     return {

@@ -39,7 +39,9 @@ def test_easy_target_converges_below_2_px(easy_run):
     assert metrics["initial_error_px"] > 10 * final  # it had somewhere to go
     assert metrics["true_shape_error_m"] < 0.003
     assert metrics["max_abs_dr_m"] <= s.controller.v_max / s.camera.rate_hz + 1e-12
-    for name in ("error.png", "dr.png", "gain.png", "shapes.png", "world_shapes.png"):
+    assert history["T1"].shape == history["T2"].shape == (metrics["steps"],)
+    for name in ("error.png", "dr.png", "gain.png", "shapes.png", "world_shapes.png",
+                 "estimator.png"):  # fmt: skip
         assert (out / name).stat().st_size > 1000
 
 
