@@ -15,7 +15,10 @@ pure function on a flat state vector (what a Drake LeafSystem keeps as discrete 
   rows of J with forgetting factor rho (a q x q covariance shared by all rows).
 
 An update is skipped (``updated`` False) when ||dr|| < min_motion: such a motion carries
-no information about J. NaN or infinite input raises EstimatorError.
+no information about J; and, when ``deadzone`` > 0, when the prediction error
+||ds - J dr|| is below it (pixels): a dead-zone modification, not in the paper, that keeps
+feature noise from driving the estimate once the rod barely moves. NaN or infinite input
+raises EstimatorError.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ class _KalmanBase:
     initial_covariance: float = 1.0
     min_motion: float = 1e-3
     covariance_floor: float = 1e-9
+    deadzone: float = 0.0
 
     @property
     def n(self) -> int:
@@ -94,6 +98,15 @@ class _KalmanBase:
         if not np.all(np.isfinite(dr)):
             raise EstimatorError(f"dr: motion is not finite: {dr}")
         return ds, dr
+
+    def _skip(self, x: np.ndarray, ds: np.ndarray, dr: np.ndarray) -> bool:
+        """No information in this step: too small a motion, or an error inside the dead zone."""
+        if np.linalg.norm(dr) < self.min_motion:
+            return True
+        return (
+            self.deadzone > 0
+            and np.linalg.norm(ds - x.reshape(self.p, self.q) @ dr) < self.deadzone
+        )
 
     def _kalman_update(self, x, P_pred, ds, dr, W):
         """Measurement update of eq. (21) with the block structure of M_k (eq. 18)."""
@@ -148,9 +161,10 @@ class UKF(_KalmanBase):
 
     def update(self, state, ds, dr):
         ds, dr = self._check(ds, dr)
-        if np.linalg.norm(dr) < self.min_motion:
-            return np.asarray(state, dtype=float), False
-        x, P = self.unpack(np.asarray(state, dtype=float))
+        state = np.asarray(state, dtype=float)
+        x, P = self.unpack(state)
+        if self._skip(x, ds, dr):
+            return state, False
         x_pred, P_pred = self.predict(x, P)
         return self._pack(*self._kalman_update(x_pred, P_pred, ds, dr, self.W)), True
 
@@ -164,9 +178,10 @@ class LinearKF(_KalmanBase):
 
     def update(self, state, ds, dr):
         ds, dr = self._check(ds, dr)
-        if np.linalg.norm(dr) < self.min_motion:
-            return np.asarray(state, dtype=float), False
-        x, P = self.unpack(np.asarray(state, dtype=float))
+        state = np.asarray(state, dtype=float)
+        x, P = self.unpack(state)
+        if self._skip(x, ds, dr):
+            return state, False
         P_pred = P.copy()
         P_pred.flat[:: self.n + 1] += self.Q
         return self._pack(*self._kalman_update(x, P_pred, ds, dr, self.R)), True
@@ -184,9 +199,10 @@ class RLS(_KalmanBase):
 
     def update(self, state, ds, dr):
         ds, dr = self._check(ds, dr)
-        if np.linalg.norm(dr) < self.min_motion:
-            return np.asarray(state, dtype=float), False
-        x, P = self.unpack(np.asarray(state, dtype=float))
+        state = np.asarray(state, dtype=float)
+        x, P = self.unpack(state)
+        if self._skip(x, ds, dr):
+            return state, False
         J = x.reshape(self.p, self.q)
         Pdr = P @ dr
         denom = self.forgetting + dr @ Pdr

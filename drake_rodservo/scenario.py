@@ -129,6 +129,9 @@ class EstimatorConfig:
     initial_covariance: float = 1.0
     min_motion: float = 0.02
     """Updates are skipped for ||dr|| below this (controller units)."""
+    deadzone: float = 0.0
+    """Skip updates whose prediction error ||ds - J dr|| is below this (px); 0 = the paper.
+    About 7 px with NURBS features stops the estimate drifting near the target."""
     ukf_a: float = 1.0
     ukf_U: float = 1e-4
     ukf_dU: float = 1e-4
@@ -403,7 +406,9 @@ def estimator_of(s: Scenario):
 
     e = s.estimator
     p, q = 2 * (s.features.order + 1), s.robot.num_commands
-    common = dict(initial_covariance=e.initial_covariance, min_motion=e.min_motion)
+    common = dict(
+        initial_covariance=e.initial_covariance, min_motion=e.min_motion, deadzone=e.deadzone
+    )
     if e.kind == "ukf":
         return make_estimator("ukf", p, q, a=e.ukf_a, U=e.ukf_U, dU=e.ukf_dU, W=e.ukf_W, **common)
     if e.kind == "lkf":

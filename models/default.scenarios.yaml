@@ -49,9 +49,9 @@ features:
   weights: []
   degree: 3
   frequency_scale: 1.0
-estimator: {kind: ukf, initial_covariance: 1.0, min_motion: 0.02, ukf_a: 1.0, ukf_U: 0.0001,
-  ukf_dU: 0.0001, ukf_W: 5.0, lkf_Q: 0.0001, lkf_R: 5.0, rls_forgetting: 0.95, initial_jacobian: zeros,
-  initial_jacobian_scale: 1.0, seed: 0}
+estimator: {kind: ukf, initial_covariance: 1.0, min_motion: 0.02, deadzone: 0.0, ukf_a: 1.0,
+  ukf_U: 0.0001, ukf_dU: 0.0001, ukf_W: 5.0, lkf_Q: 0.0001, lkf_R: 5.0, rls_forgetting: 0.95,
+  initial_jacobian: zeros, initial_jacobian_scale: 1.0, seed: 0}
 babbling: {steps: 48, amplitude: 0.002, yaw_amplitude_deg: 1.0}
 gain: {criterion: fix, lambda0: 2.8, d: 0.001, eps: 0.01, w1: 0.5, w2: 0.5}
 controller: {v_max: 0.01, v_max_yaw: 0.1, motion_unit: 0.001, tolerance_px: 2.0, settle_steps: 15,

@@ -120,3 +120,15 @@ def test_unknown_estimator_and_bad_j0():
         make_estimator("ekf", 2, 2)
     with pytest.raises(EstimatorError, match="J0"):
         RLS(p=2, q=2).initial_state(np.zeros(3))
+
+
+@pytest.mark.parametrize("kind", ["ukf", "lkf", "rls"])
+def test_deadzone_skips_small_prediction_errors(kind, rng):
+    est = make_estimator(kind, 3, 2, deadzone=0.5)
+    J0 = rng.normal(size=(3, 2))
+    state = est.initial_state(J0)
+    dr = np.array([1.0, 0.0])
+    _, updated = est.update(state, J0 @ dr + 0.1, dr)  # ||error|| = 0.17 < 0.5
+    assert not updated
+    new, updated = est.update(state, J0 @ dr + 1.0, dr)  # 1.7 > 0.5
+    assert updated and not np.array_equal(new, state)
