@@ -317,20 +317,7 @@ def validate(s: Scenario) -> Scenario:
     _check(
         b.min_clamp_distance >= 0, "robot.min_clamp_distance", "must be >= 0", b.min_clamp_distance
     )
-    dist = math.dist(b.start[:2], r.clamp_position)
-    _check(
-        dist <= r.length - b.stretch_margin,
-        "robot.start",
-        f"grip point is {dist:.3f} m from the clamp, farther than rod.length - "
-        f"robot.stretch_margin = {r.length - b.stretch_margin:.3f} m allows",
-        b.start,
-    )
-    _check(
-        dist >= b.min_clamp_distance,
-        "robot.start",
-        f"grip point is {dist:.3f} m from the clamp, nearer than robot.min_clamp_distance",
-        b.start,
-    )
+    _check_grip_pose(s, "robot.start", b.start)
     c = s.camera
     _check(
         c.width >= 16 and c.height >= 16,
@@ -359,7 +346,40 @@ def validate(s: Scenario) -> Scenario:
         f"needs order + 1 < perception.num_points = {s.perception.num_points}",
         s.features.order,
     )
+    e = s.estimator
+    _check(e.kind in ("ukf", "lkf", "rls"), "estimator.kind", "must be ukf, lkf or rls", e.kind)
+    _check(e.initial_jacobian in ("zeros", "random"), "estimator.initial_jacobian",
+           "must be zeros or random", e.initial_jacobian)  # fmt: skip
+    for key in ("initial_covariance", "ukf_a", "ukf_W", "lkf_R"):
+        _check(getattr(e, key) > 0, f"estimator.{key}", "must be > 0", getattr(e, key))
+    for key in ("min_motion", "deadzone", "ukf_U", "ukf_dU", "lkf_Q", "initial_jacobian_scale"):
+        _check(getattr(e, key) >= 0, f"estimator.{key}", "must be >= 0", getattr(e, key))
+    _check(0 < e.rls_forgetting <= 1, "estimator.rls_forgetting", "must lie in (0, 1]",
+           e.rls_forgetting)  # fmt: skip
+    _check(s.babbling.steps >= 0, "babbling.steps", "must be >= 0", s.babbling.steps)
+    _check(s.babbling.amplitude >= 0, "babbling.amplitude", "must be >= 0", s.babbling.amplitude)
+    _check_via(s.gain, "gain", gain_adapter)
+    k = s.controller
+    for key in ("v_max", "v_max_yaw", "motion_unit", "tolerance_px"):
+        _check(getattr(k, key) > 0, f"controller.{key}", "must be > 0", getattr(k, key))
+    for key in ("settle_steps", "stall_window", "max_steps"):
+        _check(getattr(k, key) >= 1, f"controller.{key}", "must be >= 1", getattr(k, key))
+    _check(0 <= k.stall_improvement < 1, "controller.stall_improvement", "must lie in [0, 1)",
+           k.stall_improvement)  # fmt: skip
+    _check(len(s.task.target) == 3, "task.target", "must be [x, y, yaw_deg]", s.task.target)
+    _check_grip_pose(s, "task.target", s.task.target)
     return s
+
+
+def _check_grip_pose(s: Scenario, key: str, pose: list[float]) -> None:
+    """A grip pose must lie where the rod allows: not stretched, not inside the clamp."""
+    r, b = s.rod, s.robot
+    dist = math.dist(pose[:2], r.clamp_position)
+    allowed = r.length - b.stretch_margin
+    _check(dist <= allowed, key, f"grip point is {dist:.3f} m from the clamp, farther than "
+           f"rod.length - robot.stretch_margin = {allowed:.3f} m allows", pose)  # fmt: skip
+    _check(dist >= b.min_clamp_distance, key, f"grip point is {dist:.3f} m from the clamp, "
+           "nearer than robot.min_clamp_distance", pose)  # fmt: skip
 
 
 def _check_via(config, key: str, build) -> None:

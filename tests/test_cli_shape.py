@@ -69,3 +69,10 @@ def test_shape_with_yaw_turns_the_held_end(tmp_path):
                  "--settle", "0.5"]) == 0  # fmt: skip
     tangent = json.loads(out.read_text())["grip"]["tangent"]
     assert np.degrees(np.arctan2(tangent[1], tangent[0])) == pytest.approx(110, abs=1.5)
+
+
+def test_run_refuses_an_unreachable_target(tmp_path, capsys):
+    scenario = tmp_path / "far.yaml"
+    scenario.write_text("task: {target: [0.55, 0.30, 90.0]}\n")
+    assert main(["run", str(scenario), "--out", str(tmp_path / "out")]) == 2
+    assert "task.target: grip point is 0.600 m from the clamp" in capsys.readouterr().err
