@@ -49,7 +49,7 @@ def _symmetric_pd(P: np.ndarray, floor: float) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class _KalmanBase:
+class _EstimatorBase:
     p: int
     q: int
     initial_covariance: float = 1.0
@@ -99,6 +99,22 @@ class _KalmanBase:
             raise EstimatorError(f"dr: motion is not finite: {dr}")
         return ds, dr
 
+    def update(self, state, ds, dr) -> tuple[np.ndarray, bool]:
+        """One estimation step from the feature change ds caused by the motion dr.
+
+        Returns the new state and whether it was updated (see the module docstring).
+        """
+        ds, dr = self._check(ds, dr)
+        state = np.asarray(state, dtype=float)
+        x, P = self.unpack(state)
+        if self._skip(x, ds, dr):
+            return state, False
+        return self._pack(*self._step(x, P, ds, dr)), True
+
+    def _step(self, x, P, ds, dr) -> tuple[np.ndarray, np.ndarray]:
+        """The estimator's own update of (x, P); defined by each estimator."""
+        raise NotImplementedError
+
     def _skip(self, x: np.ndarray, ds: np.ndarray, dr: np.ndarray) -> bool:
         """No information in this step: too small a motion, or an error inside the dead zone."""
         if np.linalg.norm(dr) < self.min_motion:
@@ -126,7 +142,7 @@ class _KalmanBase:
 
 
 @dataclass(frozen=True)
-class UKF(_KalmanBase):
+class UKF(_EstimatorBase):
     """The paper's UKF, eq. (31), (19), (21)."""
 
     a: float = 1.0
@@ -159,36 +175,26 @@ class UKF(_KalmanBase):
         P_pred.flat[:: self.n + 1] += self.U + self.dU
         return x_pred, P_pred
 
-    def update(self, state, ds, dr):
-        ds, dr = self._check(ds, dr)
-        state = np.asarray(state, dtype=float)
-        x, P = self.unpack(state)
-        if self._skip(x, ds, dr):
-            return state, False
+    def _step(self, x, P, ds, dr):
         x_pred, P_pred = self.predict(x, P)
-        return self._pack(*self._kalman_update(x_pred, P_pred, ds, dr, self.W)), True
+        return self._kalman_update(x_pred, P_pred, ds, dr, self.W)
 
 
 @dataclass(frozen=True)
-class LinearKF(_KalmanBase):
+class LinearKF(_EstimatorBase):
     """Qian and Su (2002): x_k = x_k-1 + eta (cov Q), y_k = M_k x_k + nu (cov R)."""
 
     Q: float = 1e-4
     R: float = 0.1
 
-    def update(self, state, ds, dr):
-        ds, dr = self._check(ds, dr)
-        state = np.asarray(state, dtype=float)
-        x, P = self.unpack(state)
-        if self._skip(x, ds, dr):
-            return state, False
+    def _step(self, x, P, ds, dr):
         P_pred = P.copy()
         P_pred.flat[:: self.n + 1] += self.Q
-        return self._pack(*self._kalman_update(x, P_pred, ds, dr, self.R)), True
+        return self._kalman_update(x, P_pred, ds, dr, self.R)
 
 
 @dataclass(frozen=True)
-class RLS(_KalmanBase):
+class RLS(_EstimatorBase):
     """Hosoda and Asada (1994): exponentially weighted RLS, forgetting factor `forgetting`."""
 
     forgetting: float = 0.95
@@ -197,18 +203,13 @@ class RLS(_KalmanBase):
     def covariance_size(self) -> int:
         return self.q  # one q x q covariance shared by the rows of J
 
-    def update(self, state, ds, dr):
-        ds, dr = self._check(ds, dr)
-        state = np.asarray(state, dtype=float)
-        x, P = self.unpack(state)
-        if self._skip(x, ds, dr):
-            return state, False
+    def _step(self, x, P, ds, dr):
         J = x.reshape(self.p, self.q)
         Pdr = P @ dr
         denom = self.forgetting + dr @ Pdr
         J = J + np.outer(ds - J @ dr, Pdr) / denom
         P = (P - np.outer(Pdr, Pdr) / denom) / self.forgetting
-        return self._pack(J.reshape(-1), _symmetric_pd(P, self.covariance_floor)), True
+        return J.reshape(-1), _symmetric_pd(P, self.covariance_floor)
 
 
 def make_estimator(kind: str, p: int, q: int, **settings):
