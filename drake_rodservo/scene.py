@@ -223,13 +223,17 @@ def _add_ur5_controller_plant(s: Scenario) -> MultibodyPlant:
     return plant
 
 
-def _make_camera(s: Scenario, scene_graph) -> RgbdSensor:
+def _make_camera(s: Scenario, scene_graph, clear_color=None) -> RgbdSensor:
     c = s.camera
     renderer = "rodservo_renderer"
+    params = RenderEngineGlParams() if c.renderer == "gl" else RenderEngineVtkParams()
+    if clear_color is not None:  # an Rgba; VTK wants its r, g, b as an array
+        rgb = np.array([clear_color.r(), clear_color.g(), clear_color.b()])
+        params.default_clear_color = clear_color if c.renderer == "gl" else rgb
     if c.renderer == "gl":
-        scene_graph.AddRenderer(renderer, MakeRenderEngineGl(RenderEngineGlParams()))
+        scene_graph.AddRenderer(renderer, MakeRenderEngineGl(params))
     else:
-        scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(RenderEngineVtkParams()))
+        scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(params))
     core = RenderCameraCore(
         renderer,
         CameraInfo(c.width, c.height, np.radians(c.fov_y_deg)),
@@ -311,7 +315,10 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
     if with_camera:
         if not s.camera.render_robot:
             _hide_arm_from_camera(plant, scene_graph, ur5)
-        camera = builder.AddSystem(_make_camera(s, scene_graph))
+        clear_color = None
+        if s.camera.table_as_background:
+            clear_color = _table_to_background(plant, scene_graph)
+        camera = builder.AddSystem(_make_camera(s, scene_graph, clear_color))
         builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
         builder.ExportOutput(camera.color_image_output_port(), "color_image")
         builder.ExportOutput(camera.label_image_output_port(), "label_image")
@@ -331,6 +338,20 @@ def _diff_ik_parameters(s: Scenario, plant: MultibodyPlant):
     v = s.robot.max_tool_speed
     params.set_end_effector_translational_velocity_limits([-v] * 3, [v] * 3)
     return params
+
+
+def _table_to_background(plant, scene_graph):
+    """Stop rendering the table top; return its diffuse colour to use as the clear colour."""
+    inspector = scene_graph.model_inspector()
+    table = plant.GetModelInstanceByName("table")
+    colors = []
+    for body_index in plant.GetBodyIndices(table):
+        for geometry_id in plant.GetVisualGeometriesForBody(plant.get_body(body_index)):
+            props = inspector.GetPerceptionProperties(geometry_id)
+            if props is not None:
+                colors.append(props.GetProperty("phong", "diffuse"))
+                scene_graph.RemoveRole(plant.get_source_id(), geometry_id, Role.kPerception)
+    return colors[0]
 
 
 def _hide_arm_from_camera(plant, scene_graph, ur5) -> None:

@@ -30,6 +30,7 @@ camera:
   rate_hz: 30.0
   renderer: vtk
   render_robot: false
+  table_as_background: true
 plant: {time_step: 0.002, diff_ik_time_step: 0.01}
 perception:
   num_points: 50

@@ -116,3 +116,12 @@ def test_command_guard_reports_clipping(scenario):
     assert run.output("command_clipped")[0] == 0.0
     run.set_command([0.55, 0.40])
     assert run.output("command_clipped")[0] == 1.0
+
+
+def test_table_as_background_gives_the_same_image(scenario):
+    images = []
+    for as_background in (True, False):
+        scenario.camera.table_as_background = as_background
+        run = SceneRun.start(build_scene(scenario))
+        images.append(np.array(run.output("color_image").data).astype(int))
+    assert np.abs(images[0] - images[1]).max() <= 1
