@@ -7,17 +7,17 @@ Run: .venv/bin/python benchmarks/bench_perception.py
 
 from __future__ import annotations
 
-import gc
+import subprocess
+import sys
+import tempfile
 import time
 import timeit
+from pathlib import Path
 
 import numpy as np
 
 from drake_rodservo.features import FeatureBasis, fit, fit_batch
-from drake_rodservo.motion import SceneRun
 from drake_rodservo.perception import PerceptionParams, extract_centerline
-from drake_rodservo.scenario import Scenario, validate
-from drake_rodservo.scene import build_scene
 
 
 def per_call(fn, number: int, repeat: int = 15) -> float:
@@ -25,12 +25,25 @@ def per_call(fn, number: int, repeat: int = 15) -> float:
     return float(np.median(timeit.repeat(fn, number=number, repeat=repeat)) / number)
 
 
+def rendered_frame() -> np.ndarray:
+    """A frame of the default scene, rendered in a child process so that the renderer's
+    threads do not share the CPU with the timings."""
+    code = (
+        "import sys, numpy as np\n"
+        "from drake_rodservo.motion import SceneRun\n"
+        "from drake_rodservo.scenario import Scenario, validate\n"
+        "from drake_rodservo.scene import build_scene\n"
+        "run = SceneRun.start(build_scene(validate(Scenario())))\n"
+        "np.save(sys.argv[1], np.array(run.output('color_image').data))\n"
+    )
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "frame.npy"
+        subprocess.run([sys.executable, "-c", code, str(path)], check=True)
+        return np.load(path)
+
+
 def main() -> None:
-    s = validate(Scenario())
-    run = SceneRun.start(build_scene(s))
-    frame = np.array(run.output("color_image").data)
-    del run  # free the renderer before timing
-    gc.collect()
+    frame = rendered_frame()
     params = PerceptionParams()
     c = extract_centerline(frame, params)
     t_extract = per_call(lambda: extract_centerline(frame, params), number=20)
