@@ -113,24 +113,36 @@ def draw_overlay(rgb: np.ndarray, centerline, reconstruction: np.ndarray) -> np.
 
 
 def cmd_extract(args) -> int:
+    """The servo's own perception and features (the scenario's settings) on an image file."""
+    import dataclasses
+
     import cv2
 
-    from drake_rodservo.features import FeatureBasis, FeatureError, fit
-    from drake_rodservo.perception import PerceptionError, PerceptionParams, extract_centerline
+    from drake_rodservo.features import FeatureError, fit
+    from drake_rodservo.perception import PerceptionError, extract_centerline
+    from drake_rodservo.scenario import feature_basis, perception_params
 
     bgr = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
     if bgr is None:
         print(f"rodservo extract: cannot read image {args.image}", file=sys.stderr)
         return EXIT_BAD_INPUT
     rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    s = load_scenario(args.scenario)
+    overrides = {
+        "num_points": args.points,
+        "rod_hsv_lower": None if args.hsv_lower is None else tuple(args.hsv_lower),
+        "rod_hsv_upper": None if args.hsv_upper is None else tuple(args.hsv_upper),
+    }
+    if args.basis is not None:
+        s.features.basis = args.basis
+    if args.order is not None:
+        s.features.order = args.order
     try:
-        kwargs = {"num_points": args.points}
-        if args.hsv_lower is not None:
-            kwargs["rod_hsv_lower"] = tuple(args.hsv_lower)
-        if args.hsv_upper is not None:
-            kwargs["rod_hsv_upper"] = tuple(args.hsv_upper)
-        params = PerceptionParams(**kwargs)
-        basis = FeatureBasis(args.basis, args.order)
+        params = dataclasses.replace(
+            perception_params(s.perception),
+            **{k: v for k, v in overrides.items() if v is not None},
+        )
+        basis = feature_basis(s.features)
         centerline = extract_centerline(rgb, params, start=args.start)
         result = fit(centerline.points, centerline.rho, basis)
     except (PerceptionError, FeatureError) as e:
@@ -241,13 +253,26 @@ def build_parser() -> argparse.ArgumentParser:
 
     ex = sub.add_parser("extract", help="centerline and features of a rod in any image file")
     ex.add_argument("image", type=Path, help="image file (PNG, JPEG, ...)")
-    ex.add_argument("--points", type=int, default=50, help="number of centerline points N")
+    ex.add_argument(
+        "--points",
+        type=int,
+        default=None,
+        help="number of centerline points N (default: the scenario's, 50)",
+    )
     ex.add_argument(
         "--basis",
-        default="nurbs",
-        help="polynomial, bezier, nurbs, sinusoidal or bspline (default nurbs)",
+        default=None,
+        help="polynomial, bezier, nurbs, sinusoidal or bspline (default: the scenario's, nurbs)",
     )
-    ex.add_argument("--order", type=int, default=8, help="fitting order n (default 8)")
+    ex.add_argument(
+        "--order", type=int, default=None, help="fitting order n (default: the scenario's, 8)"
+    )
+    ex.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help="scenario whose perception and features settings to use",
+    )
     ex.add_argument(
         "--start",
         nargs=2,

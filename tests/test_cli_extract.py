@@ -96,3 +96,15 @@ def test_extract_reports_bad_input(tmp_path, capsys):
         == 2
     )
     assert "order" in capsys.readouterr().err
+
+
+def test_extract_uses_the_servo_pipeline_settings(tmp_path):
+    from drake_rodservo.perception import extract_centerline
+    from drake_rodservo.scenario import load_scenario, perception_params
+
+    rgb, _, _ = draw_rod(thickness=5)
+    image, out = tmp_path / "frame.png", tmp_path / "c.json"
+    cv2.imwrite(str(image), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    assert main(["extract", str(image), "--out", str(out)]) == 0
+    expected = extract_centerline(rgb, perception_params(load_scenario().perception))
+    np.testing.assert_allclose(json.loads(out.read_text())["centerline"], expected.points)
