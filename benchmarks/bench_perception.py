@@ -16,8 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_rodservo.features import FeatureBasis, fit, fit_batch
-from drake_rodservo.perception import PerceptionParams, extract_centerline
+from drake_rodservo.config.build import feature_basis, perception_params
+from drake_rodservo.config.scenario import Scenario
+from drake_rodservo.core.features import fit, fit_batch
+from drake_rodservo.core.perception import extract_centerline
 
 
 def per_call(fn, number: int, repeat: int = 15) -> float:
@@ -30,9 +32,10 @@ def rendered_frame() -> np.ndarray:
     threads do not share the CPU with the timings."""
     code = (
         "import sys, numpy as np\n"
-        "from drake_rodservo.motion import SceneRun\n"
-        "from drake_rodservo.scenario import Scenario, validate\n"
-        "from drake_rodservo.scene import build_scene\n"
+        "from drake_rodservo.sim.motion import SceneRun\n"
+        "from drake_rodservo.config.build import validate\n"
+        "from drake_rodservo.config.scenario import Scenario\n"
+        "from drake_rodservo.sim.scene import build_scene\n"
         "run = SceneRun.start(build_scene(validate(Scenario())))\n"
         "np.save(sys.argv[1], np.array(run.output('color_image').data))\n"
     )
@@ -44,10 +47,11 @@ def rendered_frame() -> np.ndarray:
 
 def main() -> None:
     frame = rendered_frame()
-    params = PerceptionParams()
+    scenario = Scenario()  # the servo's own pipeline and features
+    params = perception_params(scenario.perception)
     c = extract_centerline(frame, params)
     t_extract = per_call(lambda: extract_centerline(frame, params), number=20)
-    basis = FeatureBasis("nurbs", 8)
+    basis = feature_basis(scenario.features)
     t_fit = per_call(lambda: fit(c.points, c.rho, basis), number=2000)
     rng = np.random.default_rng(0)
     points = c.points[None] + rng.normal(0, 0.5, (10000, 50, 2))
@@ -60,7 +64,7 @@ def main() -> None:
     )
     print(f"perception, {frame.shape[1]}x{frame.shape[0]} frame from the default scene")
     print(f"  centerline extraction : {t_extract * 1e3:6.2f} ms median   (goal <= 3 ms)")
-    print(f"  one fit N=50 n=8      : {t_fit * 1e6:6.1f} us           (goal <= 30 us)")
+    print(f"  one fit N=50 n={basis.order} {basis.name:7s}: {t_fit * 1e6:6.1f} us (goal <= 30 us)")
     print(
         f"  10000 fits in batch   : {t_batch:6.3f} s            (goal <= 0.2 s; 1st {cold:.3f} s)"
     )

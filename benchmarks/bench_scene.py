@@ -14,9 +14,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
-from drake_rodservo.motion import SceneRun
-from drake_rodservo.scenario import Scenario, validate
-from drake_rodservo.scene import build_scene
+from drake_rodservo.config.build import validate
+from drake_rodservo.config.scenario import Scenario
+from drake_rodservo.sim.motion import SceneRun
+from drake_rodservo.sim.scene import build_scene
 
 SIM_SECONDS = 10.0
 

@@ -12,9 +12,9 @@ import timeit
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from drake_rodservo.estimators import RLS, UKF, LinearKF
-from drake_rodservo.scenario import load_scenario
-from drake_rodservo.servo import record_target, run_servo
+from drake_rodservo.config.build import estimator_of, load_scenario
+from drake_rodservo.run.servo import run_servo
+from drake_rodservo.run.target import record_target
 
 
 def update_time(est) -> float:
@@ -42,8 +42,11 @@ def closed_loop_rtf(renderer: str) -> tuple[float, str]:
 
 def main() -> None:
     print("servo loop (goals: UKF update < 100 us; closed loop 640x480 @ 30 Hz >= 1.5x)")
-    for est in (UKF(p=18, q=2), LinearKF(p=18, q=2), RLS(p=18, q=2)):
-        print(f"  {type(est).__name__:8s} update p=18 q=2 : {update_time(est) * 1e6:7.1f} us")
+    for kind in ("ukf", "lkf", "rls"):
+        s = load_scenario()
+        s.estimator.kind = kind
+        est = estimator_of(s)
+        print(f"  {kind.upper():4s} update p={est.p} q={est.q} : {update_time(est) * 1e6:7.1f} us")
     rtf, reason = closed_loop_rtf("vtk")
     print(f"  closed loop, vtk 640x480 @ 30 Hz: {rtf:5.2f} x real time ({reason})")
     if os.environ.get("DISPLAY"):

@@ -1,12 +1,13 @@
 """Drive a robot with the pydrake-free cores: the loop a real UR5 + camera would run.
 
-Everything the controller needs comes from numpy/OpenCV/scipy modules (perception,
-features, estimators, gains, control); only `Robot` below talks to hardware. Here `Robot`
-is the simulator (so the script runs anywhere); on a real setup replace its two methods
-with your camera driver and your robot's Cartesian increment command (e.g. URScript
-servoL/speedL), keeping the units: frames in RGB uint8, motions in metres.
+The controller is ``core.servo.step`` (the same function the Drake LeafSystem calls) and
+``core.servo.observe`` (perception and features); its settings come from a scenario
+(``config.build.servo_params``). Only `SimulatedRobot` below touches the simulator; on a
+real setup write a class with the same two methods around your camera driver and your
+robot's Cartesian command (e.g. URScript servoL), keeping the units: frames RGB uint8,
+poses in metres and radians. The target s* comes from an image of the desired shape.
 
-    .venv/bin/python examples/real_robot.py [--steps 400]
+    .venv/bin/python examples/real_robot.py [--steps 400] [--scenario FILE]
 """
 
 from __future__ import annotations
@@ -16,26 +17,22 @@ import argparse
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from drake_rodservo.control import bound_command, damped_command, pixel_error
-from drake_rodservo.features import fit
-from drake_rodservo.perception import PerceptionError, extract_centerline
-from drake_rodservo.scenario import (
-    command_bound,
-    estimator_of,
+from drake_rodservo.config.build import (
     feature_basis,
-    gain_adapter,
     load_scenario,
     perception_params,
+    servo_params,
 )
-from drake_rodservo.servo_systems import babbling_offsets
+from drake_rodservo.core import servo
+from drake_rodservo.core.control import pixel_error
 
 
-class Robot:
-    """The hardware interface: a camera frame in, a Cartesian increment out."""
+class SimulatedRobot:
+    """The hardware interface: a camera frame in, an absolute grip pose command out."""
 
     def __init__(self, scenario):
-        from drake_rodservo.motion import SceneRun
-        from drake_rodservo.scene import build_scene
+        from drake_rodservo.sim.motion import SceneRun  # the only pydrake import
+        from drake_rodservo.sim.scene import build_scene
 
         self._run = SceneRun.start(build_scene(scenario))
         self._period = 1.0 / scenario.camera.rate_hz
@@ -43,56 +40,43 @@ class Robot:
     def frame(self) -> np.ndarray:
         return np.array(self._run.output("color_image").data)[:, :, :3]
 
-    def move_by(self, dr_m: np.ndarray) -> None:
-        self._run.set_command(self._run.command + dr_m)
+    def move_to(self, r: np.ndarray) -> None:
+        """Command the grip pose r (x, y[, yaw]) and wait one camera period."""
+        self._run.set_command(r)
         self._run.advance(self._period)
+
+
+def target_image(scenario) -> np.ndarray:
+    """An image of the desired shape (here: the simulator driven to task.target)."""
+    from drake_rodservo.run.target import record_target
+
+    return record_target(scenario).image
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--scenario", default=None, help="scenario YAML (default: the default)")
     args = parser.parse_args()
-    s = load_scenario()
-    params, basis = perception_params(s.perception), feature_basis(s.features)
-    estimator, adapter = estimator_of(s), gain_adapter(s.gain)
-    unit, bound = s.controller.motion_unit, command_bound(s)
+    s = load_scenario(args.scenario)
+    params = servo_params(s)
+    perception, basis = perception_params(s.perception), feature_basis(s.features)
 
-    # The target: drive there once (here with the simulator's own motion) and keep s*.
-    from drake_rodservo.servo import record_target
-
-    s_target = record_target(s).features
-
-    robot = Robot(s)
-    p, q = basis.size, s.robot.num_commands
-    state = estimator.initial_state(np.zeros((p, q)))
-    lam = adapter.lambda0
-    babble = np.diff(
-        babbling_offsets(s.babbling.steps, s.babbling.amplitude / unit, 0.0, q), axis=0
-    )
-    s_prev, dr = None, np.zeros(q)
+    goal = servo.observe(target_image(s), perception, basis)
+    if not goal.valid:
+        raise SystemExit(f"the target image holds no rod: {goal.message}")
+    robot = SimulatedRobot(s)
+    state = servo.initial_state(params)
     for k in range(args.steps):
-        try:
-            c = extract_centerline(robot.frame(), params)
-        except PerceptionError as e:
-            print(f"step {k}: {e}; holding still")
-            robot.move_by(np.zeros(q))
-            continue
-        features = fit(c.points, c.rho, basis).features
-        if s_prev is not None:
-            state, _ = estimator.update(state, features - s_prev, dr)  # eq. (15)-(21)
-        s_prev = features
-        J, e = estimator.jacobian(state), features - s_target
-        if k < len(babble):
-            dr = babble[k]  # Remark 2
-        else:
-            lam = adapter.step(lam, J, e)  # eq. (33)
-            dr = damped_command(J, e, lam)  # eq. (30)
-        dr, _ = bound_command(dr, bound)
-        robot.move_by(unit * dr)
-        err = pixel_error(basis, features, s_target)
+        obs = servo.observe(robot.frame(), perception, basis)
+        if not obs.valid:
+            print(f"step {k}: {obs.message}; holding still")
+        state, out = servo.step(params, state, obs.features if obs.valid else None, goal.features)
+        robot.move_to(out.command)
+        err = pixel_error(basis, out.error, np.zeros_like(out.error))
         if k % 50 == 0:
-            print(f"step {k:4d}: pixel error {err:6.2f} px, lambda {lam:.2f}")
-        if k > len(babble) and err < s.controller.tolerance_px:
+            print(f"step {k:4d}: pixel error {err:6.2f} px, lambda {out.gain:.2f}")
+        if not out.babbling and err < s.controller.tolerance_px:
             print(f"step {k}: converged, pixel error {err:.2f} px")
             break
 

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from drake_rodservo.scenario import Scenario, validate
+from drake_rodservo.config.build import validate
+from drake_rodservo.config.scenario import Scenario
 
 
 @pytest.fixture

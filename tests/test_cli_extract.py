@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 from synthetic import draw_rod
 
-from drake_rodservo.cli import main
+from drake_rodservo.app.cli import main
 
 
 def test_extract_writes_centerline_features_and_overlay(tmp_path):
@@ -99,8 +99,8 @@ def test_extract_reports_bad_input(tmp_path, capsys):
 
 
 def test_extract_uses_the_servo_pipeline_settings(tmp_path):
-    from drake_rodservo.perception import extract_centerline
-    from drake_rodservo.scenario import load_scenario, perception_params
+    from drake_rodservo.config.build import load_scenario, perception_params
+    from drake_rodservo.core.perception import extract_centerline
 
     rgb, _, _ = draw_rod(thickness=5)
     image, out = tmp_path / "frame.png", tmp_path / "c.json"

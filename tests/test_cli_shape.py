@@ -3,7 +3,9 @@ import json
 import numpy as np
 import pytest
 
-from drake_rodservo.cli import main
+from drake_rodservo.app.cli import main
+
+pytestmark = pytest.mark.slow
 
 
 def test_shape_writes_the_rod_shape(tmp_path):

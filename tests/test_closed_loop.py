@@ -5,11 +5,14 @@ import json
 import numpy as np
 import pytest
 
-from drake_rodservo.cli import main
-from drake_rodservo.closed_loop import build_closed_loop
-from drake_rodservo.control import pixel_error
-from drake_rodservo.scenario import feature_basis, load_scenario
-from drake_rodservo.servo import record_target, run_servo
+from drake_rodservo.app.cli import main
+from drake_rodservo.config.build import feature_basis, load_scenario
+from drake_rodservo.core.control import pixel_error
+from drake_rodservo.run.servo import run_servo
+from drake_rodservo.run.target import record_target
+from drake_rodservo.sim.closed_loop import build_closed_loop
+
+pytestmark = pytest.mark.slow
 
 EASY = """
 task: {target: [0.475, 0.03, 90.0], name: easy}
@@ -39,7 +42,9 @@ def test_easy_target_converges_below_2_px(easy_run):
     assert metrics["initial_error_px"] > 10 * final  # it had somewhere to go
     assert metrics["true_shape_error_m"] < 0.003
     assert metrics["max_abs_dr_m"] <= s.controller.v_max / s.camera.rate_hz + 1e-12
-    assert history["T1"].shape == history["T2"].shape == (metrics["steps"],)
+    steps = (metrics["steps"],)
+    assert history["T1"].shape == history["prediction_error"].shape == steps
+    assert metrics["T2_posterior_mean_px"] <= metrics["T2_prior_mean_px"]
     for name in ("error.png", "dr.png", "gain.png", "shapes.png", "world_shapes.png",
                  "estimator.png"):  # fmt: skip
         assert (out / name).stat().st_size > 1000
@@ -50,11 +55,9 @@ def test_loop_never_reads_the_plant(easy_run):
     s, _ = easy_run
     loop = build_closed_loop(s)
     scene = loop.diagram.GetSubsystemByName("rodservo_scene")
-    graph = loop.diagram.GetGraphvizString()
-    assert "true_centerline" in graph  # exported for evaluation ...
     for name in ("true_centerline", "gripper_pose", "label_image"):
         port = scene.GetOutputPort(name)
-        # ... but wired to no subsystem of the loop.
+        # exported for evaluation, but wired to no subsystem of the loop
         for system in loop.diagram.GetSystems():
             if system is scene:
                 continue
@@ -78,20 +81,6 @@ controller: {stall_window: 30, max_steps: 600}
     assert result.metrics["final_error_px"] > 2.0
 
 
-def test_end_reasons_from_error_sequences():
-    from drake_rodservo.servo import end_check
-
-    s = load_scenario(text="controller: {settle_steps: 3, stall_window: 10, max_steps: 100}")
-    assert end_check(s, [30.0, 10.0, 1.0, 1.0, 1.0], 5, 0, False)[0] == "converged"
-    assert end_check(s, [30.0, 50.0], 2, 0, False)[0] == "diverged"
-    assert end_check(s, [30.0, 29.0], 2, 0, True)[0] == "workspace"
-    assert end_check(s, [30.0, 29.0], 2, 30, False)[0] == "lost_rod"
-    flat = list(np.linspace(30, 20, 10)) + [20.0] * 10
-    assert end_check(s, flat, 20, 0, False)[0] == "stalled"
-    assert end_check(s, list(np.linspace(30, 3, 20)), 20, 0, False)[0] is None
-    assert end_check(s, list(np.linspace(30, 3, 100)), 100, 0, False)[0] == "max_steps"
-
-
 def test_yaw_servo_reaches_a_shape_the_planar_servo_cannot():
     """With q = 3 the servo also turns the tool: a turned-tool target becomes reachable."""
     s = load_scenario(
@@ -104,6 +93,6 @@ controller: {max_steps: 400}
     result = run_servo(s, record_target(s))
     assert result.end_reason == "converged", result.message
     assert result.metrics["final_error_px"] < 2.0
-    assert result.history["dr"].shape[1] == 3
+    assert result.history.dr.shape[1] == 3
     bound = s.controller.v_max_yaw / s.camera.rate_hz / s.controller.motion_unit
-    assert np.abs(result.history["dr"][:, 2]).max() <= bound + 1e-12
+    assert np.abs(result.history.dr[:, 2]).max() <= bound + 1e-12

@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drake_rodservo.control import ControlError, bound_command, damped_command
-from drake_rodservo.gains import (
+from drake_rodservo.core.control import ControlError, bound_command, damped_command
+from drake_rodservo.core.gains import (
     GainAdapter,
     GainError,
     iae_gradient,
@@ -82,22 +82,27 @@ def test_lambda_never_goes_below_eps(seed, criterion, d):
         assert lam >= 0.05
 
 
+def _adapter(criterion="fix", **overrides):
+    settings = dict(criterion=criterion, lambda0=7.2, d=0.001, eps=0.01, w1=0.5, w2=0.5)
+    return GainAdapter(**{**settings, **overrides})
+
+
 def test_fix_keeps_lambda_and_jeu_with_w2_raises_it():
     J, e, _ = _random_case(11)
-    assert GainAdapter("fix", lambda0=2.8).step(2.8, J, e) == 2.8
-    assert GainAdapter("jeu", w1=0.0, w2=1.0, d=0.1).step(7.2, J, e) > 7.2
-    assert GainAdapter("ise", d=0.001).step(7.2, J, e) < 7.2
+    assert _adapter("fix", lambda0=2.8).step(2.8, J, e) == 2.8
+    assert _adapter("jeu", w1=0.0, w2=1.0, d=0.1).step(7.2, J, e) > 7.2
+    assert _adapter("ise", d=0.001).step(7.2, J, e) < 7.2
 
 
 def test_bad_settings_and_inputs():
     with pytest.raises(GainError, match="criterion"):
-        GainAdapter("itae")
+        _adapter("itae")
     with pytest.raises(GainError, match="w1"):
-        GainAdapter("jeu", w1=0.7, w2=0.7)
+        _adapter("jeu", w1=0.7, w2=0.7)
     with pytest.raises(GainError, match="lambda0"):
-        GainAdapter(lambda0=0.001, eps=0.01)
+        _adapter(lambda0=0.001, eps=0.01)
     with pytest.raises(GainError, match="finite"):
-        GainAdapter("ise").step(1.0, np.full((3, 2), np.nan), np.ones(3))
+        _adapter("ise").step(1.0, np.full((3, 2), np.nan), np.ones(3))
     with pytest.raises(ControlError, match="singular"):
         damped_command(np.zeros((3, 2)), np.ones(3), 0.0)
     with pytest.raises(ControlError, match="finite"):

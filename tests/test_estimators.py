@@ -3,16 +3,21 @@
 import numpy as np
 import pytest
 
-from drake_rodservo.estimators import (
-    RLS,
-    UKF,
+from drake_rodservo.core.estimators import (
     EstimatorError,
-    LinearKF,
     make_estimator,
     measurement_matrix,
 )
 
 P_, Q_ = 18, 2
+# Settings of the synthetic problems below (the servo's come from the scenario).
+COMMON = dict(initial_covariance=1.0, min_motion=1e-3, deadzone=0.0)
+NOISE = {"ukf": dict(a=1.0, U=1e-4, dU=1e-4, W=0.1), "lkf": dict(Q=1e-4, R=0.1),
+         "rls": dict(forgetting=0.95)}  # fmt: skip
+
+
+def _est(kind, p=P_, q=Q_, **overrides):
+    return make_estimator(kind, p, q, **{**COMMON, **NOISE[kind], **overrides})
 
 
 def _random_spd(rng, n):
@@ -21,7 +26,7 @@ def _random_spd(rng, n):
 
 
 def test_weights_sum_to_one_and_match_eq_19():
-    ukf = UKF(p=P_, q=Q_, a=1.7)
+    ukf = _est("ukf", a=1.7)
     w = ukf.weights()
     assert w.sum() == pytest.approx(1.0, abs=1e-14)
     assert w[0] == pytest.approx(1 - 1 / 1.7**2)
@@ -30,7 +35,7 @@ def test_weights_sum_to_one_and_match_eq_19():
 
 @pytest.mark.parametrize("a", [0.5, 1.0, 2.0])
 def test_unscented_transform_reproduces_mean_and_covariance(rng, a):
-    ukf = UKF(p=P_, q=Q_, a=a, U=0.0, dU=0.0)
+    ukf = _est("ukf", a=a, U=0.0, dU=0.0)
     x, P = rng.normal(size=36), _random_spd(rng, 36)
     x_pred, P_pred = ukf.predict(x, P)
     np.testing.assert_allclose(x_pred, x, atol=1e-12)
@@ -44,8 +49,8 @@ def test_measurement_matrix_is_eq_18(rng):
 
 
 def test_ukf_equals_linear_kf_with_process_noise_u_plus_du(rng):
-    ukf = UKF(p=P_, q=Q_, a=1.3, U=2e-3, dU=5e-4, W=0.3, initial_covariance=2.0)
-    lkf = LinearKF(p=P_, q=Q_, Q=2e-3 + 5e-4, R=0.3, initial_covariance=2.0)
+    ukf = _est("ukf", a=1.3, U=2e-3, dU=5e-4, W=0.3, initial_covariance=2.0)
+    lkf = _est("lkf", Q=2e-3 + 5e-4, R=0.3, initial_covariance=2.0)
     J0 = rng.normal(size=(P_, Q_))
     su, sl = ukf.initial_state(J0), lkf.initial_state(J0)
     for _ in range(50):
@@ -54,7 +59,7 @@ def test_ukf_equals_linear_kf_with_process_noise_u_plus_du(rng):
         sl, _ = lkf.update(sl, ds, dr)
     np.testing.assert_allclose(su, sl, rtol=1e-9, atol=1e-11)
     # With the same U, W but no dU they differ: only the noise settings separate them.
-    lkf_u = LinearKF(p=P_, q=Q_, Q=2e-3, R=0.3, initial_covariance=2.0)
+    lkf_u = _est("lkf", Q=2e-3, R=0.3, initial_covariance=2.0)
     s2 = lkf_u.update(lkf_u.initial_state(J0), rng.normal(size=P_), rng.normal(size=Q_))[0]
     s1 = ukf.update(ukf.initial_state(J0), *[rng.normal(size=n) for n in (P_, Q_)])[0]
     assert not np.allclose(s1, s2)
@@ -62,7 +67,7 @@ def test_ukf_equals_linear_kf_with_process_noise_u_plus_du(rng):
 
 def test_kalman_update_equals_the_textbook_form(rng):
     """The block-structured update equals eq. (21) written with the full M_k."""
-    lkf = LinearKF(p=4, q=2, Q=1e-2, R=0.5)
+    lkf = _est("lkf", 4, 2, Q=1e-2, R=0.5)
     state = lkf.initial_state(rng.normal(size=(4, 2)))
     x, P = lkf.unpack(state)
     ds, dr = rng.normal(size=4), rng.normal(size=2)
@@ -79,7 +84,7 @@ def test_kalman_update_equals_the_textbook_form(rng):
 @pytest.mark.parametrize("kind", ["ukf", "lkf", "rls"])
 def test_each_estimator_recovers_a_constant_jacobian(kind, rng):
     J_true = rng.normal(0, 2, size=(P_, Q_))
-    est = make_estimator(kind, P_, Q_)
+    est = _est(kind)
     state = est.initial_state(np.zeros((P_, Q_)))
     for k in range(300):
         dr = 0.3 * np.array([np.cos(0.7 * k), np.sin(1.3 * k)])  # persistently exciting
@@ -95,7 +100,7 @@ def test_each_estimator_recovers_a_constant_jacobian(kind, rng):
 
 @pytest.mark.parametrize("kind", ["ukf", "lkf", "rls"])
 def test_tiny_motions_are_skipped_and_nan_refused(kind):
-    est = make_estimator(kind, 3, 2)
+    est = _est(kind, 3, 2)
     state = est.initial_state(np.ones((3, 2)))
     new, updated = est.update(state, np.ones(3), np.array([1e-5, 0.0]))
     assert not updated and np.array_equal(new, state)
@@ -108,7 +113,7 @@ def test_tiny_motions_are_skipped_and_nan_refused(kind):
 
 
 def test_covariance_stays_positive_definite_over_long_runs(rng):
-    ukf = UKF(p=P_, q=Q_)
+    ukf = _est("ukf")
     state = ukf.initial_state(np.zeros((P_, Q_)))
     for _ in range(2000):  # nearly collinear motions drain the covariance in one direction
         state, _ = ukf.update(state, rng.normal(size=P_), np.array([1.0, 1e-6 * rng.normal()]))
@@ -119,12 +124,12 @@ def test_unknown_estimator_and_bad_j0():
     with pytest.raises(EstimatorError, match="kind"):
         make_estimator("ekf", 2, 2)
     with pytest.raises(EstimatorError, match="J0"):
-        RLS(p=2, q=2).initial_state(np.zeros(3))
+        _est("rls", 2, 2).initial_state(np.zeros(3))
 
 
 @pytest.mark.parametrize("kind", ["ukf", "lkf", "rls"])
 def test_deadzone_skips_small_prediction_errors(kind, rng):
-    est = make_estimator(kind, 3, 2, deadzone=0.5)
+    est = _est(kind, 3, 2, deadzone=0.5)
     J0 = rng.normal(size=(3, 2))
     state = est.initial_state(J0)
     dr = np.array([1.0, 0.0])
@@ -132,3 +137,16 @@ def test_deadzone_skips_small_prediction_errors(kind, rng):
     assert not updated
     new, updated = est.update(state, J0 @ dr + 1.0, dr)  # 1.7 > 0.5
     assert updated and not np.array_equal(new, state)
+
+
+def test_rls_covariance_winds_up_without_a_bound_and_not_with_one():
+    """Long motion in one direction (a saturated servo) winds RLS's covariance up."""
+    free, capped = _est("rls"), _est("rls", max_covariance=5.0)
+    states = [e.initial_state(np.zeros((P_, Q_))) for e in (free, capped)]
+    dr = np.array([0.33, 0.0])
+    for _ in range(120):
+        states = [
+            e.update(x, np.ones(P_), dr)[0] for e, x in zip((free, capped), states, strict=True)
+        ]
+    assert np.linalg.eigvalsh(free.covariance(states[0])).max() > 100
+    assert np.linalg.eigvalsh(capped.covariance(states[1])).max() <= 5.0 + 1e-9

@@ -3,10 +3,13 @@
 import json
 
 import numpy as np
+import pytest
 
-from drake_rodservo import experiments
-from drake_rodservo.scenario import Scenario, validate
-from drake_rodservo.scene import workspace_guard
+from drake_rodservo.app import experiments
+from drake_rodservo.config.build import validate, workspace_guard
+from drake_rodservo.config.scenario import Scenario
+
+pytestmark = pytest.mark.slow
 
 
 def test_feature_comparison_small(tmp_path):
@@ -26,7 +29,9 @@ def test_jacobian_circle_small(tmp_path):
     experiments.jacobian_circle(validate(Scenario()), tmp_path, steps=40, radius=0.01)
     rows = json.loads((tmp_path / "jacobian_circle.json").read_text())
     assert [r["estimator"] for r in rows] == ["UKF", "LKF", "RLS"]
-    assert all(np.isfinite(r["T2_median_px"]) for r in rows)
+    for r in rows:  # both forms of T2; after the update the prediction fits better
+        assert np.isfinite(r["T1_mean_second_half_px"])
+        assert r["T2_posterior_mean_second_half_px"] <= r["T2_prior_mean_second_half_px"]
 
 
 def test_tasks_are_valid_scenarios():

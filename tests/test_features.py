@@ -6,7 +6,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import comb
 
-from drake_rodservo.features import BASES, FeatureBasis, FeatureError, fit, fit_batch, reconstruct
+from drake_rodservo.core.features import (
+    BASES,
+    FeatureBasis,
+    FeatureError,
+    fit,
+    fit_batch,
+    reconstruct,
+)
 
 RHO = np.linspace(0.0, 1.0, 50)
 

@@ -1,17 +1,22 @@
 """Centerline extraction on synthetic images drawn from known curves."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from synthetic import distance_to_polyline, draw_rod
 
-from drake_rodservo.perception import (
+from drake_rodservo.config.build import perception_params
+from drake_rodservo.config.scenario import PerceptionConfig
+from drake_rodservo.core.perception import (
     PerceptionError,
-    PerceptionParams,
     extract_centerline,
     farthest_point_sampling,
 )
 
-PARAMS = PerceptionParams()
+PARAMS = perception_params(PerceptionConfig())  # the pipeline the servo runs
+# The paper's: farthest point sampling of the raw skeleton, no smoothing, raw ends.
+PAPER = dataclasses.replace(PARAMS, sampling="fps", smoothing=0.0, refine_ends=False)
 
 
 def _rms_px(c, true_pts):
@@ -31,9 +36,10 @@ def _rms_px(c, true_pts):
     ],
     ids=["thin", "medium", "thick", "noise", "spur", "gap", "specks"],
 )
-def test_centerline_lies_on_the_true_curve_and_starts_at_the_marker(case):
+@pytest.mark.parametrize("params", [PARAMS, PAPER], ids=["servo", "paper"])
+def test_centerline_lies_on_the_true_curve_and_starts_at_the_marker(case, params):
     img, true_pts, marker_px = draw_rod(**case)
-    c = extract_centerline(img, PARAMS)
+    c = extract_centerline(img, params)
     assert c.points.shape == (50, 2)
     assert _rms_px(c, true_pts) < 1.0
     # Starts at the marker end and ends at the other end (within the thinning's shrinkage).
@@ -67,7 +73,9 @@ def test_start_pixel_overrides_the_marker():
 def test_rgba_input_is_accepted():
     img, true_pts, _ = draw_rod(thickness=5)
     rgba = np.dstack([img, np.full(img.shape[:2], 255, np.uint8)])
-    np.testing.assert_array_equal(extract_centerline(rgba).points, extract_centerline(img).points)
+    np.testing.assert_array_equal(
+        extract_centerline(rgba, PARAMS).points, extract_centerline(img, PARAMS).points
+    )
 
 
 def test_farthest_point_sampling_keeps_both_ends_and_spreads():
@@ -81,7 +89,7 @@ def test_farthest_point_sampling_keeps_both_ends_and_spreads():
 def test_image_without_a_rod_is_an_error():
     img = np.full((480, 640, 3), 200, np.uint8)
     with pytest.raises(PerceptionError, match="no rod-coloured pixels"):
-        extract_centerline(img)
+        extract_centerline(img, PARAMS)
 
 
 def test_mask_too_small_for_n_points():
@@ -90,7 +98,7 @@ def test_mask_too_small_for_n_points():
 
     img, _, _ = draw_rod(curve=stub, thickness=5)
     with pytest.raises(PerceptionError, match="fewer than num_points"):
-        extract_centerline(img)
+        extract_centerline(img, PARAMS)
 
 
 @pytest.mark.parametrize(
@@ -104,11 +112,11 @@ def test_mask_too_small_for_n_points():
 )
 def test_bad_images_are_named(image, match):
     with pytest.raises(PerceptionError, match=match):
-        extract_centerline(image)
+        extract_centerline(image, PARAMS)
 
 
 def test_bad_parameters():
     with pytest.raises(PerceptionError, match="num_points"):
-        PerceptionParams(num_points=2)
+        dataclasses.replace(PARAMS, num_points=2)
     with pytest.raises(PerceptionError, match="max_gap"):
-        PerceptionParams(max_gap=1.0)
+        dataclasses.replace(PARAMS, max_gap=1.0)

@@ -1,11 +1,11 @@
 import pytest
 
-from drake_rodservo.scenario import (
+from drake_rodservo.config.build import load_scenario
+from drake_rodservo.config.scenario import (
     DEFAULT_SCENARIO,
     Scenario,
     ScenarioError,
     dump_scenario,
-    load_scenario,
 )
 
 

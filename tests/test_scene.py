@@ -3,14 +3,18 @@
 import numpy as np
 import pytest
 
-from drake_rodservo.motion import SceneRun, UnreachableGripError
-from drake_rodservo.scene import build_scene, start_command
+from drake_rodservo.config.build import start_command
+from drake_rodservo.sim.motion import SceneRun, UnreachableGripError
+from drake_rodservo.sim.scene import build_scene
+
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
 def moved_run():
     """One camera scene moved along a short path; samples of gap, length and pose."""
-    from drake_rodservo.scenario import Scenario, validate
+    from drake_rodservo.config.build import validate
+    from drake_rodservo.config.scenario import Scenario
 
     scene = build_scene(validate(Scenario()))
     run = SceneRun.start(scene)
@@ -27,14 +31,14 @@ def moved_run():
     return run, samples
 
 
-def test_exported_ports(scenario):
-    scene = build_scene(scenario)
-    d = scene.diagram
-    assert d.GetInputPort("command").size() == 2
-    n = scenario.rod.num_links + 2
-    assert d.GetOutputPort("true_centerline").size() == 2 * n
-    for name in ("color_image", "gripper_pose", "command_clipped", "label_image"):
-        assert d.HasOutputPort(name)
+def test_default_context_holds_the_rod_at_the_gripper(scenario):
+    """The plant's default positions are the start pose: no set-up call needed."""
+    scene = build_scene(scenario, with_camera=False)
+    context = scene.diagram.CreateDefaultContext()
+    assert scene.weld_gap(context) < 1e-3
+    pts = np.asarray(scene.diagram.GetOutputPort("true_centerline").Eval(context)).reshape(-1, 2)
+    assert len(pts) == scenario.rod.num_links + 2
+    np.testing.assert_allclose(pts[-1], scenario.robot.start[:2], atol=1e-3)
 
 
 def test_quasi_static_motion_keeps_the_weld_tight_and_the_length(moved_run, scenario):
@@ -92,7 +96,7 @@ def test_camera_sees_the_rod_along_its_true_centerline_and_the_marker(moved_run)
     assert hits / len(dense) > 0.97
     assert blue.sum() > 200
     # The marker: red pixels near the projection of the gripper's marker point.
-    from drake_rodservo import ur5_model
+    from drake_rodservo.sim import ur5_model
 
     pose = np.asarray(run.output("gripper_pose"))
     p_marker = pose[:2] + ur5_model.MARKER_OFFSET * np.array([np.cos(pose[2]), np.sin(pose[2])])

@@ -1,8 +1,8 @@
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 
-from drake_rodservo import ur5_model
-from drake_rodservo.scene import UR5_URL, make_parser
+from drake_rodservo.sim import ur5_model
+from drake_rodservo.sim.scene import UR5_URL, make_parser
 
 
 def _ur5_plant():

@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drake_rodservo.workspace import WorkspaceGuard
+from drake_rodservo.core.workspace import WorkspaceGuard
 
 GUARD = WorkspaceGuard(clamp_xy=np.array([0.5, -0.3]), max_distance=0.47, min_distance=0.1)
 

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_rodservo.scenario import ScenarioError, load_scenario
+from drake_rodservo.config.build import load_scenario
+from drake_rodservo.config.scenario import ScenarioError
 
 EXIT_BAD_INPUT = 2
 
@@ -45,8 +46,8 @@ def shape_record(run) -> dict:
 
 
 def cmd_shape(args) -> int:
-    from drake_rodservo.motion import SceneRun, UnreachableGripError
-    from drake_rodservo.scene import build_scene
+    from drake_rodservo.sim.motion import SceneRun, UnreachableGripError
+    from drake_rodservo.sim.scene import build_scene
 
     s = load_scenario(args.scenario)
     if args.yaw is not None:
@@ -72,9 +73,10 @@ def cmd_shape(args) -> int:
 
 def cmd_scene_demo(args) -> int:
     """Move the gripper along a short path, saving camera frames and a plot of the shapes."""
-    from drake_rodservo.motion import SceneRun
-    from drake_rodservo.plots import plot_world_shapes
-    from drake_rodservo.scene import build_scene, start_command
+    from drake_rodservo.app.plots import plot_world_shapes
+    from drake_rodservo.config.build import start_command
+    from drake_rodservo.sim.motion import SceneRun
+    from drake_rodservo.sim.scene import build_scene
 
     s = load_scenario(args.scenario)
     out = Path(args.out)
@@ -118,9 +120,9 @@ def cmd_extract(args) -> int:
 
     import cv2
 
-    from drake_rodservo.features import FeatureError, fit
-    from drake_rodservo.perception import PerceptionError, extract_centerline
-    from drake_rodservo.scenario import feature_basis, perception_params
+    from drake_rodservo.config.build import feature_basis, perception_params
+    from drake_rodservo.core.features import FeatureError, fit
+    from drake_rodservo.core.perception import PerceptionError, extract_centerline
 
     bgr = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
     if bgr is None:
@@ -182,9 +184,9 @@ def _summary(metrics: dict, out: Path) -> str:
 
 
 def _run_scenario(s, out: Path, use_meshcat: bool) -> int:
-    from drake_rodservo.motion import UnreachableGripError
-    from drake_rodservo.perception import PerceptionError
-    from drake_rodservo.report import run_task
+    from drake_rodservo.app.report import run_task
+    from drake_rodservo.core.perception import PerceptionError
+    from drake_rodservo.sim.motion import UnreachableGripError
 
     meshcat = None
     if use_meshcat:
@@ -220,6 +222,31 @@ def cmd_demo(args) -> int:
     s.estimator.kind = "ukf"
     print("demo: default scenario, UKF estimator; recording the target, then servoing ...")
     return _run_scenario(s, args.out, False)
+
+
+EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
+
+
+def cmd_experiment(args) -> int:
+    """The Section IV experiments (app.experiments), one after the other."""
+    import time
+
+    from drake_rodservo.app import experiments
+
+    s = load_scenario(args.scenario)
+    out = args.out
+    runs = {
+        "features": lambda: experiments.feature_comparison(s, out / "features", args.frames),
+        "circle": lambda: experiments.jacobian_circle(s, out / "circle", args.steps),
+        "tasks": lambda: experiments.servo_tasks(s, out / "tasks"),
+        "faults": lambda: experiments.fault_cases(s, out / "faults"),
+        "gains": lambda: experiments.gain_comparison(s, out / "gains"),
+    }
+    for name in EXPERIMENTS if args.name == "all" else [args.name]:
+        t0 = time.perf_counter()
+        print(runs[name]())
+        print(f"({name}: {time.perf_counter() - t0:.0f} s)\n", flush=True)
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -321,6 +348,14 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--scenario", type=Path, default=None)
     dm.add_argument("--out", type=Path, default=Path("out/demo"))
     dm.set_defaults(func=cmd_demo)
+
+    xp = sub.add_parser("experiment", help="run a Section IV experiment (single runs)")
+    xp.add_argument("name", choices=[*EXPERIMENTS, "all"])
+    xp.add_argument("--scenario", type=Path, default=None)
+    xp.add_argument("--out", type=Path, default=Path("out/experiments"))
+    xp.add_argument("--frames", type=int, default=2000, help="centerlines for 'features'")
+    xp.add_argument("--steps", type=int, default=600, help="circle steps for 'circle'")
+    xp.set_defaults(func=cmd_experiment)
 
     sd = sub.add_parser("scene-demo", help="move along a short path; save frames and shapes")
     sd.add_argument("--scenario", type=Path, default=None)

@@ -40,10 +40,11 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, Multiplexer
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
-from drake_rodservo import ur5_model
-from drake_rodservo.rod import RodHandles, add_elastic_rod, static_equilibrium
-from drake_rodservo.scenario import MODELS_DIR, Scenario
-from drake_rodservo.workspace import WorkspaceGuard
+from drake_rodservo.config.build import rod_geometry, start_command, workspace_guard
+from drake_rodservo.config.scenario import MODELS_DIR, Scenario
+from drake_rodservo.core.rod_statics import static_equilibrium
+from drake_rodservo.sim import ur5_model
+from drake_rodservo.sim.rod import RodHandles, add_elastic_rod
 
 PACKAGE_XML = MODELS_DIR / "package.xml"
 UR5_URL = "package://drake_rodservo/ur5/ur5.sdf"
@@ -68,20 +69,6 @@ def X_W_grip(s: Scenario, r: np.ndarray) -> RigidTransform:
     """Grip frame pose for a planar command r = (x, y[, yaw]); q = 2 keeps the start yaw."""
     yaw = r[2] if len(r) == 3 else np.radians(s.robot.start[2])
     return RigidTransform(RotationMatrix.MakeZRotation(yaw), [r[0], r[1], s.rod.height])
-
-
-def start_command(s: Scenario) -> np.ndarray:
-    """The start grip pose as a command vector of size robot.num_commands."""
-    x, y, yaw_deg = s.robot.start
-    return np.array([x, y, np.radians(yaw_deg)][: s.robot.num_commands])
-
-
-def workspace_guard(s: Scenario) -> WorkspaceGuard:
-    return WorkspaceGuard(
-        clamp_xy=np.array(s.rod.clamp_position),
-        max_distance=s.rod.length - s.robot.stretch_margin,
-        min_distance=s.robot.min_clamp_distance,
-    )
 
 
 class PlanarMotionCommand(LeafSystem):
@@ -156,26 +143,21 @@ class Scene:
     ur5: object
     diff_ik: DifferentialInverseKinematicsIntegrator
     camera: RgbdSensor
+    q_ur5_start: np.ndarray  # UR5 joint angles at robot.start (also the plant's default)
+    rod_angles_start: np.ndarray  # rod joint angles at robot.start (the plant's default)
 
     def set_start_state(self, context) -> None:
         """Put robot, rod and IK at the scenario's start pose with the rod at equilibrium.
 
-        `context` is the scene diagram's own context or that of a diagram containing it.
+        The plant's default positions already are this pose; this also starts the
+        differential IK there. `context` is the scene diagram's own or a containing one's.
         """
-        s = self.scenario
-        r0 = start_command(s)
-        X_WG = X_W_grip(s, r0)
-        q_ur5 = solve_ur5_ik(self.controller_plant, X_WG)
-        X_WC = X_W_clamp(s)
-        base_angle = np.radians(s.rod.clamp_angle_deg)
-        yaw = RollPitchYaw(X_WG.rotation()).yaw_angle()
-        angles = static_equilibrium(
-            self.rod.geometry, X_WC.translation()[:2], base_angle, X_WG.translation()[:2], yaw
-        )
         plant_context = self.plant.GetMyMutableContextFromRoot(context)
-        self.plant.SetPositions(plant_context, self.ur5, q_ur5)
-        self.plant.SetPositions(plant_context, self.rod.instance, angles)
-        self.diff_ik.SetPositions(self.diff_ik.GetMyMutableContextFromRoot(context), q_ur5)
+        self.plant.SetPositions(plant_context, self.ur5, self.q_ur5_start)
+        self.plant.SetPositions(plant_context, self.rod.instance, self.rod_angles_start)
+        self.diff_ik.SetPositions(
+            self.diff_ik.GetMyMutableContextFromRoot(context), self.q_ur5_start
+        )
 
     def weld_gap(self, context) -> float:
         """Distance (m) between the rod's held end and the gripper's grip point."""
@@ -261,7 +243,7 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
     ur5 = plant.GetModelInstanceByName("ur5")
     clamp = plant.GetModelInstanceByName("clamp")
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("clamp_base", clamp), X_W_clamp(s))
-    rod = add_elastic_rod(plant, s.rod, X_W_clamp(s))
+    rod = add_elastic_rod(plant, s.rod, rod_geometry(s.rod), X_W_clamp(s))
     # The SDFormat parser made one actuator per joint (with its effort limit): make them PD.
     for i, joint_name in enumerate(ur5_model.JOINT_NAMES):
         actuator = plant.GetJointActuatorByName(joint_name, ur5)
@@ -278,12 +260,15 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
     plant.set_gravity_enabled(ur5, False)
     plant.set_gravity_enabled(rod.instance, False)
     plant.Finalize()
+    controller_plant = _add_ur5_controller_plant(s)
+    q_ur5, rod_angles = start_positions(s, controller_plant, rod)
+    plant.SetDefaultPositions(ur5, q_ur5)
+    plant.SetDefaultPositions(rod.instance, rod_angles)
 
     rest = np.concatenate([rod.geometry.rest_angles, np.zeros(rod.geometry.num_joints)])
     rod_target = builder.AddSystem(ConstantVectorSource(rest))
     builder.Connect(rod_target.get_output_port(), plant.get_desired_state_input_port(rod.instance))
 
-    controller_plant = _add_ur5_controller_plant(s)
     diff_ik = builder.AddSystem(
         DifferentialInverseKinematicsIntegrator(
             controller_plant,
@@ -328,7 +313,23 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
         MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
     diagram = builder.Build()
     diagram.set_name("rodservo_scene")
-    return Scene(s, diagram, plant, controller_plant, rod, ur5, diff_ik, camera)
+    return Scene(s, diagram, plant, controller_plant, rod, ur5, diff_ik, camera, q_ur5, rod_angles)
+
+
+def start_positions(s: Scenario, controller_plant, rod: RodHandles):
+    """UR5 joint angles and rod joint angles at robot.start, the rod at static equilibrium
+    on the side chosen by ``core.rod_statics.static_equilibrium`` (never by round-off)."""
+    X_WG = X_W_grip(s, start_command(s))
+    q_ur5 = solve_ur5_ik(controller_plant, X_WG)
+    yaw = RollPitchYaw(X_WG.rotation()).yaw_angle()
+    angles = static_equilibrium(
+        rod.geometry,
+        X_W_clamp(s).translation()[:2],
+        np.radians(s.rod.clamp_angle_deg),
+        X_WG.translation()[:2],
+        yaw,
+    )
+    return q_ur5, angles
 
 
 def _diff_ik_parameters(s: Scenario, plant: MultibodyPlant):

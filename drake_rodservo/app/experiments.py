@@ -14,6 +14,7 @@ measured by the run that writes it.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -21,20 +22,25 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_rodservo import plots
-from drake_rodservo.features import BASES, FeatureBasis, fit_batch
-from drake_rodservo.motion import SceneRun
-from drake_rodservo.perception import PerceptionError, extract_centerline
-from drake_rodservo.report import save_result
-from drake_rodservo.scenario import (
-    Scenario,
-    estimator_of,
+from drake_rodservo.app import plots
+from drake_rodservo.app.report import save_result
+from drake_rodservo.config.build import (
+    babbling_motions,
     feature_basis,
     perception_params,
+    servo_params,
+    start_command,
     validate,
 )
-from drake_rodservo.scene import build_scene, start_command
-from drake_rodservo.servo import estimator_metrics, record_target, run_servo
+from drake_rodservo.config.scenario import Scenario
+from drake_rodservo.core import servo
+from drake_rodservo.core.features import BASES, FeatureBasis, fit_batch
+from drake_rodservo.core.perception import PerceptionError, extract_centerline
+from drake_rodservo.run.metrics import t1_open_loop
+from drake_rodservo.run.servo import run_servo
+from drake_rodservo.run.target import record_target
+from drake_rodservo.sim.motion import SceneRun
+from drake_rodservo.sim.scene import build_scene
 
 
 @dataclass(frozen=True)
@@ -140,69 +146,71 @@ def feature_comparison(s: Scenario, out: Path, frames: int = 2000, orders=range(
 def jacobian_circle(s: Scenario, out: Path, steps: int = 600, radius: float = 0.04) -> str:
     """Estimate J along a circle of the grip point with UKF, LKF and RLS (Section IV-C).
 
-    Every estimator starts from J = 0 and first sees the babbling motions of the scenario
-    (Remark 2); T1 and T2 are then measured along the circle, with s^ anchored at its start.
-    The estimators do not move the robot, so running them on the recorded stream of
-    features and motions equals running them side by side online.
+    The motion is prescribed: the scenario's babbling (Remark 2), then the circle. Each
+    estimator runs inside the one servo step (core.servo.step) with that whole motion as
+    its "babbling", so it updates exactly as in a servo run. The estimators do not move
+    the robot, so running them on the recorded stream of observations equals running them
+    side by side online. T1 and both forms of T2 (eq. 24) are measured along the circle,
+    with s^ anchored at its start.
     """
-    from drake_rodservo.servo_systems import babbling_offsets
-
+    unit, r0, q = s.controller.motion_unit, start_command(s), s.robot.num_commands
+    center = r0[:2] - [radius, 0.0]
+    phases = 2 * np.pi * np.arange(steps + 1) / steps
+    circle = np.array([np.r_[center + radius * np.array([np.cos(a), np.sin(a)]), r0[2:]]
+                       for a in phases])  # fmt: skip
+    motions = np.vstack([babbling_motions(s), np.diff(circle, axis=0) / unit])
     run = SceneRun.start(build_scene(s))
     params, basis = perception_params(s.perception), feature_basis(s.features)
-    unit, r0 = s.controller.motion_unit, start_command(s)
-    q = s.robot.num_commands
-    babble = (
-        r0
-        + unit
-        * babbling_offsets(
-            s.babbling.steps,
-            s.babbling.amplitude / unit,
-            np.radians(s.babbling.yaw_amplitude_deg) / unit,
-            q,
-        )[1:]
-    )
-    center = r0[:2] - [radius, 0.0]
-    phases = 2 * np.pi * np.arange(1, steps + 1) / steps
-    circle = [np.r_[center + radius * np.array([np.cos(a), np.sin(a)]), r0[2:]] for a in phases]
-    log = {"features": [], "dr": [], "centerline": [], "rho": []}
-    previous = r0.copy()
-    for r in [r0, *babble, *circle]:
+    observations, r = [], r0.copy()
+    for dr in [np.zeros(q), *motions]:  # frame k is seen after motion k - 1
+        r = r + unit * dr
         run.set_command(r)
         run.advance(1.0 / s.camera.rate_hz)
-        c = extract_centerline(np.array(run.output("color_image").data), params)
-        log["features"].append(fit_batch(c.points[None], c.rho[None], basis)[0][0])
-        log["dr"].append((r - previous) / unit)  # the motion that led to this frame
-        log["centerline"].append(c.flat)
-        log["rho"].append(c.rho)
-        previous = r
-    history = {k: np.array(v) for k, v in log.items()}
-    start = len(babble) + 1  # first frame of the circle
-    # estimator_metrics wants at index k the motion taken after frame k.
-    history["dr"] = np.vstack([history["dr"][1:], np.zeros((1, q))])
+        observations.append(servo.observe(np.array(run.output("color_image").data), params, basis))
+    if not all(o.valid for o in observations):
+        bad = next(o for o in observations if not o.valid)
+        raise PerceptionError(f"a frame along the circle holds no rod: {bad.message}")
+    start = len(babbling_motions(s)) + 1  # first frame of the circle
     curves, rows = {}, []
-    p = basis.size
     for kind in ("ukf", "lkf", "rls"):
-        est = estimator_of(_with_kind(s, kind))
-        state = est.initial_state(np.zeros((p, q)))
-        jacobians = [state[: p * q]]
-        for k in range(1, len(history["features"])):
-            ds = history["features"][k] - history["features"][k - 1]
-            state, _ = est.update(state, ds, history["dr"][k - 1])
-            jacobians.append(est.jacobian(state).reshape(-1))
-        tail = {name: v[start:] for name, v in {**history, "jacobian": np.array(jacobians)}.items()}
-        t1, t2 = estimator_metrics(tail, basis)
-        curves[kind.upper()] = (t1, t2)
+        sk = _with_kind(s, kind)
+        # the prescribed motion, unbounded (the robot moved by exactly these)
+        sp = dataclasses.replace(servo_params(sk), babbling=np.vstack([motions, np.zeros((1, q))]),
+                                 bound=np.full(q, np.inf))  # fmt: skip
+        state, log = servo.initial_state(sp), []
+        for obs in observations:
+            state, step_out = servo.step(sp, state, obs.features, obs.features)
+            log.append(step_out)
+        tail = log[start:]
+        obs_tail = observations[start:]
+        t1 = t1_open_loop(
+            np.array([o.features for o in obs_tail]),
+            np.array([o.dr for o in tail]),
+            np.array([o.jacobian.reshape(-1) for o in tail]),
+            np.array([o.rho for o in obs_tail]),
+            np.array([o.centerline.reshape(-1) for o in obs_tail]),
+            basis,
+        )
+        t2_prior = np.array([o.prediction_error for o in tail])
+        t2_post = np.array([o.posterior_error for o in tail])
+        curves[kind.upper()] = (t1, t2_prior)
         half = len(t1) // 2
-        rows.append({"estimator": kind.upper(), "T1_mean_second_half_px": float(t1[half:].mean()),
-                     "T2_mean_second_half_px": float(t2[half:].mean()),
-                     "T2_median_px": float(np.median(t2[1:]))})  # fmt: skip
+        rows.append(
+            {
+                "estimator": kind.upper(),
+                "T1_mean_second_half_px": float(t1[half:].mean()),
+                "T2_prior_mean_second_half_px": float(np.nanmean(t2_prior[half:])),
+                "T2_posterior_mean_second_half_px": float(np.nanmean(t2_post[half:])),
+            }
+        )
     out.mkdir(parents=True, exist_ok=True)
     plots.plot_estimator_metrics(
         curves,
         out / "jacobian_circle.png",
         f"J estimation along a {radius * 100:.0f} cm circle ({s.features.basis})",
     )
-    columns = ["estimator", "T1_mean_second_half_px", "T2_mean_second_half_px", "T2_median_px"]
+    columns = ["estimator", "T1_mean_second_half_px", "T2_prior_mean_second_half_px",
+               "T2_posterior_mean_second_half_px"]  # fmt: skip
     return _write_table(
         rows,
         columns,

@@ -48,14 +48,17 @@ def _symmetric_pd(P: np.ndarray, floor: float) -> np.ndarray:
         return (V * np.maximum(w, floor)) @ V.T
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class _EstimatorBase:
+    """Settings common to every estimator (the scenario's ``estimator`` section)."""
+
     p: int
     q: int
-    initial_covariance: float = 1.0
-    min_motion: float = 1e-3
+    initial_covariance: float
+    min_motion: float
+    deadzone: float
     covariance_floor: float = 1e-9
-    deadzone: float = 0.0
+    """Numerical floor of P's eigenvalues (not a tuning knob)."""
 
     @property
     def n(self) -> int:
@@ -141,14 +144,14 @@ class _EstimatorBase:
         return np.concatenate([x, P.ravel()])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class UKF(_EstimatorBase):
     """The paper's UKF, eq. (31), (19), (21)."""
 
-    a: float = 1.0
-    U: float = 1e-4
-    dU: float = 1e-4
-    W: float = 0.1
+    a: float
+    U: float
+    dU: float
+    W: float
 
     def weights(self) -> np.ndarray:
         """Sigma-point weights of eq. (19): w_0 = 1 - 1/a^2, w_i = 1 / (2 p q a^2)."""
@@ -180,12 +183,12 @@ class UKF(_EstimatorBase):
         return self._kalman_update(x_pred, P_pred, ds, dr, self.W)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class LinearKF(_EstimatorBase):
     """Qian and Su (2002): x_k = x_k-1 + eta (cov Q), y_k = M_k x_k + nu (cov R)."""
 
-    Q: float = 1e-4
-    R: float = 0.1
+    Q: float
+    R: float
 
     def _step(self, x, P, ds, dr):
         P_pred = P.copy()
@@ -193,11 +196,18 @@ class LinearKF(_EstimatorBase):
         return self._kalman_update(x, P_pred, ds, dr, self.R)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RLS(_EstimatorBase):
-    """Hosoda and Asada (1994): exponentially weighted RLS, forgetting factor `forgetting`."""
+    """Hosoda and Asada (1994): exponentially weighted RLS, forgetting factor `forgetting`.
 
-    forgetting: float = 0.95
+    With forgetting < 1 the covariance winds up along directions the motion does not
+    excite (long saturated motion in one direction: largest eigenvalue 0.87 -> 146 in 120
+    steps, measured); ``max_covariance`` (0 = unbounded, as the paper) caps its
+    eigenvalues after each update.
+    """
+
+    forgetting: float
+    max_covariance: float = 0.0
 
     @property
     def covariance_size(self) -> int:
@@ -209,7 +219,12 @@ class RLS(_EstimatorBase):
         denom = self.forgetting + dr @ Pdr
         J = J + np.outer(ds - J @ dr, Pdr) / denom
         P = (P - np.outer(Pdr, Pdr) / denom) / self.forgetting
-        return J.reshape(-1), _symmetric_pd(P, self.covariance_floor)
+        P = _symmetric_pd(P, self.covariance_floor)
+        if self.max_covariance > 0:
+            w, V = np.linalg.eigh(P)
+            if w[-1] > self.max_covariance:
+                P = (V * np.minimum(w, self.max_covariance)) @ V.T
+        return J.reshape(-1), P
 
 
 def make_estimator(kind: str, p: int, q: int, **settings):

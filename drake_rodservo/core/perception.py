@@ -5,8 +5,10 @@ full-resolution work covers only the rod's bounding box; morphological opening; 
 largest blob; thinning (``cv2.ximgproc.thinning``, as the paper); the skeleton's pixels
 become a graph (neighbours within ``max_gap`` pixels, which bridges one-pixel gaps) and the
 geodesic path from the skeleton end nearest the gripper's marker to the farthest pixel is
-the rod (spurs drop out); farthest point sampling picks N points on that path, ordered
-from the marker end; rho_i is the path's arc length at point i over its total length.
+the rod (spurs drop out); N points are taken on that path, ordered from the marker end,
+by farthest point sampling (the paper) or at equal arc length after optional end
+refinement and smoothing (``PerceptionParams``); rho_i is the path's arc length at point
+i over its total length.
 Pixel coordinates are (u, v) = (column, row).
 """
 
@@ -26,23 +28,25 @@ class PerceptionError(ValueError):
     """The image holds no usable rod (or marker); the message says what was missing."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PerceptionParams:
-    num_points: int = 50
-    rod_hsv_lower: tuple[int, int, int] = (100, 120, 60)
-    rod_hsv_upper: tuple[int, int, int] = (130, 255, 255)
-    marker_hsv_lower: tuple[int, int, int] = (0, 150, 100)
-    marker_hsv_upper: tuple[int, int, int] = (10, 255, 255)
-    opening_kernel: int = 3
-    max_gap: float = 2.9
+    """Settings of the extraction; the scenario's ``perception`` section documents each."""
+
+    num_points: int
+    rod_hsv_lower: tuple[int, int, int]
+    rod_hsv_upper: tuple[int, int, int]
+    marker_hsv_lower: tuple[int, int, int]
+    marker_hsv_upper: tuple[int, int, int]
+    opening_kernel: int
+    max_gap: float
     """Skeleton pixels nearer than this (px) are neighbours; 2.9 bridges a 1 px gap."""
-    roi_margin: int = 12
-    sampling: str = "fps"
+    roi_margin: int
+    sampling: str
     """fps: farthest point sampling of skeleton pixels (the paper); uniform: N points at
     equal arc length along the smoothed path (far less frame-to-frame jitter)."""
-    smoothing: float = 0.0
+    smoothing: float
     """Gaussian smoothing (px) of the ordered path before sampling; 0 keeps raw pixels."""
-    refine_ends: bool = False
+    refine_ends: bool
     """Extend the path ends to the rod's ends estimated from the mask area (sub-pixel)."""
 
     def __post_init__(self):
@@ -188,7 +192,7 @@ def farthest_point_sampling(path: np.ndarray, count: int) -> np.ndarray:
 
 def extract_centerline(
     image: np.ndarray,
-    params: PerceptionParams = PerceptionParams(),
+    params: PerceptionParams,
     start: np.ndarray | None = None,
 ) -> Centerline:
     """Ordered centerline of the rod in an RGB(A) image.

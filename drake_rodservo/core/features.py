@@ -42,8 +42,8 @@ class FeatureError(ValueError):
 class FeatureBasis:
     """One regression basis b(rho) of order n (n + 1 functions)."""
 
-    name: str = "nurbs"
-    order: int = 8
+    name: str
+    order: int
     weights: tuple[float, ...] | None = None
     """NURBS weights w_0..w_n (nurbs, bspline); None means all equal (paper: 0.327)."""
     degree: int = 3

@@ -48,7 +48,7 @@ def plot_world_shapes(shapes, path, scenario=None, labels=None, title="Rod shape
 
 def _servo_span(ax, history):
     """Shade the babbling phase."""
-    babbling = np.asarray(history["babbling"])[:, 0] > 0.5
+    babbling = history.babbling > 0.5
     if babbling.any():
         ax.axvspan(0, int(np.nonzero(babbling)[0][-1]) + 1, color="0.9", label="babbling")
 
@@ -56,14 +56,14 @@ def _servo_span(ax, history):
 def plot_error(history, path, tolerance_px=None, title="Shape error") -> Path:
     """||e_k|| (feature units, pixels) and the RMS pixel error of B s against B s*."""
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
-    steps = np.arange(len(history["pixel_error"]))
+    steps = np.arange(len(history.pixel_error))
     for ax in (ax1, ax2):
         _servo_span(ax, history)
         ax.grid(alpha=0.3)
-    ax1.plot(steps, np.linalg.norm(history["error"], axis=1), "b")
+    ax1.plot(steps, np.linalg.norm(history.error, axis=1), "b")
     ax1.set_ylabel("||e_k|| [px, feature units]")
     ax1.set_title(title)
-    ax2.semilogy(steps, np.maximum(history["pixel_error"], 1e-3), "k")
+    ax2.semilogy(steps, np.maximum(history.pixel_error, 1e-3), "k")
     if tolerance_px is not None:
         ax2.axhline(tolerance_px, color="r", ls="--", label=f"tolerance {tolerance_px} px")
     ax2.set_ylabel("RMS |B(s - s*)| [px]")
@@ -76,7 +76,7 @@ def plot_motion(history, path, motion_unit: float, bound_m=None) -> Path:
     """The motion command dr_k per coordinate (mm, mrad for yaw)."""
     fig, ax = plt.subplots(figsize=(6, 3.2))
     _servo_span(ax, history)
-    dr_mm = np.asarray(history["dr"]) * motion_unit * 1e3
+    dr_mm = history.dr * motion_unit * 1e3
     for i, name in enumerate(["dx", "dy", "dyaw [mrad]"][: dr_mm.shape[1]]):
         ax.plot(dr_mm[:, i], label=name)
     if bound_m is not None:
@@ -93,7 +93,7 @@ def plot_gain(history, path) -> Path:
     """The gain lambda_k of eq. (30) per step."""
     fig, ax = plt.subplots(figsize=(6, 3))
     _servo_span(ax, history)
-    ax.plot(np.asarray(history["gain"])[:, 0], "m")
+    ax.plot(history.gain, "m")
     ax.set_xlabel("step k")
     ax.set_ylabel("lambda_k")
     ax.grid(alpha=0.3)
@@ -103,7 +103,7 @@ def plot_gain(history, path) -> Path:
 def plot_image_shapes(history, target_centerline, path, transitions: int = 6, title=None) -> Path:
     """Initial (black), transition (green) and target (red) centerlines in the image (px)."""
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    c = np.asarray(history["centerline"])
+    c = history.centerline
     pts = c.reshape(len(c), -1, 2)
     for k in np.linspace(0, len(pts) - 1, transitions + 2).astype(int)[1:-1]:
         ax.plot(pts[k, :, 0], pts[k, :, 1], color="g", lw=1, alpha=0.7)
@@ -124,13 +124,15 @@ def plot_image_shapes(history, target_centerline, path, transitions: int = 6, ti
 
 
 def plot_estimator_metrics(curves: dict, path, title="Jacobian estimation") -> Path:
-    """T1 and T2 of eq. (24) per step, one line per estimator: {name: (T1, T2)}."""
+    """T1 and the a priori T2 of eq. (24) per step, one line per estimator: {name: (T1, T2)}.
+
+    T2 here is the prediction error ||ds_k - J_k-1 dr|| (the estimate before the update)."""
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
     for name, (t1, t2) in curves.items():
         ax1.plot(t1, label=name)
         ax2.plot(t2, label=name)
     ax1.set_ylabel("T1 = ||B s^ - c|| [px]")
-    ax2.set_ylabel("T2 = ||ds - J dr|| [px]")
+    ax2.set_ylabel("T2 a priori, ||ds - J_k-1 dr|| [px]")
     ax2.set_xlabel("step k")
     ax1.set_title(title)
     for ax in (ax1, ax2):
@@ -166,7 +168,7 @@ def plot_task_grid(histories: dict, path) -> Path:
         for j, task in enumerate(tasks):
             ax = axes[i, j]
             history, target = histories[(task, kind)]
-            pts = np.asarray(history["centerline"]).reshape(len(history["centerline"]), -1, 2)
+            pts = history.centerline.reshape(len(history.centerline), -1, 2)
             for k in np.linspace(0, len(pts) - 1, 6).astype(int)[1:-1]:
                 ax.plot(pts[k, :, 0], pts[k, :, 1], "g", lw=0.8, alpha=0.7)
             ax.plot(pts[0, :, 0], pts[0, :, 1], "k", lw=1.5)
@@ -189,8 +191,8 @@ def plot_task_profiles(histories: dict, path, motion_unit: float) -> Path:
         for (t, kind), (history, _) in histories.items():
             if t != task:
                 continue
-            axes[0, j].semilogy(np.maximum(history["pixel_error"], 1e-2), label=kind)
-            dr = np.linalg.norm(np.asarray(history["dr"]), axis=1) * motion_unit * 1e3
+            axes[0, j].semilogy(np.maximum(history.pixel_error, 1e-2), label=kind)
+            dr = np.linalg.norm(history.dr, axis=1) * motion_unit * 1e3
             axes[1, j].plot(dr, label=kind, lw=0.8)
         axes[0, j].set_title(task, fontsize=9)
         axes[1, j].set_xlabel("step k")
@@ -206,10 +208,10 @@ def plot_gain_comparison(histories: dict, path, motion_unit: float) -> Path:
     """Fig. 19: pixel error, ||dr_k|| and lambda_k per step for each gain criterion."""
     fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
     for label, history in histories.items():
-        ax1.semilogy(np.maximum(history["pixel_error"], 1e-2), label=label)
-        ax2.plot(np.linalg.norm(np.asarray(history["dr"]), axis=1) * motion_unit * 1e3, lw=0.8,
+        ax1.semilogy(np.maximum(history.pixel_error, 1e-2), label=label)
+        ax2.plot(np.linalg.norm(history.dr, axis=1) * motion_unit * 1e3, lw=0.8,
                  label=label)  # fmt: skip
-        ax3.plot(np.asarray(history["gain"])[:, 0], label=label)
+        ax3.plot(history.gain, label=label)
     ax1.set_ylabel("RMS |B(s - s*)| [px]")
     ax2.set_ylabel("||dr_k|| [mm]")
     ax3.set_ylabel("lambda_k")

@@ -66,16 +66,16 @@ def one_step_cost(criterion: str, J, e_prev, lam, w1: float = 0.5, w2: float = 0
     raise GainError(f"criterion: no cost for {criterion!r}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class GainAdapter:
-    """lambda_k = max(eps, lambda_k-1 - d grad H) (eq. 33)."""
+    """lambda_k = max(eps, lambda_k-1 - d grad H) (eq. 33); settings: the scenario's ``gain``."""
 
-    criterion: str = "fix"
-    lambda0: float = 7.2
-    d: float = 0.001
-    eps: float = 0.01
-    w1: float = 0.5
-    w2: float = 0.5
+    criterion: str
+    lambda0: float
+    d: float
+    eps: float
+    w1: float
+    w2: float
 
     def __post_init__(self):
         if self.criterion not in CRITERIA:

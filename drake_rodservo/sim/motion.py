@@ -11,7 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from drake_rodservo.scene import Scene, start_command, workspace_guard
+from drake_rodservo.config.build import start_command, workspace_guard
+from drake_rodservo.sim.scene import Scene
 
 
 class UnreachableGripError(ValueError):
@@ -20,11 +21,10 @@ class UnreachableGripError(ValueError):
 
 @dataclass
 class SceneRun:
-    """A scene with its simulator, context and current command."""
+    """A scene with its simulator and context; the command is the context's fixed input."""
 
     scene: Scene
     simulator: Simulator
-    command: np.ndarray
 
     @staticmethod
     def start(scene: Scene) -> SceneRun:
@@ -34,7 +34,7 @@ class SceneRun:
         scene.diagram.GetInputPort("command").FixValue(context, r0)
         simulator = Simulator(scene.diagram, context)
         simulator.Initialize()
-        return SceneRun(scene, simulator, r0)
+        return SceneRun(scene, simulator)
 
     @property
     def context(self):
@@ -44,12 +44,16 @@ class SceneRun:
     def time(self) -> float:
         return self.context.get_time()
 
+    @property
+    def command(self) -> np.ndarray:
+        """The grip command r the scene's ``command`` input holds now."""
+        return np.array(self.scene.diagram.GetInputPort("command").Eval(self.context))
+
     def output(self, name: str):
         return self.scene.diagram.GetOutputPort(name).Eval(self.context)
 
     def set_command(self, r: np.ndarray) -> None:
-        self.command = np.array(r, dtype=float)
-        self.scene.diagram.GetInputPort("command").FixValue(self.context, self.command)
+        self.scene.diagram.GetInputPort("command").FixValue(self.context, np.asarray(r, float))
 
     def advance(self, duration: float) -> None:
         self.simulator.AdvanceTo(self.time + duration)

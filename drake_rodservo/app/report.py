@@ -5,11 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-
-from drake_rodservo import plots
-from drake_rodservo.scenario import Scenario, dump_scenario
-from drake_rodservo.servo import ServoResult, Target, record_target, run_servo
+from drake_rodservo.app import plots
+from drake_rodservo.config.scenario import Scenario, dump_scenario
+from drake_rodservo.run.servo import ServoResult, run_servo
+from drake_rodservo.run.target import Target, record_target
 
 
 def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> dict:
@@ -19,9 +18,8 @@ def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> 
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(result.metrics, indent=2))
     (out / "scenario.yaml").write_text(dump_scenario(s))
-    np.savez_compressed(
+    result.history.save(
         out / "history.npz",
-        **{k: v for k, v in result.history.items()},
         target_features=target.features,
         target_centerline=target.centerline,
         target_true_centerline=target.true_centerline,
@@ -34,12 +32,12 @@ def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> 
     plots.plot_gain(result.history, out / "gain.png")
     plots.plot_image_shapes(result.history, target.centerline, out / "shapes.png", title=title)
     plots.plot_estimator_metrics(
-        {s.estimator.kind.upper(): (result.history["T1"], result.history["T2"])},
+        {s.estimator.kind.upper(): (result.history.T1, result.history.prediction_error)},
         out / "estimator.png",
-        f"{title}: T1, T2 of eq. (24)",
+        f"{title}: T1, T2 (a priori) of eq. (24)",
     )
-    true_final = result.history["true_centerline"][-1].reshape(-1, 2)
-    true_start = result.history["true_centerline"][0].reshape(-1, 2)
+    true_final = result.history.true_centerline[-1].reshape(-1, 2)
+    true_start = result.history.true_centerline[0].reshape(-1, 2)
     plots.plot_world_shapes(
         [true_start, true_final, target.true_centerline],
         out / "world_shapes.png",

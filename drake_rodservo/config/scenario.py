@@ -18,7 +18,15 @@ from pathlib import Path
 
 import yaml
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+
+def _models_dir() -> Path:
+    """The models folder: the repository's models/, installed as drake_rodservo.models."""
+    from importlib.resources import files
+
+    return Path(str(files("drake_rodservo.models")))
+
+
+MODELS_DIR = _models_dir()
 DEFAULT_SCENARIO = MODELS_DIR / "default.scenarios.yaml"
 
 
@@ -144,6 +152,9 @@ class EstimatorConfig:
     lkf_Q: float = 1e-4
     lkf_R: float = 5.0
     rls_forgetting: float = 0.95
+    rls_max_covariance: float = 0.0
+    """Cap on the eigenvalues of RLS's covariance (0 = none, as Hosoda and Asada): with
+    forgetting < 1 it winds up during long motion in one direction."""
     initial_jacobian: str = "zeros"
     """zeros, or random (seeded by seed): a J0 that babbling corrects or, without it, not."""
     initial_jacobian_scale: float = 1.0
@@ -197,6 +208,12 @@ class ControllerConfig:
     max_steps: int = 2400
     stop_on_clip: bool = True
     """End the run when the workspace guard clips a command."""
+    diverged_ratio: float = 1.5
+    """Diverged when the pixel error grows to this multiple of its value at the start ..."""
+    diverged_px: float = 10.0
+    """... and by at least this many pixels."""
+    lost_rod_frames: int = 30
+    """Lost when this many consecutive frames hold no usable rod."""
 
 
 @dataclass
@@ -278,191 +295,9 @@ def _from_dict(cls, data, path: str = ""):
     return cls(**{k: _convert(hints[k], v, f"{prefix}{k}") for k, v in data.items()})
 
 
-def _check(cond: bool, key: str, message: str, value) -> None:
-    if not cond:
-        raise ScenarioError(f"{key}: {message}, got {value!r}")
-
-
-def validate(s: Scenario) -> Scenario:
-    """Check values that parse but make no sense; raise ScenarioError naming the key."""
-    r = s.rod
-    for key in ("length", "diameter", "youngs_modulus", "density", "height"):
-        _check(getattr(r, key) > 0, f"rod.{key}", "must be > 0", getattr(r, key))
-    _check(r.num_links >= 2, "rod.num_links", "must be at least 2", r.num_links)
-    _check(r.damping >= 0, "rod.damping", "must be >= 0", r.damping)
-    _check(r.grip_mass >= 0, "rod.grip_mass", "must be >= 0", r.grip_mass)
-    _check(len(r.clamp_position) == 2, "rod.clamp_position", "must be [x, y]", r.clamp_position)
-    _check(len(r.color) == 4, "rod.color", "must be [r, g, b, a]", r.color)
-    _check(
-        abs(r.rest_curvature) * r.length < math.pi,
-        "rod.rest_curvature",
-        "must bend the rod by less than 180 degrees",
-        r.rest_curvature,
-    )
-    b = s.robot
-    _check(len(b.start) == 3, "robot.start", "must be [x, y, yaw_deg]", b.start)
-    _check(b.num_commands in (2, 3), "robot.num_commands", "must be 2 or 3", b.num_commands)
-    _check(len(b.kp) == 6 and min(b.kp) > 0, "robot.kp", "must be 6 positive gains", b.kp)
-    _check(len(b.kd) == 6 and min(b.kd) >= 0, "robot.kd", "must be 6 gains >= 0", b.kd)
-    _check(
-        len(b.reflected_inertia) == 6 and min(b.reflected_inertia) >= 0,
-        "robot.reflected_inertia",
-        "must be 6 values >= 0",
-        b.reflected_inertia,
-    )
-    _check(b.max_tool_speed > 0, "robot.max_tool_speed", "must be > 0", b.max_tool_speed)
-    _check(
-        0 <= b.stretch_margin < r.length,
-        "robot.stretch_margin",
-        "must lie in [0, rod.length)",
-        b.stretch_margin,
-    )
-    _check(
-        b.min_clamp_distance >= 0, "robot.min_clamp_distance", "must be >= 0", b.min_clamp_distance
-    )
-    _check_grip_pose(s, "robot.start", b.start)
-    c = s.camera
-    _check(
-        c.width >= 16 and c.height >= 16,
-        "camera.width",
-        "image must be at least 16x16",
-        (c.width, c.height),
-    )
-    _check(0 < c.fov_y_deg < 170, "camera.fov_y_deg", "must lie in (0, 170)", c.fov_y_deg)
-    _check(len(c.position) == 3, "camera.position", "must be [x, y, z]", c.position)
-    _check(len(c.rpy_deg) == 3, "camera.rpy_deg", "must be [roll, pitch, yaw]", c.rpy_deg)
-    _check(c.rate_hz > 0, "camera.rate_hz", "must be > 0", c.rate_hz)
-    _check(c.renderer in ("vtk", "gl"), "camera.renderer", "must be 'vtk' or 'gl'", c.renderer)
-    p = s.plant
-    _check(0 < p.time_step <= 0.01, "plant.time_step", "must lie in (0, 0.01]", p.time_step)
-    _check(
-        p.diff_ik_time_step >= p.time_step,
-        "plant.diff_ik_time_step",
-        "must be >= plant.time_step",
-        p.diff_ik_time_step,
-    )
-    _check_via(s.perception, "perception", perception_params)
-    _check_via(s.features, "features", feature_basis)
-    _check(
-        s.features.order + 1 < s.perception.num_points,
-        "features.order",
-        f"needs order + 1 < perception.num_points = {s.perception.num_points}",
-        s.features.order,
-    )
-    e = s.estimator
-    _check(e.kind in ("ukf", "lkf", "rls"), "estimator.kind", "must be ukf, lkf or rls", e.kind)
-    _check(e.initial_jacobian in ("zeros", "random"), "estimator.initial_jacobian",
-           "must be zeros or random", e.initial_jacobian)  # fmt: skip
-    for key in ("initial_covariance", "ukf_a", "ukf_W", "lkf_R"):
-        _check(getattr(e, key) > 0, f"estimator.{key}", "must be > 0", getattr(e, key))
-    for key in ("min_motion", "deadzone", "ukf_U", "ukf_dU", "lkf_Q", "initial_jacobian_scale"):
-        _check(getattr(e, key) >= 0, f"estimator.{key}", "must be >= 0", getattr(e, key))
-    _check(0 < e.rls_forgetting <= 1, "estimator.rls_forgetting", "must lie in (0, 1]",
-           e.rls_forgetting)  # fmt: skip
-    _check(s.babbling.steps >= 0, "babbling.steps", "must be >= 0", s.babbling.steps)
-    _check(s.babbling.amplitude >= 0, "babbling.amplitude", "must be >= 0", s.babbling.amplitude)
-    _check_via(s.gain, "gain", gain_adapter)
-    k = s.controller
-    for key in ("v_max", "v_max_yaw", "motion_unit", "tolerance_px"):
-        _check(getattr(k, key) > 0, f"controller.{key}", "must be > 0", getattr(k, key))
-    for key in ("settle_steps", "stall_window", "max_steps"):
-        _check(getattr(k, key) >= 1, f"controller.{key}", "must be >= 1", getattr(k, key))
-    _check(0 <= k.stall_improvement < 1, "controller.stall_improvement", "must lie in [0, 1)",
-           k.stall_improvement)  # fmt: skip
-    _check(len(s.task.target) == 3, "task.target", "must be [x, y, yaw_deg]", s.task.target)
-    _check_grip_pose(s, "task.target", s.task.target)
-    return s
-
-
-def _check_grip_pose(s: Scenario, key: str, pose: list[float]) -> None:
-    """A grip pose must lie where the rod allows: not stretched, not inside the clamp."""
-    r, b = s.rod, s.robot
-    dist = math.dist(pose[:2], r.clamp_position)
-    allowed = r.length - b.stretch_margin
-    _check(dist <= allowed, key, f"grip point is {dist:.3f} m from the clamp, farther than "
-           f"rod.length - robot.stretch_margin = {allowed:.3f} m allows", pose)  # fmt: skip
-    _check(dist >= b.min_clamp_distance, key, f"grip point is {dist:.3f} m from the clamp, "
-           "nearer than robot.min_clamp_distance", pose)  # fmt: skip
-
-
-def _check_via(config, key: str, build) -> None:
-    """Build a core object from a config section, renaming its error to the full key."""
-    try:
-        build(config)
-    except ValueError as e:
-        raise ScenarioError(f"{key}.{e}") from e
-
-
-def perception_params(c: PerceptionConfig):
-    """The perception core's parameters for a scenario section."""
-    from drake_rodservo.perception import PerceptionParams
-
-    for name in ("rod_hsv_lower", "rod_hsv_upper", "marker_hsv_lower", "marker_hsv_upper"):
-        v = getattr(c, name)
-        if len(v) != 3 or not all(0 <= x <= 255 for x in v):
-            raise ValueError(f"{name}: must be 3 values in [0, 255], got {v!r}")
-    return PerceptionParams(
-        num_points=c.num_points,
-        rod_hsv_lower=tuple(c.rod_hsv_lower),
-        rod_hsv_upper=tuple(c.rod_hsv_upper),
-        marker_hsv_lower=tuple(c.marker_hsv_lower),
-        marker_hsv_upper=tuple(c.marker_hsv_upper),
-        opening_kernel=c.opening_kernel,
-        max_gap=c.max_gap,
-        roi_margin=c.roi_margin,
-        sampling=c.sampling,
-        smoothing=c.smoothing,
-        refine_ends=c.refine_ends,
-    )
-
-
-def gain_adapter(c: GainConfig):
-    """The gain adapter of a scenario section."""
-    from drake_rodservo.gains import GainAdapter
-
-    return GainAdapter(c.criterion, c.lambda0, c.d, c.eps, c.w1, c.w2)
-
-
-def estimator_of(s: Scenario):
-    """The Jacobian estimator of a scenario, for p features and q motion coordinates."""
-    from drake_rodservo.estimators import make_estimator
-
-    e = s.estimator
-    p, q = 2 * (s.features.order + 1), s.robot.num_commands
-    common = dict(
-        initial_covariance=e.initial_covariance, min_motion=e.min_motion, deadzone=e.deadzone
-    )
-    if e.kind == "ukf":
-        return make_estimator("ukf", p, q, a=e.ukf_a, U=e.ukf_U, dU=e.ukf_dU, W=e.ukf_W, **common)
-    if e.kind == "lkf":
-        return make_estimator("lkf", p, q, Q=e.lkf_Q, R=e.lkf_R, **common)
-    return make_estimator("rls", p, q, forgetting=e.rls_forgetting, **common)
-
-
-def command_bound(s: Scenario):
-    """Per-coordinate bound |dr_i| <= v_max T of one control period, in controller units."""
-    import numpy as np
-
-    k, period = s.controller, 1.0 / s.camera.rate_hz
-    speeds = [k.v_max, k.v_max, k.v_max_yaw][: s.robot.num_commands]
-    return np.array(speeds) * period / k.motion_unit
-
-
-def feature_basis(c: FeatureConfig):
-    """The feature basis of a scenario section."""
-    from drake_rodservo.features import FeatureBasis
-
-    return FeatureBasis(
-        name=c.basis,
-        order=c.order,
-        weights=tuple(c.weights) if c.weights else None,
-        degree=c.degree,
-        frequency_scale=c.frequency_scale,
-    )
-
-
-def load_scenario(path: str | Path | None = None, text: str | None = None) -> Scenario:
-    """Load and validate a scenario from a YAML file (default: the default scenario) or text."""
+def parse_scenario(path: str | Path | None = None, text: str | None = None) -> Scenario:
+    """Parse a scenario from a YAML file (default: the default scenario) or text; unknown
+    keys and wrong types raise ScenarioError. ``config.build.load_scenario`` also validates."""
     if text is None:
         path = Path(path) if path is not None else DEFAULT_SCENARIO
         if not path.is_file():
@@ -472,7 +307,7 @@ def load_scenario(path: str | Path | None = None, text: str | None = None) -> Sc
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
         raise ScenarioError(f"scenario is not valid YAML: {e}") from e
-    return validate(_from_dict(Scenario, data))
+    return _from_dict(Scenario, data)
 
 
 def dump_scenario(s: Scenario) -> str:

@@ -1,0 +1,1 @@
+"""The user-facing layer: the ``rodservo`` CLI, the experiments, plots and reports."""

@@ -1,0 +1,48 @@
+"""When a servo run ends, and why (every threshold is a ``controller`` scenario key).
+
+- ``converged``: the RMS pixel distance between B s and B s* stayed below
+  tolerance_px for settle_steps steps;
+- ``diverged``: the error grew to diverged_ratio times its value at the start of
+  servoing and by diverged_px: the Jacobian estimate points the wrong way (fault case 1);
+- ``workspace``: the workspace guard clipped a command (with stop_on_clip);
+- ``lost_rod``: lost_rod_frames consecutive frames without a usable rod;
+- ``stalled``: over stall_window steps the best error improved by less than
+  stall_improvement: the target is probably unreachable (fault case 2; the method cannot
+  tell feasible shapes);
+- ``max_steps``: max_steps servo steps without any of the above.
+"""
+
+from __future__ import annotations
+
+from drake_rodservo.config.scenario import ControllerConfig
+
+END_REASONS = ("converged", "diverged", "workspace", "lost_rod", "stalled", "max_steps")
+
+
+def end_check(
+    k: ControllerConfig, errors_px: list[float], servo_steps: int, lost: int, clipped: bool
+) -> tuple[str | None, str]:
+    """(end reason, message) after a servo step, or (None, "") to go on."""
+    if len(errors_px) >= k.settle_steps and max(errors_px[-k.settle_steps :]) < k.tolerance_px:
+        return "converged", f"pixel error below {k.tolerance_px} px for {k.settle_steps} steps"
+    if errors_px[-1] > max(k.diverged_ratio * errors_px[0], errors_px[0] + k.diverged_px):
+        return "diverged", (
+            f"the error grew from {errors_px[0]:.1f} px to {errors_px[-1]:.1f} px: the Jacobian "
+            "estimate drives the rod the wrong way (was babbling skipped?)"
+        )
+    if clipped and k.stop_on_clip:
+        return "workspace", "the workspace guard clipped a command (rod stretch or clamp)"
+    if lost >= k.lost_rod_frames:
+        return "lost_rod", f"no rod found in {lost} consecutive frames"
+    w = k.stall_window
+    if servo_steps >= 2 * w:
+        before, recent = min(errors_px[:-w]), min(errors_px[-w:])
+        if recent > (1 - k.stall_improvement) * before:
+            return "stalled", (
+                f"no progress in {w} steps (best {recent:.2f} px vs {before:.2f} px before): "
+                "the target is probably unreachable (or the Jacobian estimate is poor); the "
+                "method cannot tell feasible shapes"
+            )
+    if servo_steps >= k.max_steps:
+        return "max_steps", f"{k.max_steps} servo steps without converging"
+    return None, ""

@@ -1,0 +1,66 @@
+"""The log of a servo run: one typed array per quantity, one row per camera frame."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass
+class History:
+    """Every logged quantity of a run, row k = camera frame k (K rows).
+
+    Units: pixels for features and centerlines, controller units for dr, metres and
+    radians for command and gripper pose, world metres for the true centerline.
+    """
+
+    time: np.ndarray  # (K,) s, when the controller saw frame k
+    valid: np.ndarray  # (K,) bool, the frame gave features
+    babbling: np.ndarray  # (K,) bool, dr_k came from babbling (Remark 2)
+    features: np.ndarray  # (K, p) s_k
+    error: np.ndarray  # (K, p) e_k = s_k - s*
+    pixel_error: np.ndarray  # (K,) RMS distance (px) of B s_k to B s*
+    dr: np.ndarray  # (K, q) bounded motion commanded at frame k (controller units)
+    command: np.ndarray  # (K, q) r_k (m, rad)
+    command_clipped: np.ndarray  # (K,) bool, the scene's workspace guard clipped r_k
+    jacobian: np.ndarray  # (K, p q) J_k after the update at frame k, rows of J
+    gain: np.ndarray  # (K,) lambda_k
+    updated: np.ndarray  # (K,) bool, the estimator updated J at frame k
+    saturated: np.ndarray  # (K,) bool, the bound clipped dr_k
+    hold: np.ndarray  # (K,) bool, no motion (no rod in view, or singular Phi)
+    prediction_error: np.ndarray  # (K,) a priori T2 of eq. (24), ||ds - J_k-1 dr|| (px)
+    posterior_error: np.ndarray  # (K,) a posteriori T2, ||ds - J_k dr|| (px)
+    centerline: np.ndarray  # (K, 2 N) px
+    rho: np.ndarray  # (K, N)
+    true_centerline: np.ndarray  # (K, 2 M) world x, y (m), evaluation only
+    gripper_pose: np.ndarray  # (K, 3) x, y (m), yaw (rad) of the held end, evaluation only
+    T1: np.ndarray | None = None  # (K,) T1 of eq. (24), filled in by run.metrics
+
+    @classmethod
+    def from_rows(cls, rows: list[dict]) -> History:
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "T1"]
+        return cls(**{n: np.array([row[n] for row in rows]) for n in names})
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+    @property
+    def servo(self) -> np.ndarray:
+        """(K,) bool: frames after babbling."""
+        return ~self.babbling
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
+
+    def save(self, path: Path, **extra: np.ndarray) -> None:
+        """Write every field (and `extra` arrays) to a compressed .npz file."""
+        np.savez_compressed(path, **self.arrays(), **extra)
+
+    @classmethod
+    def load(cls, path: Path) -> History:
+        with np.load(path) as data:
+            names = [f.name for f in dataclasses.fields(cls)]
+            return cls(**{n: data[n] for n in names if n in data})

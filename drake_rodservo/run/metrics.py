@@ -1,0 +1,83 @@
+"""Figures of a finished run: end reason, errors, settling, smoothness, eq. (24)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from drake_rodservo.config.scenario import Scenario
+from drake_rodservo.core.features import FeatureBasis
+from drake_rodservo.run.history import History
+
+
+def t1_open_loop(s, dr, J, rho, centerline, basis: FeatureBasis) -> np.ndarray:
+    """T1 of eq. (24) per frame: ||B(rho_k) s^_k - c_k|| with s^_k = s^_k-1 + J_k dr_k-1
+    integrated open loop from s^_0 = s_0 (J_k: the estimate after the update at k).
+
+    Arrays per frame k: features s (K, p), motion dr (K, q) commanded at k, J (K, p q),
+    rho (K, N), centerline (K, 2 N)."""
+    p, q = s.shape[1], dr.shape[1]
+    t1 = np.zeros(len(s))
+    s_hat = s[0].copy()
+    for k in range(1, len(s)):
+        s_hat = s_hat + J[k].reshape(p, q) @ dr[k - 1]
+        c_hat = basis.matrix(rho[k]) @ s_hat.reshape(-1, 2)
+        t1[k] = np.linalg.norm(c_hat.reshape(-1) - centerline[k])
+    return t1
+
+
+def _nanmean(x: np.ndarray) -> float | None:
+    x = x[np.isfinite(x)]
+    return float(np.mean(x)) if len(x) else None
+
+
+def run_metrics(
+    s: Scenario,
+    history: History,
+    end_reason: str,
+    message: str,
+    target_true_centerline: np.ndarray,
+    wall: float,
+    basis: FeatureBasis,
+) -> dict:
+    """The metrics.json of a run (every length in metres, errors in pixels unless named)."""
+    h = history
+    servo = h.servo
+    err_px = h.pixel_error[servo]
+    dr_m = h.dr[servo] * s.controller.motion_unit
+    tol = s.controller.tolerance_px
+    above = np.nonzero(err_px >= tol)[0]
+    settling = None
+    if len(err_px) and err_px[-1] < tol:
+        settling = int(above[-1] + 1) if len(above) else 0
+    h.T1 = t1_open_loop(h.features, h.dr, h.jacobian, h.rho, h.centerline, basis)
+    true_final = h.true_centerline[-1].reshape(-1, 2)
+    sim_time = float(h.time[-1]) if len(h) else 0.0
+    return {
+        "end_reason": end_reason,
+        "message": message,
+        "estimator": s.estimator.kind,
+        "gain": s.gain.criterion,
+        "features": s.features.basis,
+        "steps": len(h),
+        "babbling_steps": int(np.sum(h.babbling)),
+        "servo_steps": int(np.sum(servo)),
+        "final_error_features": float(np.linalg.norm(h.error[-1])),
+        "final_error_px": float(h.pixel_error[-1]),
+        "initial_error_px": float(err_px[0]) if len(err_px) else None,
+        "settling_step": settling,
+        "max_abs_dr_m": float(np.abs(dr_m).max()) if len(dr_m) else 0.0,
+        "saturated_fraction": float(np.mean(h.saturated[servo])) if servo.any() else 0.0,
+        "smoothness_m": float(np.mean(np.linalg.norm(np.diff(dr_m, axis=0), axis=1)))
+        if len(dr_m) > 1
+        else 0.0,
+        "final_gain": float(h.gain[-1]),
+        "true_shape_error_m": float(
+            np.sqrt(np.mean(np.sum((true_final - target_true_centerline) ** 2, axis=1)))
+        ),
+        "T1_final_px": float(h.T1[-1]),
+        "T2_prior_mean_px": _nanmean(h.prediction_error),
+        "T2_posterior_mean_px": _nanmean(h.posterior_error),
+        "sim_time_s": sim_time,
+        "wall_time_s": wall,
+        "real_time_factor": sim_time / wall if wall > 0 else None,
+    }

@@ -1,0 +1,52 @@
+"""A target shape: drive the robot to a grip pose, let the rod settle, keep s* from the image."""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from drake_rodservo.config.build import feature_basis, perception_params
+from drake_rodservo.config.scenario import Scenario
+from drake_rodservo.core.perception import PerceptionError
+from drake_rodservo.core.servo import observe
+from drake_rodservo.sim.motion import SceneRun
+from drake_rodservo.sim.scene import build_scene
+
+
+@dataclass
+class Target:
+    grip: np.ndarray  # x, y (m), yaw (rad) of the grip pose that made the shape
+    features: np.ndarray  # s*
+    centerline: np.ndarray  # (N, 2) pixels
+    rho: np.ndarray
+    true_centerline: np.ndarray  # (M, 2) world metres, for evaluation only
+    image: np.ndarray  # RGB frame
+
+
+def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1.0) -> Target:
+    """Drive from robot.start to a grip pose (default: task.target) and record s* there.
+
+    The tool turns to the target's yaw even when the servo commands only x, y, so a target
+    of another yaw is a shape the servo cannot reach (fault case 2). The rod follows the
+    motion in the simulation, so the target shape is the one the rod reaches from its start
+    shape. Raises UnreachableGripError (sim.motion) for a pose the rod does not allow and
+    PerceptionError when the target image holds no usable rod.
+    """
+    x, y, yaw_deg = s.task.target if grip is None else grip
+    recorder = copy.deepcopy(s)
+    recorder.robot.num_commands = 3
+    with threadpool_limits(limits=1, user_api="blas"):  # as in run_servo: same round-off
+        run = SceneRun.start(build_scene(recorder))
+        run.move_to([x, y, np.radians(yaw_deg)], speed=speed)
+        run.settle(settle)
+        image = np.array(run.output("color_image").data)[:, :, :3]
+        obs = observe(image, perception_params(s.perception), feature_basis(s.features))
+        true = np.asarray(run.output("true_centerline")).reshape(-1, 2)
+    if not obs.valid:
+        raise PerceptionError(obs.message)
+    return Target(
+        np.array([x, y, np.radians(yaw_deg)]), obs.features, obs.centerline, obs.rho, true, image
+    )

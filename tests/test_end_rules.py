@@ -1,0 +1,19 @@
+"""The end rules of a servo run, from error sequences."""
+
+import numpy as np
+
+from drake_rodservo.config.build import load_scenario
+from drake_rodservo.run.end_rules import end_check
+
+
+def test_end_reasons_from_error_sequences():
+    s = load_scenario(text="controller: {settle_steps: 3, stall_window: 10, max_steps: 100}")
+    s = s.controller
+    assert end_check(s, [30.0, 10.0, 1.0, 1.0, 1.0], 5, 0, False)[0] == "converged"
+    assert end_check(s, [30.0, 50.0], 2, 0, False)[0] == "diverged"
+    assert end_check(s, [30.0, 29.0], 2, 0, True)[0] == "workspace"
+    assert end_check(s, [30.0, 29.0], 2, 30, False)[0] == "lost_rod"
+    flat = list(np.linspace(30, 20, 10)) + [20.0] * 10
+    assert end_check(s, flat, 20, 0, False)[0] == "stalled"
+    assert end_check(s, list(np.linspace(30, 3, 20)), 20, 0, False)[0] is None
+    assert end_check(s, list(np.linspace(30, 3, 100)), 100, 0, False)[0] == "max_steps"

@@ -1,0 +1,106 @@
+"""The one servo step (core.servo.step) as plain Python: its policy, tested once."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from fake_robot import LinearRod
+
+from drake_rodservo.config.build import servo_params
+from drake_rodservo.core import servo
+from drake_rodservo.core.control import bound_command, damped_command
+
+
+@pytest.fixture
+def params(scenario):
+    return servo_params(scenario)
+
+
+def _run(params, rod, target, frames, invalid=()):
+    state, outs = servo.initial_state(params), []
+    for k in range(frames):
+        s_k = None if k in invalid else rod.features(state.command)
+        state, out = servo.step(params, state, s_k, target)
+        outs.append(out)
+    return state, outs
+
+
+def test_babbling_comes_first_closes_its_loop_and_then_eq_30_takes_over(params, rng):
+    rod = LinearRod(params, rng)
+    target = rod.features(params.r0 + [0.01, -0.005])
+    nb = len(params.babbling)
+    state, outs = _run(params, rod, target, nb + 1)
+    assert all(o.babbling for o in outs[:nb]) and not outs[nb].babbling
+    np.testing.assert_allclose([o.dr for o in outs[:nb]], params.babbling)
+    np.testing.assert_allclose(outs[nb - 1].command, params.r0, atol=1e-12)  # closed loop
+    # Frame nb: lambda by eq. (33) from the updated J, then dr by eq. (30), bounded.
+    J, e = outs[nb].jacobian, outs[nb].error
+    lam = params.adapter.step(outs[nb - 1].gain, J, e)
+    expected, _ = bound_command(damped_command(J, e, lam), params.bound)
+    np.testing.assert_allclose(outs[nb].dr, expected)
+    np.testing.assert_allclose(outs[nb].command, params.r0 + params.motion_unit * expected)
+
+
+def test_estimator_update_and_both_forms_of_t2(params, rng):
+    rod = LinearRod(params, rng)
+    target = rod.features(params.r0)
+    state = servo.initial_state(params)
+    state, first = servo.step(params, state, rod.features(state.command), target)
+    assert np.isnan(first.prediction_error) and not first.updated  # nothing to compare yet
+    x_before = state.estimator
+    s1 = rod.features(state.command)
+    state, out = servo.step(params, state, s1, target)
+    ds, dr = s1 - rod.features(params.r0), first.dr
+    expected_x, _ = params.estimator.update(x_before, ds, dr)
+    np.testing.assert_allclose(out.jacobian, params.estimator.jacobian(expected_x))
+    J_prior = params.estimator.jacobian(x_before)
+    assert out.prediction_error == pytest.approx(np.linalg.norm(ds - J_prior @ dr))
+    assert out.posterior_error == pytest.approx(np.linalg.norm(ds - out.jacobian @ dr))
+    assert out.posterior_error < out.prediction_error
+
+
+def test_a_frame_without_a_rod_holds_and_the_next_update_uses_all_motion_since(params, rng):
+    rod = LinearRod(params, rng)
+    target = rod.features(params.r0 + [0.01, 0.0])
+    nb = len(params.babbling)
+    k_bad = nb + 5
+    _, outs = _run(params, rod, target, k_bad + 1, invalid={k_bad})
+    bad = outs[k_bad]
+    assert bad.hold and not bad.valid and not bad.updated
+    np.testing.assert_array_equal(bad.dr, 0.0)
+    np.testing.assert_array_equal(bad.jacobian, outs[k_bad - 1].jacobian)
+    # While babbling, a blind frame still moves: the next update sees both motions.
+    p2 = dataclasses.replace(params, babbling=params.babbling[:10])
+    state = servo.initial_state(p2)
+    seen = []
+    for k in range(6):
+        s_k = None if k == 3 else rod.features(state.command)
+        x_prev = state.estimator
+        state, out = servo.step(p2, state, s_k, target)
+        seen.append((x_prev, out, s_k))
+    x_prev, out4, s4 = seen[4]
+    ds = s4 - seen[2][2]
+    motion = seen[2][1].dr + seen[3][1].dr
+    expected, _ = p2.estimator.update(x_prev, ds, motion)
+    np.testing.assert_allclose(out4.jacobian, p2.estimator.jacobian(expected))
+
+
+def test_servo_converges_on_a_linear_rod(params, rng):
+    for trial in range(5):  # five seeded linear rods and targets
+        rod = LinearRod(params, np.random.default_rng(trial))
+        offset = np.random.default_rng(100 + trial).uniform(-0.02, 0.02, params.q)
+        target = rod.features(params.r0 + offset)
+        state, outs = _run(params, rod, target, len(params.babbling) + 400)
+        assert np.linalg.norm(outs[-1].error) < 1e-3 * np.linalg.norm(
+            outs[len(params.babbling)].error
+        )
+        np.testing.assert_allclose(state.command, params.r0 + offset, atol=1e-5)
+
+
+def test_nan_features_count_as_a_frame_without_a_rod(params, rng):
+    rod = LinearRod(params, rng)
+    state = servo.initial_state(params)
+    s = rod.features(state.command)
+    s[3] = np.nan
+    state, out = servo.step(params, state, s, rod.features(params.r0))
+    assert not out.valid and state.s_prev is None
