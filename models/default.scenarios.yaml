@@ -1,4 +1,4 @@
-# The default scenario (see drake_rodservo/scenario.py for every key and its unit).
+# The default scenario (see drake_rodservo/config/scenario.py for every key and its unit).
 rod:
   length: 0.5
   diameter: 0.006
@@ -45,18 +45,21 @@ perception:
   smoothing: 2.0
   refine_ends: true
 features:
-  basis: nurbs
+  basis: bspline
   order: 8
   weights: []
   degree: 3
   frequency_scale: 1.0
 estimator: {kind: ukf, initial_covariance: 1.0, min_motion: 0.02, deadzone: 0.0, ukf_a: 1.0,
-  ukf_U: 0.0001, ukf_dU: 0.0001, ukf_W: 5.0, lkf_Q: 0.0001, lkf_R: 5.0, rls_forgetting: 0.95,
-  initial_jacobian: zeros, initial_jacobian_scale: 1.0, seed: 0}
+  ukf_U: 0.0001, ukf_dU: 0.0001, ukf_W: 0.03, lkf_Q: 0.0001, lkf_R: 0.03, rls_forgetting: 0.95,
+  rls_max_covariance: 10.0, initial_jacobian: zeros, initial_jacobian_scale: 1.0,
+  seed: 0}
 babbling: {steps: 48, amplitude: 0.002, yaw_amplitude_deg: 1.0}
 gain: {criterion: fix, lambda0: 2.8, d: 0.001, eps: 0.01, w1: 0.5, w2: 0.5}
 controller: {v_max: 0.01, v_max_yaw: 0.1, motion_unit: 0.001, tolerance_px: 2.0, settle_steps: 15,
-  stall_window: 120, stall_improvement: 0.03, max_steps: 2400, stop_on_clip: true}
+  stall_window: 120, stall_improvement: 0.03, max_steps: 2400, law: qp, hold_steps: 60,
+  stop_on_clip: true, diverged_ratio: 1.5, diverged_px: 10.0, lost_rod_frames: 30}
+recovery: {max_attempts: 2, error_ratio: 1.3, error_px: 5.0, covariance_inflation: 10.0}
 task:
   target: [0.44, -0.02, 90.0]
   name: default

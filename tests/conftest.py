@@ -2,9 +2,14 @@
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from drake_rodservo.config.build import validate
 from drake_rodservo.config.scenario import Scenario
+
+# Property tests draw the same examples on every run: the suite is deterministic.
+settings.register_profile("deterministic", derandomize=True, deadline=None)
+settings.load_profile("deterministic")
 
 
 @pytest.fixture

@@ -94,5 +94,5 @@ controller: {max_steps: 400}
     assert result.end_reason == "converged", result.message
     assert result.metrics["final_error_px"] < 2.0
     assert result.history.dr.shape[1] == 3
-    bound = s.controller.v_max_yaw / s.camera.rate_hz / s.controller.motion_unit
+    bound = s.controller.v_max_yaw / s.camera.rate_hz / s.controller.yaw_unit
     assert np.abs(result.history.dr[:, 2]).max() <= bound + 1e-12

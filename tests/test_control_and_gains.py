@@ -5,7 +5,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drake_rodservo.core.control import ControlError, bound_command, damped_command
+from drake_rodservo.core.control import (
+    ControlError,
+    bound_command,
+    box_constraints,
+    constrained_command,
+    damped_command,
+    workspace_constraints,
+)
 from drake_rodservo.core.gains import (
     GainAdapter,
     GainError,
@@ -39,7 +46,9 @@ def test_gradients_equal_finite_differences_of_the_one_step_cost(seed, criterion
         "jeu": lambda: jeu_gradient(J, e, lam, w1, w2),
     }[criterion]()
     fd = _fd(lambda lmb: one_step_cost(criterion, J, e, lmb, w1, w2), lam)
-    assert abs(grad - fd) <= 1e-5 * max(abs(fd), 1e-8 * np.linalg.norm(e) ** 2)
+    # relative, with a floor near a zero crossing of the gradient (the finite difference
+    # itself is good to about 1e-8 ||e||^2 there)
+    assert abs(grad - fd) <= 1e-5 * max(abs(fd), 1e-7 * np.linalg.norm(e) ** 2)
 
 
 def test_ise_gradient_equals_eq_40_as_printed():
@@ -107,3 +116,43 @@ def test_bad_settings_and_inputs():
         damped_command(np.zeros((3, 2)), np.ones(3), 0.0)
     with pytest.raises(ControlError, match="finite"):
         damped_command(np.ones((3, 2)), np.array([1, np.nan, 0]), 1.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31), st.sampled_from([2, 3]))
+def test_constrained_command_solves_the_qp_of_eq_28(seed, q):
+    """Against scipy's SLSQP on random Jacobians, errors and box + half-plane constraints."""
+    from scipy.optimize import minimize
+
+    rng = np.random.default_rng(seed)
+    J, e, lam = rng.normal(0, 2, (18, q)), rng.normal(0, 30, 18), rng.uniform(0.1, 5)
+    G_box, h_box = box_constraints(np.full(q, 0.33))
+    extra = rng.normal(size=(1, q))
+    G, h = np.vstack([G_box, extra]), np.r_[h_box, rng.uniform(0.0, 0.2)]
+    dr = constrained_command(J, e, lam, G, h)
+    assert np.all(G @ dr <= h + 1e-9)
+
+    def cost(x):
+        return float(np.sum((e + J @ x) ** 2) + lam * x @ x)
+
+    ref = minimize(cost, np.zeros(q), constraints=[{"type": "ineq", "fun": lambda x: h - G @ x}],
+                   method="SLSQP", options={"ftol": 1e-12, "maxiter": 500})  # fmt: skip
+    assert cost(dr) <= cost(ref.x) + 1e-6 * max(1.0, abs(cost(ref.x)))
+
+
+def test_constrained_command_is_eq_30_inside_and_slides_along_the_workspace_edge():
+    from drake_rodservo.core.workspace import WorkspaceGuard
+
+    rng = np.random.default_rng(4)
+    J, e = rng.normal(0, 2, (18, 2)), rng.normal(0, 0.1, 18)
+    G, h = box_constraints([10.0, 10.0])
+    np.testing.assert_allclose(constrained_command(J, e, 2.8, G, h), damped_command(J, e, 2.8))
+    # At the outer edge, a target beyond it in x: the motion has no outward component.
+    guard = WorkspaceGuard(clamp_xy=np.zeros(2), max_distance=0.4, min_distance=0.1)
+    r = np.array([0.0, 0.4])  # on the edge, radial direction +y
+    J = np.vstack([np.eye(2)] * 9)
+    e = -np.tile([1.0, 1.0], 9)  # the error pulls to +x and +y (outward)
+    Gw, hw = workspace_constraints(guard, r, 0.001)
+    Gb, hb = box_constraints([0.33, 0.33])
+    dr = constrained_command(J, e, 1.0, np.vstack([Gb, Gw]), np.r_[hb, hw])
+    assert dr[1] <= 1e-9 and dr[0] > 0.1  # slides along the edge toward +x

@@ -38,7 +38,7 @@ def test_babbling_comes_first_closes_its_loop_and_then_eq_30_takes_over(params, 
     lam = params.adapter.step(outs[nb - 1].gain, J, e)
     expected, _ = bound_command(damped_command(J, e, lam), params.bound)
     np.testing.assert_allclose(outs[nb].dr, expected)
-    np.testing.assert_allclose(outs[nb].command, params.r0 + params.motion_unit * expected)
+    np.testing.assert_allclose(outs[nb].command, params.r0 + params.motion_units * expected)
 
 
 def test_estimator_update_and_both_forms_of_t2(params, rng):

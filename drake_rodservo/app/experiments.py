@@ -27,6 +27,7 @@ from drake_rodservo.app.report import save_result
 from drake_rodservo.config.build import (
     babbling_motions,
     feature_basis,
+    motion_units,
     perception_params,
     servo_params,
     start_command,
@@ -113,6 +114,45 @@ def observe_centerlines(s: Scenario, frames: int, amplitude: float = 0.07):
     return np.array(points), np.array(rhos)
 
 
+def feature_noise(s: Scenario, frames: int = 60, step_m: float | None = None) -> dict:
+    """The frame-to-frame noise of the features, the procedure that sets the estimators'
+    measurement noise (estimator.ukf_W, lkf_R).
+
+    The gripper moves from robot.start along x at a constant step_m per frame (default:
+    the servo's bound, v_max T) for `frames` frames; ds_k = s_k - s_k-1 is the
+    measurement y_k of eq. (18). Each coordinate of ds is detrended by a straight line in
+    k (J changes slowly along the motion); the mean variance of the residuals is the
+    measurement noise variance W (px^2) that a Kalman filter on y = M x should assume.
+    Returns W, and the signal (norm of the mean ds) and noise (norm of the residuals'
+    standard deviations) in pixels.
+    """
+    step_m = s.controller.v_max / s.camera.rate_hz if step_m is None else step_m
+    run = SceneRun.start(build_scene(s))
+    params, basis, r0 = perception_params(s.perception), feature_basis(s.features), start_command(s)
+    run.settle(0.2)
+    feats = []
+    for k in range(frames + 1):
+        run.set_command(np.r_[r0[:1] - k * step_m, r0[1:]])
+        run.advance(1.0 / s.camera.rate_hz)
+        obs = servo.observe(np.array(run.output("color_image").data), params, basis)
+        if not obs.valid:
+            raise PerceptionError(f"frame {k} of the noise measurement: {obs.message}")
+        feats.append(obs.features)
+    ds = np.diff(np.array(feats), axis=0)
+    k = np.arange(len(ds))
+    trend = np.polynomial.polynomial.polyfit(k, ds, 1)
+    residual = ds - np.polynomial.polynomial.polyval(k, trend).T
+    return {
+        "basis": s.features.basis,
+        "order": s.features.order,
+        "frames": frames,
+        "step_mm": step_m * 1e3,
+        "W_px2": float(np.mean(residual.var(axis=0))),
+        "signal_px": float(np.linalg.norm(ds.mean(axis=0))),
+        "noise_px": float(np.linalg.norm(residual.std(axis=0))),
+    }
+
+
 def feature_comparison(s: Scenario, out: Path, frames: int = 2000, orders=range(2, 13)) -> str:
     """Mean reconstruction error mean(||c - B s||) and fit time per basis and order."""
     points, rhos = observe_centerlines(s, frames)
@@ -153,17 +193,17 @@ def jacobian_circle(s: Scenario, out: Path, steps: int = 600, radius: float = 0.
     side by side online. T1 and both forms of T2 (eq. 24) are measured along the circle,
     with s^ anchored at its start.
     """
-    unit, r0, q = s.controller.motion_unit, start_command(s), s.robot.num_commands
+    units, r0, q = motion_units(s), start_command(s), s.robot.num_commands
     center = r0[:2] - [radius, 0.0]
     phases = 2 * np.pi * np.arange(steps + 1) / steps
     circle = np.array([np.r_[center + radius * np.array([np.cos(a), np.sin(a)]), r0[2:]]
                        for a in phases])  # fmt: skip
-    motions = np.vstack([babbling_motions(s), np.diff(circle, axis=0) / unit])
+    motions = np.vstack([babbling_motions(s), np.diff(circle, axis=0) / units])
     run = SceneRun.start(build_scene(s))
     params, basis = perception_params(s.perception), feature_basis(s.features)
     observations, r = [], r0.copy()
     for dr in [np.zeros(q), *motions]:  # frame k is seen after motion k - 1
-        r = r + unit * dr
+        r = r + units * dr
         run.set_command(r)
         run.advance(1.0 / s.camera.rate_hz)
         observations.append(servo.observe(np.array(run.output("color_image").data), params, basis))
@@ -175,8 +215,12 @@ def jacobian_circle(s: Scenario, out: Path, steps: int = 600, radius: float = 0.
     for kind in ("ukf", "lkf", "rls"):
         sk = _with_kind(s, kind)
         # the prescribed motion, unbounded (the robot moved by exactly these)
-        sp = dataclasses.replace(servo_params(sk), babbling=np.vstack([motions, np.zeros((1, q))]),
-                                 bound=np.full(q, np.inf))  # fmt: skip
+        sp = dataclasses.replace(
+            servo_params(sk),
+            babbling=np.vstack([motions, np.zeros((1, q))]),
+            bound=np.full(q, np.inf),
+            workspace=None,
+        )
         state, log = servo.initial_state(sp), []
         for obs in observations:
             state, step_out = servo.step(sp, state, obs.features, obs.features)

@@ -72,11 +72,12 @@ def plot_error(history, path, tolerance_px=None, title="Shape error") -> Path:
     return _save(fig, path)
 
 
-def plot_motion(history, path, motion_unit: float, bound_m=None) -> Path:
-    """The motion command dr_k per coordinate (mm, mrad for yaw)."""
+def plot_motion(history, path, motion_units, bound_m=None) -> Path:
+    """The motion command dr_k per coordinate (mm, mrad for yaw); motion_units: metres
+    (radians) per controller unit of each coordinate."""
     fig, ax = plt.subplots(figsize=(6, 3.2))
     _servo_span(ax, history)
-    dr_mm = history.dr * motion_unit * 1e3
+    dr_mm = history.dr * np.asarray(motion_units) * 1e3
     for i, name in enumerate(["dx", "dy", "dyaw [mrad]"][: dr_mm.shape[1]]):
         ax.plot(dr_mm[:, i], label=name)
     if bound_m is not None:

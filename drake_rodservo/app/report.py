@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from drake_rodservo.app import plots
-from drake_rodservo.config.build import command_bound
+from drake_rodservo.config.build import command_bound, motion_units
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.run.servo import ServoResult, run_servo
 from drake_rodservo.run.target import Target, record_target
@@ -29,7 +29,7 @@ def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> 
     bound = command_bound(s)[0] * unit  # the x, y bound of one period (m)
     title = f"{s.task.name}: {s.estimator.kind.upper()}, {s.gain.criterion.upper()}"
     plots.plot_error(result.history, out / "error.png", s.controller.tolerance_px, title)
-    plots.plot_motion(result.history, out / "dr.png", unit, bound)
+    plots.plot_motion(result.history, out / "dr.png", motion_units(s), bound)
     plots.plot_gain(result.history, out / "gain.png")
     plots.plot_image_shapes(result.history, target.centerline, out / "shapes.png", title=title)
     plots.plot_estimator_metrics(

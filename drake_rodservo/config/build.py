@@ -122,10 +122,18 @@ def validate(s: Scenario) -> Scenario:
     _check(s.babbling.amplitude >= 0, "babbling.amplitude", "must be >= 0", s.babbling.amplitude)
     _check_via(s.gain, "gain", gain_adapter)
     k = s.controller
-    for key in ("v_max", "v_max_yaw", "motion_unit", "tolerance_px"):
+    for key in ("v_max", "v_max_yaw", "motion_unit", "yaw_unit", "tolerance_px"):
         _check(getattr(k, key) > 0, f"controller.{key}", "must be > 0", getattr(k, key))
     for key in ("settle_steps", "stall_window", "max_steps", "lost_rod_frames"):
         _check(getattr(k, key) >= 1, f"controller.{key}", "must be >= 1", getattr(k, key))
+    _check(k.law in ("qp", "clip"), "controller.law", "must be qp or clip", k.law)
+    _check(k.hold_steps >= 0, "controller.hold_steps", "must be >= 0", k.hold_steps)
+    rc = s.recovery
+    _check(rc.max_attempts >= 0, "recovery.max_attempts", "must be >= 0", rc.max_attempts)
+    _check(rc.error_ratio > 1, "recovery.error_ratio", "must be > 1", rc.error_ratio)
+    _check(rc.error_px >= 0, "recovery.error_px", "must be >= 0", rc.error_px)
+    _check(rc.covariance_inflation >= 1, "recovery.covariance_inflation", "must be >= 1",
+           rc.covariance_inflation)  # fmt: skip
     _check(k.diverged_ratio > 1, "controller.diverged_ratio", "must be > 1", k.diverged_ratio)
     _check(k.diverged_px >= 0, "controller.diverged_px", "must be >= 0", k.diverged_px)
     _check(0 <= k.stall_improvement < 1, "controller.stall_improvement", "must lie in [0, 1)",
@@ -200,8 +208,14 @@ def estimator_of(s: Scenario):
 def command_bound(s: Scenario):
     """Per-coordinate bound |dr_i| <= v_max T of one control period, in controller units."""
     k, period = s.controller, 1.0 / s.camera.rate_hz
-    speeds = [k.v_max, k.v_max, k.v_max_yaw][: s.robot.num_commands]
-    return np.array(speeds) * period / k.motion_unit
+    speeds = np.array([k.v_max, k.v_max, k.v_max_yaw][: s.robot.num_commands])
+    return speeds * period / motion_units(s)
+
+
+def motion_units(s: Scenario) -> np.ndarray:
+    """Metres (x, y) and radians (yaw) per controller unit of each motion coordinate."""
+    k = s.controller
+    return np.array([k.motion_unit, k.motion_unit, k.yaw_unit][: s.robot.num_commands])
 
 
 def feature_basis(c: FeatureConfig) -> FeatureBasis:
@@ -254,11 +268,10 @@ def initial_jacobian(s: Scenario) -> np.ndarray:
 
 def babbling_motions(s: Scenario) -> np.ndarray:
     """The babbling motions (steps, q) of Remark 2, in controller units."""
-    unit = s.controller.motion_unit
     return babbling_increments(
         s.babbling.steps,
-        s.babbling.amplitude / unit,
-        math.radians(s.babbling.yaw_amplitude_deg) / unit,
+        s.babbling.amplitude / s.controller.motion_unit,
+        math.radians(s.babbling.yaw_amplitude_deg) / s.controller.yaw_unit,
         s.robot.num_commands,
     )
 
@@ -271,7 +284,13 @@ def servo_params(s: Scenario) -> ServoParams:
         adapter=gain_adapter(s.gain),
         bound=command_bound(s),
         babbling=babbling_motions(s),
-        motion_unit=s.controller.motion_unit,
+        motion_units=motion_units(s),
         J0=initial_jacobian(s),
         r0=start_command(s),
+        law=s.controller.law,
+        workspace=workspace_guard(s),
+        max_recoveries=s.recovery.max_attempts,
+        recovery_ratio=s.recovery.error_ratio,
+        recovery_px=s.recovery.error_px,
+        covariance_inflation=s.recovery.covariance_inflation,
     )

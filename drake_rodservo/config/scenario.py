@@ -123,7 +123,10 @@ class PerceptionConfig:
 class FeatureConfig:
     """Regression features s (Section III-A); see drake_rodservo/features.py."""
 
-    basis: str = "nurbs"
+    basis: str = "bspline"
+    """bspline (default: a cubic B-spline, well conditioned) or the paper's polynomial,
+    bezier, nurbs, sinusoidal. The paper's Bernstein-type bases amplify sub-pixel centerline
+    jitter about 30x more (||pinv(B)|| 59 against 1.8): see README, "Why B-spline"."""
     order: int = 8
     weights: list[float] = field(default_factory=list)
     """NURBS weights w_0..w_n; empty means all equal (the paper's 0.327, which cancel)."""
@@ -146,15 +149,17 @@ class EstimatorConfig:
     ukf_a: float = 1.0
     ukf_U: float = 1e-4
     ukf_dU: float = 1e-4
-    ukf_W: float = 5.0
-    """Feature noise variance (px^2): NURBS n = 8 features jitter about 8 px^2 per step in
-    the default scene, B-spline features about 0.05 px^2 (benchmarks/bench_perception.py)."""
+    ukf_W: float = 0.03
+    """Measurement noise variance (px^2) of ds, set by ``rodservo noise`` (the procedure is
+    in app.experiments.feature_noise): 0.029 for the default B-spline n = 8 features, 11.8
+    for the paper's NURBS n = 8 (examples/scenarios/paper.yaml)."""
     lkf_Q: float = 1e-4
-    lkf_R: float = 5.0
+    lkf_R: float = 0.03
+    """As ukf_W."""
     rls_forgetting: float = 0.95
-    rls_max_covariance: float = 0.0
+    rls_max_covariance: float = 10.0
     """Cap on the eigenvalues of RLS's covariance (0 = none, as Hosoda and Asada): with
-    forgetting < 1 it winds up during long motion in one direction."""
+    forgetting < 1 it winds up during long motion in one direction (0.87 -> 146 measured)."""
     initial_jacobian: str = "zeros"
     """zeros, or random (seeded by seed): a J0 that babbling corrects or, without it, not."""
     initial_jacobian_scale: float = 1.0
@@ -195,8 +200,13 @@ class ControllerConfig:
     v_max_yaw: float = 0.1
     """Velocity bound of the yaw coordinate (rad/s) when robot.num_commands is 3."""
     motion_unit: float = 0.001
-    """Metres (radians) per unit of dr seen by estimator, gain and control law: with
+    """Metres per unit of the x, y motion dr seen by estimator, gain and control law: with
     millimetres, J^T J is O(1) and the paper's lambda values (2.8, 7.2) are comparable."""
+    yaw_unit: float = 0.01
+    """Radians per unit of the yaw motion (q = 3). 10 mrad turns the image of the rod about
+    as much as 1 mm moves it; with 1 mrad the yaw column of J is 10x smaller than the
+    others, lambda damps yaw to a crawl below the estimator's min_motion, and the servo
+    settles 8 px from a turned-tool target (measured)."""
     tolerance_px: float = 2.0
     """Converged when the RMS pixel distance of B s to B s* stays below this ..."""
     settle_steps: int = 15
@@ -206,6 +216,12 @@ class ControllerConfig:
     stall_improvement: float = 0.03
     """... improved on the best before it by less than this fraction."""
     max_steps: int = 2400
+    law: str = "qp"
+    """qp: the minimiser of eq. (28) under the bound and the workspace (slides along the
+    edge); clip: the paper's eq. (30) clipped per coordinate."""
+    hold_steps: int = 60
+    """After converging, the servo holds the shape this many steps; the run is converged
+    only if the error stays below tolerance_px meanwhile (else it ends as drifted)."""
     stop_on_clip: bool = True
     """End the run when the workspace guard clips a command."""
     diverged_ratio: float = 1.5
@@ -214,6 +230,20 @@ class ControllerConfig:
     """... and by at least this many pixels."""
     lost_rod_frames: int = 30
     """Lost when this many consecutive frames hold no usable rod."""
+
+
+@dataclass
+class RecoveryConfig:
+    """What the servo does when the error grows (not in the paper): inflate the estimate's
+    covariance, drive back to the best pose seen, babble there, resume."""
+
+    max_attempts: int = 2
+    """Recoveries per run; 0 turns recovery off (the paper)."""
+    error_ratio: float = 1.3
+    """A recovery starts when the pixel error grew to this multiple of the best seen ..."""
+    error_px: float = 5.0
+    """... and by at least this many pixels."""
+    covariance_inflation: float = 10.0
 
 
 @dataclass
@@ -245,6 +275,7 @@ class Scenario:
     babbling: BabblingConfig = field(default_factory=BabblingConfig)
     gain: GainConfig = field(default_factory=GainConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
 
 

@@ -4,9 +4,16 @@ dr_k = -(lambda I_q + J^T J)^-1 J^T e_k-1 (eq. 30), the minimiser of
 Q = e_k^T e_k + lambda dr_k^T dr_k (eq. 28) under e_k = e_k-1 + J dr_k (eq. 26). The command
 is then clipped per coordinate to |dr_i| <= v_max T (Section IV-D: the velocity bound per
 motion coordinate times the control period T), which keeps its direction per axis.
+
+``constrained_command`` puts the constraints inside the law instead (not in the paper):
+the minimiser of eq. (28) over the motions that respect the bound and keep the grip point
+in the set the rod allows (linearised at the current command), so that near the edge of
+the workspace the servo slides along it rather than being clipped across it.
 """
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 
@@ -44,3 +51,67 @@ def pixel_error(basis, s: np.ndarray, s_target: np.ndarray, num_points: int = 50
     rho = np.linspace(0.0, 1.0, num_points)
     diff = basis.matrix(rho) @ (np.asarray(s) - np.asarray(s_target)).reshape(-1, 2)
     return float(np.sqrt(np.mean(np.sum(diff**2, axis=1))))
+
+
+def box_constraints(bound) -> tuple[np.ndarray, np.ndarray]:
+    """|dr_i| <= bound_i as rows G dr <= h."""
+    bound = np.asarray(bound, dtype=float)
+    q = len(bound)
+    return np.vstack([np.eye(q), -np.eye(q)]), np.r_[bound, bound]
+
+
+def workspace_constraints(
+    guard, command: np.ndarray, motion_unit: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The grip point r + motion_unit dr stays within guard's annulus around the clamp,
+    as rows G dr <= h linearised along the current radial direction u: the outer circle by
+    its tangent line (exact to (motion_unit |dr|)^2 / 2 R), the inner one by the inner
+    side of its tangent (conservative)."""
+    offset = np.asarray(command[:2], dtype=float) - guard.clamp_xy
+    dist = float(np.hypot(*offset))
+    u = offset / dist if dist > 1e-12 else np.array([1.0, 0.0])
+    row = np.zeros(len(command))
+    row[:2] = motion_unit * u
+    G = np.vstack([row, -row])
+    h = np.array([guard.max_distance - dist, dist - guard.min_distance])
+    return G, h
+
+
+def constrained_command(
+    J: np.ndarray, e: np.ndarray, lam: float, G: np.ndarray, h: np.ndarray, tol: float = 1e-9
+) -> np.ndarray:
+    """The minimiser of eq. (28), ||e + J dr||^2 + lambda ||dr||^2, subject to G dr <= h.
+
+    Exact for the few variables of a shape servo (q <= 3): a strictly convex QP's solution
+    is the equality-constrained minimiser on some set of at most q active rows, so every
+    such set is tried and the feasible candidate of least cost wins (no solver tolerance,
+    deterministic). Without active rows it is eq. (30). Raises ControlError when Phi is
+    singular or no motion satisfies the constraints (h has a negative entry that no
+    dr can meet, for example a command already outside the workspace).
+    """
+    dr_free = damped_command(J, e, lam)  # eq. (30); also checks sizes and finiteness
+    G, h = np.atleast_2d(np.asarray(G, float)), np.asarray(h, float)
+    if np.all(G @ dr_free <= h + tol):
+        return dr_free
+    q = J.shape[1]
+    H = J.T @ J + lam * np.eye(q)
+    g = J.T @ e
+
+    def cost(dr):
+        return float(dr @ H @ dr + 2 * g @ dr)
+
+    best, best_cost = None, np.inf
+    for size in range(1, q + 1):
+        for rows in itertools.combinations(range(len(h)), size):
+            A, b = G[list(rows)], h[list(rows)]
+            kkt = np.block([[H, A.T], [A, np.zeros((size, size))]])
+            try:
+                sol = np.linalg.solve(kkt, np.r_[-g, b])
+            except np.linalg.LinAlgError:
+                continue  # dependent rows (e.g. both sides of one bound)
+            dr = sol[:q]
+            if np.all(G @ dr <= h + tol) and cost(dr) < best_cost:
+                best, best_cost = dr, cost(dr)
+    if best is None:
+        raise ControlError("no motion satisfies the bound and the workspace constraints")
+    return best

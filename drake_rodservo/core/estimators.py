@@ -90,6 +90,12 @@ class _EstimatorBase:
     def covariance(self, state: np.ndarray) -> np.ndarray:
         return self.unpack(np.asarray(state))[1]
 
+    def inflate(self, state: np.ndarray, factor: float) -> np.ndarray:
+        """The state with its covariance multiplied by factor (the estimate made less sure:
+        new measurements then move it quickly)."""
+        x, P = self.unpack(np.asarray(state, dtype=float))
+        return self._pack(x, factor * P)
+
     def _check(self, ds, dr):
         ds, dr = np.asarray(ds, dtype=float), np.asarray(dr, dtype=float)
         if ds.shape != (self.p,):

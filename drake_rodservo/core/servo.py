@@ -6,15 +6,24 @@
    motion commanded since s_prev was seen (the sum of dr over frames without a rod);
 2. the shape error e_k = s_k - s* (eq. 26);
 3. the gain lambda_k (eq. 33), adapted only while servoing on a valid frame;
-4. the motion dr_k: the babbling motion for the first ``len(params.babbling)`` frames
-   (Remark 2), otherwise eq. (30); no motion (``hold``) on a frame without a rod or a
-   singular Phi; then the per-coordinate bound |dr_i| <= v_max T;
-5. the command r_k = r_k-1 + motion_unit dr_k (metres, radians).
+4. the motion dr_k: a scripted motion while one is queued (the babbling of Remark 2 at the
+   start, a recovery's), otherwise the control law: ``law = "clip"`` is the paper's eq. (30)
+   clipped per coordinate to |dr_i| <= v_max T, ``law = "qp"`` the minimiser of eq. (28)
+   under that bound and the workspace (core.control.constrained_command); no motion
+   (``hold``) on a frame without a rod or a singular Phi;
+5. the command r_k = r_k-1 + motion_units * dr_k (metres, radians).
+
+Recovery (not in the paper; ``max_recoveries`` > 0): when the pixel error of a servo step
+has grown to ``recovery_ratio`` times the best seen and by ``recovery_px``, the estimate is
+taken to be wrong: its covariance is inflated by ``covariance_inflation``, and the servo
+drives back to the best pose seen and babbles there again before it resumes. At most
+``max_recoveries`` times per run.
 
 ``s_k`` is None when the frame holds no usable rod. The Drake LeafSystem
 (``sim.systems.ServoController``), the real-robot loop (``examples/real_robot.py``) and the
 circle experiment call this function; none re-implements any of it. Motions dr are in
-controller units (``motion_unit`` metres each); the state is immutable (a new one per step).
+controller units (``motion_units``: metres for x, y, radians for yaw, per unit); the state
+is immutable (a new one per step).
 """
 
 from __future__ import annotations
@@ -23,7 +32,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_rodservo.core.control import ControlError, bound_command, damped_command
+from drake_rodservo.core.control import (
+    ControlError,
+    bound_command,
+    box_constraints,
+    constrained_command,
+    damped_command,
+    pixel_error,
+    workspace_constraints,
+)
 from drake_rodservo.core.estimators import EstimatorError
 from drake_rodservo.core.features import FeatureBasis, FeatureError, fit
 from drake_rodservo.core.gains import GainAdapter, GainError
@@ -68,9 +85,19 @@ class ServoParams:
     adapter: GainAdapter
     bound: np.ndarray  # (q,) |dr_i| <= bound_i, controller units
     babbling: np.ndarray  # (steps, q) babbling motions, controller units
-    motion_unit: float  # metres (radians) per controller unit
+    motion_units: np.ndarray  # (q,) metres (x, y) and radians (yaw) per controller unit
     J0: np.ndarray  # (p, q) initial Jacobian estimate
     r0: np.ndarray  # (q,) start command (metres, radians)
+    law: str = "qp"  # "clip" (the paper: eq. 30, clipped) or "qp" (constraints inside)
+    workspace: object | None = None  # a core.workspace.WorkspaceGuard, for law "qp"
+    max_recoveries: int = 0  # 0: no recovery (the paper)
+    recovery_ratio: float = 1.3
+    recovery_px: float = 5.0
+    covariance_inflation: float = 10.0
+
+    def __post_init__(self):
+        if self.law not in ("clip", "qp"):
+            raise ValueError(f"law: must be clip or qp, got {self.law!r}")
 
     @property
     def p(self) -> int:
@@ -91,6 +118,11 @@ class ServoState:
     s_prev: np.ndarray | None  # features of the last valid frame
     dr_since_prev: np.ndarray  # motion (controller units) commanded since s_prev was seen
     command: np.ndarray  # r_k-1 (metres, radians)
+    script: np.ndarray  # (m, q) scripted motions still to run (babbling, recovery)
+    babbling: bool  # the script is the initial babbling
+    best_error_px: float  # the least pixel error seen while servoing
+    best_command: np.ndarray  # the command at which it was seen
+    recoveries: int  # recoveries started so far
 
 
 @dataclass(frozen=True)
@@ -103,7 +135,9 @@ class StepOut:
     jacobian: np.ndarray  # (p, q) J_k after this step's update
     gain: float  # lambda_k
     valid: bool  # the frame gave features
-    babbling: bool  # dr came from babbling
+    babbling: bool  # dr came from the initial babbling
+    recovering: bool  # dr came from a recovery's script (or this step started one)
+    pixel_error: float  # RMS distance (px) of B s to B s* (of the last valid features)
     updated: bool  # the estimator updated J
     saturated: bool  # the bound clipped dr
     hold: bool  # no motion: no rod in view, or a singular Phi
@@ -119,6 +153,11 @@ def initial_state(params: ServoParams) -> ServoState:
         s_prev=None,
         dr_since_prev=np.zeros(params.q),
         command=np.asarray(params.r0, dtype=float).copy(),
+        script=np.asarray(params.babbling, dtype=float),
+        babbling=len(params.babbling) > 0,
+        best_error_px=float("inf"),
+        best_command=np.asarray(params.r0, dtype=float).copy(),
+        recoveries=0,
     )
 
 
@@ -148,23 +187,39 @@ def step(
     J = est.jacobian(x)
     s_ref = s_k if valid else state.s_prev
     e = (s_ref - s_target) if s_ref is not None else np.zeros(params.p)  # 2. eq. (26)
-    babbling = state.frame < len(params.babbling)
-    lam, hold = state.gain, False
-    if babbling:  # 4. Remark 2
-        dr = params.babbling[state.frame].copy()
+    err_px = pixel_error(params.basis, e, np.zeros_like(e)) if s_ref is not None else np.inf
+    script, babbling, lam, hold = (
+        state.script,
+        state.babbling and len(state.script) > 0,
+        state.gain,
+        False,
+    )
+    best_px, best_r, recoveries = state.best_error_px, state.best_command, state.recoveries
+    if valid and len(script) == 0:
+        if err_px < best_px:
+            best_px, best_r = err_px, state.command
+        elif _needs_recovery(params, err_px, best_px, recoveries):
+            x = est.inflate(x, params.covariance_inflation)
+            script = np.vstack([_path(params, state.command, best_r), params.babbling])
+            recoveries += 1
+    recovering = len(script) > 0 and not babbling
+    if len(script) > 0:  # 4. scripted: babbling (Remark 2) or a recovery
+        dr, script = script[0].copy(), script[1:]
+        dr, saturated = bound_command(dr, params.bound)
+        if params.law == "qp" and params.workspace is not None:
+            dr = _project(params, state.command, dr)
     elif not valid:
-        dr, hold = np.zeros(params.q), True
+        dr, hold, saturated = np.zeros(params.q), True, False
     else:
         try:
             lam = params.adapter.step(lam, J, e)  # 3. eq. (33)
         except (GainError, np.linalg.LinAlgError):
             pass  # keep lambda
         try:
-            dr = damped_command(J, e, lam)  # eq. (30)
+            dr, saturated = _control_law(params, J, e, lam, state.command)
         except ControlError:
-            dr, hold = np.zeros(params.q), True
-    dr, saturated = bound_command(dr, params.bound)
-    command = state.command + params.motion_unit * dr  # 5.
+            dr, hold, saturated = np.zeros(params.q), True, False
+    command = state.command + params.motion_units * dr  # 5.
     new_state = ServoState(
         estimator=x,
         gain=lam,
@@ -172,15 +227,22 @@ def step(
         s_prev=np.array(s_k, dtype=float) if valid else state.s_prev,
         dr_since_prev=dr if valid else state.dr_since_prev + dr,
         command=command,
+        script=script,
+        babbling=babbling and len(script) > 0,
+        best_error_px=best_px,
+        best_command=best_r,
+        recoveries=recoveries,
     )
     out = StepOut(
         dr=dr,
         command=command,
         error=e,
-        jacobian=J,
+        jacobian=est.jacobian(x),
         gain=lam,
         valid=valid,
         babbling=babbling,
+        recovering=recovering,
+        pixel_error=float(err_px),
         updated=updated,
         saturated=saturated,
         hold=hold,
@@ -188,3 +250,39 @@ def step(
         posterior_error=t2_post,
     )
     return new_state, out
+
+
+def _control_law(params: ServoParams, J, e, lam, command) -> tuple[np.ndarray, bool]:
+    """dr of the control law and whether a constraint bounded it."""
+    if params.law == "clip":
+        return bound_command(damped_command(J, e, lam), params.bound)  # eq. (30), clipped
+    G, h = box_constraints(params.bound)
+    if params.workspace is not None:
+        Gw, hw = workspace_constraints(params.workspace, command, params.motion_units[0])
+        G, h = np.vstack([G, Gw]), np.r_[h, np.maximum(hw, 0.0)]
+    dr = constrained_command(J, e, lam, G, h)  # eq. (28) under the constraints
+    return dr, bool(np.any(G @ dr >= h - 1e-9))
+
+
+def _project(params: ServoParams, command, dr) -> np.ndarray:
+    """The motion nearest dr that keeps the grip point in the workspace (and the bound)."""
+    G, h = box_constraints(params.bound)
+    Gw, hw = workspace_constraints(params.workspace, command, params.motion_units[0])
+    G, h = np.vstack([G, Gw]), np.r_[h, np.maximum(hw, 0.0)]
+    return constrained_command(np.eye(params.q), -dr, 0.0, G, h)
+
+
+def _needs_recovery(params: ServoParams, err_px: float, best_px: float, recoveries: int) -> bool:
+    return (
+        recoveries < params.max_recoveries
+        and np.isfinite(best_px)
+        and err_px > params.recovery_ratio * best_px
+        and err_px > best_px + params.recovery_px
+    )
+
+
+def _path(params: ServoParams, start, goal) -> np.ndarray:
+    """Equal bounded steps (controller units) along the straight line from start to goal."""
+    delta = (np.asarray(goal) - np.asarray(start)) / params.motion_units
+    n = int(np.ceil(np.max(np.abs(delta) / params.bound))) if np.any(delta) else 0
+    return np.tile(delta / max(n, 1), (n, 1))

@@ -1,7 +1,8 @@
 """When a servo run ends, and why (every threshold is a ``controller`` scenario key).
 
 - ``converged``: the RMS pixel distance between B s and B s* stayed below
-  tolerance_px for settle_steps steps;
+  tolerance_px for settle_steps steps, and then below it for the hold_steps of holding;
+- ``drifted``: it converged, but while holding the error rose above tolerance_px;
 - ``diverged``: the error grew to diverged_ratio times its value at the start of
   servoing and by diverged_px: the Jacobian estimate points the wrong way (fault case 1);
 - ``workspace``: the workspace guard clipped a command (with stop_on_clip);
@@ -16,7 +17,8 @@ from __future__ import annotations
 
 from drake_rodservo.config.scenario import ControllerConfig
 
-END_REASONS = ("converged", "diverged", "workspace", "lost_rod", "stalled", "max_steps")
+END_REASONS = ("converged", "drifted", "diverged", "workspace", "lost_rod", "stalled",
+               "max_steps", "interrupted")  # fmt: skip
 
 
 def end_check(
@@ -46,3 +48,43 @@ def end_check(
     if servo_steps >= k.max_steps:
         return "max_steps", f"{k.max_steps} servo steps without converging"
     return None, ""
+
+
+class RunEnd:
+    """The end rules over a run, one servo step at a time, with the holding phase."""
+
+    def __init__(self, k: ControllerConfig):
+        self.k = k
+        self.errors_px: list[float] = []
+        self.lost = 0
+        self.hold_errors_px: list[float] = []
+        self.converged_message: str | None = None
+
+    @property
+    def holding(self) -> bool:
+        return self.converged_message is not None
+
+    def update(self, error_px: float, valid: bool, clipped: bool) -> tuple[str | None, str]:
+        """(end reason, message) after a servo step, or (None, "") to go on."""
+        k = self.k
+        if self.holding:
+            self.hold_errors_px.append(error_px)
+            if len(self.hold_errors_px) < k.hold_steps:
+                return None, ""
+            worst = max(self.hold_errors_px)
+            if worst < k.tolerance_px:
+                return "converged", (
+                    f"{self.converged_message}, then held {k.hold_steps} steps "
+                    f"(holding error at most {worst:.2f} px)"
+                )
+            return "drifted", (
+                f"{self.converged_message}, but while holding the error rose to "
+                f"{worst:.2f} px (tolerance {k.tolerance_px} px)"
+            )
+        self.lost = 0 if valid else self.lost + 1
+        self.errors_px.append(error_px)
+        reason, message = end_check(k, self.errors_px, len(self.errors_px), self.lost, clipped)
+        if reason == "converged" and k.hold_steps > 0:
+            self.converged_message = message
+            return None, ""
+        return reason, message

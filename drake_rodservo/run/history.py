@@ -19,7 +19,9 @@ class History:
 
     time: np.ndarray  # (K,) s, when the controller saw frame k
     valid: np.ndarray  # (K,) bool, the frame gave features
-    babbling: np.ndarray  # (K,) bool, dr_k came from babbling (Remark 2)
+    babbling: np.ndarray  # (K,) bool, dr_k came from the initial babbling (Remark 2)
+    recovering: np.ndarray  # (K,) bool, dr_k came from a recovery (core.servo)
+    holding: np.ndarray  # (K,) bool, the run had converged and was holding the shape
     features: np.ndarray  # (K, p) s_k
     error: np.ndarray  # (K, p) e_k = s_k - s*
     pixel_error: np.ndarray  # (K,) RMS distance (px) of B s_k to B s*

@@ -43,12 +43,13 @@ def run_metrics(
     h = history
     servo = h.servo
     err_px = h.pixel_error[servo]
-    dr_m = h.dr[servo] * s.controller.motion_unit
+    dr_m = h.dr[servo][:, :2] * s.controller.motion_unit  # x, y motion (m)
     tol = s.controller.tolerance_px
     above = np.nonzero(err_px >= tol)[0]
     settling = None
     if len(err_px) and err_px[-1] < tol:
         settling = int(above[-1] + 1) if len(above) else 0
+    hold = h.pixel_error[h.holding]
     h.T1 = t1_open_loop(h.features, h.dr, h.jacobian, h.rho, h.centerline, basis)
     true_final = h.true_centerline[-1].reshape(-1, 2)
     sim_time = float(h.time[-1]) if len(h) else 0.0
@@ -71,6 +72,10 @@ def run_metrics(
         if len(dr_m) > 1
         else 0.0,
         "final_gain": float(h.gain[-1]),
+        "holding_steps": int(len(hold)),
+        "holding_error_max_px": float(hold.max()) if len(hold) else None,
+        "holding_error_mean_px": float(hold.mean()) if len(hold) else None,
+        "recoveries": int(np.sum(np.diff(np.r_[0, h.recovering.astype(int)]) == 1)),
         "true_shape_error_m": float(
             np.sqrt(np.mean(np.sum((true_final - target_true_centerline) ** 2, axis=1)))
         ),

@@ -17,8 +17,7 @@ from threadpoolctl import threadpool_limits
 
 from drake_rodservo.config.build import feature_basis
 from drake_rodservo.config.scenario import Scenario
-from drake_rodservo.core.control import pixel_error
-from drake_rodservo.run.end_rules import end_check
+from drake_rodservo.run.end_rules import RunEnd
 from drake_rodservo.run.history import History
 from drake_rodservo.run.metrics import run_metrics
 from drake_rodservo.run.target import Target, record_target  # noqa: F401 (re-export)
@@ -55,8 +54,7 @@ def _run_servo(s: Scenario, target: Target, meshcat, on_step) -> ServoResult:
     controller_context = loop.controller.GetMyContextFromRoot(context)
     ports = {n: loop.diagram.GetOutputPort(n) for n in
              ("command_clipped", "true_centerline", "gripper_pose")}  # fmt: skip
-    rows, errors_px = [], []
-    servo_steps, lost = 0, 0
+    rows, rules = [], RunEnd(s.controller)
     reason, message = None, ""
     wall0 = time.perf_counter()
     frame = 0
@@ -71,7 +69,9 @@ def _run_servo(s: Scenario, target: Target, meshcat, on_step) -> ServoResult:
             "babbling": out.babbling,
             "features": obs.features if obs.valid else (out.error + target.features),
             "error": out.error,
-            "pixel_error": pixel_error(basis, out.error, np.zeros_like(out.error)),
+            "pixel_error": out.pixel_error,
+            "recovering": out.recovering,
+            "holding": rules.holding,
             "dr": out.dr,
             "command": out.command,
             "jacobian": out.jacobian.reshape(-1),
@@ -96,12 +96,7 @@ def _run_servo(s: Scenario, target: Target, meshcat, on_step) -> ServoResult:
         frame += 1
         if out.babbling:
             continue
-        servo_steps += 1
-        lost = 0 if out.valid else lost + 1
-        errors_px.append(row["pixel_error"])
-        reason, message = end_check(
-            s.controller, errors_px, servo_steps, lost, row["command_clipped"]
-        )
+        reason, message = rules.update(out.pixel_error, out.valid, row["command_clipped"])
     wall = time.perf_counter() - wall0
     history = History.from_rows(rows)
     metrics = run_metrics(s, history, reason, message, target.true_centerline, wall, basis)
