@@ -224,6 +224,35 @@ def cmd_demo(args) -> int:
     return _run_scenario(s, args.out, False)
 
 
+def cmd_benchmark(args) -> int:
+    """Seeded random reachable tasks per class, in parallel; summary.json, table, plots."""
+    from drake_rodservo.app.benchmark import benchmark, table
+
+    s = load_scenario(args.scenario)
+    if args.estimator is not None:
+        s.estimator.kind = args.estimator
+    out = args.out / s.estimator.kind if args.out_per_estimator else args.out
+    summary = benchmark(s, args.classes, args.tasks, args.seed, out, args.workers)
+    print(table(summary))
+    print(f"results in {out}/ (summary.json, tasks.json, benchmark.md, benchmark.png)")
+    return 0
+
+
+def cmd_noise(args) -> int:
+    """Measure the features' frame-to-frame noise: the estimators' W and R."""
+    from drake_rodservo.app.experiments import feature_noise
+
+    s = load_scenario(args.scenario)
+    m = feature_noise(s, frames=args.frames)
+    print(
+        f"{m['basis']} n = {m['order']}: per-step signal {m['signal_px']:.3f} px, noise "
+        f"{m['noise_px']:.3f} px over {m['frames']} frames of {m['step_mm']:.3f} mm\n"
+        f"measurement noise W = R = {m['W_px2']:.4g} px^2 "
+        f"(estimator: {{ukf_W: {m['W_px2']:.3g}, lkf_R: {m['W_px2']:.3g}}})"
+    )
+    return 0
+
+
 EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
 
 
@@ -247,6 +276,13 @@ def cmd_experiment(args) -> int:
         print(runs[name]())
         print(f"({name}: {time.perf_counter() - t0:.0f} s)\n", flush=True)
     return 0
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -348,6 +384,26 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--scenario", type=Path, default=None)
     dm.add_argument("--out", type=Path, default=Path("out/demo"))
     dm.set_defaults(func=cmd_demo)
+
+    bm = sub.add_parser(
+        "benchmark", help="the servo on seeded random reachable tasks (small, large, yaw)"
+    )
+    bm.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: default)")
+    bm.add_argument("--class", dest="classes", nargs="+", default=["small", "large", "yaw"],
+                    choices=["small", "large", "yaw"], help="task classes")  # fmt: skip
+    bm.add_argument("--estimator", choices=["ukf", "lkf", "rls"], default=None)
+    bm.add_argument("--tasks", type=_positive_int, default=30, help="tasks per class")
+    bm.add_argument("--seed", type=int, default=0)
+    bm.add_argument("--workers", type=_positive_int, default=None, help="default: one per core")
+    bm.add_argument("--out", type=Path, default=Path("out/benchmark"))
+    bm.add_argument("--out-per-estimator", action="store_true",
+                    help="write into OUT/ESTIMATOR/")  # fmt: skip
+    bm.set_defaults(func=cmd_benchmark)
+
+    ns = sub.add_parser("noise", help="measure the features' noise (sets estimator W and R)")
+    ns.add_argument("--scenario", type=Path, default=None)
+    ns.add_argument("--frames", type=_positive_int, default=60)
+    ns.set_defaults(func=cmd_noise)
 
     xp = sub.add_parser("experiment", help="run a Section IV experiment (single runs)")
     xp.add_argument("name", choices=[*EXPERIMENTS, "all"])

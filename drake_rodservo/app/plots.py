@@ -221,3 +221,37 @@ def plot_gain_comparison(histories: dict, path, motion_unit: float) -> Path:
         ax.grid(alpha=0.3)
     ax1.legend(fontsize=8, ncol=3)
     return _save(fig, path)
+
+
+def plot_benchmark(results: list[dict], summary: dict, path) -> Path:
+    """Success rate (95 % interval) per class, and the spread of steps, final pixel error
+    and true shape error over the tasks of each class."""
+    classes = list(summary["classes"])
+    fig, axes = plt.subplots(1, 4, figsize=(14, 3.6))
+    rate = [summary["classes"][c]["success_rate"] for c in classes]
+    lo = [rate[i] - summary["classes"][c]["success_rate_ci95"][0] for i, c in enumerate(classes)]
+    hi = [summary["classes"][c]["success_rate_ci95"][1] - rate[i] for i, c in enumerate(classes)]
+    axes[0].bar(classes, rate, yerr=[lo, hi], capsize=5, color="tab:green")
+    axes[0].set_ylim(0, 1.05)
+    axes[0].set_ylabel("converged and held (95 % CI)")
+    for ax, key, label, log in (
+        (axes[1], "servo_steps", "servo steps (converged runs)", False),
+        (axes[2], "final_error_px", "final error [px]", True),
+        (axes[3], "true_shape_error_mm", "true shape error [mm]", True),
+    ):
+        data = []
+        for c in classes:
+            rows = [r for r in results if r["class"] == c and r.get(key) is not None]
+            if key == "servo_steps":
+                rows = [r for r in rows if r["converged"]]
+            data.append([max(r[key], 1e-3) for r in rows] or [np.nan])
+        ax.boxplot(data, tick_labels=classes)
+        if log:
+            ax.set_yscale("log")
+        ax.set_ylabel(label)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(
+        f"{summary['estimator'].upper()}, {summary['features']} features, law {summary['law']}"
+    )
+    return _save(fig, path)

@@ -11,6 +11,7 @@ from threadpoolctl import threadpool_limits
 from drake_rodservo.config.build import feature_basis, perception_params
 from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.perception import PerceptionError
+from drake_rodservo.core.rod_statics import wrap_angle
 from drake_rodservo.core.servo import observe
 from drake_rodservo.sim.motion import SceneRun
 from drake_rodservo.sim.scene import build_scene
@@ -24,6 +25,28 @@ class Target:
     rho: np.ndarray
     true_centerline: np.ndarray  # (M, 2) world metres, for evaluation only
     image: np.ndarray  # RGB frame
+    reached: np.ndarray  # x, y (m), yaw (rad) the gripper actually reached
+
+
+class GripNotReachedError(ValueError):
+    """The robot did not reach the grip pose it was sent to; the message says by how much."""
+
+
+REACH_TOLERANCE_M = 1e-3
+REACH_TOLERANCE_DEG = 1.0
+
+
+def check_reached(goal, reached) -> None:
+    """Raise GripNotReachedError unless reached is within 1 mm and 1 degree of goal."""
+    miss_m = float(np.hypot(*(np.asarray(reached[:2]) - np.asarray(goal[:2]))))
+    miss_deg = abs(np.degrees(wrap_angle(float(reached[2] - goal[2]))))
+    if miss_m > REACH_TOLERANCE_M or miss_deg > REACH_TOLERANCE_DEG:
+        raise GripNotReachedError(
+            f"the gripper stopped {miss_m * 1e3:.2f} mm and {miss_deg:.2f} deg from the grip "
+            f"pose ({goal[0]:.3f}, {goal[1]:.3f}, {np.degrees(goal[2]):.1f} deg); allowed "
+            f"{REACH_TOLERANCE_M * 1e3:.0f} mm, {REACH_TOLERANCE_DEG:.0f} deg (robot too slow or "
+            "too weak, or the rod too stiff for this pose?)"
+        )
 
 
 def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1.0) -> Target:
@@ -32,7 +55,8 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
     The tool turns to the target's yaw even when the servo commands only x, y, so a target
     of another yaw is a shape the servo cannot reach (fault case 2). The rod follows the
     motion in the simulation, so the target shape is the one the rod reaches from its start
-    shape. Raises UnreachableGripError (sim.motion) for a pose the rod does not allow and
+    shape. Raises UnreachableGripError (sim.motion) for a pose the rod does not allow,
+    GripNotReachedError when the gripper did not get there (1 mm, 1 degree) and
     PerceptionError when the target image holds no usable rod.
     """
     x, y, yaw_deg = s.task.target if grip is None else grip
@@ -45,8 +69,9 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
         image = np.array(run.output("color_image").data)[:, :, :3]
         obs = observe(image, perception_params(s.perception), feature_basis(s.features))
         true = np.asarray(run.output("true_centerline")).reshape(-1, 2)
+        reached = np.array(run.output("gripper_pose"))
+    goal = np.array([x, y, np.radians(yaw_deg)])
+    check_reached(goal, reached)
     if not obs.valid:
-        raise PerceptionError(obs.message)
-    return Target(
-        np.array([x, y, np.radians(yaw_deg)]), obs.features, obs.centerline, obs.rho, true, image
-    )
+        raise PerceptionError(f"the target image holds no usable rod: {obs.message}")
+    return Target(goal, obs.features, obs.centerline, obs.rho, true, image, reached)

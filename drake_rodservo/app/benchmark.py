@@ -1,0 +1,243 @@
+"""``rodservo benchmark``: the servo on seeded random reachable tasks, as distributions.
+
+Task classes (grip moves of the held end, from a start to a target grip pose):
+
+- ``small``: 2-8 cm moves at the start's yaw (q = 2);
+- ``large``: 8-16 cm moves at the start's yaw (q = 2);
+- ``yaw``: 2-8 cm moves with the tool turned by 5-30 degrees (q = 3).
+
+Start and target lie in the workspace the rod allows (with margins: 1 cm inside the
+stretch limit, 4 cm outside the clamp clearance), the rod's static shape at both is in
+the camera's view (every chain point 20 px inside the image; the projection uses the
+simulated camera and serves only the sampler), and each target is recorded by driving
+there from the start, so it is reachable by construction; a target the robot did not
+reach (position 1 mm, yaw 1 degree) is reported as ``unreached``, never as a servo result.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+from scipy.stats import binomtest
+
+from drake_rodservo.config.build import load_scenario, rod_geometry, validate, workspace_guard
+from drake_rodservo.config.scenario import Scenario, dump_scenario
+from drake_rodservo.core.rod_statics import chain_points, static_equilibrium
+
+CLASSES = {
+    "small": dict(move=(0.02, 0.08), yaw_deg=(0.0, 0.0)),
+    "large": dict(move=(0.08, 0.16), yaw_deg=(0.0, 0.0)),
+    "yaw": dict(move=(0.02, 0.08), yaw_deg=(5.0, 30.0)),
+}
+VIEW_MARGIN_PX = 20.0
+
+
+def project_to_image(s: Scenario, p_W: np.ndarray) -> np.ndarray:
+    """Pixel (u, v) of world points (M, 3) in the scenario's camera (pinhole, fov_y)."""
+    c = s.camera
+    R_WC = Rotation.from_euler("xyz", np.radians(c.rpy_deg)).as_matrix()  # Drake's RPY
+    p_C = (np.asarray(p_W) - np.asarray(c.position)) @ R_WC  # rows: R_CW (p_W - p_WC)
+    f = 0.5 * c.height / math.tan(0.5 * math.radians(c.fov_y_deg))
+    u = f * p_C[:, 0] / p_C[:, 2] + 0.5 * c.width
+    v = f * p_C[:, 1] / p_C[:, 2] + 0.5 * c.height
+    return np.c_[u, v]
+
+
+def rod_in_view(s: Scenario, grip: tuple[float, float, float]) -> bool:
+    """The rod's static shape at a grip pose exists and is in the camera's view."""
+    geo = rod_geometry(s.rod)
+    base, angle = np.array(s.rod.clamp_position), math.radians(s.rod.clamp_angle_deg)
+    try:
+        theta = static_equilibrium(geo, base, angle, np.array(grip[:2]), math.radians(grip[2]))
+    except ValueError:
+        return False
+    pts = chain_points(geo, theta, base, angle)
+    uv = project_to_image(s, np.c_[pts, np.full(len(pts), s.rod.height)])
+    m = VIEW_MARGIN_PX
+    return bool(
+        np.all((uv[:, 0] > m) & (uv[:, 0] < s.camera.width - m))
+        and np.all((uv[:, 1] > m) & (uv[:, 1] < s.camera.height - m))
+    )
+
+
+def _inside(s: Scenario, xy) -> bool:
+    guard = workspace_guard(s)
+    d = math.dist(xy, guard.clamp_xy)
+    return guard.min_distance + 0.04 <= d <= guard.max_distance - 0.01
+
+
+def sample_tasks(s: Scenario, cls: str, count: int, seed: int) -> list[dict]:
+    """`count` tasks of class `cls`, the same for the same seed (see the module docstring)."""
+    spec = CLASSES[cls]
+    rng = np.random.default_rng([seed, list(CLASSES).index(cls)])
+    clamp = np.array(s.rod.clamp_position)
+    tangent = math.radians(s.rod.clamp_angle_deg)
+    tasks = []
+    while len(tasks) < count:
+        d = rng.uniform(0.15, s.rod.length - s.robot.stretch_margin - 0.01)
+        a = tangent + rng.uniform(-0.7, 0.7)
+        start_xy = clamp + d * np.array([math.cos(a), math.sin(a)])
+        step = rng.uniform(*spec["move"])
+        b = rng.uniform(0, 2 * math.pi)
+        target_xy = start_xy + step * np.array([math.cos(b), math.sin(b)])
+        start_yaw = s.robot.start[2]
+        turn = rng.uniform(*spec["yaw_deg"]) * rng.choice([-1.0, 1.0])
+        start = (float(start_xy[0]), float(start_xy[1]), float(start_yaw))
+        target = (float(target_xy[0]), float(target_xy[1]), float(start_yaw + turn))
+        if not (_inside(s, start_xy) and _inside(s, target_xy)):
+            continue
+        if not (rod_in_view(s, start) and rod_in_view(s, target)):
+            continue
+        tasks.append({"class": cls, "index": len(tasks), "start": start, "target": target})
+    return tasks
+
+
+def task_scenario(base: Scenario, task: dict) -> Scenario:
+    s = copy.deepcopy(base)
+    s.robot.start = list(task["start"])
+    s.task.target = list(task["target"])
+    s.task.name = f"{task['class']}_{task['index']:03d}"
+    if task["class"] == "yaw":
+        s.robot.num_commands = 3
+    return validate(s)
+
+
+def run_task(job: dict) -> dict:
+    """One benchmark run (in a worker process): record the target, check it, servo."""
+    from drake_rodservo.run.servo import run_servo
+    from drake_rodservo.run.target import GripNotReachedError, record_target
+
+    s = task_scenario(load_scenario(text=job["scenario"]), job["task"])
+    t0 = time.perf_counter()
+    result = {**job["task"], "estimator": s.estimator.kind}
+    try:
+        target = record_target(s)
+    except GripNotReachedError as e:
+        return {**result, "end_reason": "unreached", "converged": False, "message": str(e)}
+    run = run_servo(s, target)
+    m = run.metrics
+    return {
+        **result,
+        "end_reason": m["end_reason"],
+        "converged": m["end_reason"] == "converged",
+        "message": m["message"],
+        "servo_steps": m["servo_steps"],
+        "settling_step": m["settling_step"],
+        "initial_error_px": m["initial_error_px"],
+        "final_error_px": m["final_error_px"],
+        "true_shape_error_mm": m["true_shape_error_m"] * 1e3,
+        "holding_error_max_px": m["holding_error_max_px"],
+        "recoveries": m["recoveries"],
+        "wall_time_s": time.perf_counter() - t0,
+    }
+
+
+def wilson_interval(successes: int, n: int) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a success rate."""
+    if n == 0:
+        return (0.0, 1.0)
+    ci = binomtest(successes, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return (float(ci.low), float(ci.high))
+
+
+def _median(values) -> float | None:
+    values = [v for v in values if v is not None]
+    return float(np.median(values)) if values else None
+
+
+def summarize(results: list[dict]) -> dict:
+    """Per class: tasks, converged, success rate with its 95 % interval, medians."""
+    summary = {}
+    for cls in dict.fromkeys(r["class"] for r in results):
+        rows = [r for r in results if r["class"] == cls]
+        ok = [r for r in rows if r["converged"]]
+        low, high = wilson_interval(len(ok), len(rows))
+        reasons = {}
+        for r in rows:
+            reasons[r["end_reason"]] = reasons.get(r["end_reason"], 0) + 1
+        summary[cls] = {
+            "tasks": len(rows),
+            "converged": len(ok),
+            "success_rate": len(ok) / len(rows),
+            "success_rate_ci95": [low, high],
+            "end_reasons": reasons,
+            "median_servo_steps": _median([r.get("servo_steps") for r in ok]),
+            "median_final_error_px": _median([r.get("final_error_px") for r in rows]),
+            "median_true_shape_error_mm": _median([r.get("true_shape_error_mm") for r in rows]),
+            "median_holding_error_max_px": _median([r.get("holding_error_max_px") for r in ok]),
+            "median_wall_time_s": _median([r.get("wall_time_s") for r in rows]),
+        }
+    return summary
+
+
+def benchmark(
+    base: Scenario,
+    classes: list[str],
+    count: int,
+    seed: int,
+    out: Path,
+    workers: int | None = None,
+    dask: str | None = None,
+) -> dict:
+    """Sample, run (in parallel), summarise; write summary.json, tasks.json, a table, plots."""
+    from drake_rodservo.app import plots
+    from drake_rodservo.app.executor import map_tasks
+
+    text = dump_scenario(base)
+    jobs = [
+        {"scenario": text, "task": task}
+        for cls in classes
+        for task in sample_tasks(base, cls, count, seed)
+    ]
+    t0 = time.perf_counter()
+    results = map_tasks(run_task, jobs, workers=workers, dask=dask, cache=out / "cache",
+                        desc=f"benchmark {base.estimator.kind}")  # fmt: skip
+    wall = time.perf_counter() - t0
+    summary = {
+        "estimator": base.estimator.kind,
+        "features": base.features.basis,
+        "law": base.controller.law,
+        "seed": seed,
+        "wall_time_s": wall,
+        "classes": summarize(results),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "tasks.json").write_text(json.dumps(results, indent=2))
+    (out / "scenario.yaml").write_text(text)
+    (out / "benchmark.md").write_text(table(summary))
+    plots.plot_benchmark(results, summary, out / "benchmark.png")
+    return summary
+
+
+def table(summary: dict) -> str:
+    """The summary as a Markdown table."""
+
+    def fmt(v, spec=".2f"):
+        return "-" if v is None else format(v, spec)
+
+    lines = [
+        f"{summary['estimator'].upper()}, {summary['features']} features, law "
+        f"{summary['law']}, seed {summary['seed']}, {summary['wall_time_s'] / 60:.1f} min",
+        "",
+        "| class | converged | success rate (95 % CI) | median steps | median final px "
+        "| median shape error mm | median holding px | median wall s | other ends |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for cls, c in summary["classes"].items():
+        lo, hi = c["success_rate_ci95"]
+        others = ", ".join(f"{k} {v}" for k, v in c["end_reasons"].items() if k != "converged")
+        lines.append(
+            f"| {cls} | {c['converged']}/{c['tasks']} | {c['success_rate']:.2f} "
+            f"({lo:.2f}-{hi:.2f}) | {fmt(c['median_servo_steps'], '.0f')} | "
+            f"{fmt(c['median_final_error_px'])} | {fmt(c['median_true_shape_error_mm'])} | "
+            f"{fmt(c['median_holding_error_max_px'])} | {fmt(c['median_wall_time_s'], '.0f')} | "
+            f"{others or '-'} |"
+        )
+    return "\n".join(lines) + "\n"

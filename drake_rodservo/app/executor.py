@@ -1,0 +1,100 @@
+"""Independent runs spread over workers: one executor for ``benchmark`` and ``reproduce``.
+
+``map_tasks(fn, tasks, workers=..., dask=...)`` runs ``fn(task)`` for every task on a
+process pool (default: one worker per core) or on a Dask cluster (``dask="local"`` for a
+LocalCluster on 127.0.0.1, or a scheduler address such as ``tcp://host:8786``), through
+the same ``concurrent.futures`` interface, with a progress bar on a terminal and a line
+per finished task otherwise. With ``cache``, each result is stored as JSON under a key
+derived from the task, so an interrupted sweep resumes where it stopped. A task's result
+depends only on the task (its seed), never on the executor or the order.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import json
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+
+from tqdm import tqdm
+
+
+def default_workers() -> int:
+    return max(1, os.cpu_count() or 1)
+
+
+def task_key(task) -> str:
+    """A stable name for a task (a JSON-able mapping): 16 hex digits of its SHA-256."""
+    text = json.dumps(task, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@contextmanager
+def executor(workers: int | None = None, dask: str | None = None):
+    """A concurrent.futures executor: processes on this machine, or a Dask cluster."""
+    if dask is None:
+        context = multiprocessing.get_context("spawn")  # no forked renderer state
+        with cf.ProcessPoolExecutor(workers or default_workers(), mp_context=context) as pool:
+            yield pool
+        return
+    from distributed import Client, LocalCluster
+
+    if dask == "local":
+        cluster = LocalCluster(
+            n_workers=workers or default_workers(),
+            threads_per_worker=1,
+            host="127.0.0.1",
+            dashboard_address=None,
+            processes=True,
+        )
+        with cluster, Client(cluster) as client:
+            yield client.get_executor(pure=False)
+        return
+    with Client(dask) as client:
+        yield client.get_executor(pure=False)
+
+
+def map_tasks(
+    fn: Callable[[dict], dict],
+    tasks: Sequence[dict],
+    workers: int | None = None,
+    dask: str | None = None,
+    cache: Path | None = None,
+    desc: str = "runs",
+) -> list[dict]:
+    """fn(task) for every task, in the order of tasks (see the module docstring)."""
+    results: list[dict | None] = [None] * len(tasks)
+    todo = []
+    for i, task in enumerate(tasks):
+        path = None if cache is None else cache / f"{task_key(task)}.json"
+        if path is not None and path.is_file():
+            results[i] = json.loads(path.read_text())
+        else:
+            todo.append((i, path))
+    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, unit="run",
+               disable=not sys.stderr.isatty(), file=sys.stderr)  # fmt: skip
+    t0, done = time.perf_counter(), len(tasks) - len(todo)
+    if todo:
+        if cache is not None:
+            cache.mkdir(parents=True, exist_ok=True)
+        with executor(workers, dask) as pool:
+            futures = {pool.submit(fn, tasks[i]): (i, path) for i, path in todo}
+            for future in cf.as_completed(futures):
+                i, path = futures[future]
+                results[i] = future.result()
+                if path is not None:
+                    path.write_text(json.dumps(results[i]))
+                done += 1
+                bar.update(1)
+                if bar.disable:
+                    elapsed = time.perf_counter() - t0
+                    print(f"{desc}: {done}/{len(tasks)} done, {elapsed:.0f} s", file=sys.stderr,
+                          flush=True)  # fmt: skip
+    bar.close()
+    return results  # type: ignore[return-value]
