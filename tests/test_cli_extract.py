@@ -86,9 +86,9 @@ def test_extract_reports_bad_input(tmp_path, capsys):
                 "extract",
                 str(image),
                 "--points",
-                "8",
+                "10",
                 "--order",
-                "8",
+                "9",
                 "--out",
                 str(tmp_path / "x.json"),
             ]

@@ -120,3 +120,42 @@ def test_bad_parameters():
         dataclasses.replace(PARAMS, num_points=2)
     with pytest.raises(PerceptionError, match="max_gap"):
         dataclasses.replace(PARAMS, max_gap=1.0)
+
+
+def test_a_frame_full_of_rod_colour_is_refused():
+    img = np.empty((480, 640, 3), np.uint8)
+    img[:] = (25, 75, 240)
+    with pytest.raises(PerceptionError, match="rod-coloured: that is not a rod"):
+        extract_centerline(img, PARAMS)
+
+
+def test_a_closed_ring_is_refused():
+    def ring(t):
+        return np.c_[320 + 150 * np.cos(2 * np.pi * t), 240 + 150 * np.sin(2 * np.pi * t)]
+
+    img, _, _ = draw_rod(curve=ring, thickness=5, marker=False)
+    with pytest.raises(PerceptionError, match="closed curve"):
+        extract_centerline(img, PARAMS)
+
+
+def test_two_blobs_of_similar_size_are_refused_even_with_the_marker_on_one():
+    img, _, _ = draw_rod(thickness=5)
+    import cv2
+
+    cv2.line(img, (100, 420), (400, 440), (25, 75, 240), 5)  # a second, similar rod
+    with pytest.raises(PerceptionError, match="several rod-coloured blobs"):
+        extract_centerline(img, PARAMS)
+
+
+def test_specks_are_dropped_and_counted():
+    img, true_pts, _ = draw_rod(thickness=5)
+    img[10:14, 10:14] = (25, 75, 240)  # a 16 px speck
+    c = extract_centerline(img, PARAMS)
+    assert 0 < c.dropped_px <= 16  # the opening trims its corners first
+    assert _rms_px(c, true_pts) < 1.0
+
+
+def test_a_huge_image_is_refused_by_its_size():
+    img = np.zeros((5000, 4000, 3), np.uint8)
+    with pytest.raises(PerceptionError, match="20.0 megapixels"):
+        extract_centerline(img, PARAMS)

@@ -1,26 +1,37 @@
-"""The ``rodservo`` command line: shape, extract, run and demo."""
+"""The ``rodservo`` command line: demo, run, shape, extract, benchmark, noise, experiment.
+
+Exit codes: 0 a finished command (a run, whatever its end reason); 2 bad input (a scenario
+error, an unreachable or missed grip pose, an image without a rod, an output path that
+cannot or must not be written, a failed simulation); 130 interrupted by Ctrl-C (a run
+keeps what it computed). Every error is one line that names the culprit.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
+from drake_rodservo.app.outputs import OutputError, check_output_file, prepare_run_folder
 from drake_rodservo.config.build import load_scenario
 from drake_rodservo.config.scenario import ScenarioError
 
 EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+LONG_RUN_WARNING_S = 600.0
 
 
-def _write_png(path: Path, rgb: np.ndarray) -> None:
+def _write_image(path: Path, rgb: np.ndarray) -> None:
     import cv2
 
     path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
-        raise OSError(f"could not write image {path}")
+        raise OutputError(f"could not write image {path}")
 
 
 def rgb_of(image) -> np.ndarray:
@@ -46,27 +57,31 @@ def shape_record(run) -> dict:
 
 
 def cmd_shape(args) -> int:
-    from drake_rodservo.sim.motion import SceneRun, UnreachableGripError
+    """Move the gripper to a grip pose, check it got there, write the rod's shape."""
+    from drake_rodservo.run.target import check_reached
+    from drake_rodservo.sim.motion import SceneRun
     from drake_rodservo.sim.scene import build_scene
 
+    check_output_file(args.out, "--out", inputs=[args.scenario])
+    if args.image is not None:
+        check_output_file(args.image, "--image", inputs=[args.scenario, args.out], image=True)
     s = load_scenario(args.scenario)
     if args.yaw is not None:
         s.robot.num_commands = 3
     goal = [args.grip[0], args.grip[1]] + ([np.radians(args.yaw)] if args.yaw is not None else [])
-    scene = build_scene(s, with_camera=args.image is not None)
-    run = SceneRun.start(scene)
-    try:
-        run.move_to(goal, speed=args.speed)
-    except UnreachableGripError as e:
-        print(f"rodservo shape: unreachable grip pose: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    run = SceneRun.start(build_scene(s, with_camera=args.image is not None))
+    run.move_to(goal, speed=args.speed)
     run.settle(args.settle)
+    reached = np.array(run.output("gripper_pose"))
+    want_yaw = np.radians(args.yaw) if args.yaw is not None else np.radians(s.robot.start[2])
+    check_reached(np.array([*goal[:2], want_yaw]), reached)
     record = shape_record(run)
     record["command"] = list(map(float, goal))
+    record["reached"] = reached.tolist()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(record, indent=2))
     if args.image is not None:
-        _write_png(args.image, rgb_of(run.output("color_image")))
+        _write_image(args.image, rgb_of(run.output("color_image")))
     print(f"wrote {args.out}")
     return 0
 
@@ -79,18 +94,17 @@ def cmd_scene_demo(args) -> int:
     from drake_rodservo.sim.scene import build_scene
 
     s = load_scenario(args.scenario)
-    out = Path(args.out)
-    scene = build_scene(s)
-    run = SceneRun.start(scene)
+    out = prepare_run_folder(args.out, force=args.force)
+    run = SceneRun.start(build_scene(s))
     r0 = start_command(s)
     path = [r0 + d for d in ([0.0, -0.06], [-0.08, -0.06], [-0.08, 0.0], [0.0, 0.0])]
     shapes = [np.asarray(run.output("true_centerline")).reshape(-1, 2)]
-    _write_png(out / "frame_00.png", rgb_of(run.output("color_image")))
+    _write_image(out / "frame_00.png", rgb_of(run.output("color_image")))
     for i, r in enumerate(path, start=1):
         run.move_to(np.r_[r, r0[2:]], speed=0.05)
         run.settle(0.3)
         shapes.append(np.asarray(run.output("true_centerline")).reshape(-1, 2))
-        _write_png(out / f"frame_{i:02d}.png", rgb_of(run.output("color_image")))
+        _write_image(out / f"frame_{i:02d}.png", rgb_of(run.output("color_image")))
     plot_world_shapes(shapes, out / "shapes.png", s)
     print(f"scene demo: {len(shapes)} frames and shapes.png in {out}")
     return 0
@@ -114,42 +128,49 @@ def draw_overlay(rgb: np.ndarray, centerline, reconstruction: np.ndarray) -> np.
     return out
 
 
+def _hsv_triple(values, flag: str):
+    if values is None:
+        return None
+    h, s, v = values
+    if not (0 <= h <= 180 and 0 <= s <= 255 and 0 <= v <= 255):
+        raise OutputError(f"{flag}: H must lie in [0, 180], S and V in [0, 255], got {values}")
+    return tuple(values)
+
+
 def cmd_extract(args) -> int:
     """The servo's own perception and features (the scenario's settings) on an image file."""
-    import dataclasses
-
     import cv2
 
-    from drake_rodservo.config.build import feature_basis, perception_params
-    from drake_rodservo.core.features import FeatureError, fit
+    from drake_rodservo.config.build import feature_basis, perception_params, validate
+    from drake_rodservo.core.features import fit
     from drake_rodservo.core.perception import PerceptionError, extract_centerline
 
+    inputs = [args.image, args.scenario]
+    check_output_file(args.out, "--out", inputs=inputs)
+    if args.overlay is not None:
+        check_output_file(args.overlay, "--overlay", inputs=[*inputs, args.out], image=True)
+    if not args.image.is_file():
+        raise PerceptionError(f"image {args.image}: no such file")
     bgr = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
     if bgr is None:
-        print(f"rodservo extract: cannot read image {args.image}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise PerceptionError(f"image {args.image}: not an image OpenCV can read")
     rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     s = load_scenario(args.scenario)
-    overrides = {
-        "num_points": args.points,
-        "rod_hsv_lower": None if args.hsv_lower is None else tuple(args.hsv_lower),
-        "rod_hsv_upper": None if args.hsv_upper is None else tuple(args.hsv_upper),
-    }
     if args.basis is not None:
         s.features.basis = args.basis
     if args.order is not None:
         s.features.order = args.order
-    try:
-        params = dataclasses.replace(
-            perception_params(s.perception),
-            **{k: v for k, v in overrides.items() if v is not None},
-        )
-        basis = feature_basis(s.features)
-        centerline = extract_centerline(rgb, params, start=args.start)
-        result = fit(centerline.points, centerline.rho, basis)
-    except (PerceptionError, FeatureError) as e:
-        print(f"rodservo extract: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    if args.points is not None:
+        s.perception.num_points = args.points
+    lower = _hsv_triple(args.hsv_lower, "--hsv-lower")
+    upper = _hsv_triple(args.hsv_upper, "--hsv-upper")
+    s.perception.rod_hsv_lower = list(lower or s.perception.rod_hsv_lower)
+    s.perception.rod_hsv_upper = list(upper or s.perception.rod_hsv_upper)
+    validate(s)  # the overrides are scenario values: same checks, same messages
+    params = perception_params(s.perception)
+    basis = feature_basis(s.features)
+    centerline = extract_centerline(rgb, params, start=args.start)
+    result = fit(centerline.points, centerline.rho, basis)
     record = {
         "image": str(args.image),
         "basis": basis.name,
@@ -159,50 +180,99 @@ def cmd_extract(args) -> int:
         "marker": None if centerline.marker is None else centerline.marker.tolist(),
         "features": result.features.tolist(),
         "reconstruction_error_px": result.residual,
+        "dropped_px": centerline.dropped_px,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(record, indent=2))
     if args.overlay is not None:
-        _write_png(args.overlay, draw_overlay(rgb, centerline, result.reconstruction))
+        _write_image(args.overlay, draw_overlay(rgb, centerline, result.reconstruction))
+    dropped = f", {centerline.dropped_px} rod-coloured px dropped" if centerline.dropped_px else ""
     print(
         f"wrote {args.out}: {len(centerline.points)} points, "
-        f"reconstruction error {result.residual:.3f} px"
+        f"reconstruction error {result.residual:.3f} px{dropped}"
     )
     return 0
 
 
 def _summary(metrics: dict, out: Path) -> str:
     m = metrics
+    initial = m["initial_error_px"]
     return (
         f"{m['end_reason']}: {m['message']}\n"
         f"  servo steps {m['servo_steps']} (+{m['babbling_steps']} babbling), final error "
-        f"{m['final_error_px']:.2f} px (from {m['initial_error_px']:.1f} px), true shape error "
-        f"{m['true_shape_error_m'] * 1e3:.2f} mm, real-time factor {m['real_time_factor']:.2f}\n"
+        f"{m['final_error_px']:.2f} px (from "
+        f"{'-' if initial is None else format(initial, '.1f')} px), true shape error "
+        f"{m['true_shape_error_m'] * 1e3:.2f} mm, real-time factor "
+        f"{m['real_time_factor'] or 0:.2f}\n"
         f"  results in {out}/ (metrics.json, history.npz, error.png, dr.png, gain.png, "
         "shapes.png, world_shapes.png, estimator.png)"
     )
 
 
-def _run_scenario(s, out: Path, use_meshcat: bool) -> int:
-    from drake_rodservo.app.report import run_task
-    from drake_rodservo.core.perception import PerceptionError
-    from drake_rodservo.sim.motion import UnreachableGripError
+def estimated_wall_time(s) -> float:
+    """A worst-case wall time (s) of one run: every step up to max_steps, at the closed
+    loop's measured 1.5x real time for 640 x 480 at a 2 ms plant step (scaled)."""
+    frames = s.babbling.steps + s.controller.max_steps + s.controller.hold_steps
+    sim_s = frames / s.camera.rate_hz
+    pixels = s.camera.width * s.camera.height / (640 * 480)
+    per_sim_s = 0.6 * (0.3 + 0.7 * pixels * s.camera.rate_hz / 30) * (0.002 / s.plant.time_step)
+    return sim_s * per_sim_s
 
+
+class _Progress:
+    """A progress bar on a terminal, a line per second otherwise (on stderr)."""
+
+    def __init__(self, s):
+        from tqdm import tqdm
+
+        self.total = s.babbling.steps + s.controller.max_steps + s.controller.hold_steps
+        self.tty = sys.stderr.isatty()
+        self.bar = tqdm(total=self.total, unit="frame", disable=not self.tty, file=sys.stderr)
+        self.last = time.perf_counter()
+
+    def __call__(self, frame: int, row: dict) -> None:
+        self.bar.update(1)
+        self.bar.set_postfix_str(f"{row['pixel_error']:.2f} px", refresh=False)
+        now = time.perf_counter()
+        if not self.tty and now - self.last >= 1.0:
+            self.last = now
+            print(f"frame {frame}: pixel error {row['pixel_error']:.2f} px", file=sys.stderr,
+                  flush=True)  # fmt: skip
+
+    def close(self):
+        self.bar.close()
+
+
+def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=None) -> int:
+    from drake_rodservo.app.report import save_result
+    from drake_rodservo.run.servo import run_servo
+    from drake_rodservo.run.target import record_target
+
+    if scenario_path is not None and Path(out).resolve() == Path(scenario_path).resolve():
+        raise OutputError(f"--out {out}: is the scenario file")
+    out = prepare_run_folder(out, force=force)
+    estimate = estimated_wall_time(s)
+    if estimate > LONG_RUN_WARNING_S:
+        print(f"rodservo: warning: this run may take up to {estimate / 60:.0f} min (camera, "
+              "plant step and controller.max_steps); Ctrl-C stops it and keeps the results",
+              file=sys.stderr)  # fmt: skip
     meshcat = None
     if use_meshcat:
         from pydrake.geometry import Meshcat, MeshcatParams
 
         meshcat = Meshcat(MeshcatParams(host="localhost"))
         print(f"meshcat: {meshcat.web_url()}")
+    print("recording the target ...", file=sys.stderr, flush=True)
+    target = record_target(s)
+    progress = _Progress(s)
     try:
-        metrics = run_task(s, out, meshcat=meshcat)
-    except UnreachableGripError as e:
-        print(f"rodservo: unreachable target: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except PerceptionError as e:
-        print(f"rodservo: the target image has no usable rod: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        result = run_servo(s, target, meshcat=meshcat, on_step=progress)
+    finally:
+        progress.close()
+    metrics = save_result(s, target, result, out)
     print(_summary(metrics, out))
+    if result.end_reason == "interrupted":
+        return EXIT_INTERRUPTED
     if meshcat is not None and sys.stdin.isatty():
         input("press Enter to close meshcat ")
     return 0
@@ -214,14 +284,14 @@ def cmd_run(args) -> int:
         s.estimator.kind = args.estimator
     if args.gain is not None:
         s.gain.criterion = args.gain
-    return _run_scenario(s, args.out, args.meshcat)
+    return _run_scenario(s, args.out, args.meshcat, args.force, args.scenario)
 
 
 def cmd_demo(args) -> int:
     s = load_scenario(args.scenario)
     s.estimator.kind = "ukf"
     print("demo: default scenario, UKF estimator; recording the target, then servoing ...")
-    return _run_scenario(s, args.out, False)
+    return _run_scenario(s, args.out, False, args.force, args.scenario)
 
 
 def cmd_benchmark(args) -> int:
@@ -231,7 +301,7 @@ def cmd_benchmark(args) -> int:
     s = load_scenario(args.scenario)
     if args.estimator is not None:
         s.estimator.kind = args.estimator
-    out = args.out / s.estimator.kind if args.out_per_estimator else args.out
+    out = prepare_run_folder(args.out, force=args.force)
     summary = benchmark(s, args.classes, args.tasks, args.seed, out, args.workers)
     print(table(summary))
     print(f"results in {out}/ (summary.json, tasks.json, benchmark.md, benchmark.png)")
@@ -258,12 +328,10 @@ EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
 
 def cmd_experiment(args) -> int:
     """The Section IV experiments (app.experiments), one after the other."""
-    import time
-
     from drake_rodservo.app import experiments
 
     s = load_scenario(args.scenario)
-    out = args.out
+    out = prepare_run_folder(args.out, force=args.force)
     runs = {
         "features": lambda: experiments.feature_comparison(s, out / "features", args.frames),
         "circle": lambda: experiments.jacobian_circle(s, out / "circle", args.steps),
@@ -278,112 +346,99 @@ def cmd_experiment(args) -> int:
     return 0
 
 
+def _number(kind: str):
+    """An argparse type: a finite float that is positive, non-negative or any."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+        if kind == "positive" and value <= 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        if kind == "nonnegative" and value < 0:
+            raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+        return value
+
+    return parse
+
+
 def _positive_int(text: str) -> int:
-    value = int(text)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text}")
     return value
 
 
+def _add_out(parser, default: str, help_text: str = "results folder (new, or one rodservo wrote)"):
+    parser.add_argument("--out", type=Path, default=Path(default), help=help_text)
+    parser.add_argument("--force", action="store_true",
+                        help="write into --out even if it holds other files")  # fmt: skip
+
+
 def build_parser() -> argparse.ArgumentParser:
+    finite, positive, nonneg = _number("any"), _number("positive"), _number("nonnegative")
     p = argparse.ArgumentParser(
         prog="rodservo",
         description="Vision-based adaptive shape servoing of an elastic rod, simulated in Drake.",
+        epilog="Exit codes: 0 done, 2 bad input, 130 interrupted.",
     )
     sub = p.add_subparsers(dest="command", required=True)
 
+    dm = sub.add_parser("demo", help="the default scenario with the UKF, end to end")
+    dm.add_argument("--scenario", type=Path, default=None)
+    _add_out(dm, "out/demo")
+    dm.set_defaults(func=cmd_demo)
+
+    rn = sub.add_parser("run", help="servo the rod to the scenario's target through the camera")
+    rn.add_argument("scenario", type=Path, nargs="?", default=None,
+                    help="scenario YAML (default: the package's default)")  # fmt: skip
+    rn.add_argument("--estimator", choices=["ukf", "lkf", "rls"], default=None,
+                    help="override estimator.kind")  # fmt: skip
+    rn.add_argument("--gain", choices=["fix", "ise", "iae", "jeu"], default=None,
+                    help="override gain.criterion")  # fmt: skip
+    _add_out(rn, "out/run")
+    rn.add_argument("--meshcat", action="store_true",
+                    help="show the run in Meshcat (localhost); Enter ends")  # fmt: skip
+    rn.set_defaults(func=cmd_run)
+
     sh = sub.add_parser("shape", help="move the gripper to a grip pose and record the rod shape")
-    sh.add_argument(
-        "--grip",
-        nargs=2,
-        type=float,
-        metavar=("X", "Y"),
-        required=True,
-        help="grip point in the world frame (m)",
-    )
-    sh.add_argument(
-        "--yaw",
-        type=float,
-        default=None,
-        help="yaw of the held end's tangent (deg); turns the tool (q = 3)",
-    )
-    sh.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: models/)")
+    sh.add_argument("--grip", nargs=2, type=finite, metavar=("X", "Y"), required=True,
+                    help="grip point in the world frame (m)")  # fmt: skip
+    sh.add_argument("--yaw", type=finite, default=None,
+                    help="yaw of the held end's tangent (deg); turns the tool (q = 3)")  # fmt: skip
+    sh.add_argument("--scenario", type=Path, default=None, help="scenario YAML")
     sh.add_argument("--out", type=Path, required=True, help="output JSON file")
     sh.add_argument("--image", type=Path, default=None, help="also save the camera frame (PNG)")
-    sh.add_argument("--speed", type=float, default=0.05, help="gripper speed (m/s)")
-    sh.add_argument("--settle", type=float, default=1.0, help="settling time at the goal (s)")
+    sh.add_argument("--speed", type=positive, default=0.05, help="gripper speed (m/s)")
+    sh.add_argument("--settle", type=nonneg, default=1.0, help="settling time at the goal (s)")
     sh.set_defaults(func=cmd_shape)
 
     ex = sub.add_parser("extract", help="centerline and features of a rod in any image file")
     ex.add_argument("image", type=Path, help="image file (PNG, JPEG, ...)")
-    ex.add_argument(
-        "--points",
-        type=int,
-        default=None,
-        help="number of centerline points N (default: the scenario's, 50)",
-    )
-    ex.add_argument(
-        "--basis",
-        default=None,
-        help="polynomial, bezier, nurbs, sinusoidal or bspline (default: the scenario's, nurbs)",
-    )
-    ex.add_argument(
-        "--order", type=int, default=None, help="fitting order n (default: the scenario's, 8)"
-    )
-    ex.add_argument(
-        "--scenario",
-        type=Path,
-        default=None,
-        help="scenario whose perception and features settings to use",
-    )
-    ex.add_argument(
-        "--start",
-        nargs=2,
-        type=float,
-        metavar=("U", "V"),
-        default=None,
-        help="start the centerline at the rod end nearest this pixel "
-        "(default: nearest the red marker)",
-    )
-    ex.add_argument(
-        "--hsv-lower",
-        nargs=3,
-        type=int,
-        metavar=("H", "S", "V"),
-        default=None,
-        help="lower HSV bound of the rod colour (OpenCV units)",
-    )
+    ex.add_argument("--points", type=_positive_int, default=None,
+                    help="number of centerline points N (default: the scenario's)")  # fmt: skip
+    ex.add_argument("--basis", default=None,
+                    choices=["bspline", "polynomial", "bezier", "nurbs", "sinusoidal"],
+                    help="feature basis (default: the scenario's)")  # fmt: skip
+    ex.add_argument("--order", type=_positive_int, default=None,
+                    help="fitting order n (default: the scenario's)")  # fmt: skip
+    ex.add_argument("--scenario", type=Path, default=None,
+                    help="scenario whose perception and features settings to use")  # fmt: skip
+    ex.add_argument("--start", nargs=2, type=finite, metavar=("U", "V"), default=None,
+                    help="start the centerline at the rod end nearest this pixel "
+                    "(default: nearest the red marker)")  # fmt: skip
+    ex.add_argument("--hsv-lower", nargs=3, type=int, metavar=("H", "S", "V"), default=None,
+                    help="lower HSV bound of the rod colour (OpenCV units)")  # fmt: skip
     ex.add_argument("--hsv-upper", nargs=3, type=int, metavar=("H", "S", "V"), default=None)
     ex.add_argument("--out", type=Path, required=True, help="output JSON file")
     ex.add_argument("--overlay", type=Path, default=None, help="save a drawing of what was found")
     ex.set_defaults(func=cmd_extract)
-
-    rn = sub.add_parser("run", help="servo the rod to the scenario's target through the camera")
-    rn.add_argument(
-        "scenario",
-        type=Path,
-        nargs="?",
-        default=None,
-        help="scenario YAML (default: models/default.scenarios.yaml)",
-    )
-    rn.add_argument(
-        "--estimator", choices=["ukf", "lkf", "rls"], default=None, help="override estimator.kind"
-    )
-    rn.add_argument(
-        "--gain", choices=["fix", "ise", "iae", "jeu"], default=None, help="override gain.criterion"
-    )
-    rn.add_argument("--out", type=Path, default=Path("out/run"), help="results folder")
-    rn.add_argument(
-        "--meshcat",
-        action="store_true",
-        help="show the run in Meshcat (localhost) and wait for Enter at the end",
-    )
-    rn.set_defaults(func=cmd_run)
-
-    dm = sub.add_parser("demo", help="the default scenario with the UKF, end to end")
-    dm.add_argument("--scenario", type=Path, default=None)
-    dm.add_argument("--out", type=Path, default=Path("out/demo"))
-    dm.set_defaults(func=cmd_demo)
 
     bm = sub.add_parser(
         "benchmark", help="the servo on seeded random reachable tasks (small, large, yaw)"
@@ -395,9 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
     bm.add_argument("--tasks", type=_positive_int, default=30, help="tasks per class")
     bm.add_argument("--seed", type=int, default=0)
     bm.add_argument("--workers", type=_positive_int, default=None, help="default: one per core")
-    bm.add_argument("--out", type=Path, default=Path("out/benchmark"))
-    bm.add_argument("--out-per-estimator", action="store_true",
-                    help="write into OUT/ESTIMATOR/")  # fmt: skip
+    _add_out(bm, "out/benchmark")
     bm.set_defaults(func=cmd_benchmark)
 
     ns = sub.add_parser("noise", help="measure the features' noise (sets estimator W and R)")
@@ -408,24 +461,40 @@ def build_parser() -> argparse.ArgumentParser:
     xp = sub.add_parser("experiment", help="run a Section IV experiment (single runs)")
     xp.add_argument("name", choices=[*EXPERIMENTS, "all"])
     xp.add_argument("--scenario", type=Path, default=None)
-    xp.add_argument("--out", type=Path, default=Path("out/experiments"))
-    xp.add_argument("--frames", type=int, default=2000, help="centerlines for 'features'")
-    xp.add_argument("--steps", type=int, default=600, help="circle steps for 'circle'")
+    _add_out(xp, "out/experiments")
+    xp.add_argument("--frames", type=_positive_int, default=2000,
+                    help="centerlines for 'features'")  # fmt: skip
+    xp.add_argument("--steps", type=_positive_int, default=600, help="circle steps for 'circle'")
     xp.set_defaults(func=cmd_experiment)
 
     sd = sub.add_parser("scene-demo", help="move along a short path; save frames and shapes")
     sd.add_argument("--scenario", type=Path, default=None)
-    sd.add_argument("--out", type=Path, default=Path("out/scene_demo"))
+    _add_out(sd, "out/scene_demo")
     sd.set_defaults(func=cmd_scene_demo)
     return p
 
 
+def _bad_input_errors() -> tuple[type[Exception], ...]:
+    from drake_rodservo.core.features import FeatureError
+    from drake_rodservo.core.perception import PerceptionError
+    from drake_rodservo.run.target import GripNotReachedError
+    from drake_rodservo.sim.motion import SimulationError, UnreachableGripError
+
+    return (ScenarioError, OutputError, PerceptionError, FeatureError, UnreachableGripError,
+            GripNotReachedError, SimulationError)  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    prefix = f"rodservo {args.command}"
     try:
         return args.func(args)
-    except ScenarioError as e:
-        print(f"rodservo: bad scenario: {e}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print(f"{prefix}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except _bad_input_errors() as e:
+        kind = {"ScenarioError": "bad scenario: ", "UnreachableGripError": "unreachable: "}
+        print(f"{prefix}: {kind.get(type(e).__name__, '')}{e}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
 

@@ -41,106 +41,204 @@ def _check(cond: bool, key: str, message: str, value) -> None:
         raise ScenarioError(f"{key}: {message}, got {value!r}")
 
 
+# Allowed ranges (inclusive) of every number a scenario holds: wide enough for any
+# sensible rod, robot and camera, narrow enough that an accepted value never makes a run
+# hang, exhaust memory or crash the physics. Keys not listed get structural checks below.
+RANGES = {
+    "rod.length": (0.1, 2.0),
+    "rod.diameter": (1e-4, 0.05),
+    "rod.youngs_modulus": (1e5, 1e12),
+    "rod.density": (100.0, 20000.0),
+    "rod.num_links": (4, 60),
+    "rod.damping": (0.0, 10.0),
+    "rod.clamp_angle_deg": (-360.0, 360.0),
+    "rod.height": (0.005, 0.5),
+    "rod.grip_mass": (0.0, 5.0),
+    "robot.max_tool_speed": (0.01, 2.0),
+    "robot.min_clamp_distance": (0.0, 1.0),
+    "camera.width": (16, 4096),
+    "camera.height": (16, 4096),
+    "camera.fov_y_deg": (1.0, 170.0),
+    "camera.rate_hz": (1.0, 120.0),
+    "plant.time_step": (1e-4, 0.01),
+    "plant.diff_ik_time_step": (1e-4, 0.05),
+    "perception.num_points": (10, 500),
+    "perception.opening_kernel": (1, 15),
+    "perception.max_gap": (1.5, 20.0),
+    "perception.roi_margin": (0, 200),
+    "perception.smoothing": (0.0, 20.0),
+    "features.order": (1, 20),
+    "features.degree": (1, 19),
+    "features.frequency_scale": (1e-3, 100.0),
+    "estimator.initial_covariance": (1e-9, 1e6),
+    "estimator.min_motion": (0.0, 10.0),
+    "estimator.deadzone": (0.0, 1e4),
+    "estimator.ukf_a": (1e-3, 10.0),
+    "estimator.ukf_U": (0.0, 1e3),
+    "estimator.ukf_dU": (0.0, 1e3),
+    "estimator.ukf_W": (1e-9, 1e6),
+    "estimator.lkf_Q": (0.0, 1e3),
+    "estimator.lkf_R": (1e-9, 1e6),
+    "estimator.rls_forgetting": (1e-3, 1.0),
+    "estimator.rls_max_covariance": (0.0, 1e6),
+    "estimator.initial_jacobian_scale": (0.0, 1e3),
+    "estimator.seed": (0, 2**32 - 1),
+    "babbling.steps": (0, 1000),
+    "babbling.amplitude": (0.0, 0.02),
+    "babbling.yaw_amplitude_deg": (0.0, 10.0),
+    "gain.lambda0": (1e-6, 1e4),
+    "gain.d": (0.0, 10.0),
+    "gain.eps": (1e-9, 1e4),
+    "gain.w1": (0.0, 1.0),
+    "gain.w2": (0.0, 1.0),
+    "controller.v_max": (1e-4, 0.2),
+    "controller.v_max_yaw": (1e-3, 2.0),
+    "controller.motion_unit": (1e-5, 0.1),
+    "controller.yaw_unit": (1e-4, 1.0),
+    "controller.tolerance_px": (1e-3, 100.0),
+    "controller.settle_steps": (1, 1000),
+    "controller.stall_window": (1, 10000),
+    "controller.stall_improvement": (0.0, 0.99),
+    "controller.max_steps": (1, 100000),
+    "controller.hold_steps": (0, 10000),
+    "controller.diverged_ratio": (1.01, 100.0),
+    "controller.diverged_px": (0.0, 1e4),
+    "controller.lost_rod_frames": (1, 10000),
+    "recovery.max_attempts": (0, 20),
+    "recovery.error_ratio": (1.01, 100.0),
+    "recovery.error_px": (0.0, 1e4),
+    "recovery.covariance_inflation": (1.0, 1e6),
+}
+CHOICES = {
+    "camera.renderer": ("vtk", "gl"),
+    "perception.sampling": ("uniform", "fps"),
+    "features.basis": ("bspline", "polynomial", "bezier", "nurbs", "sinusoidal"),
+    "estimator.kind": ("ukf", "lkf", "rls"),
+    "estimator.initial_jacobian": ("zeros", "random"),
+    "gain.criterion": ("fix", "ise", "iae", "jeu"),
+    "controller.law": ("qp", "clip"),
+    "robot.num_commands": (2, 3),
+}
+LISTS = {  # key: (length, allowed range of each entry)
+    "rod.clamp_position": (2, (-5.0, 5.0)),
+    "rod.color": (4, (0.0, 1.0)),
+    "robot.start": (3, None),
+    "robot.kp": (6, (1e-3, 1e7)),
+    "robot.kd": (6, (0.0, 1e6)),
+    "robot.reflected_inertia": (6, (0.0, 100.0)),
+    "camera.position": (3, (-10.0, 10.0)),
+    "camera.rpy_deg": (3, (-360.0, 360.0)),
+    "perception.rod_hsv_lower": (3, None),
+    "perception.rod_hsv_upper": (3, None),
+    "perception.marker_hsv_lower": (3, None),
+    "perception.marker_hsv_upper": (3, None),
+    "task.target": (3, None),
+}
+
+
+def _get(s: Scenario, key: str):
+    section, name = key.split(".")
+    return getattr(getattr(s, section), name)
+
+
+def _in(value, low, high) -> bool:
+    return low <= value <= high
+
+
 def validate(s: Scenario) -> Scenario:
     """Check values that parse but make no sense; raise ScenarioError naming the key."""
-    r = s.rod
-    for key in ("length", "diameter", "youngs_modulus", "density", "height"):
-        _check(getattr(r, key) > 0, f"rod.{key}", "must be > 0", getattr(r, key))
-    _check(r.num_links >= 2, "rod.num_links", "must be at least 2", r.num_links)
-    _check(r.damping >= 0, "rod.damping", "must be >= 0", r.damping)
-    _check(r.grip_mass >= 0, "rod.grip_mass", "must be >= 0", r.grip_mass)
-    _check(len(r.clamp_position) == 2, "rod.clamp_position", "must be [x, y]", r.clamp_position)
-    _check(len(r.color) == 4, "rod.color", "must be [r, g, b, a]", r.color)
+    for key, (low, high) in RANGES.items():
+        v = _get(s, key)
+        _check(_in(v, low, high), key, f"must lie in [{low:g}, {high:g}]", v)
+    for key, allowed in CHOICES.items():
+        v = _get(s, key)
+        _check(v in allowed, key, f"must be one of {', '.join(map(str, allowed))}", v)
+    for key, (length, bounds) in LISTS.items():
+        v = _get(s, key)
+        _check(len(v) == length, key, f"must hold {length} numbers", v)
+        if bounds is not None:
+            _check(all(_in(x, *bounds) for x in v), key,
+                   f"every entry must lie in [{bounds[0]:g}, {bounds[1]:g}]", v)  # fmt: skip
+    r, b = s.rod, s.robot
+    _check(r.diameter <= r.length / 20, "rod.diameter", "must be at most rod.length / 20 "
+           "(a rod, not a block)", r.diameter)  # fmt: skip
     _check(
         abs(r.rest_curvature) * r.length < math.pi,
         "rod.rest_curvature",
         "must bend the rod by less than 180 degrees",
         r.rest_curvature,
     )
-    b = s.robot
-    _check(len(b.start) == 3, "robot.start", "must be [x, y, yaw_deg]", b.start)
-    _check(b.num_commands in (2, 3), "robot.num_commands", "must be 2 or 3", b.num_commands)
-    _check(len(b.kp) == 6 and min(b.kp) > 0, "robot.kp", "must be 6 positive gains", b.kp)
-    _check(len(b.kd) == 6 and min(b.kd) >= 0, "robot.kd", "must be 6 gains >= 0", b.kd)
-    _check(
-        len(b.reflected_inertia) == 6 and min(b.reflected_inertia) >= 0,
-        "robot.reflected_inertia",
-        "must be 6 values >= 0",
-        b.reflected_inertia,
-    )
-    _check(b.max_tool_speed > 0, "robot.max_tool_speed", "must be > 0", b.max_tool_speed)
-    _check(
-        0 <= b.stretch_margin < r.length,
-        "robot.stretch_margin",
-        "must lie in [0, rod.length)",
-        b.stretch_margin,
-    )
-    _check(
-        b.min_clamp_distance >= 0, "robot.min_clamp_distance", "must be >= 0", b.min_clamp_distance
-    )
-    _check_grip_pose(s, "robot.start", b.start)
-    c = s.camera
-    _check(
-        c.width >= 16 and c.height >= 16,
-        "camera.width",
-        "image must be at least 16x16",
-        (c.width, c.height),
-    )
-    _check(0 < c.fov_y_deg < 170, "camera.fov_y_deg", "must lie in (0, 170)", c.fov_y_deg)
-    _check(len(c.position) == 3, "camera.position", "must be [x, y, z]", c.position)
-    _check(len(c.rpy_deg) == 3, "camera.rpy_deg", "must be [roll, pitch, yaw]", c.rpy_deg)
-    _check(c.rate_hz > 0, "camera.rate_hz", "must be > 0", c.rate_hz)
-    _check(c.renderer in ("vtk", "gl"), "camera.renderer", "must be 'vtk' or 'gl'", c.renderer)
+    _check(0 <= b.stretch_margin <= r.length / 2, "robot.stretch_margin",
+           "must lie in [0, rod.length / 2]", b.stretch_margin)  # fmt: skip
+    _check(b.min_clamp_distance < r.length - b.stretch_margin, "robot.min_clamp_distance",
+           "must be less than rod.length - robot.stretch_margin", b.min_clamp_distance)  # fmt: skip
     p = s.plant
-    _check(0 < p.time_step <= 0.01, "plant.time_step", "must lie in (0, 0.01]", p.time_step)
-    _check(
-        p.diff_ik_time_step >= p.time_step,
-        "plant.diff_ik_time_step",
-        "must be >= plant.time_step",
-        p.diff_ik_time_step,
-    )
+    _check(p.diff_ik_time_step >= p.time_step, "plant.diff_ik_time_step",
+           "must be >= plant.time_step", p.diff_ik_time_step)  # fmt: skip
+    _check(1.0 / s.camera.rate_hz >= 2 * p.time_step, "camera.rate_hz",
+           f"the camera period must span at least two plant steps ({2 * p.time_step:g} s)",
+           s.camera.rate_hz)  # fmt: skip
+    c = s.perception
+    for name in ("rod_hsv", "marker_hsv"):
+        lower, upper = getattr(c, f"{name}_lower"), getattr(c, f"{name}_upper")
+        for bound, key in (
+            (lower, f"perception.{name}_lower"),
+            (upper, f"perception.{name}_upper"),
+        ):
+            ok = _in(bound[0], 0, 180) and _in(bound[1], 0, 255) and _in(bound[2], 0, 255)
+            _check(ok, key, "must be H in [0, 180], S and V in [0, 255] (OpenCV units)", bound)
+        _check(all(lo <= hi for lo, hi in zip(lower, upper, strict=True)),
+               f"perception.{name}_upper", f"must be >= perception.{name}_lower in every "
+               "channel", upper)  # fmt: skip
     _check_via(s.perception, "perception", perception_params)
-    _check_via(s.features, "features", feature_basis)
     _check(
         s.features.order + 1 < s.perception.num_points,
         "features.order",
         f"needs order + 1 < perception.num_points = {s.perception.num_points}",
         s.features.order,
     )
-    e = s.estimator
-    _check(e.kind in ("ukf", "lkf", "rls"), "estimator.kind", "must be ukf, lkf or rls", e.kind)
-    _check(e.initial_jacobian in ("zeros", "random"), "estimator.initial_jacobian",
-           "must be zeros or random", e.initial_jacobian)  # fmt: skip
-    for key in ("initial_covariance", "ukf_a", "ukf_W", "lkf_R"):
-        _check(getattr(e, key) > 0, f"estimator.{key}", "must be > 0", getattr(e, key))
-    for key in ("min_motion", "deadzone", "ukf_U", "ukf_dU", "lkf_Q", "initial_jacobian_scale",
-                "rls_max_covariance"):  # fmt: skip
-        _check(getattr(e, key) >= 0, f"estimator.{key}", "must be >= 0", getattr(e, key))
-    _check(0 < e.rls_forgetting <= 1, "estimator.rls_forgetting", "must lie in (0, 1]",
-           e.rls_forgetting)  # fmt: skip
-    _check(s.babbling.steps >= 0, "babbling.steps", "must be >= 0", s.babbling.steps)
-    _check(s.babbling.amplitude >= 0, "babbling.amplitude", "must be >= 0", s.babbling.amplitude)
+    _check_via(s.features, "features", feature_basis)
+    _check_conditioning(s)
     _check_via(s.gain, "gain", gain_adapter)
+    _check(abs(s.gain.w1 + s.gain.w2 - 1) < 1e-9, "gain.w1", "w1 + w2 must be 1", s.gain.w1)
+    _check(s.gain.eps <= s.gain.lambda0, "gain.eps", "must be <= gain.lambda0", s.gain.eps)
     k = s.controller
-    for key in ("v_max", "v_max_yaw", "motion_unit", "yaw_unit", "tolerance_px"):
-        _check(getattr(k, key) > 0, f"controller.{key}", "must be > 0", getattr(k, key))
-    for key in ("settle_steps", "stall_window", "max_steps", "lost_rod_frames"):
-        _check(getattr(k, key) >= 1, f"controller.{key}", "must be >= 1", getattr(k, key))
-    _check(k.law in ("qp", "clip"), "controller.law", "must be qp or clip", k.law)
-    _check(k.hold_steps >= 0, "controller.hold_steps", "must be >= 0", k.hold_steps)
-    rc = s.recovery
-    _check(rc.max_attempts >= 0, "recovery.max_attempts", "must be >= 0", rc.max_attempts)
-    _check(rc.error_ratio > 1, "recovery.error_ratio", "must be > 1", rc.error_ratio)
-    _check(rc.error_px >= 0, "recovery.error_px", "must be >= 0", rc.error_px)
-    _check(rc.covariance_inflation >= 1, "recovery.covariance_inflation", "must be >= 1",
-           rc.covariance_inflation)  # fmt: skip
-    _check(k.diverged_ratio > 1, "controller.diverged_ratio", "must be > 1", k.diverged_ratio)
-    _check(k.diverged_px >= 0, "controller.diverged_px", "must be >= 0", k.diverged_px)
-    _check(0 <= k.stall_improvement < 1, "controller.stall_improvement", "must lie in [0, 1)",
-           k.stall_improvement)  # fmt: skip
-    _check(len(s.task.target) == 3, "task.target", "must be [x, y, yaw_deg]", s.task.target)
-    _check_grip_pose(s, "task.target", s.task.target)
+    _check(k.settle_steps <= k.max_steps, "controller.settle_steps",
+           "must be <= controller.max_steps", k.settle_steps)  # fmt: skip
+    for key in ("robot.start", "task.target"):
+        pose = _get(s, key)
+        _check(all(math.isfinite(x) for x in pose), key, "must be finite", pose)
+        _check(_in(pose[2], -360.0, 360.0), key, "yaw_deg must lie in [-360, 360]", pose)
+        _check_grip_pose(s, key, pose)
+        _check_rod_shape(s, key, pose)
+    _check(bool(s.task.name.strip()), "task.name", "must not be empty", s.task.name)
     return s
+
+
+def _check_conditioning(s: Scenario) -> None:
+    """The design matrix at N uniform points must be usable (cond < 1e10)."""
+    basis = feature_basis(s.features)
+    B = basis.matrix(np.linspace(0.0, 1.0, s.perception.num_points))
+    cond = float(np.linalg.cond(B))
+    _check(cond < 1e10, "features.order", f"the {basis.name} design matrix of this order is "
+           f"numerically singular at {s.perception.num_points} points (condition number "
+           f"{cond:.1e}); lower the order or use bspline", s.features.order)  # fmt: skip
+
+
+def _check_rod_shape(s: Scenario, key: str, pose) -> None:
+    """The rod can take a shape with its held end at this pose (static equilibrium)."""
+    from drake_rodservo.core.rod_statics import static_equilibrium
+
+    try:
+        static_equilibrium(
+            rod_geometry(s.rod),
+            np.array(s.rod.clamp_position),
+            math.radians(s.rod.clamp_angle_deg),
+            np.array(pose[:2]),
+            math.radians(pose[2]),
+        )
+    except ValueError as e:
+        raise ScenarioError(f"{key}: the rod cannot take this pose: {e}, got {pose!r}") from e
 
 
 def _check_grip_pose(s: Scenario, key: str, pose: list[float]) -> None:
@@ -164,10 +262,6 @@ def _check_via(config, key: str, build) -> None:
 
 def perception_params(c: PerceptionConfig) -> PerceptionParams:
     """The perception core's parameters for a scenario section."""
-    for name in ("rod_hsv_lower", "rod_hsv_upper", "marker_hsv_lower", "marker_hsv_upper"):
-        v = getattr(c, name)
-        if len(v) != 3 or not all(0 <= x <= 255 for x in v):
-            raise ValueError(f"{name}: must be 3 values in [0, 255], got {v!r}")
     return PerceptionParams(
         num_points=c.num_points,
         rod_hsv_lower=tuple(c.rod_hsv_lower),

@@ -331,14 +331,44 @@ def parse_scenario(path: str | Path | None = None, text: str | None = None) -> S
     keys and wrong types raise ScenarioError. ``config.build.load_scenario`` also validates."""
     if text is None:
         path = Path(path) if path is not None else DEFAULT_SCENARIO
+        if path.is_dir():
+            raise ScenarioError(f"scenario {path}: is a directory, not a YAML file")
         if not path.is_file():
             raise ScenarioError(f"scenario file not found: {path}")
-        text = path.read_text()
+        raw = path.read_bytes()
+        if len(raw) > 1_000_000:
+            raise ScenarioError(f"scenario {path}: {len(raw)} bytes is no scenario (max 1 MB)")
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise ScenarioError(
+                f"scenario {path}: not a UTF-8 text file (byte {e.start}: {raw[e.start]:#04x})"
+            ) from e
+        if "\x00" in text:
+            raise ScenarioError(f"scenario {path}: not a text file (it holds NUL bytes)")
+    where = f"scenario {path}" if path is not None else "scenario"
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader)
     except yaml.YAMLError as e:
-        raise ScenarioError(f"scenario is not valid YAML: {e}") from e
+        raise ScenarioError(f"{where} is not valid YAML: {e}") from e
     return _from_dict(Scenario, data)
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a mapping holding the same key twice."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                line = key_node.start_mark.line + 1
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (line {line}; first on line "
+                    f"{seen[key]})", key_node.start_mark
+                )  # fmt: skip
+            seen[key] = key_node.start_mark.line + 1
+        return super().construct_mapping(node, deep=deep)
 
 
 def dump_scenario(s: Scenario) -> str:

@@ -70,6 +70,7 @@ class Centerline:
     rho: np.ndarray  # (N,) normalised arc length, rho_0 = 0, rho_N = 1
     marker: np.ndarray | None  # (2,) marker centroid (u, v), or None when not found
     path: np.ndarray  # (M, 2) the full ordered skeleton path (pixels)
+    dropped_px: int = 0  # rod-coloured pixels left out: specks, small blobs off the rod
 
     @property
     def flat(self) -> np.ndarray:
@@ -87,6 +88,12 @@ def as_rgb(image: np.ndarray) -> np.ndarray:
         raise PerceptionError(f"image: expected shape (H, W, 3) or (H, W, 4), got {image.shape}")
     if image.shape[0] < 8 or image.shape[1] < 8:
         raise PerceptionError(f"image: too small, {image.shape}")
+    h, w = image.shape[:2]
+    if h * w > MAX_PIXELS:
+        raise PerceptionError(
+            f"image: {w} x {h} is {h * w / 1e6:.1f} megapixels, more than the "
+            f"{MAX_PIXELS / 1e6:.0f} allowed; downscale it first"
+        )
     return image[:, :, :3]
 
 
@@ -99,6 +106,9 @@ def _hsv(rgb: np.ndarray) -> np.ndarray:
 
 
 COARSE = 4  # the region of interest and the marker are found on a 1/4-scale image
+MAX_PIXELS = 16_000_000  # larger images are refused (time and memory stay bounded)
+MAX_MASK_FRACTION = 0.35  # a rod covers far less of a frame; more is a threshold gone wrong
+SIMILAR_BLOB = 0.3  # a blob off the rod this large, relative to the rod's, is ambiguous
 
 
 def find_marker(
@@ -122,13 +132,28 @@ def find_marker(
     return np.array([u0 + fine["m10"] / fine["m00"], v0 + fine["m01"] / fine["m00"]])
 
 
-def rod_mask(
-    rgb: np.ndarray, coarse_hsv: np.ndarray, params: PerceptionParams
-) -> tuple[np.ndarray, tuple[int, int]]:
-    """Binary rod mask over the rod's region of interest and that region's (u0, v0)."""
+@dataclass(frozen=True)
+class RodMask:
+    mask: np.ndarray  # uint8 mask (255 = rod) of the blobs kept, over the region of interest
+    offset: np.ndarray  # (u0, v0) of the region in the image
+    labels: np.ndarray  # connected-component labels over the region
+    kept: np.ndarray  # labels of the blobs kept
+    areas: np.ndarray  # area (px) of every label (index 0: background)
+    dropped_px: int  # rod-coloured pixels in blobs too small to keep
+
+
+def rod_mask(rgb: np.ndarray, coarse_hsv: np.ndarray, params: PerceptionParams) -> RodMask:
+    """Binary rod mask over the rod's region of interest, its blobs and what was dropped."""
     coarse = _in_range(coarse_hsv, params.rod_hsv_lower, params.rod_hsv_upper)
     if not coarse.any():
         raise PerceptionError("no rod-coloured pixels in the image (check the HSV thresholds)")
+    fraction = np.count_nonzero(coarse) / coarse.size
+    if fraction > MAX_MASK_FRACTION:
+        raise PerceptionError(
+            f"{100 * fraction:.0f} % of the image is rod-coloured: that is not a rod (check the "
+            "HSV thresholds, or other objects of the rod's colour in view, such as a rendered "
+            "robot arm)"
+        )
     rows, cols = np.nonzero(coarse)
     m = params.roi_margin
     v0, v1 = max(COARSE * rows.min() - m, 0), min(COARSE * rows.max() + m, rgb.shape[0])
@@ -142,9 +167,13 @@ def rod_mask(
     if count < 2:
         raise PerceptionError("the rod mask is empty after the morphological opening")
     # Keep the largest blob and those nearly as large (a rod cut by a small gap).
-    areas = stats[1:, cv2.CC_STAT_AREA]
-    keep = 1 + np.nonzero(areas >= 0.05 * areas.max())[0]
-    return np.isin(labels, keep).astype(np.uint8) * 255, (u0, v0)
+    areas = stats[:, cv2.CC_STAT_AREA].copy()
+    areas[0] = 0
+    kept = np.nonzero(areas >= 0.05 * areas.max())[0]
+    kept = kept[kept > 0]
+    dropped = int(areas[1:].sum() - areas[kept].sum())
+    return RodMask(np.isin(labels, kept).astype(np.uint8) * 255, np.array([u0, v0], float),
+                   labels, kept, areas, dropped)  # fmt: skip
 
 
 def skeleton_path(mask: np.ndarray, start_near: np.ndarray | None, max_gap: float) -> np.ndarray:
@@ -159,6 +188,12 @@ def skeleton_path(mask: np.ndarray, start_near: np.ndarray | None, max_gap: floa
     if len(pixels) < 2:
         raise PerceptionError("the rod skeleton has fewer than 2 pixels")
     tree = cKDTree(pixels)
+    neighbours = np.bincount(tree.query_pairs(1.5, output_type="ndarray").ravel(),
+                             minlength=len(pixels))  # fmt: skip
+    if not np.any(neighbours <= 1):
+        raise PerceptionError(
+            "the rod's skeleton is a closed curve without ends (a ring?): no end to start from"
+        )
     pairs = tree.query_pairs(max_gap, output_type="ndarray")
     weights = np.linalg.norm(pixels[pairs[:, 0]] - pixels[pairs[:, 1]], axis=1)
     n = len(pixels)
@@ -204,10 +239,11 @@ def extract_centerline(
     coarse_hsv = _hsv(rgb[::COARSE, ::COARSE])
     marker = find_marker(rgb, coarse_hsv, params)
     anchor = np.asarray(start, dtype=float) if start is not None else marker
-    mask, (u0, v0) = rod_mask(rgb, coarse_hsv, params)
-    offset = np.array([u0, v0], dtype=float)
+    rm = rod_mask(rgb, coarse_hsv, params)
+    mask, offset = rm.mask, rm.offset
     local_anchor = None if anchor is None else anchor - offset
     path = skeleton_path(mask, local_anchor, params.max_gap) + offset
+    _check_one_rod(rm, path)
     if len(path) < params.num_points:
         raise PerceptionError(
             f"the rod skeleton has {len(path)} pixels, fewer than num_points = {params.num_points}"
@@ -222,11 +258,28 @@ def extract_centerline(
         points = np.c_[
             np.interp(rho * arc[-1], arc, path[:, 0]), np.interp(rho * arc[-1], arc, path[:, 1])
         ]
-        return Centerline(points=points, rho=rho, marker=marker, path=path)
+        return Centerline(points, rho, marker, path, rm.dropped_px)
     idx = farthest_point_sampling(path, params.num_points)
     if idx[-1] != len(path) - 1 or len(np.unique(idx)) < params.num_points:
         raise PerceptionError("farthest point sampling did not reach both rod ends")
-    return Centerline(points=path[idx], rho=arc[idx] / arc[-1], marker=marker, path=path)
+    return Centerline(path[idx], arc[idx] / arc[-1], marker, path, rm.dropped_px)
+
+
+def _check_one_rod(rm: RodMask, path: np.ndarray) -> None:
+    """Refuse a mask the path does not explain: blobs of similar size off the path."""
+    local = np.round(path - rm.offset).astype(int)
+    h, w = rm.labels.shape
+    inside = (local[:, 0] >= 0) & (local[:, 0] < w) & (local[:, 1] >= 0) & (local[:, 1] < h)
+    on_path = set(np.unique(rm.labels[local[inside, 1], local[inside, 0]]).tolist())
+    rod_area = max(rm.areas[list(on_path - {0})].sum(), 1) if on_path - {0} else 1
+    off = [int(rm.areas[i]) for i in rm.kept if i not in on_path]
+    big = [a for a in off if a >= SIMILAR_BLOB * rod_area]
+    if big:
+        raise PerceptionError(
+            f"several rod-coloured blobs of similar size: the rod's path covers {rod_area} px, "
+            f"other blobs {', '.join(map(str, sorted(big, reverse=True)))} px; which is the rod? "
+            "(check the HSV thresholds, or what else of the rod's colour is in view)"
+        )
 
 
 def refine_ends(path: np.ndarray, mask: np.ndarray, offset: np.ndarray) -> np.ndarray:

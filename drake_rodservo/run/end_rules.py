@@ -10,7 +10,9 @@
 - ``stalled``: over stall_window steps the best error improved by less than
   stall_improvement: the target is probably unreachable (fault case 2; the method cannot
   tell feasible shapes);
-- ``max_steps``: max_steps servo steps without any of the above.
+- ``max_steps``: max_steps servo steps without any of the above;
+- ``interrupted``: the user pressed Ctrl-C (what was computed is kept);
+- ``simulation_failed``: Drake's physics solver failed (the message says when).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from __future__ import annotations
 from drake_rodservo.config.scenario import ControllerConfig
 
 END_REASONS = ("converged", "drifted", "diverged", "workspace", "lost_rod", "stalled",
-               "max_steps", "interrupted")  # fmt: skip
+               "max_steps", "interrupted", "simulation_failed")  # fmt: skip
 
 
 def end_check(

@@ -22,6 +22,7 @@ from drake_rodservo.run.history import History
 from drake_rodservo.run.metrics import run_metrics
 from drake_rodservo.run.target import Target, record_target  # noqa: F401 (re-export)
 from drake_rodservo.sim.closed_loop import build_closed_loop
+from drake_rodservo.sim.motion import SimulationError, advance_to
 
 
 @dataclass
@@ -58,46 +59,62 @@ def _run_servo(s: Scenario, target: Target, meshcat, on_step) -> ServoResult:
     reason, message = None, ""
     wall0 = time.perf_counter()
     frame = 0
-    while reason is None:
-        # The controller's update for frame k runs at k T; advancing to (k + 1) T applies
-        # its command for one period (an update exactly at (k + 1) T runs on the next call).
-        simulator.AdvanceTo((frame + 1) * loop.period)
-        out, obs = loop.controller.last_step(controller_context)
-        row = {
-            "time": frame * loop.period,
-            "valid": out.valid,
-            "babbling": out.babbling,
-            "features": obs.features if obs.valid else (out.error + target.features),
-            "error": out.error,
-            "pixel_error": out.pixel_error,
-            "recovering": out.recovering,
-            "holding": rules.holding,
-            "dr": out.dr,
-            "command": out.command,
-            "jacobian": out.jacobian.reshape(-1),
-            "gain": out.gain,
-            "updated": out.updated,
-            "saturated": out.saturated,
-            "hold": out.hold,
-            "prediction_error": out.prediction_error,
-            "posterior_error": out.posterior_error,
-            # a frame without a rod repeats the last centerline seen (valid says which)
-            "centerline": obs.centerline.reshape(-1)
-            if obs.valid or not rows
-            else rows[-1]["centerline"],
-            "rho": obs.rho if obs.valid or not rows else rows[-1]["rho"],
-            "command_clipped": bool(ports["command_clipped"].Eval(context)[0] > 0.5),
-            "true_centerline": np.array(ports["true_centerline"].Eval(context)),
-            "gripper_pose": np.array(ports["gripper_pose"].Eval(context)),
-        }
-        rows.append(row)
-        if on_step is not None:
-            on_step(frame, row)
-        frame += 1
-        if out.babbling:
-            continue
-        reason, message = rules.update(out.pixel_error, out.valid, row["command_clipped"])
+    try:
+        while reason is None:
+            reason, message = _frame(loop, simulator, context, controller_context, ports,
+                                     target, rows, rules, frame, on_step)  # fmt: skip
+            frame += 1
+    except KeyboardInterrupt:
+        if not rows:
+            raise
+        reason, message = "interrupted", f"interrupted (Ctrl-C) after {len(rows)} frames"
+    except SimulationError as e:
+        if not rows:
+            raise
+        reason, message = "simulation_failed", str(e)
     wall = time.perf_counter() - wall0
     history = History.from_rows(rows)
     metrics = run_metrics(s, history, reason, message, target.true_centerline, wall, basis)
     return ServoResult(reason, message, history, metrics)
+
+
+def _frame(loop, simulator, context, controller_context, ports, target, rows, rules, frame,
+           on_step):  # fmt: skip
+    """Advance one camera period, log the frame, apply the end rules."""
+    # The controller's update for frame k runs at k T; advancing to (k + 1) T applies
+    # its command for one period (an update exactly at (k + 1) T runs on the next call).
+    advance_to(simulator, (frame + 1) * loop.period, f"servoing (frame {frame})")
+    out, obs = loop.controller.last_step(controller_context)
+    row = {
+        "time": frame * loop.period,
+        "valid": out.valid,
+        "babbling": out.babbling,
+        "features": obs.features if obs.valid else (out.error + target.features),
+        "error": out.error,
+        "pixel_error": out.pixel_error,
+        "recovering": out.recovering,
+        "holding": rules.holding,
+        "dr": out.dr,
+        "command": out.command,
+        "jacobian": out.jacobian.reshape(-1),
+        "gain": out.gain,
+        "updated": out.updated,
+        "saturated": out.saturated,
+        "hold": out.hold,
+        "prediction_error": out.prediction_error,
+        "posterior_error": out.posterior_error,
+        # a frame without a rod repeats the last centerline seen (valid says which)
+        "centerline": obs.centerline.reshape(-1)
+        if obs.valid or not rows
+        else rows[-1]["centerline"],
+        "rho": obs.rho if obs.valid or not rows else rows[-1]["rho"],
+        "command_clipped": bool(ports["command_clipped"].Eval(context)[0] > 0.5),
+        "true_centerline": np.array(ports["true_centerline"].Eval(context)),
+        "gripper_pose": np.array(ports["gripper_pose"].Eval(context)),
+    }
+    rows.append(row)
+    if on_step is not None:
+        on_step(frame, row)
+    if out.babbling:
+        return None, ""
+    return rules.update(out.pixel_error, out.valid, row["command_clipped"])

@@ -19,6 +19,23 @@ class UnreachableGripError(ValueError):
     """A grip pose outside the set the rod and robot allow."""
 
 
+class SimulationError(RuntimeError):
+    """The physics failed (Drake's solver did not converge); the message says where."""
+
+
+def advance_to(simulator, time: float, what: str) -> None:
+    """simulator.AdvanceTo(time), its solver failures raised as SimulationError."""
+    try:
+        simulator.AdvanceTo(time)
+    except RuntimeError as e:
+        first = str(e).strip().splitlines()[0]
+        t = simulator.get_context().get_time()
+        raise SimulationError(
+            f"the simulation failed at t = {t:.3f} s while {what}: {first} (a pose the arm or "
+            "the rod reaches only through a violent or singular motion?)"
+        ) from e
+
+
 @dataclass
 class SceneRun:
     """A scene with its simulator and context; the command is the context's fixed input."""
@@ -56,13 +73,15 @@ class SceneRun:
         self.scene.diagram.GetInputPort("command").FixValue(self.context, np.asarray(r, float))
 
     def advance(self, duration: float) -> None:
-        self.simulator.AdvanceTo(self.time + duration)
+        r = self.command
+        advance_to(self.simulator, self.time + duration, f"commanding the grip pose {r.round(4)}")
 
     def move_to(self, r_goal, speed: float = 0.05, step: float = 0.02, on_step=None) -> None:
         """Move the command along a straight line to r_goal at `speed` (m/s, rad/s)."""
         r_goal = np.asarray(r_goal, dtype=float)
         check_reachable(self.scene, r_goal)
         r0 = self.command.copy()
+        check_arm_reach(self.scene, r0, r_goal)
         n = max(1, int(np.ceil(np.max(np.abs(r_goal - r0)) / (speed * step))))
         for i in range(1, n + 1):
             self.set_command(r0 + (r_goal - r0) * i / n)
@@ -86,3 +105,32 @@ def check_reachable(scene: Scene, r: np.ndarray) -> None:
             f"{guard.min_distance:.3f} m to {guard.max_distance:.3f} m "
             "(rod.length - robot.stretch_margin, robot.min_clamp_distance)"
         )
+
+
+def check_arm_reach(scene: Scene, r_from: np.ndarray, r_to: np.ndarray, step: float = 0.01):
+    """Raise UnreachableGripError unless the UR5 can follow the straight grip path: inverse
+    kinematics converges every `step` metres (and 2 degrees of yaw) along it, without a
+    jump of the joints."""
+    from drake_rodservo.sim.scene import X_W_grip, solve_ur5_ik
+
+    s = scene.scenario
+    turn = abs(float(r_to[2] - r_from[2])) if len(r_to) == 3 and len(r_from) == 3 else 0.0
+    n = max(1, int(np.ceil(np.linalg.norm(np.asarray(r_to[:2]) - r_from[:2]) / step)),
+            int(np.ceil(turn / np.radians(2.0))))  # fmt: skip
+    q = None
+    for i in range(n + 1):
+        r = r_from + (np.asarray(r_to) - r_from) * i / n
+        try:
+            q_next = solve_ur5_ik(scene.controller_plant, X_W_grip(s, r), q0=q)
+        except ValueError as e:
+            raise UnreachableGripError(
+                f"the UR5 cannot reach the grip pose ({r[0]:.3f}, {r[1]:.3f}) on the way to "
+                f"({r_to[0]:.3f}, {r_to[1]:.3f}): {e}"
+            ) from e
+        if q is not None and np.max(np.abs(q_next - q)) > 0.5:
+            raise UnreachableGripError(
+                f"the UR5 would swing its joints by {np.max(np.abs(q_next - q)):.2f} rad near "
+                f"({r[0]:.3f}, {r[1]:.3f}) on the way to ({r_to[0]:.3f}, {r_to[1]:.3f}): a "
+                "singular or out-of-reach path"
+            )
+        q = q_next

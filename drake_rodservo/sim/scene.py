@@ -170,12 +170,17 @@ class Scene:
         return float(np.linalg.norm(p_end - p_grip))
 
 
-def solve_ur5_ik(plant: MultibodyPlant, X_WG: RigidTransform, tol: float = 1e-9) -> np.ndarray:
-    """UR5 joint angles placing the grip frame at X_WG (damped Newton, elbow up, tool down)."""
+def solve_ur5_ik(
+    plant: MultibodyPlant, X_WG: RigidTransform, tol: float = 1e-9, q0=None
+) -> np.ndarray:
+    """UR5 joint angles placing the grip frame at X_WG (damped Newton, elbow up, tool down;
+    from q0 when given, so that a path is followed continuously)."""
     context = plant.CreateDefaultContext()
     grip = plant.GetFrameByName("grip")
     p = X_WG.translation()
     q = np.array([np.arctan2(p[1], p[0]) - np.pi, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0])
+    if q0 is not None:
+        q = np.asarray(q0, dtype=float).copy()
     for _ in range(200):
         plant.SetPositions(context, q)
         X = grip.CalcPoseInWorld(context)
