@@ -104,3 +104,47 @@ def test_nan_features_count_as_a_frame_without_a_rod(params, rng):
     s[3] = np.nan
     state, out = servo.step(params, state, s, rod.features(params.r0))
     assert not out.valid and state.s_prev is None
+
+
+def test_a_stall_from_an_unexcited_direction_is_recovered_by_babbling_again(scenario, rng):
+    """J0 blind to the second motion coordinate: eq. (30) never moves along it, so the
+    servo stalls away from the target; a recovery babbles, learns it, and converges."""
+    scenario.estimator.kind = "lkf"
+    scenario.babbling.steps = 24
+    base = servo_params(scenario)
+    rod = LinearRod(base, rng)
+    J0 = rod.A.copy()
+    J0[:, 1] = 0.0
+    target = rod.features(base.r0 + [0.004, 0.006])
+    ends = {}
+    for attempts in (0, 2):
+        params = dataclasses.replace(
+            base, J0=J0, max_recoveries=attempts, stall_steps=40, floor_px=0.5
+        )
+        # no initial babbling (the fault), but a recovery babbles with params.babbling
+        state = dataclasses.replace(servo.initial_state(params), script=base.babbling[:0])
+        for _ in range(600):
+            state, out = servo.step(params, state, rod.features(state.command), target)
+        ends[attempts] = (out.pixel_error, state.recoveries)
+    assert ends[0][0] > 5.0 and ends[0][1] == 0  # stalled, never moved along r_2
+    assert ends[2][0] < 0.05 and ends[2][1] >= 1  # recovered and converged
+
+
+def test_a_growing_error_starts_a_recovery_that_returns_to_the_best_pose(params, rng):
+    rod = LinearRod(params, rng)
+    target = rod.features(params.r0 + [0.01, 0.0])
+    sure = dataclasses.replace(params.estimator, initial_covariance=1e-8, U=0.0, dU=0.0)
+    wrong = dataclasses.replace(params, J0=-rod.A, babbling=params.babbling[:0],
+                                estimator=sure, max_recoveries=1)  # fmt: skip
+    state = servo.initial_state(wrong)
+    for _ in range(400):
+        state, out = servo.step(wrong, state, rod.features(state.command), target)
+        if out.recovering:
+            break
+    assert out.recovering and state.recoveries == 1
+    # the recovery's script first drives back to the best pose seen (the start)
+    for _ in range(200):
+        state, out = servo.step(wrong, state, rod.features(state.command), target)
+        if np.allclose(state.command, wrong.r0, atol=1e-9):
+            break
+    np.testing.assert_allclose(state.command, wrong.r0, atol=1e-9)

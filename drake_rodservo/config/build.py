@@ -108,6 +108,7 @@ RANGES = {
     "recovery.error_ratio": (1.01, 100.0),
     "recovery.error_px": (0.0, 1e4),
     "recovery.covariance_inflation": (1.0, 1e6),
+    "recovery.stall_steps": (0, 10000),
 }
 CHOICES = {
     "camera.renderer": ("vtk", "gl"),
@@ -387,4 +388,6 @@ def servo_params(s: Scenario) -> ServoParams:
         recovery_ratio=s.recovery.error_ratio,
         recovery_px=s.recovery.error_px,
         covariance_inflation=s.recovery.covariance_inflation,
+        stall_steps=s.recovery.stall_steps,
+        floor_px=s.controller.tolerance_px,
     )

@@ -211,7 +211,7 @@ class ControllerConfig:
     """Converged when the RMS pixel distance of B s to B s* stays below this ..."""
     settle_steps: int = 15
     """... for this many consecutive steps."""
-    stall_window: int = 120
+    stall_window: int = 240
     """Stalled when the best error of the last window steps ..."""
     stall_improvement: float = 0.03
     """... improved on the best before it by less than this fraction."""
@@ -244,6 +244,9 @@ class RecoveryConfig:
     error_px: float = 5.0
     """... and by at least this many pixels."""
     covariance_inflation: float = 10.0
+    stall_steps: int = 60
+    """A recovery also starts when the error has not improved by 3 % for this many steps
+    (while above controller.tolerance_px); 0 turns that off."""
 
 
 @dataclass

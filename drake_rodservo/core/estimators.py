@@ -91,10 +91,10 @@ class _EstimatorBase:
         return self.unpack(np.asarray(state))[1]
 
     def inflate(self, state: np.ndarray, factor: float) -> np.ndarray:
-        """The state with its covariance multiplied by factor (the estimate made less sure:
-        new measurements then move it quickly)."""
+        """The state with its covariance made large again, factor P + P0 (the estimate made
+        less sure, at least as unsure as at the start: new measurements move it quickly)."""
         x, P = self.unpack(np.asarray(state, dtype=float))
-        return self._pack(x, factor * P)
+        return self._pack(x, factor * P + self.initial_covariance * np.eye(len(P)))
 
     def _check(self, ds, dr):
         ds, dr = np.asarray(ds, dtype=float), np.asarray(dr, dtype=float)

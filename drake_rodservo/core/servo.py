@@ -14,10 +14,13 @@
 5. the command r_k = r_k-1 + motion_units * dr_k (metres, radians).
 
 Recovery (not in the paper; ``max_recoveries`` > 0): when the pixel error of a servo step
-has grown to ``recovery_ratio`` times the best seen and by ``recovery_px``, the estimate is
-taken to be wrong: its covariance is inflated by ``covariance_inflation``, and the servo
-drives back to the best pose seen and babbles there again before it resumes. At most
-``max_recoveries`` times per run.
+has grown to ``recovery_ratio`` times the best seen and by ``recovery_px`` (a wrong
+estimate drives the rod away), or has not improved by 3 % for ``stall_steps`` steps while
+above ``floor_px`` (the estimate is wrong in a direction the motions stopped exciting:
+after long saturated motion along one direction, J^T e = 0 away from the target), the
+estimate's covariance is inflated by ``covariance_inflation`` and the servo drives back to
+the best pose seen and babbles there again before it resumes. At most ``max_recoveries``
+times per run.
 
 ``s_k`` is None when the frame holds no usable rod. The Drake LeafSystem
 (``sim.systems.ServoController``), the real-robot loop (``examples/real_robot.py``) and the
@@ -76,6 +79,9 @@ def observe(image: np.ndarray, perception: PerceptionParams, basis: FeatureBasis
     return Observation(True, f.features, c.points, c.rho, float(f.residual), "")
 
 
+STALL_IMPROVEMENT = 0.03  # an improvement by less than this fraction is no progress
+
+
 @dataclass(frozen=True, kw_only=True)
 class ServoParams:
     """Everything a servo step needs; built from a scenario by ``config.build.servo_params``."""
@@ -94,6 +100,8 @@ class ServoParams:
     recovery_ratio: float = 1.3
     recovery_px: float = 5.0
     covariance_inflation: float = 10.0
+    stall_steps: int = 0  # 0: no recovery from a stall
+    floor_px: float = 0.0  # no stall recovery below this error (the servo's tolerance)
 
     def __post_init__(self):
         if self.law not in ("clip", "qp"):
@@ -123,6 +131,8 @@ class ServoState:
     best_error_px: float  # the least pixel error seen while servoing
     best_command: np.ndarray  # the command at which it was seen
     recoveries: int  # recoveries started so far
+    mark_px: float  # the error at the last improvement by 3 %
+    since_mark: int  # servo steps since then
 
 
 @dataclass(frozen=True)
@@ -158,6 +168,8 @@ def initial_state(params: ServoParams) -> ServoState:
         best_error_px=float("inf"),
         best_command=np.asarray(params.r0, dtype=float).copy(),
         recoveries=0,
+        mark_px=float("inf"),
+        since_mark=0,
     )
 
 
@@ -195,13 +207,18 @@ def step(
         False,
     )
     best_px, best_r, recoveries = state.best_error_px, state.best_command, state.recoveries
+    mark_px, since_mark = state.mark_px, state.since_mark
     if valid and len(script) == 0:
+        if err_px < (1 - STALL_IMPROVEMENT) * mark_px:
+            mark_px, since_mark = err_px, 0
+        else:
+            since_mark += 1
         if err_px < best_px:
             best_px, best_r = err_px, state.command
-        elif _needs_recovery(params, err_px, best_px, recoveries):
+        elif _needs_recovery(params, err_px, best_px, since_mark, recoveries):
             x = est.inflate(x, params.covariance_inflation)
             script = np.vstack([_path(params, state.command, best_r), params.babbling])
-            recoveries += 1
+            recoveries, mark_px, since_mark = recoveries + 1, float("inf"), 0
     recovering = len(script) > 0 and not babbling
     if len(script) > 0:  # 4. scripted: babbling (Remark 2) or a recovery
         dr, script = script[0].copy(), script[1:]
@@ -232,6 +249,8 @@ def step(
         best_error_px=best_px,
         best_command=best_r,
         recoveries=recoveries,
+        mark_px=mark_px,
+        since_mark=since_mark,
     )
     out = StepOut(
         dr=dr,
@@ -272,13 +291,14 @@ def _project(params: ServoParams, command, dr) -> np.ndarray:
     return constrained_command(np.eye(params.q), -dr, 0.0, G, h)
 
 
-def _needs_recovery(params: ServoParams, err_px: float, best_px: float, recoveries: int) -> bool:
-    return (
-        recoveries < params.max_recoveries
-        and np.isfinite(best_px)
-        and err_px > params.recovery_ratio * best_px
-        and err_px > best_px + params.recovery_px
-    )
+def _needs_recovery(
+    params: ServoParams, err_px: float, best_px: float, since_mark: int, recoveries: int
+) -> bool:
+    if recoveries >= params.max_recoveries or not np.isfinite(best_px):
+        return False
+    grown = err_px > params.recovery_ratio * best_px and err_px > best_px + params.recovery_px
+    stalled = 0 < params.stall_steps <= since_mark and err_px > params.floor_px
+    return grown or stalled
 
 
 def _path(params: ServoParams, start, goal) -> np.ndarray:
