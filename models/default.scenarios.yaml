@@ -30,6 +30,8 @@ camera:
   rate_hz: 30.0
   renderer: vtk
   render_robot: false
+  noise_std: 0.0
+  noise_seed: 0
   table_as_background: true
 plant: {time_step: 0.002, diff_ik_time_step: 0.01}
 perception:

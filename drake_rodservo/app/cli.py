@@ -326,6 +326,20 @@ def cmd_noise(args) -> int:
 EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
 
 
+def cmd_reproduce(args) -> int:
+    """Section IV with statistics over seeded perturbations; REPRODUCTION.md."""
+    from drake_rodservo.app.reproduce import reproduce
+
+    out = prepare_run_folder(args.out, force=args.force)
+    cache = args.cache if args.cache is not None else out / ".cache"
+    plan = "quick" if args.quick else "full"
+    data = reproduce(plan, args.only or EXPERIMENTS, out, args.workers, args.dask, cache)
+    m = data["meta"]
+    print(f"reproduce {plan}: {m['runs']} runs in {m['wall_time_s'] / 60:.1f} min "
+          f"({m['workers']} workers); report {out / 'REPRODUCTION.md'}")  # fmt: skip
+    return 0
+
+
 def cmd_experiment(args) -> int:
     """The Section IV experiments (app.experiments), one after the other."""
     from drake_rodservo.app import experiments
@@ -466,6 +480,19 @@ def build_parser() -> argparse.ArgumentParser:
                     help="centerlines for 'features'")  # fmt: skip
     xp.add_argument("--steps", type=_positive_int, default=600, help="circle steps for 'circle'")
     xp.set_defaults(func=cmd_experiment)
+
+    rp = sub.add_parser(
+        "reproduce", help="every experiment of Section IV, repeated, with statistics"
+    )
+    rp.add_argument("--quick", action="store_true", help="3 repetitions instead of 10")
+    rp.add_argument("--only", nargs="+", choices=EXPERIMENTS, default=None)
+    rp.add_argument("--workers", type=_positive_int, default=None, help="default: one per core")
+    rp.add_argument("--dask", default=None,
+                    help="Dask: 'local' (LocalCluster, 127.0.0.1) or tcp://host:port")  # fmt: skip
+    _add_out(rp, "out/reproduce")
+    rp.add_argument("--cache", type=Path, default=None,
+                    help="finished runs, to resume (default: OUT/.cache)")  # fmt: skip
+    rp.set_defaults(func=cmd_reproduce)
 
     sd = sub.add_parser("scene-demo", help="move along a short path; save frames and shapes")
     sd.add_argument("--scenario", type=Path, default=None)

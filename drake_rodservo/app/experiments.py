@@ -41,7 +41,7 @@ from drake_rodservo.run.metrics import t1_open_loop
 from drake_rodservo.run.servo import run_servo
 from drake_rodservo.run.target import record_target
 from drake_rodservo.sim.motion import SceneRun
-from drake_rodservo.sim.scene import build_scene
+from drake_rodservo.sim.scene import build_scene, camera_frame
 
 
 @dataclass(frozen=True)
@@ -106,7 +106,7 @@ def observe_centerlines(s: Scenario, frames: int, amplitude: float = 0.07):
         run.set_command(_wander(k, frames, r0, amplitude))
         run.advance(1.0 / s.camera.rate_hz)
         try:
-            c = extract_centerline(np.array(run.output("color_image").data), params)
+            c = extract_centerline(camera_frame(s, run.output("color_image"), run.time), params)
         except PerceptionError:
             continue
         points.append(c.points)
@@ -134,7 +134,7 @@ def feature_noise(s: Scenario, frames: int = 60, step_m: float | None = None) ->
     for k in range(frames + 1):
         run.set_command(np.r_[r0[:1] - k * step_m, r0[1:]])
         run.advance(1.0 / s.camera.rate_hz)
-        obs = servo.observe(np.array(run.output("color_image").data), params, basis)
+        obs = servo.observe(camera_frame(s, run.output("color_image"), run.time), params, basis)
         if not obs.valid:
             raise PerceptionError(f"frame {k} of the noise measurement: {obs.message}")
         feats.append(obs.features)
@@ -153,15 +153,17 @@ def feature_noise(s: Scenario, frames: int = 60, step_m: float | None = None) ->
     }
 
 
+# (label, basis name, settings) of every basis the feature comparison measures
+FEATURE_VARIANTS = [(name, name, {}) for name in BASES] + [
+    ("sinusoidal (x pi)", "sinusoidal", {"frequency_scale": float(np.pi)})
+]
+
+
 def feature_comparison(s: Scenario, out: Path, frames: int = 2000, orders=range(2, 13)) -> str:
     """Mean reconstruction error mean(||c - B s||) and fit time per basis and order."""
     points, rhos = observe_centerlines(s, frames)
-    bases = {name: {} for name in BASES}
-    bases["sinusoidal"] = {"frequency_scale": 1.0}
-    variants = [(n, kw) for n, kw in bases.items()] + [("sinusoidal", {"frequency_scale": np.pi})]
     rows, curves = [], {}
-    for name, kw in variants:
-        label = name if kw.get("frequency_scale", 1.0) == 1.0 else f"{name} (x pi)"
+    for label, name, kw in FEATURE_VARIANTS:
         errors, times = [], []
         for n in orders:
             basis = FeatureBasis(name, n, degree=min(3, n - 1), **kw)
@@ -183,15 +185,15 @@ def feature_comparison(s: Scenario, out: Path, frames: int = 2000, orders=range(
     )
 
 
-def jacobian_circle(s: Scenario, out: Path, steps: int = 600, radius: float = 0.04) -> str:
-    """Estimate J along a circle of the grip point with UKF, LKF and RLS (Section IV-C).
+def jacobian_circle_curves(s: Scenario, steps: int = 600, radius: float = 0.04) -> dict:
+    """T1, a priori T2 and a posteriori T2 (eq. 24) per step along the circle of Section
+    IV-C, for UKF, LKF and RLS: {name: (t1, t2_prior, t2_posterior)}.
 
     The motion is prescribed: the scenario's babbling (Remark 2), then the circle. Each
     estimator runs inside the one servo step (core.servo.step) with that whole motion as
     its "babbling", so it updates exactly as in a servo run. The estimators do not move
     the robot, so running them on the recorded stream of observations equals running them
-    side by side online. T1 and both forms of T2 (eq. 24) are measured along the circle,
-    with s^ anchored at its start.
+    side by side online. s^ of T1 is anchored at the circle's start.
     """
     units, r0, q = motion_units(s), start_command(s), s.robot.num_commands
     center = r0[:2] - [radius, 0.0]
@@ -206,17 +208,17 @@ def jacobian_circle(s: Scenario, out: Path, steps: int = 600, radius: float = 0.
         r = r + units * dr
         run.set_command(r)
         run.advance(1.0 / s.camera.rate_hz)
-        observations.append(servo.observe(np.array(run.output("color_image").data), params, basis))
+        frame = camera_frame(s, run.output("color_image"), run.time)
+        observations.append(servo.observe(frame, params, basis))
     if not all(o.valid for o in observations):
         bad = next(o for o in observations if not o.valid)
         raise PerceptionError(f"a frame along the circle holds no rod: {bad.message}")
     start = len(babbling_motions(s)) + 1  # first frame of the circle
-    curves, rows = {}, []
+    curves = {}
     for kind in ("ukf", "lkf", "rls"):
-        sk = _with_kind(s, kind)
         # the prescribed motion, unbounded (the robot moved by exactly these)
         sp = dataclasses.replace(
-            servo_params(sk),
+            servo_params(_with_kind(s, kind)),
             babbling=np.vstack([motions, np.zeros((1, q))]),
             bound=np.full(q, np.inf),
             workspace=None,
@@ -225,8 +227,7 @@ def jacobian_circle(s: Scenario, out: Path, steps: int = 600, radius: float = 0.
         for obs in observations:
             state, step_out = servo.step(sp, state, obs.features, obs.features)
             log.append(step_out)
-        tail = log[start:]
-        obs_tail = observations[start:]
+        tail, obs_tail = log[start:], observations[start:]
         t1 = t1_open_loop(
             np.array([o.features for o in obs_tail]),
             np.array([o.dr for o in tail]),
@@ -235,29 +236,48 @@ def jacobian_circle(s: Scenario, out: Path, steps: int = 600, radius: float = 0.
             np.array([o.centerline.reshape(-1) for o in obs_tail]),
             basis,
         )
-        t2_prior = np.array([o.prediction_error for o in tail])
-        t2_post = np.array([o.posterior_error for o in tail])
-        curves[kind.upper()] = (t1, t2_prior)
-        half = len(t1) // 2
-        rows.append(
-            {
-                "estimator": kind.upper(),
-                "T1_mean_second_half_px": float(t1[half:].mean()),
-                "T2_prior_mean_second_half_px": float(np.nanmean(t2_prior[half:])),
-                "T2_posterior_mean_second_half_px": float(np.nanmean(t2_post[half:])),
-            }
+        curves[kind.upper()] = (
+            t1,
+            np.array([o.prediction_error for o in tail]),
+            np.array([o.posterior_error for o in tail]),
         )
+    return curves
+
+
+def _circle_rows(curves: dict) -> list[dict]:
+    """Per estimator: means over the circle's second half of T1 and both forms of T2, and
+    the standard deviation of the a priori T2 there (its fluctuation)."""
+    rows = []
+    for name, (t1, prior, post) in curves.items():
+        half = len(t1) // 2
+        rows.append({
+            "estimator": name,
+            "T1_mean_second_half_px": float(t1[half:].mean()),
+            "T2_prior_mean_second_half_px": float(np.nanmean(prior[half:])),
+            "T2_posterior_mean_second_half_px": float(np.nanmean(post[half:])),
+            "T2_prior_std_second_half_px": float(np.nanstd(prior[half:])),
+        })  # fmt: skip
+    return rows
+
+
+def jacobian_circle_rows(s: Scenario, steps: int = 600, radius: float = 0.04) -> list[dict]:
+    """The rows of _circle_rows for one circle run."""
+    return _circle_rows(jacobian_circle_curves(s, steps, radius))
+
+
+def jacobian_circle(s: Scenario, out: Path, steps: int = 600, radius: float = 0.04) -> str:
+    """Section IV-C, one run: the table of jacobian_circle_rows and the plot of its curves."""
+    curves = jacobian_circle_curves(s, steps, radius)
+    rows = _circle_rows(curves)
     out.mkdir(parents=True, exist_ok=True)
     plots.plot_estimator_metrics(
-        curves,
+        {name: (c[0], c[1]) for name, c in curves.items()},
         out / "jacobian_circle.png",
         f"J estimation along a {radius * 100:.0f} cm circle ({s.features.basis})",
     )
-    columns = ["estimator", "T1_mean_second_half_px", "T2_prior_mean_second_half_px",
-               "T2_posterior_mean_second_half_px"]  # fmt: skip
     return _write_table(
         rows,
-        columns,
+        list(rows[0]),
         out / "jacobian_circle.md",
         f"Jacobian estimation along a circle, {steps} steps, {s.features.basis} features (IV-C)",
     )
@@ -296,35 +316,46 @@ def servo_tasks(s: Scenario, out: Path, tasks=TASKS, estimators=("rls", "lkf", "
     )
 
 
+FAULTS = {
+    "fault1": "1: no babbling, confident random J0",
+    "fault1_uncertain": "1b: no babbling, uncertain random J0",
+    "fault2": "2: infeasible target",
+}
+
+
+def fault_case(st: Scenario, case: str) -> tuple[Scenario, list[float]]:
+    """The scenario of a fault case on task st, and the grip pose whose image is s*.
+
+    fault1: no babbling and a wrong J0 held with confidence (random entries of std 3,
+    initial covariance 0.01); fault1_uncertain: the same J0 scale 1 with the scenario's
+    initial covariance; fault2: a target made with the tool turned by 35 degrees, which
+    x, y motions cannot reproduce (an infeasible shape)."""
+    f = copy.deepcopy(st)
+    f.task.name = case
+    grip = list(st.task.target)
+    if case in ("fault1", "fault1_uncertain"):
+        f.babbling.steps = 0
+        f.estimator.initial_jacobian = "random"
+        f.estimator.initial_jacobian_scale = 3.0 if case == "fault1" else 1.0
+        if case == "fault1":
+            f.estimator.initial_covariance = 0.01
+    elif case == "fault2":
+        grip[2] += 35.0
+    else:
+        raise ValueError(f"case: unknown fault case {case!r}; choose one of {list(FAULTS)}")
+    return f, grip
+
+
 def fault_cases(s: Scenario, out: Path) -> str:
-    """Fault 1: no babbling and a wrong J0 held with confidence (random entries, small
-    initial covariance). Fault 2: an infeasible target."""
+    """The fault cases of Section IV-D on task 1 (see fault_case)."""
     rows = []
-    task = TASKS[0]
-    st = for_task(s, task)
-    target = record_target(st)
-    f1 = copy.deepcopy(st)
-    f1.babbling.steps = 0
-    f1.estimator.initial_jacobian = "random"
-    f1.estimator.initial_jacobian_scale = 3.0
-    f1.estimator.initial_covariance = 0.01
-    f1.task.name = "fault1_no_babbling"
-    result = run_servo(f1, target)
-    save_result(f1, target, result, out / "fault1")
-    rows.append({**result.metrics, "case": "1: no babbling, confident random J0"})
-    f1b = copy.deepcopy(f1)
-    f1b.estimator.initial_covariance = st.estimator.initial_covariance
-    f1b.estimator.initial_jacobian_scale = 1.0
-    result = run_servo(f1b, target)
-    save_result(f1b, target, result, out / "fault1_uncertain")
-    rows.append({**result.metrics, "case": "1b: no babbling, uncertain random J0"})
-    f2 = copy.deepcopy(st)
-    f2.task.name = "fault2_infeasible"
-    # A shape made with the tool turned by 35 degrees: x, y motions cannot reproduce it.
-    infeasible = record_target(f2, grip=[task.target[0], task.target[1], task.target[2] + 35.0])
-    result = run_servo(f2, infeasible)
-    save_result(f2, infeasible, result, out / "fault2")
-    rows.append({**result.metrics, "case": "2: infeasible target"})
+    st = for_task(s, TASKS[0])
+    for case, label in FAULTS.items():
+        f, grip = fault_case(st, case)
+        target = record_target(f, grip=grip)
+        result = run_servo(f, target)
+        save_result(f, target, result, out / case)
+        rows.append({**result.metrics, "case": label})
     return _write_table(
         rows, ["case", *METRIC_COLUMNS, "message"], out / "fault_cases.md", "Fault cases (IV-D)"
     )
@@ -340,18 +371,28 @@ GAIN_SETTINGS = (
 )
 
 
+def gain_scenario(st: Scenario, label: str) -> Scenario:
+    """Section IV-E's setting on task st: the LKF, v_max = 0.02 m/s, lambda0 = 7.2 (times
+    the ratio st.gain.lambda0 / 2.8, so a perturbed lambda stays perturbed), d = 0.001,
+    and the criterion and weights of GAIN_SETTINGS' `label`."""
+    _, criterion, w1, w2 = next(g for g in GAIN_SETTINGS if g[0] == label)
+    sg = copy.deepcopy(st)
+    sg.estimator.kind = "lkf"
+    sg.controller.v_max = 0.02
+    sg.gain.lambda0, sg.gain.d = 7.2 * st.gain.lambda0 / 2.8, 0.001
+    sg.gain.criterion, sg.gain.w1, sg.gain.w2 = criterion, w1, w2
+    sg.task.name = label
+    return sg
+
+
 def gain_comparison(s: Scenario, out: Path, task: Task = TASKS[1]) -> str:
     """FIX (lambda = 7.2) against ISE, IAE, JEU-1..3 (lambda0 = 7.2, d = 0.001), with the
     LKF and v_max = 0.02 m/s (Section IV-E, Fig. 18 and 19)."""
     st = for_task(s, task)
-    st.estimator.kind = "lkf"
-    st.controller.v_max = 0.02
-    st.gain.lambda0, st.gain.d = 7.2, 0.001
     target = record_target(st)
     rows, histories = [], {}
-    for label, criterion, w1, w2 in GAIN_SETTINGS:
-        sg = copy.deepcopy(st)
-        sg.gain.criterion, sg.gain.w1, sg.gain.w2 = criterion, w1, w2
+    for label, *_ in GAIN_SETTINGS:
+        sg = gain_scenario(st, label)
         result = run_servo(sg, target)
         save_result(sg, target, result, out / label)
         rows.append({**result.metrics, "gain": label})

@@ -255,3 +255,94 @@ def plot_benchmark(results: list[dict], summary: dict, path) -> Path:
         f"{summary['estimator'].upper()}, {summary['features']} features, law {summary['law']}"
     )
     return _save(fig, path)
+
+
+def _boxes(ax, groups: dict, ylabel: str, log: bool = False):
+    """One box per named sample (dict name -> values), medians and quartiles."""
+    names = list(groups)
+    data = [[v for v in groups[n] if v is not None and np.isfinite(v)] or [np.nan] for n in names]
+    ax.boxplot(data, tick_labels=names)
+    if log:
+        ax.set_yscale("log")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.tick_params(axis="x", labelrotation=30, labelsize=7)
+
+
+def plot_reproduction(groups: dict, folder) -> dict:
+    """The reproduction's figures, named like the paper's; returns {caption: path}."""
+    folder = Path(folder)
+    figures = {}
+    if "features" in groups:
+        rows = groups["features"]["all"]["rows"]
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+        for basis in dict.fromkeys(r["basis"] for r in rows):
+            rs = [r for r in rows if r["basis"] == basis]
+            ax1.semilogy(
+                [r["order"] for r in rs], [r["mean_error_px"] for r in rs], "o-", ms=3, label=basis
+            )
+            ax2.semilogy(
+                [r["order"] for r in rs],
+                [r["held_out_error_px"] for r in rs],
+                "o-",
+                ms=3,
+                label=basis,
+            )
+        ax1.set_ylabel("mean ||c - B s|| [px]")
+        ax2.set_ylabel("held-out error [px]")
+        for ax in (ax1, ax2):
+            ax.set_xlabel("fitting order n")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+        fig.suptitle(
+            f"Fig. 30: regression features over {groups['features']['all']['frames']} centerlines"
+        )
+        figures["Fig. 30, IV-B"] = _save(fig, folder / "fig30_features.png")
+    for exp, metrics, name in (
+        (
+            "circle",
+            [
+                ("T1_mean_second_half_px", "T1 [px]", True),
+                ("T2_prior_mean_second_half_px", "T2 a priori [px]", True),
+            ],
+            "fig15_jacobian",
+        ),
+        (
+            "tasks",
+            [
+                ("settling_step", "settling step", False),
+                ("true_shape_error_mm", "true shape error [mm]", True),
+            ],
+            "fig17_tasks",
+        ),
+        ("faults", [("final_error_px", "final error [px]", True)], "fig22_faults"),
+        (
+            "gains",
+            [
+                ("settling_step", "settling step", False),
+                ("smoothness_m", "mean |dr_k - dr_k-1| [m]", True),
+            ],
+            "fig19_gains",
+        ),
+    ):
+        if exp not in groups:
+            continue
+        fig, axes = plt.subplots(len(metrics), 2, figsize=(10, 3.2 * len(metrics)), squeeze=False)
+        for j, regime in enumerate(("paper", "default")):
+            for i, (metric, label, log) in enumerate(metrics):
+                samples = {
+                    k[1].upper() if exp != "gains" else k[1]: [r.get(metric) for r in v]
+                    for k, v in groups[exp].items()
+                    if k[0] == regime
+                }
+                _boxes(axes[i, j], samples, label, log)
+                axes[0, j].set_title(f"{regime} regime")
+        caption = {
+            "fig15_jacobian": "Fig. 15, IV-C",
+            "fig17_tasks": "Fig. 17, IV-D",
+            "fig22_faults": "Fig. 22, IV-D faults",
+            "fig19_gains": "Fig. 19, IV-E",
+        }[name]
+        fig.suptitle(caption)
+        figures[caption] = _save(fig, folder / f"{name}.png")
+    return figures

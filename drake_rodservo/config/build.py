@@ -60,6 +60,8 @@ RANGES = {
     "camera.height": (16, 4096),
     "camera.fov_y_deg": (1.0, 170.0),
     "camera.rate_hz": (1.0, 120.0),
+    "camera.noise_std": (0.0, 50.0),
+    "camera.noise_seed": (0, 2**32 - 1),
     "plant.time_step": (1e-4, 0.01),
     "plant.diff_ik_time_step": (1e-4, 0.05),
     "perception.num_points": (10, 500),

@@ -95,6 +95,10 @@ class CameraConfig:
     """"vtk" works headless everywhere; "gl" is faster but needs an X display."""
     render_robot: bool = False
     """Render the arm links too; off by default since the paper assumes no occlusion."""
+    noise_std: float = 0.0
+    """Standard deviation (grey levels) of Gaussian noise added to every camera frame; 0 is
+    the renderer's exact image. The noise of a frame is seeded by noise_seed and its time."""
+    noise_seed: int = 0
     table_as_background: bool = True
     """Draw the table top (which fills the view, flat and evenly lit) as the renderer's
     clear colour: the same image, 2.8 ms a frame faster at 640x480 (12.2 -> 9.4 ms)."""

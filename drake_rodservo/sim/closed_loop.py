@@ -22,7 +22,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from drake_rodservo.config.build import feature_basis, perception_params, servo_params
 from drake_rodservo.config.scenario import Scenario
-from drake_rodservo.sim.scene import Scene, build_scene
+from drake_rodservo.sim.scene import Scene, build_scene, camera_frame
 from drake_rodservo.sim.systems import FeatureExtractor, ServoController
 
 
@@ -42,7 +42,11 @@ def build_closed_loop(s: Scenario, meshcat=None) -> ClosedLoop:
     builder = DiagramBuilder()
     world = builder.AddSystem(scene.diagram)
     extractor = builder.AddSystem(
-        FeatureExtractor(perception_params(s.perception), feature_basis(s.features))
+        FeatureExtractor(
+            perception_params(s.perception),
+            feature_basis(s.features),
+            camera=lambda image, t: camera_frame(s, image, t),
+        )
     )
     controller = builder.AddSystem(ServoController(servo_params(s), period))
     builder.Connect(world.GetOutputPort("color_image"), extractor.image_port)

@@ -57,6 +57,17 @@ def make_parser(plant: MultibodyPlant) -> Parser:
     return parser
 
 
+def camera_frame(s: Scenario, image, time: float) -> np.ndarray:
+    """The RGB(A) camera frame at `time` as the camera delivers it: the rendered image plus
+    camera.noise_std of Gaussian noise seeded by (camera.noise_seed, time in microseconds)."""
+    rgb = np.asarray(image.data if hasattr(image, "data") else image)
+    if s.camera.noise_std <= 0:
+        return rgb
+    rng = np.random.default_rng([s.camera.noise_seed, int(round(time * 1e6))])
+    noisy = rgb[..., :3] + rng.normal(0.0, s.camera.noise_std, rgb[..., :3].shape)
+    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+
+
 def X_W_clamp(s: Scenario) -> RigidTransform:
     """Pose of the rod's fixed end: x along its tangent, in the plane z = rod.height."""
     x, y = s.rod.clamp_position

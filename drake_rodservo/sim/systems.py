@@ -44,9 +44,11 @@ class FeatureExtractor(LeafSystem):
         - valid
     """
 
-    def __init__(self, perception: PerceptionParams, basis: FeatureBasis):
+    def __init__(self, perception: PerceptionParams, basis: FeatureBasis, camera=None):
+        """`camera(image, time) -> RGB array`: the camera's delivery of a rendered frame
+        (e.g. sim.scene.camera_frame with noise); None takes the image as rendered."""
         super().__init__()
-        self._perception, self._basis = perception, basis
+        self._perception, self._basis, self._camera = perception, basis, camera
         self.image_port = self.DeclareAbstractInputPort(
             "color_image", AbstractValue.Make(ImageRgba8U())
         )
@@ -62,8 +64,13 @@ class FeatureExtractor(LeafSystem):
         self.DeclareVectorOutputPort("valid", 1, self._calc_valid, prerequisites_of_calc=ticket)
 
     def _calc_observation(self, context, output):
-        image = np.asarray(self.image_port.Eval(context).data)
-        output.set_value(observe(image, self._perception, self._basis))
+        image = self.image_port.Eval(context)
+        rgb = (
+            np.asarray(image.data)
+            if self._camera is None
+            else self._camera(image, context.get_time())
+        )
+        output.set_value(observe(rgb, self._perception, self._basis))
 
     def _calc_features(self, context, output):
         output.SetFromVector(self.observation_port.Eval(context).features)

@@ -1,0 +1,251 @@
+"""``rodservo reproduce``: every experiment of Section IV, repeated, as distributions.
+
+Each configuration runs ``reps`` times (10 in the full plan, 3 in ``--quick``) under seeded
+perturbations: the start grip pose jittered within 3 mm, lambda (lambda0) by up to +-1 %,
+and the camera's pixel noise (1 grey level) seeded per repetition. The perturbation of a
+repetition is the same for every estimator and gain criterion (paired comparisons). Both
+regimes run side by side: ``paper`` (models/paper.scenarios.yaml: FPS sampling, NURBS
+n = 8, the clipped law of eq. 30, no recovery) and ``default`` (the well-conditioned
+default scenario). The estimators' measurement noise of each regime is set by
+``rodservo noise`` on a calibration motion from the default start (a straight 2 cm pull),
+which is none of the evaluated runs; RLS has no noise setting (forgetting 0.95).
+
+Every run is an independent unit given to the executor (``app.executor``), cached by its
+description, so an interrupted reproduction resumes. ``report.write_report`` turns the
+results into REPRODUCTION.md: each claim of Section IV with its status.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import platform
+import time
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from drake_rodservo.config.build import load_scenario, validate
+from drake_rodservo.config.scenario import MODELS_DIR, Scenario
+
+EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
+REGIMES = ("paper", "default")
+ESTIMATORS = ("rls", "lkf", "ukf")
+PLANS = {
+    "full": {"reps": 10, "feature_frames": 10000, "circle_steps": 600},
+    "quick": {"reps": 3, "feature_frames": 600, "circle_steps": 300},
+    # a few short runs, for the test of the executors and the report
+    "tiny": {"reps": 1, "feature_frames": 6, "circle_steps": 8},
+}
+TINY = """
+camera: {width: 320, height: 240}
+perception: {opening_kernel: 1}
+babbling: {steps: 2}
+controller: {max_steps: 3, hold_steps: 0, settle_steps: 1}
+"""
+START_JITTER_M = 0.003
+GAIN_JITTER = 0.01
+NOISE_STD = 1.0
+
+
+def regime_scenario(regime: str, tiny: bool = False) -> Scenario:
+    """The scenario of a regime (with the tiny plan's short-run settings on top)."""
+    if regime == "paper":
+        data = yaml.safe_load((MODELS_DIR / "paper.scenarios.yaml").read_text())
+    elif regime == "default":
+        data = {}
+    else:
+        raise ValueError(f"regime: unknown {regime!r}; choose one of {REGIMES}")
+    for section, values in (yaml.safe_load(TINY) if tiny else {}).items():
+        data.setdefault(section, {}).update(values)
+    return load_scenario(text=yaml.safe_dump(data))
+
+
+def plan_units(plan: str, only=EXPERIMENTS) -> list[dict]:
+    """The runs of a plan: JSON-able descriptions, one per independent run."""
+    from drake_rodservo.app.experiments import FAULTS, GAIN_SETTINGS, TASKS
+
+    p, tiny = PLANS[plan], plan == "tiny"
+    reps = range(p["reps"])
+    tasks = TASKS[:1] if tiny else TASKS
+    units = []
+    if "features" in only:
+        units.append({"exp": "features", "frames": p["feature_frames"], "tiny": tiny})
+    for regime in REGIMES:
+        if "circle" in only:
+            units += [
+                {
+                    "exp": "circle",
+                    "regime": regime,
+                    "rep": r,
+                    "steps": p["circle_steps"],
+                    "tiny": tiny,
+                }
+                for r in reps
+            ]
+        if "tasks" in only:
+            units += [
+                {
+                    "exp": "tasks",
+                    "regime": regime,
+                    "task": t.name,
+                    "estimator": e,
+                    "rep": r,
+                    "tiny": tiny,
+                }
+                for t in tasks
+                for e in ESTIMATORS
+                for r in reps
+            ]
+        if "faults" in only:
+            units += [
+                {"exp": "faults", "regime": regime, "case": c, "rep": r, "tiny": tiny}
+                for c in FAULTS
+                for r in reps
+            ]
+        if "gains" in only:
+            units += [
+                {"exp": "gains", "regime": regime, "gain": g[0], "rep": r, "tiny": tiny}
+                for g in GAIN_SETTINGS
+                for r in reps
+            ]
+    return units
+
+
+def _seed(*parts) -> int:
+    return int(hashlib.sha256(json.dumps(parts).encode()).hexdigest()[:8], 16)
+
+
+def perturbed(s: Scenario, key: tuple, rep: int) -> Scenario:
+    """s with the start jittered, lambda0 scaled and the camera noise seeded for (key, rep);
+    the same for every estimator and criterion of that configuration."""
+    rng = np.random.default_rng(_seed(*key, rep))
+    s = copy.deepcopy(s)
+    angle, radius = rng.uniform(0, 2 * math.pi), START_JITTER_M * math.sqrt(rng.uniform())
+    s.robot.start = [
+        s.robot.start[0] + radius * math.cos(angle),
+        s.robot.start[1] + radius * math.sin(angle),
+        s.robot.start[2],
+    ]
+    s.gain.lambda0 *= 1 + rng.uniform(-GAIN_JITTER, GAIN_JITTER)
+    s.camera.noise_std = NOISE_STD
+    s.camera.noise_seed = int(rng.integers(2**31))
+    return validate(s)
+
+
+def _servo_metrics(m: dict) -> dict:
+    keys = (
+        "end_reason",
+        "servo_steps",
+        "settling_step",
+        "final_error_px",
+        "smoothness_m",
+        "final_gain",
+        "saturated_fraction",
+        "max_abs_dr_m",
+        "recoveries",
+        "T2_prior_mean_px",
+        "T2_posterior_mean_px",
+    )
+    out = {k: m[k] for k in keys}
+    out["true_shape_error_mm"] = m["true_shape_error_m"] * 1e3
+    return out
+
+
+def run_unit(unit: dict) -> dict:
+    """One run of the reproduction (in a worker process); its result depends on unit only."""
+    from drake_rodservo.app import experiments as ex
+    from drake_rodservo.run.servo import run_servo
+    from drake_rodservo.run.target import record_target
+
+    if unit["exp"] == "features":
+        return _features(unit)
+    s = regime_scenario(unit["regime"], unit["tiny"])
+    if unit["exp"] == "circle":
+        s = perturbed(s, ("circle", unit["regime"]), unit["rep"])
+        return {"estimators": ex.jacobian_circle_rows(s, unit["steps"])}
+    if unit["exp"] == "tasks":
+        task = next(t for t in ex.TASKS if t.name == unit["task"])
+        st = perturbed(ex.for_task(s, task), ("tasks", unit["regime"], task.name), unit["rep"])
+        st.estimator.kind = unit["estimator"]
+        target = record_target(st)
+        return _servo_metrics(run_servo(st, target).metrics)
+    if unit["exp"] == "faults":
+        st = perturbed(ex.for_task(s, ex.TASKS[0]), ("faults", unit["regime"]), unit["rep"])
+        st.estimator.seed = unit["rep"]  # the random J0 of fault 1
+        f, grip = ex.fault_case(st, unit["case"])
+        return _servo_metrics(run_servo(f, record_target(f, grip=grip)).metrics)
+    if unit["exp"] == "gains":
+        st = perturbed(ex.for_task(s, ex.TASKS[1]), ("gains", unit["regime"]), unit["rep"])
+        sg = ex.gain_scenario(st, unit["gain"])
+        return _servo_metrics(run_servo(sg, record_target(sg)).metrics)
+    raise ValueError(f"exp: unknown experiment {unit['exp']!r}")
+
+
+def _features(unit: dict) -> dict:
+    """IV-B: reconstruction error (all points, and held out: fit on the even-indexed points,
+    measure at the odd ones), and fit time, of every basis and order."""
+    from drake_rodservo.app.experiments import FEATURE_VARIANTS, observe_centerlines
+    from drake_rodservo.core.features import FeatureBasis, fit_batch
+
+    s = regime_scenario("paper", unit["tiny"])  # the paper's perception (FPS sampling)
+    points, rhos = observe_centerlines(s, unit["frames"])
+    rows = []
+    for label, name, kw in FEATURE_VARIANTS:
+        for n in range(2, 13):
+            basis = FeatureBasis(name, n, degree=min(3, n - 1), **kw)
+            t0 = time.perf_counter()
+            _, residuals = fit_batch(points, rhos, basis)
+            elapsed = (time.perf_counter() - t0) / len(points)
+            s_even, _ = fit_batch(points[:, ::2], rhos[:, ::2], basis)
+            held = []
+            for k in range(len(points)):
+                recon = basis.matrix(rhos[k, 1::2]) @ s_even[k].reshape(-1, 2)
+                held.append(np.mean(np.linalg.norm(points[k, 1::2] - recon, axis=1)))
+            rows.append(
+                {
+                    "basis": label,
+                    "order": n,
+                    "mean_error_px": float(np.mean(residuals)),
+                    "error_iqr_px": [
+                        float(np.percentile(residuals, 25)),
+                        float(np.percentile(residuals, 75)),
+                    ],
+                    "held_out_error_px": float(np.median(held)),
+                    "fit_time_us": elapsed * 1e6,
+                }
+            )
+    return {"frames": int(len(points)), "rows": rows}
+
+
+def reproduce(plan: str, only, out: Path, workers=None, dask=None, cache: Path | None = None):
+    """Run a plan (see PLANS) over the executor; write results.json, figures, REPRODUCTION.md."""
+    from drake_rodservo.app.executor import default_workers, map_tasks
+    from drake_rodservo.app.reproduction_report import write_report
+
+    units = plan_units(plan, only)
+    t0 = time.perf_counter()
+    results = map_tasks(
+        run_unit, units, workers=workers, dask=dask, cache=cache, desc=f"reproduce {plan}"
+    )
+    wall = time.perf_counter() - t0
+    meta = {
+        "command": f"rodservo reproduce{' --quick' if plan == 'quick' else ''}"
+        + (f" --only {' '.join(only)}" if tuple(only) != EXPERIMENTS else ""),
+        "plan": plan,
+        "date": date.today().isoformat(),
+        "machine": f"{platform.system()} {platform.machine()}, {default_workers()} cores, "
+        f"Python {platform.python_version()}",
+        "workers": workers or (default_workers() if dask is None else f"dask {dask}"),
+        "wall_time_s": wall,
+        "runs": len(units),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    data = {"meta": meta, "units": units, "results": results}
+    (out / "reproduction_results.json").write_text(json.dumps(data, indent=1))
+    write_report(data, out)
+    return data

@@ -1,0 +1,366 @@
+"""REPRODUCTION.md from a reproduction's results: every claim of Section IV with a status.
+
+A claim that one configuration beats another is tested on the paired runs (same task,
+same perturbation) with the Wilcoxon signed-rank test: ``reproduced`` when the claimed
+order holds with p < 0.05, ``refuted`` when the opposite order does, ``not
+distinguishable`` otherwise (at this sample size). A run that did not converge counts with
+one step more than the longest run as its settling step. Claims about one configuration use its
+distribution (success rates with 95 % Wilson intervals).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import wilcoxon
+
+from drake_rodservo.app.benchmark import wilson_interval
+
+REPRODUCED, REFUTED, UNCLEAR = "reproduced", "refuted", "not distinguishable"
+ALPHA = 0.05
+
+
+def _group(data: dict) -> dict:
+    """results by experiment: {exp: {key tuple: [result, ...]}} (ordered by rep)."""
+    groups = defaultdict(lambda: defaultdict(list))
+    for unit, result in zip(data["units"], data["results"], strict=True):
+        exp = unit["exp"]
+        if exp == "features":
+            groups[exp]["all"] = result
+        elif exp == "circle":
+            for row in result["estimators"]:
+                groups[exp][(unit["regime"], row["estimator"])].append(row)
+        elif exp == "tasks":
+            groups[exp][(unit["regime"], unit["estimator"])].append({**result, **unit})
+        elif exp == "faults":
+            groups[exp][(unit["regime"], unit["case"])].append(result)
+        elif exp == "gains":
+            groups[exp][(unit["regime"], unit["gain"])].append(result)
+    return groups
+
+
+def _settling(runs, cap: int | None = None) -> np.ndarray:
+    cap = cap or 1 + max((r["servo_steps"] for r in runs), default=0)
+    return np.array(
+        [
+            r["settling_step"]
+            if r["end_reason"] == "converged" and r["settling_step"] is not None
+            else cap
+            for r in runs
+        ],
+        float,
+    )
+
+
+def _order(a: np.ndarray, b: np.ndarray) -> tuple[int, float]:
+    """+1 if a < b (paired, p < ALPHA), -1 if a > b, 0 if not distinguishable; and p."""
+    diff = np.asarray(a, float) - np.asarray(b, float)
+    if len(diff) < 2 or np.allclose(diff, 0):
+        return 0, 1.0
+    p = float(wilcoxon(diff, zero_method="zsplit").pvalue)
+    if p >= ALPHA:
+        return 0, p
+    return (1 if np.median(diff) < 0 or np.mean(diff) < 0 else -1), p
+
+
+def _best(values: dict, name: str, others) -> tuple[str, str]:
+    """Is `name` lower than each of `others`? (paired series in values)"""
+    verdicts, parts = [], []
+    for other in others:
+        v, p = _order(values[name], values[other])
+        verdicts.append(v)
+        parts.append(f"vs {other}: p = {p:.2g}")
+    if all(v == 1 for v in verdicts):
+        return REPRODUCED, "; ".join(parts)
+    if any(v == -1 for v in verdicts):
+        return REFUTED, "; ".join(parts)
+    return UNCLEAR, "; ".join(parts)
+
+
+def _med(x) -> str:
+    x = np.asarray([v for v in x if v is not None], float)
+    if len(x) == 0:
+        return "-"
+    q1, m, q3 = np.percentile(x, [25, 50, 75])
+    return f"{m:.3g} [{q1:.3g}, {q3:.3g}]"
+
+
+def _rate(runs) -> tuple[float, str]:
+    ok = sum(r["end_reason"] == "converged" for r in runs)
+    lo, hi = wilson_interval(ok, len(runs))
+    return ok / max(len(runs), 1), f"{ok}/{len(runs)} ({lo:.2f}-{hi:.2f})"
+
+
+def claims(data: dict) -> list[dict]:
+    """Every claim of Section IV, per regime where it applies, with status and evidence."""
+    g, out = _group(data), []
+    cap = 1 + max((r.get("servo_steps", 0) for r in data["results"]), default=0)
+
+    def add(section, claim, regime, status, evidence, why=""):
+        out.append(
+            {
+                "section": section,
+                "claim": claim,
+                "regime": regime,
+                "status": status,
+                "evidence": evidence,
+                "why": why,
+            }
+        )
+
+    if "features" in g:
+        rows = g["features"]["all"]["rows"]
+        by = {(r["basis"], r["order"]): r for r in rows}
+        bases = sorted({r["basis"] for r in rows})
+        mono = all(by[(b, 12)]["mean_error_px"] < by[(b, 4)]["mean_error_px"] for b in bases)
+        add(
+            "IV-B",
+            "the reconstruction error falls as the order n grows",
+            "-",
+            REPRODUCED if mono else REFUTED,
+            ", ".join(
+                f"{b}: {by[(b, 4)]['mean_error_px']:.3g} -> {by[(b, 12)]['mean_error_px']:.3g} px"
+                for b in bases
+            )
+            + " (n = 4 -> 12)",
+        )
+        at8 = {b: by[(b, 8)]["mean_error_px"] for b in bases}
+        best8 = min(at8, key=at8.get)
+        same = abs(at8["nurbs"] - at8["polynomial"]) < 1e-6 * at8["nurbs"]
+        add(
+            "IV-B",
+            "at the same n, NURBS reconstructs best",
+            "-",
+            REPRODUCED if best8 == "nurbs" else REFUTED,
+            "n = 8: "
+            + ", ".join(f"{b} {v:.4g} px" for b, v in sorted(at8.items(), key=lambda kv: kv[1])),
+            "the paper's NURBS (m = n, equal weights) spans the polynomial and Bezier space: "
+            "identical reconstruction"
+            if same
+            else "",
+        )
+        rel = abs(at8["sinusoidal"] - at8["bezier"]) / at8["bezier"]
+        add(
+            "IV-B",
+            "sinusoidal and Bezier perform alike",
+            "-",
+            REPRODUCED if rel < 0.1 else REFUTED,
+            f"n = 8: sinusoidal {at8['sinusoidal']:.4g} px, Bezier {at8['bezier']:.4g} px "
+            f"({100 * rel:.1f} % apart)",
+        )
+        held = [by[("polynomial", n)]["held_out_error_px"] for n in range(8, 13)]
+        over = held[-1] > min(held) * 1.02
+        add(
+            "IV-B",
+            "polynomial features overfit at high n",
+            "-",
+            REPRODUCED if over else REFUTED,
+            "held-out error (fit on even points, measured at odd) n = 8..12: "
+            + ", ".join(f"{h:.3g}" for h in held)
+            + " px",
+            "polynomial, Bezier and the paper's NURBS have identical held-out errors (one "
+            "space): overfitting, if any, is the space's, not the polynomial's",
+        )
+        t8 = {b: by[(b, 8)]["fit_time_us"] for b in bases}
+        slowest = max(t8, key=t8.get)
+        add(
+            "IV-B",
+            "NURBS is the slowest to fit",
+            "-",
+            REPRODUCED if slowest == "nurbs" else REFUTED,
+            "n = 8, per centerline in a batch: "
+            + ", ".join(f"{b} {v:.1f} us" for b, v in sorted(t8.items(), key=lambda kv: -kv[1])),
+        )
+        add(
+            "IV-B",
+            "NURBS still fits far faster than the 30 Hz loop needs",
+            "-",
+            REPRODUCED if t8["nurbs"] < 33e3 else REFUTED,
+            f"{t8['nurbs']:.1f} us per fit",
+        )
+
+    for regime in ("paper", "default"):
+        c = {e: g["circle"].get((regime, e), []) for e in ("UKF", "LKF", "RLS")}
+        if all(c.values()):
+            for metric, label in (
+                ("T1_mean_second_half_px", "T1"),
+                ("T2_prior_mean_second_half_px", "T2 (a priori)"),
+                ("T2_posterior_mean_second_half_px", "T2 (a posteriori)"),
+            ):
+                vals = {e: np.array([r[metric] for r in rows]) for e, rows in c.items()}
+                status, tests = _best(vals, "UKF", ["LKF", "RLS"])
+                add(
+                    "IV-C",
+                    f"UKF estimates J more accurately than LKF and RLS ({label})",
+                    regime,
+                    status,
+                    ", ".join(f"{e} {_med(v)}" for e, v in vals.items()) + f" px; {tests}",
+                    "the paper's UKF equals a linear KF with process noise U + dU (tested): "
+                    "a difference comes from the noise settings only"
+                    if status != REPRODUCED
+                    else "",
+                )
+            vals = {
+                e: np.array([r["T2_prior_std_second_half_px"] for r in rows])
+                for e, rows in c.items()
+            }
+            status, tests = _best(vals, "UKF", ["LKF", "RLS"])
+            add(
+                "IV-C",
+                "UKF's errors fluctuate least",
+                regime,
+                status,
+                "std of a priori T2: "
+                + ", ".join(f"{e} {_med(v)}" for e, v in vals.items())
+                + f" px; {tests}",
+            )
+        t = {e: g["tasks"].get((regime, e), []) for e in ("ukf", "lkf", "rls")}
+        if all(t.values()):
+            allruns = [r for runs in t.values() for r in runs]
+            rate, text = _rate(allruns)
+            add(
+                "IV-D",
+                "the servo drives the rod to each target shape",
+                regime,
+                REPRODUCED if rate >= 0.9 else REFUTED,
+                "converged: "
+                + ", ".join(f"{e.upper()} {_rate(runs)[1]}" for e, runs in t.items())
+                + f"; all {text}",
+            )
+            vals = {e: _settling(runs, cap) for e, runs in t.items()}
+            status, tests = _best(vals, "ukf", ["lkf", "rls"])
+            add(
+                "IV-D",
+                "UKF performs best (settles fastest)",
+                regime,
+                status,
+                "settling step: "
+                + ", ".join(f"{e.upper()} {_med(v)}" for e, v in vals.items())
+                + f"; {tests}",
+            )
+            status, tests = _best(
+                {"rls": -vals["rls"], "ukf": -vals["ukf"], "lkf": -vals["lkf"]},
+                "rls",
+                ["lkf", "ukf"],
+            )
+            add("IV-D", "RLS performs worst (settles slowest)", regime, status, tests)
+            stretched = sum(r["end_reason"] == "workspace" for r in allruns)
+            add(
+                "IV-D",
+                "no run over-stretches or crushes the rod",
+                regime,
+                REPRODUCED if stretched == 0 else REFUTED,
+                f"{stretched} of {len(allruns)} runs stopped by the workspace guard",
+            )
+        f = {k: g["faults"].get((regime, k), []) for k in ("fault1", "fault1_uncertain", "fault2")}
+        if all(f.values()):
+            fails = [r["end_reason"] != "converged" for r in f["fault1"]]
+            add(
+                "IV-D",
+                "fault 1: without babbling a wrong J0 drives the rod the wrong way",
+                regime,
+                REPRODUCED if np.mean(fails) >= 0.5 else REFUTED,
+                "confident random J0: "
+                + _ends(f["fault1"])
+                + "; uncertain random J0: "
+                + _ends(f["fault1_uncertain"]),
+                "an uncertain J0 is corrected by the servo's own motions",
+            )
+            ok = [r["end_reason"] == "converged" for r in f["fault2"]]
+            add(
+                "IV-D",
+                "fault 2: an infeasible target is not reached (a local minimum)",
+                regime,
+                REPRODUCED if not any(ok) else REFUTED,
+                _ends(f["fault2"]),
+            )
+        gg = {k[1]: v for k, v in g["gains"].items() if k[0] == regime}
+        if len(gg) == 6:
+            vals = {k: _settling(v, cap) for k, v in gg.items()}
+            others = [k for k in gg if k != "ISE"]
+            status, tests = _best(vals, "ISE", others)
+            add(
+                "IV-E",
+                "ISE converges fastest",
+                regime,
+                status,
+                "settling step: "
+                + ", ".join(f"{k} {_med(v)}" for k, v in vals.items())
+                + f"; {tests}",
+            )
+            status, tests = _best(vals, "JEU-3", [k for k in others if k != "JEU-3"])
+            add("IV-E", "JEU-3 is second fastest (faster than all but ISE)", regime, status, tests)
+            neg = {k: -v for k, v in vals.items()}
+            status, tests = _best(neg, "JEU-2", [k for k in gg if k != "JEU-2"])
+            add("IV-E", "JEU-2 converges slowest", regime, status, tests)
+            smooth = {k: np.array([r["smoothness_m"] for r in v]) for k, v in gg.items()}
+            status, tests = _best({k: -v for k, v in smooth.items()}, "ISE", others)
+            add(
+                "IV-E",
+                "ISE's motions fluctuate most",
+                regime,
+                status,
+                "mean |dr_k - dr_k-1| (mm): "
+                + ", ".join(f"{k} {_med(v * 1e3)}" for k, v in smooth.items())
+                + f"; {tests}",
+            )
+            v, p = _order(smooth["JEU-2"], smooth["JEU-3"])
+            add(
+                "IV-E",
+                "JEU-2's motions are smoother than JEU-3's",
+                regime,
+                {1: REPRODUCED, -1: REFUTED, 0: UNCLEAR}[v],
+                f"p = {p:.2g}",
+            )
+            sat = {k: np.array([r["saturated_fraction"] for r in v]) for k, v in gg.items()}
+            v, p = _order(-sat["JEU-3"], -sat["JEU-2"])
+            add(
+                "IV-E",
+                "JEU-3's motions are larger, close to saturation",
+                regime,
+                {1: REPRODUCED, -1: REFUTED, 0: UNCLEAR}[v],
+                "fraction of steps at the bound: "
+                + ", ".join(f"{k} {_med(x)}" for k, x in sat.items())
+                + f"; JEU-3 vs JEU-2 p = {p:.2g}",
+            )
+    return out
+
+
+def _ends(runs) -> str:
+    counts = defaultdict(int)
+    for r in runs:
+        counts[r["end_reason"]] += 1
+    return ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) + f" of {len(runs)}"
+
+
+def write_report(data: dict, out: Path) -> Path:
+    """REPRODUCTION.md (and its figures) in out/."""
+    from drake_rodservo.app import plots
+
+    m, rows = data["meta"], claims(data)
+    figures = plots.plot_reproduction(_group(data), out / "figures")
+    lines = [
+        "# Reproduction of Section IV",
+        "",
+        f"Written by `{m['command']}` on {m['date']}; machine: {m['machine']}; workers: "
+        f"{m['workers']}; {m['runs']} runs in {m['wall_time_s'] / 60:.1f} min. Plan "
+        f"`{m['plan']}`. Regimes: `paper` (models/paper.scenarios.yaml) and `default`. "
+        "Every number below is computed from `reproduction_results.json` beside this file.",
+        "",
+        __doc__.split("\n\n", 1)[1].strip(),
+        "",
+        "| section | claim | regime | status | evidence | why it differs |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in rows:
+        lines.append(
+            f"| {c['section']} | {c['claim']} | {c['regime']} | **{c['status']}** | "
+            f"{c['evidence']} | {c['why']} |"
+        )
+    lines += ["", "## Figures", ""]
+    lines += [f"![{name}](figures/{path.name})" for name, path in figures.items()]
+    text = "\n".join(lines) + "\n"
+    (out / "REPRODUCTION.md").write_text(text)
+    return out / "REPRODUCTION.md"

@@ -1,0 +1,56 @@
+"""A tiny reproduction: the same results on a process pool and on a Dask LocalCluster,
+and a report that gives every claim of Section IV a status."""
+
+import math
+
+import pytest
+
+from drake_rodservo.app.reproduce import plan_units, reproduce
+from drake_rodservo.app.reproduction_report import REFUTED, REPRODUCED, UNCLEAR, claims
+
+pytestmark = pytest.mark.slow
+
+CLAIMS_PER_REGIME = 4 + 4 + 2 + 6  # IV-C, IV-D, faults, IV-E
+CLAIMS_IV_B = 6
+
+
+def _comparable(value):
+    """Results without timings (those depend on the machine, not on the seed)."""
+    if isinstance(value, dict):
+        return {
+            k: _comparable(v) for k, v in value.items() if not k.endswith(("time_us", "time_s"))
+        }
+    if isinstance(value, list):
+        return [_comparable(v) for v in value]
+    if isinstance(value, float) and math.isfinite(value):
+        return round(value, 9)
+    return value
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    return reproduce(
+        "tiny", ("features", "circle", "tasks", "faults", "gains"), out, workers=2
+    ), out
+
+
+def test_every_claim_gets_a_status_and_the_report_is_written(tiny):
+    data, out = tiny
+    rows = claims(data)
+    assert len(rows) == CLAIMS_IV_B + 2 * CLAIMS_PER_REGIME
+    assert all(r["status"] in (REPRODUCED, REFUTED, UNCLEAR) and r["evidence"] for r in rows)
+    report = (out / "REPRODUCTION.md").read_text()
+    assert report.count("| **") == len(rows)
+    assert "2 cores" in report or "cores" in report
+    for name in ("fig30_features", "fig15_jacobian", "fig17_tasks", "fig22_faults", "fig19_gains"):
+        assert (out / "figures" / f"{name}.png").stat().st_size > 1000
+
+
+def test_a_process_pool_and_a_dask_cluster_give_the_same_results(tiny, tmp_path):
+    data, _ = tiny
+    only = ("tasks",)
+    subset = [i for i, u in enumerate(data["units"]) if u["exp"] in only]
+    dask = reproduce("tiny", only, tmp_path, workers=2, dask="local")
+    assert dask["units"] == plan_units("tiny", only)
+    assert _comparable(dask["results"]) == _comparable([data["results"][i] for i in subset])
