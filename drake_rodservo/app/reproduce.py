@@ -66,7 +66,9 @@ def regime_scenario(regime: str, tiny: bool = False) -> Scenario:
 
 
 def plan_units(plan: str, only=EXPERIMENTS) -> list[dict]:
-    """The runs of a plan: JSON-able descriptions, one per independent run."""
+    """The units of a plan: JSON-able descriptions of independent work. A servo unit runs
+    every configuration (estimator, fault case, gain criterion) of one perturbed task, so
+    they share its target recording: {"runs": {config: metrics}}."""
     from drake_rodservo.app.experiments import FAULTS, GAIN_SETTINGS, TASKS
 
     p, tiny = PLANS[plan], plan == "tiny"
@@ -93,24 +95,27 @@ def plan_units(plan: str, only=EXPERIMENTS) -> list[dict]:
                     "exp": "tasks",
                     "regime": regime,
                     "task": t.name,
-                    "estimator": e,
                     "rep": r,
                     "tiny": tiny,
+                    "configs": list(ESTIMATORS),
                 }
                 for t in tasks
-                for e in ESTIMATORS
                 for r in reps
             ]
         if "faults" in only:
             units += [
-                {"exp": "faults", "regime": regime, "case": c, "rep": r, "tiny": tiny}
-                for c in FAULTS
+                {"exp": "faults", "regime": regime, "rep": r, "tiny": tiny, "configs": list(FAULTS)}
                 for r in reps
             ]
         if "gains" in only:
             units += [
-                {"exp": "gains", "regime": regime, "gain": g[0], "rep": r, "tiny": tiny}
-                for g in GAIN_SETTINGS
+                {
+                    "exp": "gains",
+                    "regime": regime,
+                    "rep": r,
+                    "tiny": tiny,
+                    "configs": [g[0] for g in GAIN_SETTINGS],
+                }
                 for r in reps
             ]
     return units
@@ -171,18 +176,30 @@ def run_unit(unit: dict) -> dict:
     if unit["exp"] == "tasks":
         task = next(t for t in ex.TASKS if t.name == unit["task"])
         st = perturbed(ex.for_task(s, task), ("tasks", unit["regime"], task.name), unit["rep"])
-        st.estimator.kind = unit["estimator"]
         target = record_target(st)
-        return _servo_metrics(run_servo(st, target).metrics)
+        runs = {}
+        for kind in unit["configs"]:
+            se = copy.deepcopy(st)
+            se.estimator.kind = kind
+            runs[kind] = _servo_metrics(run_servo(se, target).metrics)
+        return {"runs": runs}
     if unit["exp"] == "faults":
         st = perturbed(ex.for_task(s, ex.TASKS[0]), ("faults", unit["regime"]), unit["rep"])
         st.estimator.seed = unit["rep"]  # the random J0 of fault 1
-        f, grip = ex.fault_case(st, unit["case"])
-        return _servo_metrics(run_servo(f, record_target(f, grip=grip)).metrics)
+        runs, targets = {}, {}
+        for case in unit["configs"]:
+            f, grip = ex.fault_case(st, case)
+            if tuple(grip) not in targets:
+                targets[tuple(grip)] = record_target(f, grip=grip)
+            runs[case] = _servo_metrics(run_servo(f, targets[tuple(grip)]).metrics)
+        return {"runs": runs}
     if unit["exp"] == "gains":
         st = perturbed(ex.for_task(s, ex.TASKS[1]), ("gains", unit["regime"]), unit["rep"])
-        sg = ex.gain_scenario(st, unit["gain"])
-        return _servo_metrics(run_servo(sg, record_target(sg)).metrics)
+        target = record_target(st)
+        runs = {}
+        for label in unit["configs"]:
+            runs[label] = _servo_metrics(run_servo(ex.gain_scenario(st, label), target).metrics)
+        return {"runs": runs}
     raise ValueError(f"exp: unknown experiment {unit['exp']!r}")
 
 

@@ -25,19 +25,20 @@ ALPHA = 0.05
 def _group(data: dict) -> dict:
     """results by experiment: {exp: {key tuple: [result, ...]}} (ordered by rep)."""
     groups = defaultdict(lambda: defaultdict(list))
-    for unit, result in zip(data["units"], data["results"], strict=True):
+    units = sorted(
+        zip(data["units"], data["results"], strict=True),
+        key=lambda ur: (ur[0].get("task", ""), ur[0].get("rep", 0)),
+    )
+    for unit, result in units:
         exp = unit["exp"]
         if exp == "features":
             groups[exp]["all"] = result
         elif exp == "circle":
             for row in result["estimators"]:
                 groups[exp][(unit["regime"], row["estimator"])].append(row)
-        elif exp == "tasks":
-            groups[exp][(unit["regime"], unit["estimator"])].append({**result, **unit})
-        elif exp == "faults":
-            groups[exp][(unit["regime"], unit["case"])].append(result)
-        elif exp == "gains":
-            groups[exp][(unit["regime"], unit["gain"])].append(result)
+        else:  # tasks, faults, gains: one run per configuration
+            for config, metrics in result["runs"].items():
+                groups[exp][(unit["regime"], config)].append(metrics)
     return groups
 
 
@@ -96,7 +97,8 @@ def _rate(runs) -> tuple[float, str]:
 def claims(data: dict) -> list[dict]:
     """Every claim of Section IV, per regime where it applies, with status and evidence."""
     g, out = _group(data), []
-    cap = 1 + max((r.get("servo_steps", 0) for r in data["results"]), default=0)
+    steps = [m["servo_steps"] for r in data["results"] for m in r.get("runs", {}).values()]
+    cap = 1 + max(steps, default=0)
 
     def add(section, claim, regime, status, evidence, why=""):
         out.append(
