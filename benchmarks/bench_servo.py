@@ -32,6 +32,27 @@ def _update_time(est) -> float:
     return float(np.median(runs) / 500)
 
 
+def step_time(law: str, q: int) -> float:
+    """Median time of one core.servo.step after babbling (law qp or clip), at a state
+    where the error pulls the grip point against the bound."""
+    from drake_rodservo.config.build import servo_params
+    from drake_rodservo.core import servo
+
+    s = load_scenario()
+    s.controller.law, s.robot.num_commands = law, q
+    params = servo_params(s)
+    rng = np.random.default_rng(1)
+    A = rng.normal(0, 2, (params.p, q))
+    state = servo.initial_state(params)
+    state = type(state)(**{**state.__dict__, "script": params.babbling[:0], "babbling": False})
+    state = type(state)(**{**state.__dict__, "estimator": params.estimator.initial_state(A)})
+    s_k, target = rng.normal(200, 30, params.p), rng.normal(200, 30, params.p)
+    state, _ = servo.step(params, state, s_k, target)  # now s_prev is set
+    with threadpool_limits(limits=1, user_api="blas"):
+        runs = timeit.repeat(lambda: servo.step(params, state, s_k, target), number=200, repeat=7)
+    return float(np.median(runs) / 200)
+
+
 def closed_loop_rtf(renderer: str) -> tuple[float, str]:
     s = load_scenario()
     s.camera.renderer = renderer
@@ -47,6 +68,8 @@ def main() -> None:
         s.estimator.kind = kind
         est = estimator_of(s)
         print(f"  {kind.upper():4s} update p={est.p} q={est.q} : {update_time(est) * 1e6:7.1f} us")
+    for law, q in (("clip", 2), ("qp", 2), ("qp", 3)):
+        print(f"  one servo step, law {law}, q = {q}   : {step_time(law, q) * 1e6:7.1f} us")
     rtf, reason = closed_loop_rtf("vtk")
     print(f"  closed loop, vtk 640x480 @ 30 Hz: {rtf:5.2f} x real time ({reason})")
     if os.environ.get("DISPLAY"):

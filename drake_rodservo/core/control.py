@@ -14,8 +14,17 @@ the workspace the servo slides along it rather than being clipped across it.
 from __future__ import annotations
 
 import itertools
+from functools import lru_cache
 
 import numpy as np
+
+
+@lru_cache(maxsize=32)
+def _uniform_matrix(basis, num_points: int) -> np.ndarray:
+    """The design matrix B at num_points uniform rho (a basis is immutable: cached)."""
+    B = basis.matrix(np.linspace(0.0, 1.0, num_points))
+    B.setflags(write=False)
+    return B
 
 
 class ControlError(ValueError):
@@ -48,8 +57,9 @@ def bound_command(dr: np.ndarray, bound) -> tuple[np.ndarray, bool]:
 
 def pixel_error(basis, s: np.ndarray, s_target: np.ndarray, num_points: int = 50) -> float:
     """RMS distance (pixels) between the centerlines B s and B s* at uniform rho."""
-    rho = np.linspace(0.0, 1.0, num_points)
-    diff = basis.matrix(rho) @ (np.asarray(s) - np.asarray(s_target)).reshape(-1, 2)
+    diff = _uniform_matrix(basis, num_points) @ (np.asarray(s) - np.asarray(s_target)).reshape(
+        -1, 2
+    )
     return float(np.sqrt(np.mean(np.sum(diff**2, axis=1))))
 
 
@@ -83,9 +93,11 @@ def constrained_command(
     """The minimiser of eq. (28), ||e + J dr||^2 + lambda ||dr||^2, subject to G dr <= h.
 
     Exact for the few variables of a shape servo (q <= 3): a strictly convex QP's solution
-    is the equality-constrained minimiser on some set of at most q active rows, so every
-    such set is tried and the feasible candidate of least cost wins (no solver tolerance,
-    deterministic). Without active rows it is eq. (30). Raises ControlError when Phi is
+    is the equality-constrained minimiser on some set of at most q active rows. The sets
+    are tried by size, those holding rows eq. (30) violates first; the first whose
+    minimiser is feasible with multipliers >= 0 satisfies the KKT conditions, which for a
+    convex QP are sufficient: it is the optimum (no solver tolerance, deterministic).
+    Without active rows it is eq. (30). Raises ControlError when Phi is
     singular or no motion satisfies the constraints (h has a negative entry that no
     dr can meet, for example a command already outside the workspace).
     """
@@ -100,17 +112,23 @@ def constrained_command(
     def cost(dr):
         return float(dr @ H @ dr + 2 * g @ dr)
 
+    violated = G @ dr_free - h
+    order = sorted(range(len(h)), key=lambda i: -violated[i])  # most violated first
     best, best_cost = None, np.inf
     for size in range(1, q + 1):
-        for rows in itertools.combinations(range(len(h)), size):
+        for rows in itertools.combinations(order, size):
             A, b = G[list(rows)], h[list(rows)]
             kkt = np.block([[H, A.T], [A, np.zeros((size, size))]])
             try:
                 sol = np.linalg.solve(kkt, np.r_[-g, b])
             except np.linalg.LinAlgError:
                 continue  # dependent rows (e.g. both sides of one bound)
-            dr = sol[:q]
-            if np.all(G @ dr <= h + tol) and cost(dr) < best_cost:
+            dr, multipliers = sol[:q], sol[q:]
+            if not np.all(G @ dr <= h + tol):
+                continue
+            if np.all(multipliers >= -tol):
+                return dr  # KKT: the optimum
+            if cost(dr) < best_cost:  # feasible: keep in case round-off hides the KKT set
                 best, best_cost = dr, cost(dr)
     if best is None:
         raise ControlError("no motion satisfies the bound and the workspace constraints")
