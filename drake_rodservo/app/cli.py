@@ -200,9 +200,9 @@ def _summary(metrics: dict, out: Path) -> str:
     return (
         f"{m['end_reason']}: {m['message']}\n"
         f"  servo steps {m['servo_steps']} (+{m['babbling_steps']} babbling), final error "
-        f"{m['final_error_px']:.2f} px (from "
+        f"{m['final_error_px']:.3g} px (from "
         f"{'-' if initial is None else format(initial, '.1f')} px), true shape error "
-        f"{m['true_shape_error_m'] * 1e3:.2f} mm, real-time factor "
+        f"{m['true_shape_error_m'] * 1e3:.3g} mm, real-time factor "
         f"{m['real_time_factor'] or 0:.2f}\n"
         f"  results in {out}/ (metrics.json, history.npz, error.png, dr.png, gain.png, "
         "shapes.png, world_shapes.png, estimator.png)"
