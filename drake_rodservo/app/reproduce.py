@@ -2,7 +2,8 @@
 
 Each configuration runs ``reps`` times (10 in the full plan, 3 in ``--quick``) under seeded
 perturbations: the start grip pose jittered within 3 mm, lambda (lambda0) by up to +-1 %,
-and the camera's pixel noise (1 grey level) seeded per repetition. The perturbation of a
+and the camera's pixel noise (1 grey level) seeded per repetition; a run ends as
+max_steps after 900 servo steps (converging runs take 100-500). The perturbation of a
 repetition is the same for every estimator and gain criterion (paired comparisons). Both
 regimes run side by side: ``paper`` (models/paper.scenarios.yaml: FPS sampling, NURBS
 n = 8, the clipped law of eq. 30, no recovery) and ``default`` (the well-conditioned
@@ -50,6 +51,7 @@ controller: {max_steps: 3, hold_steps: 0, settle_steps: 1}
 START_JITTER_M = 0.003
 GAIN_JITTER = 0.01
 NOISE_STD = 1.0
+MAX_STEPS = 900  # servo steps (30 s): converging runs take 100-500; a run still going is not
 
 
 def regime_scenario(regime: str, tiny: bool = False) -> Scenario:
@@ -139,6 +141,7 @@ def perturbed(s: Scenario, key: tuple, rep: int) -> Scenario:
     s.gain.lambda0 *= 1 + rng.uniform(-GAIN_JITTER, GAIN_JITTER)
     s.camera.noise_std = NOISE_STD
     s.camera.noise_seed = int(rng.integers(2**31))
+    s.controller.max_steps = min(s.controller.max_steps, MAX_STEPS)
     return validate(s)
 
 
