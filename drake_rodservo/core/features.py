@@ -25,6 +25,7 @@ Bases (``basis`` names):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from scipy.interpolate import BSpline
@@ -105,9 +106,14 @@ class FeatureBasis:
             out[..., 1::2] = np.cos((odd + 1) / 2 * w * x)
             out[..., 2::2] = np.sin(even / 2 * w * x)
             return out
+        if rho.ndim == 1:  # one centerline: its rho repeats frame after frame (uniform)
+            return _bspline_matrix(self, rho.tobytes()).copy()
+        return self._bspline(rho)
+
+    def _bspline(self, rho: np.ndarray) -> np.ndarray:
         flat = np.clip(rho.reshape(-1), 0.0, 1.0)
         dense = BSpline.design_matrix(flat, self._knots, self.degree).toarray()
-        return _rational(dense, self.weights).reshape(rho.shape + (n + 1,))
+        return _rational(dense, self.weights).reshape(rho.shape + (self.order + 1,))
 
     def full_matrix(self, rho: np.ndarray) -> np.ndarray:
         """B of eq. (6.5): shape (2N, 2 (n + 1)) for interleaved [u_1, v_1, ...]."""
@@ -196,3 +202,10 @@ def reconstruct(features: np.ndarray, rho: np.ndarray, basis: FeatureBasis) -> n
     if features.shape != (basis.size,):
         raise FeatureError(f"features: expected shape ({basis.size},), got {features.shape}")
     return basis.matrix(rho) @ features.reshape(-1, 2)
+
+
+@lru_cache(maxsize=64)
+def _bspline_matrix(basis: FeatureBasis, rho_bytes: bytes) -> np.ndarray:
+    """The B-spline design matrix of one rho vector (cached: SciPy's design_matrix costs
+    about 50 us, and uniform sampling gives the same rho every frame)."""
+    return basis._bspline(np.frombuffer(rho_bytes, dtype=float))
