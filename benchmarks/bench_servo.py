@@ -6,6 +6,7 @@ Goals (issue 4): UKF update < 100 us median; closed loop with the camera at 640x
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import timeit
 
@@ -43,9 +44,12 @@ def step_time(law: str, q: int) -> float:
     params = servo_params(s)
     rng = np.random.default_rng(1)
     A = rng.normal(0, 2, (params.p, q))
-    state = servo.initial_state(params)
-    state = type(state)(**{**state.__dict__, "script": params.babbling[:0], "babbling": False})
-    state = type(state)(**{**state.__dict__, "estimator": params.estimator.initial_state(A)})
+    state = dataclasses.replace(
+        servo.initial_state(params),
+        script=params.babbling[:0],
+        babbling=False,
+        estimator=params.estimator.initial_state(A),
+    )
     s_k, target = rng.normal(200, 30, params.p), rng.normal(200, 30, params.p)
     state, _ = servo.step(params, state, s_k, target)  # now s_prev is set
     with threadpool_limits(limits=1, user_api="blas"):

@@ -122,7 +122,6 @@ class ServoState:
 
     estimator: np.ndarray  # the estimator's flat state (J and its covariance)
     gain: float  # lambda_k-1
-    frame: int  # frames seen so far (babbling runs for the first len(babbling))
     s_prev: np.ndarray | None  # features of the last valid frame
     dr_since_prev: np.ndarray  # motion (controller units) commanded since s_prev was seen
     command: np.ndarray  # r_k-1 (metres, radians)
@@ -159,7 +158,6 @@ def initial_state(params: ServoParams) -> ServoState:
     return ServoState(
         estimator=params.estimator.initial_state(params.J0),
         gain=params.adapter.lambda0,
-        frame=0,
         s_prev=None,
         dr_since_prev=np.zeros(params.q),
         command=np.asarray(params.r0, dtype=float).copy(),
@@ -171,10 +169,6 @@ def initial_state(params: ServoParams) -> ServoState:
         mark_px=float("inf"),
         since_mark=0,
     )
-
-
-def jacobian_of(params: ServoParams, state: ServoState) -> np.ndarray:
-    return params.estimator.jacobian(state.estimator)
 
 
 def step(
@@ -240,7 +234,6 @@ def step(
     new_state = ServoState(
         estimator=x,
         gain=lam,
-        frame=state.frame + 1,
         s_prev=np.array(s_k, dtype=float) if valid else state.s_prev,
         dr_since_prev=dr if valid else state.dr_since_prev + dr,
         command=command,
