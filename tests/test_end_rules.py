@@ -16,4 +16,8 @@ def test_end_reasons_from_error_sequences():
     flat = list(np.linspace(30, 20, 10)) + [20.0] * 10
     assert end_check(s, flat, 20, 0, False)[0] == "stalled"
     assert end_check(s, list(np.linspace(30, 3, 20)), 20, 0, False)[0] is None
+    # No progress on the start error: stalled one window after the start, not before.
+    assert end_check(s, [30.0] * 10, 10, 0, False)[0] is None
+    assert end_check(s, [30.0] * 11, 11, 0, False)[0] == "stalled"
+    assert end_check(s, list(np.linspace(30, 25, 11)), 11, 0, False)[0] is None
     assert end_check(s, list(np.linspace(30, 3, 100)), 100, 0, False)[0] == "max_steps"

@@ -336,7 +336,8 @@ def cmd_reproduce(args) -> int:
     data = reproduce(plan, args.only or EXPERIMENTS, out, args.workers, args.dask, cache)
     m = data["meta"]
     print(f"reproduce {plan}: {m['runs']} runs in {m['wall_time_s'] / 60:.1f} min "
-          f"({m['workers']} workers); report {out / 'REPRODUCTION.md'}")  # fmt: skip
+          f"({m['workers']} workers; the runs' own times sum to {m['unit_time_s'] / 60:.1f} "
+          f"min); report {out / 'REPRODUCTION.md'}")  # fmt: skip
     return 0
 
 

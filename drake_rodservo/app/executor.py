@@ -60,6 +60,12 @@ def executor(workers: int | None = None, dask: str | None = None):
         yield client.get_executor(pure=False)
 
 
+def _timed(fn: Callable[[dict], dict], task: dict) -> tuple[dict, float]:
+    t0 = time.perf_counter()
+    result = fn(task)
+    return result, time.perf_counter() - t0
+
+
 def map_tasks(
     fn: Callable[[dict], dict],
     tasks: Sequence[dict],
@@ -67,16 +73,27 @@ def map_tasks(
     dask: str | None = None,
     cache: Path | None = None,
     desc: str = "runs",
+    cost: Callable[[dict], float] | None = None,
+    seconds: list | None = None,
 ) -> list[dict]:
-    """fn(task) for every task, in the order of tasks (see the module docstring)."""
+    """fn(task) for every task, in the order of tasks (see the module docstring). With
+    cost (an estimate of a task's run time), the costliest tasks are submitted first, so
+    that no long task is left to run alone at the end (the results keep the task order).
+    With seconds (a list), it receives each task's run time in its worker (None for a task
+    whose result came from the cache without one): their sum is the one-worker time."""
     results: list[dict | None] = [None] * len(tasks)
+    times: list[float | None] = [None] * len(tasks)
     todo = []
     for i, task in enumerate(tasks):
         path = None if cache is None else cache / f"{task_key(task)}.json"
         if path is not None and path.is_file():
             results[i] = json.loads(path.read_text())
+            timing = path.with_suffix(".seconds")
+            times[i] = float(timing.read_text()) if timing.is_file() else None
         else:
             todo.append((i, path))
+    if cost is not None:
+        todo.sort(key=lambda item: -cost(tasks[item[0]]))
     bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, unit="run",
                disable=not sys.stderr.isatty(), file=sys.stderr)  # fmt: skip
     t0, done = time.perf_counter(), len(tasks) - len(todo)
@@ -84,12 +101,13 @@ def map_tasks(
         if cache is not None:
             cache.mkdir(parents=True, exist_ok=True)
         with executor(workers, dask) as pool:
-            futures = {pool.submit(fn, tasks[i]): (i, path) for i, path in todo}
+            futures = {pool.submit(_timed, fn, tasks[i]): (i, path) for i, path in todo}
             for future in cf.as_completed(futures):
                 i, path = futures[future]
-                results[i] = future.result()
+                results[i], times[i] = future.result()
                 if path is not None:
                     path.write_text(json.dumps(results[i]))
+                    path.with_suffix(".seconds").write_text(f"{times[i]:.3f}")
                 done += 1
                 bar.update(1)
                 if bar.disable:
@@ -97,4 +115,6 @@ def map_tasks(
                     print(f"{desc}: {done}/{len(tasks)} done, {elapsed:.0f} s", file=sys.stderr,
                           flush=True)  # fmt: skip
     bar.close()
+    if seconds is not None:
+        seconds[:] = times
     return results  # type: ignore[return-value]

@@ -242,15 +242,32 @@ def _features(unit: dict) -> dict:
     return {"frames": int(len(points)), "rows": rows}
 
 
+def unit_cost(unit: dict) -> float:
+    """A unit's expected run time, relative: servo runs in it, the paper regime's runs
+    about twice as long (they seldom converge and end by the stall rule)."""
+    if unit["exp"] == "features":
+        return unit["frames"] / 100
+    if unit["exp"] == "circle":
+        return unit["steps"] / 300
+    return len(unit["configs"]) * (2.0 if unit["regime"] == "paper" else 1.0)
+
+
 def reproduce(plan: str, only, out: Path, workers=None, dask=None, cache: Path | None = None):
     """Run a plan (see PLANS) over the executor; write results.json, figures, REPRODUCTION.md."""
     from drake_rodservo.app.executor import default_workers, map_tasks
     from drake_rodservo.app.reproduction_report import write_report
 
     units = plan_units(plan, only)
-    t0 = time.perf_counter()
+    t0, seconds = time.perf_counter(), []
     results = map_tasks(
-        run_unit, units, workers=workers, dask=dask, cache=cache, desc=f"reproduce {plan}"
+        run_unit,
+        units,
+        workers=workers,
+        dask=dask,
+        cache=cache,
+        desc=f"reproduce {plan}",
+        cost=unit_cost,
+        seconds=seconds,
     )
     wall = time.perf_counter() - t0
     meta = {
@@ -263,6 +280,9 @@ def reproduce(plan: str, only, out: Path, workers=None, dask=None, cache: Path |
         "workers": workers or (default_workers() if dask is None else f"dask {dask}"),
         "wall_time_s": wall,
         "runs": len(units),
+        # the sum of the units' times in their workers: about the time with one worker
+        "unit_time_s": sum(x for x in seconds if x is not None),
+        "unit_times_s": seconds,
     }
     out.mkdir(parents=True, exist_ok=True)
     data = {"meta": meta, "units": units, "results": results}

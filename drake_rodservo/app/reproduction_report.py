@@ -347,7 +347,8 @@ def write_report(data: dict, out: Path) -> Path:
         "# Reproduction of Section IV",
         "",
         f"Written by `{m['command']}` on {m['date']}; machine: {m['machine']}; workers: "
-        f"{m['workers']}; {m['runs']} runs in {m['wall_time_s'] / 60:.1f} min. Plan "
+        f"{m['workers']}; {m['runs']} runs in {m['wall_time_s'] / 60:.1f} min (the runs' own "
+        f"times sum to {m.get('unit_time_s', float('nan')) / 60:.1f} min). Plan "
         f"`{m['plan']}`. Regimes: `paper` (models/paper.scenarios.yaml) and `default`. "
         "Every number below is computed from `reproduction_results.json` beside this file.",
         "",

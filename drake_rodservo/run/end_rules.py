@@ -39,7 +39,7 @@ def end_check(
     if lost >= k.lost_rod_frames:
         return "lost_rod", f"no rod found in {lost} consecutive frames"
     w = k.stall_window
-    if servo_steps >= 2 * w:
+    if servo_steps > w:  # a best error before the window exists
         before, recent = min(errors_px[:-w]), min(errors_px[-w:])
         if recent > (1 - k.stall_improvement) * before:
             return "stalled", (
