@@ -29,7 +29,7 @@ camera:
   rpy_deg: [180.0, 0.0, 90.0]
   rate_hz: 30.0
   renderer: vtk
-  render_robot: false
+  render_robot: true
   noise_std: 0.0
   noise_seed: 0
   table_as_background: true
@@ -46,13 +46,18 @@ perception:
   sampling: uniform
   smoothing: 2.0
   refine_ends: true
+  max_gap_fraction: 0.4
+  min_visible_fraction: 0.5
+  prior_std_px: 3.0
+  point_std_px: 0.5
 features:
   basis: bspline
   order: 8
   weights: []
   degree: 3
   frequency_scale: 1.0
-estimator: {kind: ukf, initial_covariance: 1.0, min_motion: 0.02, deadzone: 0.0, ukf_a: 1.0,
+estimator: {kind: ukf, initial_covariance: 1.0, min_motion: 0.02, min_visible_fraction: 0.6,
+  deadzone: 0.0, ukf_a: 1.0,
   ukf_U: 0.0001, ukf_dU: 0.0001, ukf_W: 0.03, lkf_Q: 0.0001, lkf_R: 0.03, rls_forgetting: 0.95,
   rls_max_covariance: 10.0, initial_jacobian: zeros, initial_jacobian_scale: 1.0,
   seed: 0}
@@ -66,3 +71,4 @@ recovery: {max_attempts: 2, error_ratio: 1.3, error_px: 5.0, covariance_inflatio
 task:
   target: [0.44, -0.02, 90.0]
   name: default
+occluders: []

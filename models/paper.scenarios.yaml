@@ -2,7 +2,9 @@
 # point sampling of the raw skeleton (Section IV-A), NURBS features of order 8 (eq. 5, equal
 # weights), the control law of eq. (30) clipped per coordinate, no recovery, RLS without a
 # covariance bound. Measurement noise W = R = 20.7 px^2, measured by the same procedure as
-# the default's: `rodservo noise --scenario models/paper.scenarios.yaml`.
+# the default's: `rodservo noise --scenario models/paper.scenarios.yaml`. The arm is not
+# rendered: the paper's method assumes a full, un-occluded view of the rod.
+camera: {render_robot: false}
 perception: {sampling: fps, smoothing: 0.0, refine_ends: false}
 features: {basis: nurbs, order: 8}
 estimator: {ukf_W: 20.7, lkf_R: 20.7, rls_max_covariance: 0.0}

@@ -53,6 +53,8 @@ def _leaf_keys():
     hints = typing.get_type_hints(Scenario)
     for section in dataclasses.fields(Scenario):
         cls = hints[section.name]
+        if not dataclasses.is_dataclass(cls):
+            continue  # a list of sections (occluders): tests/test_occlusion.py
         for f in dataclasses.fields(cls):
             keys.append((f"{section.name}.{f.name}", typing.get_type_hints(cls)[f.name]))
     return keys

@@ -69,12 +69,17 @@ RANGES = {
     "perception.max_gap": (1.5, 20.0),
     "perception.roi_margin": (0, 200),
     "perception.smoothing": (0.0, 20.0),
+    "perception.max_gap_fraction": (0.0, 0.5),
+    "perception.min_visible_fraction": (0.05, 1.0),
+    "perception.prior_std_px": (1e-3, 1e3),
+    "perception.point_std_px": (1e-3, 1e2),
     "features.order": (1, 20),
     "features.degree": (1, 19),
     "features.frequency_scale": (1e-3, 100.0),
     "estimator.initial_covariance": (1e-9, 1e6),
     "estimator.min_motion": (0.0, 10.0),
     "estimator.deadzone": (0.0, 1e4),
+    "estimator.min_visible_fraction": (0.0, 1.0),
     "estimator.ukf_a": (1e-3, 10.0),
     "estimator.ukf_U": (0.0, 1e3),
     "estimator.ukf_dU": (0.0, 1e3),
@@ -215,7 +220,37 @@ def validate(s: Scenario) -> Scenario:
         _check_grip_pose(s, key, pose)
         _check_rod_shape(s, key, pose)
     _check(bool(s.task.name.strip()), "task.name", "must not be empty", s.task.name)
+    for i, box in enumerate(s.occluders):
+        _check_occluder(s, f"occluders[{i}]", box)
     return s
+
+
+def _check_occluder(s: Scenario, key: str, box) -> None:
+    """An occluder: a real box above the rod, not of the rod's or the marker's colour."""
+    import cv2
+
+    _check(len(box.center) == 3 and all(_in(x, -10.0, 10.0) for x in box.center),
+           f"{key}.center", "must hold 3 numbers in [-10, 10] (m)", box.center)  # fmt: skip
+    _check(len(box.size) == 3 and all(_in(x, 1e-3, 2.0) for x in box.size),
+           f"{key}.size", "must hold 3 edge lengths in [0.001, 2] (m)", box.size)  # fmt: skip
+    _check(_in(box.yaw_deg, -360.0, 360.0), f"{key}.yaw_deg", "must lie in [-360, 360]",
+           box.yaw_deg)  # fmt: skip
+    _check(len(box.color) == 4 and all(_in(x, 0.0, 1.0) for x in box.color),
+           f"{key}.color", "must hold 4 numbers (RGBA) in [0, 1]", box.color)  # fmt: skip
+    rod_top = s.rod.height + s.rod.diameter / 2
+    bottom = box.center[2] - box.size[2] / 2
+    _check(bottom > rod_top + 0.005, f"{key}.center", f"the box's bottom (z = {bottom:.3f} m) "
+           f"must clear the rod's top (z = {rod_top:.3f} m) by 5 mm: an occluder hides the "
+           "rod, it never touches it", box.center)  # fmt: skip
+    rgb = np.uint8(np.round(255 * np.array(box.color[:3])))[None, None, :]
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)[0, 0]
+    c = s.perception
+    for name in ("rod", "marker"):
+        lower, upper = getattr(c, f"{name}_hsv_lower"), getattr(c, f"{name}_hsv_upper")
+        inside = all(lo <= v <= hi for v, lo, hi in zip(hsv, lower, upper, strict=True))
+        _check(not inside, f"{key}.color", f"is inside the {name}'s HSV range "
+               f"(HSV {tuple(int(v) for v in hsv)}): the camera would take the box for the "
+               f"{name}", box.color)  # fmt: skip
 
 
 def _check_conditioning(s: Scenario) -> None:
@@ -277,6 +312,10 @@ def perception_params(c: PerceptionConfig) -> PerceptionParams:
         sampling=c.sampling,
         smoothing=c.smoothing,
         refine_ends=c.refine_ends,
+        max_gap_fraction=c.max_gap_fraction,
+        min_visible_fraction=c.min_visible_fraction,
+        prior_std_px=c.prior_std_px,
+        point_std_px=c.point_std_px,
     )
 
 
@@ -392,4 +431,5 @@ def servo_params(s: Scenario) -> ServoParams:
         covariance_inflation=s.recovery.covariance_inflation,
         stall_steps=s.recovery.stall_steps,
         floor_px=s.controller.tolerance_px,
+        min_visible_fraction=s.estimator.min_visible_fraction,
     )

@@ -93,15 +93,34 @@ class CameraConfig:
     rate_hz: float = 30.0
     renderer: str = "vtk"
     """"vtk" works headless everywhere; "gl" is faster but needs an X display."""
-    render_robot: bool = False
-    """Render the arm links too; off by default since the paper assumes no occlusion."""
+    render_robot: bool = True
+    """Render the arm and gripper (grey, outside the rod's and the marker's colour ranges):
+    they pass over the rod in some poses. false: the paper's un-occluded view (the
+    reproduction's regimes use it)."""
     noise_std: float = 0.0
     """Standard deviation (grey levels) of Gaussian noise added to every camera frame; 0 is
     the renderer's exact image. The noise of a frame is seeded by noise_seed and its time."""
     noise_seed: int = 0
     table_as_background: bool = True
     """Draw the table top (which fills the view, flat and evenly lit) as the renderer's
-    clear colour: the same image, 2.8 ms a frame faster at 640x480 (12.2 -> 9.4 ms)."""
+    clear colour: the same image, 2.8 ms a frame faster at 640x480 (12.2 -> 9.4 ms). Only
+    when neither the arm nor an occluder is rendered: with five or more arm bodies in view
+    VTK's clear colour comes out black (measured with Drake 1.51), so the table is drawn."""
+
+
+@dataclass
+class OccluderConfig:
+    """A box above the table that hides what lies under it from the camera (a cable clip,
+    a fixture, a hand): rendered only, it never touches the rod or the arm."""
+
+    center: list[float] = field(default_factory=lambda: [0.45, -0.1, 0.1])
+    """x, y, z (m) of the box centre in the world frame; its bottom must clear the rod."""
+    size: list[float] = field(default_factory=lambda: [0.05, 0.05, 0.02])
+    """Edge lengths (m) along its x, y, z."""
+    yaw_deg: float = 0.0
+    """Turn about the world z axis."""
+    color: list[float] = field(default_factory=lambda: [0.45, 0.4, 0.35, 1.0])
+    """RGBA in [0, 1]; must fall outside the rod's and the marker's HSV ranges."""
 
 
 @dataclass
@@ -121,6 +140,20 @@ class PerceptionConfig:
     sampling of skeleton pixels, 2-3x more frame-to-frame feature jitter)."""
     smoothing: float = 2.0
     refine_ends: bool = True
+    max_gap_fraction: float = 0.4
+    """The widest hidden stretch (a gap between visible pieces, or a hidden end) allowed,
+    as a fraction of the rod's length; a frame with a wider one holds no usable rod. A
+    third of the rod, plus what the thinning loses at the cut ends and an occluder's
+    rounded edges (a 30 % band measures 33-35 %)."""
+    min_visible_fraction: float = 0.5
+    """A frame showing less of the rod than this fraction holds no usable rod (a lost
+    frame: controller.lost_rod_frames of them in a row end the run as lost_rod)."""
+    prior_std_px: float = 3.0
+    """With part of the rod hidden, the features are fitted to the visible points with the
+    previous frame's features, moved by J dr, as a prior: the predicted curve at num_points
+    points with this standard deviation (px) ..."""
+    point_std_px: float = 0.5
+    """... and the visible points with this one (px)."""
 
 
 @dataclass
@@ -147,6 +180,10 @@ class EstimatorConfig:
     initial_covariance: float = 1.0
     min_motion: float = 0.02
     """Updates are skipped for ||dr|| below this (controller units)."""
+    min_visible_fraction: float = 0.6
+    """Below this visible fraction of the rod a frame's features are mostly the prior: the
+    estimator skips the update; above it, the update is weighted by the visible fraction
+    (its measurement noise divided by it)."""
     deadzone: float = 0.0
     """Skip updates whose prediction error ||ds - J dr|| is below this (px); 0 = the paper.
     About 7 px with NURBS features stops the estimate drifting near the target."""
@@ -284,6 +321,8 @@ class Scenario:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
+    occluders: list[OccluderConfig] = field(default_factory=list)
+    """Boxes above the table that hide parts of the rod from the camera (none by default)."""
 
 
 def _convert(tp, value, path: str):

@@ -108,19 +108,23 @@ class _EstimatorBase:
             raise EstimatorError(f"dr: motion is not finite: {dr}")
         return ds, dr
 
-    def update(self, state, ds, dr) -> tuple[np.ndarray, bool]:
+    def update(self, state, ds, dr, weight: float = 1.0) -> tuple[np.ndarray, bool]:
         """One estimation step from the feature change ds caused by the motion dr.
 
+        `weight` in (0, 1] scales the measurement's information (its noise is divided by
+        it): less than 1 for features partly completed from a prior (an occluded view).
         Returns the new state and whether it was updated (see the module docstring).
         """
         ds, dr = self._check(ds, dr)
+        if not 0 < weight <= 1:
+            raise EstimatorError(f"weight: must lie in (0, 1], got {weight}")
         state = np.asarray(state, dtype=float)
         x, P = self.unpack(state)
         if self._skip(x, ds, dr):
             return state, False
-        return self._pack(*self._step(x, P, ds, dr)), True
+        return self._pack(*self._step(x, P, ds, dr, weight)), True
 
-    def _step(self, x, P, ds, dr) -> tuple[np.ndarray, np.ndarray]:
+    def _step(self, x, P, ds, dr, weight) -> tuple[np.ndarray, np.ndarray]:
         """The estimator's own update of (x, P); defined by each estimator."""
         raise NotImplementedError
 
@@ -184,9 +188,9 @@ class UKF(_EstimatorBase):
         P_pred.flat[:: self.n + 1] += self.U + self.dU
         return x_pred, P_pred
 
-    def _step(self, x, P, ds, dr):
+    def _step(self, x, P, ds, dr, weight):
         x_pred, P_pred = self.predict(x, P)
-        return self._kalman_update(x_pred, P_pred, ds, dr, self.W)
+        return self._kalman_update(x_pred, P_pred, ds, dr, self.W / weight)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -196,10 +200,10 @@ class LinearKF(_EstimatorBase):
     Q: float
     R: float
 
-    def _step(self, x, P, ds, dr):
+    def _step(self, x, P, ds, dr, weight):
         P_pred = P.copy()
         P_pred.flat[:: self.n + 1] += self.Q
-        return self._kalman_update(x, P_pred, ds, dr, self.R)
+        return self._kalman_update(x, P_pred, ds, dr, self.R / weight)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -219,10 +223,10 @@ class RLS(_EstimatorBase):
     def covariance_size(self) -> int:
         return self.q  # one q x q covariance shared by the rows of J
 
-    def _step(self, x, P, ds, dr):
+    def _step(self, x, P, ds, dr, weight):
         J = x.reshape(self.p, self.q)
         Pdr = P @ dr
-        denom = self.forgetting + dr @ Pdr
+        denom = self.forgetting / weight + dr @ Pdr  # weighted RLS: this step's cost x weight
         J = J + np.outer(ds - J @ dr, Pdr) / denom
         P = (P - np.outer(Pdr, Pdr) / denom) / self.forgetting
         P = _symmetric_pd(P, self.covariance_floor)

@@ -182,6 +182,50 @@ def fit(points: np.ndarray, rho: np.ndarray, basis: FeatureBasis) -> Fit:
     return Fit(control.reshape(-1), recon, residual)
 
 
+def fit_partial(
+    points: np.ndarray,
+    rho: np.ndarray,
+    basis: FeatureBasis,
+    weights: np.ndarray | None = None,
+    prior: np.ndarray | None = None,
+    prior_std: float = 3.0,
+    point_std: float = 0.5,
+    prior_points: int = 50,
+) -> Fit:
+    """Features of a partial view: a Kalman measurement update in information form.
+
+    The visible points (rho only where seen; `weights` scale their information, e.g. low
+    for bridged points) are the measurement, each with standard deviation point_std (px);
+    `prior` (features, e.g. the previous frame's moved by J dr) is the prediction, as its
+    curve at prior_points equally spaced rho with standard deviation prior_std (px). So
+    the hidden part follows the prediction and the seen part the image:
+    s = argmin sum_i w_i |B_i s - c_i|^2 / point_std^2 + sum_j |G_j (s - prior)|^2 / prior_std^2.
+    Without a prior it is weighted least squares (refused if the visible rho leave the
+    design matrix rank deficient).
+    """
+    points, rho = _check_centerline(points, rho, basis)
+    w = np.ones(len(rho)) if weights is None else np.asarray(weights, dtype=float)
+    if w.shape != rho.shape or not np.all(np.isfinite(w)) or np.any(w < 0):
+        raise FeatureError(f"weights: expected {rho.shape} finite non-negative values")
+    b = basis.matrix(rho)
+    if prior is None:
+        root = np.sqrt(w)[:, None]
+        control = _solve(b * root, points * root, basis)
+    else:
+        prior = np.asarray(prior, dtype=float)
+        if prior.shape != (basis.size,) or not np.all(np.isfinite(prior)):
+            raise FeatureError(f"prior: expected {basis.size} finite features, got {prior.shape}")
+        g = basis.matrix(np.linspace(0.0, 1.0, prior_points))
+        info_prior = g.T @ g / prior_std**2
+        info = (b.T * w) @ b / point_std**2 + info_prior
+        rhs = (b.T * w) @ points / point_std**2 + info_prior @ prior.reshape(-1, 2)
+        control = np.linalg.solve(info, rhs)
+    recon = b @ control
+    seen = w > 0
+    residual = float(np.linalg.norm(points[seen] - recon[seen], axis=1).mean())
+    return Fit(control.reshape(-1), recon, residual)
+
+
 def fit_batch(points: np.ndarray, rho: np.ndarray, basis: FeatureBasis):
     """Features of K centerlines at once: (K, N, 2), (K, N) -> s (K, p), residuals (K,)."""
     points, rho = _check_centerline(points, rho, basis)

@@ -18,9 +18,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.interpolate import CubicHermiteSpline
 from scipy.ndimage import gaussian_filter1d
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 
@@ -48,6 +49,15 @@ class PerceptionParams:
     """Gaussian smoothing (px) of the ordered path before sampling; 0 keeps raw pixels."""
     refine_ends: bool
     """Extend the path ends to the rod's ends estimated from the mask area (sub-pixel)."""
+    max_gap_fraction: float = 0.4
+    """The widest hidden stretch allowed (a gap between pieces, or a hidden end), as a
+    fraction of the rod's length."""
+    min_visible_fraction: float = 0.5
+    """Less of the rod in view than this: no usable rod."""
+    prior_std_px: float = 3.0
+    """Standard deviation (px) of the predicted curve used as the prior of a partial view."""
+    point_std_px: float = 0.5
+    """Standard deviation (px) of a visible centerline point."""
 
     def __post_init__(self):
         if self.max_gap < 1.5:
@@ -69,8 +79,19 @@ class Centerline:
     points: np.ndarray  # (N, 2) pixels (u, v), first point at the marker end
     rho: np.ndarray  # (N,) normalised arc length, rho_0 = 0, rho_N = 1
     marker: np.ndarray | None  # (2,) marker centroid (u, v), or None when not found
-    path: np.ndarray  # (M, 2) the full ordered skeleton path (pixels)
+    path: np.ndarray  # (M, 2) the full ordered skeleton path (pixels; of a partial view:
+    # its visible pieces, in order)
     dropped_px: int = 0  # rod-coloured pixels left out: specks, small blobs off the rod
+    visible_fraction: float = 1.0  # length of rod in view / the rod's length
+    pieces: int = 1  # visible pieces of the rod
+    guided: bool = False  # a partial view placed along the guide (the previous shape)
+    weights: np.ndarray | None = None  # (N,) fit weight per point: 1 seen, less if bridged
+
+    @property
+    def partial(self) -> bool:
+        """Part of the rod is hidden (or it was seen in pieces): rho comes from the guide,
+        or, without one, from bridging the gaps (see extract_centerline)."""
+        return self.pieces > 1 or self.visible_fraction < 1.0
 
     @property
     def flat(self) -> np.ndarray:
@@ -176,12 +197,9 @@ def rod_mask(rgb: np.ndarray, coarse_hsv: np.ndarray, params: PerceptionParams) 
                    labels, kept, areas, dropped)  # fmt: skip
 
 
-def skeleton_path(mask: np.ndarray, start_near: np.ndarray | None, max_gap: float) -> np.ndarray:
-    """Ordered pixels (M, 2) of the longest geodesic skeleton path, from the end near start.
-
-    With `start_near`, the path starts at the skeleton pixel nearest it (the marker sits
-    just beyond the rod's held end); without, at one end of a double sweep.
-    """
+def _skeleton_graph(mask: np.ndarray, max_gap: float):
+    """The skeleton's pixels (K, 2), their KD-tree and the graph joining pixels nearer than
+    max_gap (edge weight: distance)."""
     skeleton = cv2.ximgproc.thinning(mask)
     rows, cols = np.nonzero(skeleton)
     pixels = np.c_[cols, rows].astype(float)
@@ -198,20 +216,54 @@ def skeleton_path(mask: np.ndarray, start_near: np.ndarray | None, max_gap: floa
     weights = np.linalg.norm(pixels[pairs[:, 0]] - pixels[pairs[:, 1]], axis=1)
     n = len(pixels)
     graph = coo_matrix((weights, (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
+    return pixels, tree, graph
+
+
+def _geodesic(graph, pixels: np.ndarray, end_a: int | None, seed: int) -> np.ndarray:
+    """The longest geodesic path (pixels) of seed's connected piece, from end_a when given
+    (else from one end of a double sweep) to the pixel farthest from it."""
 
     def farthest(i):
         dist, pred = dijkstra(graph, directed=False, indices=i, return_predecessors=True)
         return int(np.argmax(np.where(np.isfinite(dist), dist, -1))), pred
 
-    if start_near is not None:
-        end_a = int(tree.query(start_near)[1])
-    else:
-        end_a, _ = farthest(0)
+    if end_a is None:
+        end_a, _ = farthest(seed)
     end_b, pred = farthest(end_a)
     order = [end_b]
     while order[-1] != end_a:
         order.append(int(pred[order[-1]]))
     return pixels[order[::-1]]
+
+
+def skeleton_path(mask: np.ndarray, start_near: np.ndarray | None, max_gap: float) -> np.ndarray:
+    """Ordered pixels (M, 2) of the longest geodesic skeleton path, from the end near start.
+
+    With `start_near`, the path starts at the skeleton pixel nearest it (the marker sits
+    just beyond the rod's held end); without, at one end of a double sweep.
+    """
+    pixels, tree, graph = _skeleton_graph(mask, max_gap)
+    end_a = int(tree.query(start_near)[1]) if start_near is not None else None
+    return _geodesic(graph, pixels, end_a, 0)
+
+
+def skeleton_pieces(mask: np.ndarray, max_gap: float, min_pixels: int = 8) -> list[np.ndarray]:
+    """The skeleton's separate pieces (what an occluder leaves of the rod), each as its
+    longest geodesic path (pixels, in either direction), longest first; pieces of fewer
+    than min_pixels pixels are left out."""
+    pixels, _, graph = _skeleton_graph(mask, max_gap)
+    count, labels = connected_components(graph, directed=False)
+    sizes = np.bincount(labels, minlength=count)
+    pieces = [
+        _geodesic(graph, pixels, None, int(np.flatnonzero(labels == c)[0]))
+        for c in np.argsort(-sizes)
+        if sizes[c] >= min_pixels
+    ]
+    return pieces or [pixels[:1]]
+
+
+def _arc(path: np.ndarray) -> np.ndarray:
+    return np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
 
 
 def farthest_point_sampling(path: np.ndarray, count: int) -> np.ndarray:
@@ -225,15 +277,36 @@ def farthest_point_sampling(path: np.ndarray, count: int) -> np.ndarray:
     return np.sort(np.array(chosen))
 
 
+FULL_VIEW = 0.95  # one piece at least this long, relative to the guide, is the whole rod
+GUIDE_DISTANCE_PX = 20.0  # a piece farther than this from the guide (median) is not the rod
+BRIDGE_WEIGHT = 0.1  # fit weight of a bridged (assumed, not seen) point
+BRIDGE_COS = 0.5  # a bridge leaves and enters its pieces within 60 degrees of their tangents
+OVERLAP = 0.05  # pieces overlapping along the guide by more than this (rho) are refused
+HELD_END_GAP = 0.12  # without a guide, a marker this far (x the length seen) from the rod's
+# nearest end means the held end is hidden (the marker sits 3-7 % of the length beyond it)
+
+
 def extract_centerline(
     image: np.ndarray,
     params: PerceptionParams,
     start: np.ndarray | None = None,
+    guide: np.ndarray | None = None,
 ) -> Centerline:
     """Ordered centerline of the rod in an RGB(A) image.
 
     The first point is the skeleton end nearest `start` (pixels), or nearest the red marker
     when `start` is None. Raises PerceptionError when the image holds no usable rod.
+
+    Partial views (an occluder or the arm hides part of the rod): `guide` is the previous
+    frame's shape moved by the commanded motion, a dense curve (K, 2) from the held end
+    (rho 0) to the clamp end (rho 1). Each visible piece is placed along it: oriented and
+    offset so that its own arc length, over the guide's length, best matches where its
+    pixels project on the guide; so a piece's rho is measured along the rod, a gap is
+    not a kink, and a hidden end is seen as hidden. Without a guide (a first frame), pieces
+    are chained from the marker end by smooth continuation, the gaps bridged by a cubic
+    Hermite curve along the pieces' end tangents (its points get a low fit weight), and the
+    result says it was not guided. A stretch wider than max_gap_fraction of the rod, or a
+    visible fraction below min_visible_fraction, is no usable rod.
     """
     rgb = as_rgb(image)
     coarse_hsv = _hsv(rgb[::COARSE, ::COARSE])
@@ -242,17 +315,26 @@ def extract_centerline(
     rm = rod_mask(rgb, coarse_hsv, params)
     mask, offset = rm.mask, rm.offset
     local_anchor = None if anchor is None else anchor - offset
+    pieces = skeleton_pieces(mask, params.max_gap)
+    guide = None if guide is None else np.asarray(guide, dtype=float)
+    whole = len(pieces) == 1 and (
+        guide is None or _arc(pieces[0])[-1] >= FULL_VIEW * _arc(guide)[-1]
+    )
+    if not whole:
+        return _partial_centerline(pieces, rm, marker, anchor, guide, params)
     path = skeleton_path(mask, local_anchor, params.max_gap) + offset
     _check_one_rod(rm, path)
     if len(path) < params.num_points:
         raise PerceptionError(
             f"the rod skeleton has {len(path)} pixels, fewer than num_points = {params.num_points}"
         )
+    if guide is None and start is None:
+        _check_held_end(marker, path[0], _arc(path)[-1])
     if params.refine_ends:
         path = refine_ends(path, mask, offset)
     if params.smoothing > 0:
         path = smooth_path(path, params.smoothing)
-    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    arc = _arc(path)
     if params.sampling == "uniform":
         rho = np.linspace(0.0, 1.0, params.num_points)
         points = np.c_[
@@ -263,6 +345,171 @@ def extract_centerline(
     if idx[-1] != len(path) - 1 or len(np.unique(idx)) < params.num_points:
         raise PerceptionError("farthest point sampling did not reach both rod ends")
     return Centerline(path[idx], arc[idx] / arc[-1], marker, path, rm.dropped_px)
+
+
+def _partial_centerline(pieces, rm: RodMask, marker, anchor, guide, params) -> Centerline:
+    """The centerline of a partial view (see extract_centerline): visible points with their
+    rho, and the fit weight of each."""
+    pieces = [p + rm.offset for p in pieces]
+    if params.smoothing > 0:
+        pieces = [smooth_path(p, params.smoothing) if len(p) > 1 else p for p in pieces]
+    if guide is not None:
+        placed, length, left = _place_along_guide(pieces, guide)
+    else:
+        placed, length, left = _chain_from_anchor(pieces, anchor, params)
+    _check_left_out(rm, placed, left)
+    # Hidden stretches (bridged or not): between the seen pieces, and at both ends.
+    spans = [(r0, r0 + _arc(p)[-1] / length) for r0, p, w in placed if w == 1.0]
+    edges = [0.0] + [x for span in spans for x in span] + [1.0]
+    gaps = [(edges[i], edges[i + 1]) for i in range(0, len(edges), 2)]
+    widest = max(gaps, key=lambda g: g[1] - g[0])
+    if widest[1] - widest[0] > params.max_gap_fraction:
+        raise PerceptionError(
+            f"{100 * (widest[1] - widest[0]):.0f} % of the rod's length is hidden in one "
+            f"stretch (rho {max(widest[0], 0):.2f} to {min(widest[1], 1):.2f}), more than "
+            f"perception.max_gap_fraction = {params.max_gap_fraction}"
+        )
+    seen = sum(_arc(p)[-1] for _, p, w in placed if w == 1.0)
+    visible = min(seen / length, 1.0)
+    if visible < params.min_visible_fraction:
+        raise PerceptionError(
+            f"only {100 * visible:.0f} % of the rod is in view, less than "
+            f"perception.min_visible_fraction = {params.min_visible_fraction}"
+        )
+    step = length / (params.num_points - 1)
+    points, rho, weights = [], [], []
+    for r0, path, weight in placed:
+        arc = _arc(path)
+        a = np.arange(0.0, arc[-1] + 1e-9, step) if arc[-1] > 0 else np.zeros(1)
+        r = r0 + a / length
+        keep = (r >= 0.0) & (r <= 1.0)
+        points.append(np.c_[np.interp(a, arc, path[:, 0]), np.interp(a, arc, path[:, 1])][keep])
+        rho.append(r[keep])
+        weights.append(np.full(int(keep.sum()), weight))
+    points, rho, weights = np.vstack(points), np.concatenate(rho), np.concatenate(weights)
+    order = np.argsort(rho, kind="stable")
+    seen_pieces = sum(w == 1.0 for _, _, w in placed)
+    return Centerline(
+        points[order], rho[order], marker, np.vstack([p for _, p, _ in placed]),
+        rm.dropped_px, visible, seen_pieces, guide is not None, weights[order],
+    )  # fmt: skip
+
+
+def _place_along_guide(pieces, guide):
+    """[(rho0, path oriented along the guide, weight 1)] sorted by rho0, the rod's length
+    (the guide's, px) and the pieces off the guide."""
+    length = _arc(guide)[-1]
+    if not length > 0:
+        raise PerceptionError("the guide (the previous shape) has no length")
+    guide_rho = _arc(guide) / length
+    tree = cKDTree(guide)
+    placed, left = [], []
+    for path in pieces:
+        distance, index = tree.query(path)
+        if np.median(distance) > GUIDE_DISTANCE_PX:
+            left.append(path)
+            continue
+        r, a = guide_rho[index], _arc(path)
+        if len(path) > 2 and np.corrcoef(a, r)[0, 1] < 0:
+            path, r = path[::-1], r[::-1]
+            a = _arc(path)
+        placed.append((float(np.median(r - a / length)), path, 1.0))
+    if not placed:
+        raise PerceptionError(
+            f"no rod-coloured piece lies within {GUIDE_DISTANCE_PX:.0f} px of the previous "
+            "shape: the rod jumped, or what is seen is not the rod"
+        )
+    placed.sort(key=lambda item: item[0])
+    for (r0, p0, _), (r1, _, _) in zip(placed, placed[1:], strict=False):
+        if r1 < r0 + _arc(p0)[-1] / length - OVERLAP:
+            raise PerceptionError(
+                "two visible pieces overlap along the previous shape (the rod crosses "
+                "itself, or the shape changed too much between frames)"
+            )
+    return placed, length, left
+
+
+def _tangent(path: np.ndarray, at_end: bool) -> np.ndarray:
+    """Unit tangent at an end of a path, pointing out of it."""
+    k = min(8, len(path) - 1)
+    d = path[-1] - path[-1 - k] if at_end else path[0] - path[k]
+    return d / max(np.linalg.norm(d), 1e-9)
+
+
+def _chain_from_anchor(pieces, anchor, params):
+    """Without a guide: chain the pieces from the marker end by smooth continuation and
+    bridge each gap with a cubic Hermite curve; [(rho0, path, weight)], the length (px) of
+    the chain, and the pieces left out."""
+    if anchor is None:
+        _check_left_out(None, [(0.0, pieces[0], 1.0)], pieces[1:])
+        raise PerceptionError(
+            f"the rod is seen in {len(pieces)} pieces and there is no marker (nor start) to "
+            "order them from, nor a previous shape"
+        )
+    first = min(range(len(pieces)), key=lambda i: min(
+        np.linalg.norm(pieces[i][0] - anchor), np.linalg.norm(pieces[i][-1] - anchor)))  # fmt: skip
+    path = pieces[first]
+    if np.linalg.norm(path[-1] - anchor) < np.linalg.norm(path[0] - anchor):
+        path = path[::-1]
+    chain, rest = [(path, 1.0)], [p for i, p in enumerate(pieces) if i != first]
+    _check_held_end(anchor, path[0], sum(_arc(p)[-1] for p in pieces))
+    while rest:
+        end, out = chain[-1][0][-1], _tangent(chain[-1][0], at_end=True)
+        best = None
+        for i, piece in enumerate(rest):
+            for p in (piece, piece[::-1]):
+                d = p[0] - end
+                gap = np.linalg.norm(d)
+                into = -_tangent(p, at_end=False)
+                if gap > 0 and out @ d > BRIDGE_COS * gap and into @ d > BRIDGE_COS * gap:
+                    if best is None or gap < best[0]:
+                        best = (gap, i, p)
+        if best is None:
+            break
+        gap, i, p = best
+        bridge = CubicHermiteSpline([0.0, 1.0], np.vstack([end, p[0]]),
+                                    np.vstack([out * gap, -_tangent(p, False) * gap]))  # fmt: skip
+        samples = bridge(np.linspace(0.0, 1.0, max(int(gap), 2) + 1))
+        chain += [(samples[1:-1] if len(samples) > 2 else samples, BRIDGE_WEIGHT), (p, 1.0)]
+        rest.pop(i)
+    length = sum(_arc(p)[-1] for p, _ in chain) + sum(
+        np.linalg.norm(b[0] - a[-1]) for (a, _), (b, _) in zip(chain, chain[1:], strict=False)
+    )
+    placed, at = [], 0.0
+    for k, (p, weight) in enumerate(chain):
+        if k > 0:
+            at += np.linalg.norm(p[0] - chain[k - 1][0][-1])
+        placed.append((at / length, p, weight))
+        at += _arc(p)[-1]
+    return placed, length, rest
+
+
+def _check_held_end(marker, end, length: float) -> None:
+    """Without a guide, refuse a view whose held end is hidden: its length is unknown."""
+    if marker is None:
+        return
+    gap = float(np.linalg.norm(np.asarray(end) - marker))
+    if gap > HELD_END_GAP * length:
+        raise PerceptionError(
+            f"the rod's held end looks hidden: the nearest rod end is {gap:.0f} px from the "
+            f"marker ({100 * gap / length:.0f} % of the {length:.0f} px of rod seen); without "
+            "a previous shape the hidden length is unknown"
+        )
+
+
+def _check_left_out(rm: RodMask, placed, left) -> None:
+    """Pieces that are not part of the rod: refused when as large as a good part of it."""
+    if not left:
+        return
+    rod_px = sum(len(p) for _, p, w in placed if w == 1.0)
+    big = [len(p) for p in left if len(p) >= SIMILAR_BLOB * rod_px]
+    if big:
+        raise PerceptionError(
+            f"several rod-coloured blobs of similar size: the rod's path covers {rod_px} px "
+            f"of skeleton, other pieces {', '.join(map(str, sorted(big, reverse=True)))} px "
+            "that do not continue it; which is the rod? (check the HSV thresholds, or what "
+            "else of the rod's colour is in view)"
+        )
 
 
 def _check_one_rod(rm: RodMask, path: np.ndarray) -> None:

@@ -45,7 +45,7 @@ from drake_rodservo.core.control import (
     workspace_constraints,
 )
 from drake_rodservo.core.estimators import EstimatorError
-from drake_rodservo.core.features import FeatureBasis, FeatureError, fit
+from drake_rodservo.core.features import FeatureBasis, FeatureError, fit, fit_partial, reconstruct
 from drake_rodservo.core.gains import GainAdapter, GainError
 from drake_rodservo.core.perception import PerceptionError, PerceptionParams, extract_centerline
 
@@ -56,27 +56,75 @@ class Observation:
 
     valid: bool
     features: np.ndarray  # (p,) s = pinv(B) c, eq. (7); zeros when not valid
-    centerline: np.ndarray  # (N, 2) pixels, first point at the marker end
+    centerline: np.ndarray  # (N, 2) pixels, first point at the marker end (of a partial
+    # view: the completed curve B s at N equally spaced rho)
     rho: np.ndarray  # (N,) normalised arc length
-    residual: float  # mean ||c_i - (B s)_i|| (px)
-    message: str  # why the frame is not valid ("" when it is)
+    residual: float  # mean ||c_i - (B s)_i|| (px) over the points seen
+    message: str  # why the frame is not valid ("" when it is); a note on a partial view
+    visible_fraction: float = 1.0  # of the rod's length in view
+    seen: np.ndarray | None = None  # (M, 2) the visible points of a partial view
+    guided: bool = False  # a partial view completed with the prior (else: gaps bridged)
 
     @staticmethod
     def invalid(p: int, num_points: int, message: str) -> Observation:
         return Observation(
             False, np.zeros(p), np.zeros((num_points, 2)), np.linspace(0, 1, num_points),
-            float("nan"), message,
+            float("nan"), message, 0.0,
         )  # fmt: skip
 
 
-def observe(image: np.ndarray, perception: PerceptionParams, basis: FeatureBasis) -> Observation:
-    """Perception (Section IV-A) and features (Section III-A) of one RGB(A) frame."""
+def observe(
+    image: np.ndarray,
+    perception: PerceptionParams,
+    basis: FeatureBasis,
+    prior: np.ndarray | None = None,
+) -> Observation:
+    """Perception (Section IV-A) and features (Section III-A) of one RGB(A) frame.
+
+    `prior`: the features this frame is expected to show (``prediction``: the last valid
+    frame's moved by J dr), or None. A fully visible rod is fitted as in the paper (eq. 7)
+    whatever the prior; a partial view (see core.perception.extract_centerline) is placed
+    along the prior's curve and fitted to the visible points with the prior
+    (core.features.fit_partial), so the hidden part is completed by the prediction.
+    Without a prior a partial view's gaps are bridged and the observation says so.
+    """
+    guide = None
+    if prior is not None and np.all(np.isfinite(prior)):
+        guide = reconstruct(prior, np.linspace(0.0, 1.0, GUIDE_SAMPLES), basis)
+    else:
+        prior = None
     try:
-        c = extract_centerline(image, perception)
-        f = fit(c.points, c.rho, basis)
+        c = extract_centerline(image, perception, guide=guide)
+        if not c.partial:
+            f = fit(c.points, c.rho, basis)
+            return Observation(True, f.features, c.points, c.rho, float(f.residual), "")
+        f = fit_partial(c.points, c.rho, basis, c.weights, prior if c.guided else None,
+                        perception.prior_std_px, perception.point_std_px,
+                        perception.num_points)  # fmt: skip
     except (PerceptionError, FeatureError) as e:
         return Observation.invalid(basis.size, perception.num_points, str(e))
-    return Observation(True, f.features, c.points, c.rho, float(f.residual), "")
+    rho = np.linspace(0.0, 1.0, perception.num_points)
+    note = (
+        f"{100 * c.visible_fraction:.0f} % of the rod in view in {c.pieces} piece(s), "
+        + ("completed with the prior" if c.guided else
+           "no previous shape: gaps bridged by smooth continuation from the marker end")
+    )  # fmt: skip
+    return Observation(
+        True, f.features, reconstruct(f.features, rho, basis), rho, float(f.residual), note,
+        c.visible_fraction, c.points[c.weights > BRIDGED], c.guided,
+    )  # fmt: skip
+
+
+GUIDE_SAMPLES = 400  # points of the prior's curve that a partial view is placed along
+BRIDGED = 0.5  # points of a lower fit weight were bridged, not seen
+
+
+def prediction(params: ServoParams, state: ServoState) -> np.ndarray | None:
+    """The features the next frame should show: the last valid frame's moved by the motion
+    commanded since, through the current estimate (s_prev + J dr); None before any."""
+    if state.s_prev is None:
+        return None
+    return state.s_prev + params.estimator.jacobian(state.estimator) @ state.dr_since_prev
 
 
 STALL_IMPROVEMENT = 0.03  # an improvement by less than this fraction is no progress
@@ -102,6 +150,7 @@ class ServoParams:
     covariance_inflation: float = 10.0
     stall_steps: int = 0  # 0: no recovery from a stall
     floor_px: float = 0.0  # no stall recovery below this error (the servo's tolerance)
+    min_visible_fraction: float = 0.0  # below: no estimator update (a partial view)
 
     def __post_init__(self):
         if self.law not in ("clip", "qp"):
@@ -172,9 +221,18 @@ def initial_state(params: ServoParams) -> ServoState:
 
 
 def step(
-    params: ServoParams, state: ServoState, s_k: np.ndarray | None, s_target: np.ndarray
+    params: ServoParams,
+    state: ServoState,
+    s_k: np.ndarray | None,
+    s_target: np.ndarray,
+    visible: float = 1.0,
 ) -> tuple[ServoState, StepOut]:
-    """One frame of the servo (see the module docstring for the order of its parts)."""
+    """One frame of the servo (see the module docstring for the order of its parts).
+
+    `visible`: the fraction of the rod the frame showed (Observation.visible_fraction).
+    Below params.min_visible_fraction the features are mostly the prior, not a measurement,
+    and the estimator skips the update; above it, the update's measurement noise is divided
+    by the visible fraction."""
     est = params.estimator
     valid = s_k is not None and bool(np.all(np.isfinite(s_k)))
     x = state.estimator
@@ -183,8 +241,9 @@ def step(
     updated = False
     if valid and state.s_prev is not None:  # 1. eq. (15)-(21)
         ds, dr_prev = s_k - state.s_prev, state.dr_since_prev
+        weight = min(visible, 1.0) if visible >= params.min_visible_fraction else 0.0
         try:
-            x, updated = est.update(x, ds, dr_prev)
+            x, updated = est.update(x, ds, dr_prev, weight) if weight > 0 else (x, False)
         except EstimatorError:
             updated = False  # a NaN upstream: keep the last estimate
         J = est.jacobian(x)

@@ -3,6 +3,7 @@
 ```
 scene.color_image -> FeatureExtractor -> observation (centerline, s_k, valid)
 observation, s* -> ServoController (core.servo.step: J_k, lambda_k, dr_k, r_k) -> command
+ServoController.prediction (s_prev + J dr, from its state) -> FeatureExtractor.prior
 command -> scene.command (workspace guard, differential IK, UR5)
 ```
 
@@ -51,6 +52,7 @@ def build_closed_loop(s: Scenario, meshcat=None) -> ClosedLoop:
     controller = builder.AddSystem(ServoController(servo_params(s), period))
     builder.Connect(world.GetOutputPort("color_image"), extractor.image_port)
     builder.Connect(extractor.observation_port, controller.observation_port)
+    builder.Connect(controller.GetOutputPort("prediction"), extractor.prior_port)
     builder.Connect(controller.GetOutputPort("command"), world.GetInputPort("command"))
     builder.ExportInput(controller.target_port, "target")
     exports = {

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
+    Box,
     ClippingRange,
     ColorRenderCamera,
     DepthRange,
@@ -299,6 +300,7 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
     # plane whose joints carry its weight.
     plant.set_gravity_enabled(ur5, False)
     plant.set_gravity_enabled(rod.instance, False)
+    _add_occluders(plant, s)
     plant.Finalize()
     controller_plant = _add_ur5_controller_plant(s)
     q_ur5, rod_angles = start_positions(s, controller_plant, rod)
@@ -341,7 +343,7 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
         if not s.camera.render_robot:
             _hide_arm_from_camera(plant, scene_graph, ur5)
         clear_color = None
-        if s.camera.table_as_background:
+        if s.camera.table_as_background and not s.camera.render_robot and not s.occluders:
             clear_color = _table_to_background(plant, scene_graph)
         camera = builder.AddSystem(_make_camera(s, scene_graph, clear_color))
         builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
@@ -393,6 +395,15 @@ def _table_to_background(plant, scene_graph):
                 colors.append(props.GetProperty("phong", "diffuse"))
                 scene_graph.RemoveRole(plant.get_source_id(), geometry_id, Role.kPerception)
     return colors[0]
+
+
+def _add_occluders(plant: MultibodyPlant, s: Scenario) -> None:
+    """The scenario's occluders: boxes welded to the world, visual only (no collision)."""
+    for i, box in enumerate(s.occluders):
+        X_WB = RigidTransform(RollPitchYaw(0.0, 0.0, np.radians(box.yaw_deg)), box.center)
+        plant.RegisterVisualGeometry(
+            plant.world_body(), X_WB, Box(*box.size), f"occluder_{i}", np.array(box.color)
+        )
 
 
 def _hide_arm_from_camera(plant, scene_graph, ur5) -> None:

@@ -1,8 +1,10 @@
 """The servo loop's two LeafSystems: thin shells around the pure cores.
 
-- ``FeatureExtractor``: camera image -> Observation (centerline, rho, features s, valid),
-  by ``core.servo.observe``; a cached output, computed when someone asks (the controller,
-  once per camera period), so the camera renders only at the control rate.
+- ``FeatureExtractor``: camera image (and, for a partial view, the controller's
+  prediction of the features as the prior) -> Observation (centerline, rho, features s,
+  valid, visible fraction), by ``core.servo.observe``; a cached output, computed when
+  someone asks (the controller, once per camera period), so the camera renders only at
+  the control rate.
 - ``ServoController``: one periodic update at the camera period that calls
   ``core.servo.step`` on the current observation; its ``ServoState`` and the last
   ``StepOut`` live in the Context (abstract state), and its outputs are read from them
@@ -26,6 +28,7 @@ from drake_rodservo.core.servo import (
     StepOut,
     initial_state,
     observe,
+    prediction,
     step,
 )
 
@@ -38,6 +41,7 @@ class FeatureExtractor(LeafSystem):
         name: FeatureExtractor
         input_ports:
         - color_image
+        - prior (optional)
         output_ports:
         - observation
         - features
@@ -52,12 +56,17 @@ class FeatureExtractor(LeafSystem):
         self.image_port = self.DeclareAbstractInputPort(
             "color_image", AbstractValue.Make(ImageRgba8U())
         )
+        # The features this frame should show (NaN: none); unconnected: no prior.
+        self.prior_port = self.DeclareVectorInputPort("prior", basis.size)
         self.observation_port = self.DeclareAbstractOutputPort(
             "observation",
             lambda: AbstractValue.Make(Observation.invalid(basis.size, perception.num_points, "")),
             self._calc_observation,
         )
-        ticket = {self.input_port_ticket(self.image_port.get_index())}
+        ticket = {
+            self.input_port_ticket(self.image_port.get_index()),
+            self.input_port_ticket(self.prior_port.get_index()),
+        }
         self.DeclareVectorOutputPort(
             "features", basis.size, self._calc_features, prerequisites_of_calc=ticket
         )
@@ -70,7 +79,8 @@ class FeatureExtractor(LeafSystem):
             if self._camera is None
             else self._camera(image, context.get_time())
         )
-        output.set_value(observe(rgb, self._perception, self._basis))
+        prior = self.prior_port.Eval(context) if self.prior_port.HasValue(context) else None
+        output.set_value(observe(rgb, self._perception, self._basis, prior))
 
     def _calc_features(self, context, output):
         output.SetFromVector(self.observation_port.Eval(context).features)
@@ -93,6 +103,7 @@ class ServoController(LeafSystem):
         - dr
         - jacobian
         - gain
+        - prediction
         - step
     """
 
@@ -113,6 +124,7 @@ class ServoController(LeafSystem):
             ("dr", q, self._calc_dr),
             ("jacobian", p * q, self._calc_jacobian),
             ("gain", 1, self._calc_gain),
+            ("prediction", p, self._calc_prediction),
         ):
             self.DeclareVectorOutputPort(name, size, calc, prerequisites_of_calc=ticket)
         self.DeclareAbstractOutputPort(
@@ -134,7 +146,11 @@ class ServoController(LeafSystem):
         obs = self.observation_port.Eval(context)
         s_k = obs.features if obs.valid else None
         new, out = step(
-            self._params, self.servo_state(context), s_k, self.target_port.Eval(context)
+            self._params,
+            self.servo_state(context),
+            s_k,
+            self.target_port.Eval(context),
+            obs.visible_fraction,
         )
         state.get_mutable_abstract_state(self._servo_state).set_value(new)
         state.get_mutable_abstract_state(self._last).set_value((out, obs))
@@ -152,6 +168,10 @@ class ServoController(LeafSystem):
 
     def _calc_gain(self, context, output):
         output.SetAtIndex(0, self.servo_state(context).gain)
+
+    def _calc_prediction(self, context, output):
+        s = prediction(self._params, self.servo_state(context))
+        output.SetFromVector(np.full(self._params.p, np.nan) if s is None else s)
 
     def _calc_step(self, context, output):
         last = self.last_step(context)

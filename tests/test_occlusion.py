@@ -1,0 +1,141 @@
+"""Partial views: the rod completed across what an occluder or the arm hides."""
+
+import cv2
+import numpy as np
+import pytest
+from synthetic import BACKGROUND, draw_rod, wave
+
+from drake_rodservo.config.build import feature_basis, load_scenario, perception_params
+from drake_rodservo.config.scenario import FeatureConfig, PerceptionConfig, ScenarioError
+from drake_rodservo.core.estimators import make_estimator
+from drake_rodservo.core.features import reconstruct
+from drake_rodservo.core.servo import observe
+
+PARAMS = perception_params(PerceptionConfig())
+BASIS = feature_basis(FeatureConfig())
+
+
+def previous(t):
+    """The previous frame's rod: the test curve moved and bent a little."""
+    return np.c_[521 - 400 * t, 241 + 88 * np.sin(2 * np.pi * 0.8 * t) - 40 * t]
+
+
+def _by_arc_length(curve, n=4000):
+    pts = curve(np.linspace(0, 1, n))
+    arc = np.r_[0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
+    return pts, arc / arc[-1]
+
+
+def _banded(fraction, where):
+    """The test rod with a band of background hiding `fraction` of its length."""
+    img, _, _ = draw_rod()
+    pts, rho = _by_arc_length(wave)
+    a = {"start": 0.0, "middle": 0.5 - fraction / 2, "end": 1.0 - fraction}[where]
+    band = pts[(rho >= a) & (rho <= a + fraction)]
+    cv2.polylines(img, [np.round(band * 16).astype(np.int32)], False, BACKGROUND, 13,
+                  cv2.LINE_8, 4)  # fmt: skip
+    return img, (a, a + fraction)
+
+
+def _errors(obs, hidden):
+    """RMS distance (px) of the completed curve to the true one at the same arc length,
+    where visible and where hidden."""
+    pts, rho_true = _by_arc_length(wave)
+    r = np.linspace(0, 1, 201)
+    truth = np.c_[np.interp(r, rho_true, pts[:, 0]), np.interp(r, rho_true, pts[:, 1])]
+    d = np.linalg.norm(reconstruct(obs.features, r, BASIS) - truth, axis=1)
+    inside = (r >= hidden[0]) & (r <= hidden[1])
+    return np.sqrt(np.mean(d[~inside] ** 2)), np.sqrt(np.mean(d[inside] ** 2))
+
+
+@pytest.fixture(scope="module")
+def prior():
+    img, _, _ = draw_rod(curve=previous)
+    return observe(img, PARAMS, BASIS).features
+
+
+@pytest.mark.parametrize("where", ["start", "middle", "end"])
+@pytest.mark.parametrize("fraction", [0.1, 0.2, 0.3])
+def test_a_hidden_band_is_completed_from_the_previous_frame(prior, fraction, where):
+    img, hidden = _banded(fraction, where)
+    obs = observe(img, PARAMS, BASIS, prior)
+    assert obs.valid and obs.guided, obs.message
+    visible, occluded = _errors(obs, hidden)
+    assert visible < 2.0 and occluded < 4.0, (visible, occluded)
+    # The visible fraction is measured (the band's edges hide a little more than the band).
+    assert 1 - fraction - 0.06 < obs.visible_fraction < 1 - fraction + 0.02
+    assert obs.seen is not None and len(obs.seen) < PARAMS.num_points
+
+
+def test_a_fully_visible_rod_ignores_the_prior(prior):
+    img, _, _ = draw_rod()
+    with_prior, without = observe(img, PARAMS, BASIS, prior), observe(img, PARAMS, BASIS)
+    np.testing.assert_array_equal(with_prior.features, without.features)
+    assert with_prior.visible_fraction == 1.0 and with_prior.message == ""
+
+
+def test_without_a_prior_a_gap_is_bridged_and_flagged():
+    img, hidden = _banded(0.2, "middle")
+    obs = observe(img, PARAMS, BASIS)
+    assert obs.valid and not obs.guided
+    assert "no previous shape" in obs.message
+    visible, occluded = _errors(obs, hidden)  # ordered from the marker end: no wrong order
+    assert visible < 3.0 and occluded < 3.0
+
+
+def test_without_a_prior_a_hidden_held_end_is_refused():
+    img, _ = _banded(0.1, "start")
+    obs = observe(img, PARAMS, BASIS)
+    assert not obs.valid and "held end looks hidden" in obs.message
+
+
+def test_too_wide_a_gap_and_too_little_rod_are_no_usable_rod(prior):
+    img, _ = _banded(0.45, "middle")
+    obs = observe(img, PARAMS, BASIS, prior)
+    assert not obs.valid and "max_gap_fraction" in obs.message
+    img, _ = _banded(0.6, "end")
+    obs = observe(img, PARAMS, BASIS, prior)
+    assert not obs.valid and "max_gap_fraction" in obs.message
+
+
+def test_a_piece_far_from_the_prior_is_not_taken_for_the_rod(prior):
+    img, _ = _banded(0.2, "middle")
+    cv2.line(img, (100, 440), (400, 460), (25, 75, 240), 5)  # another blue object
+    obs = observe(img, PARAMS, BASIS, prior)
+    assert not obs.valid and "several rod-coloured blobs" in obs.message
+
+
+def test_estimator_weight_scales_the_information_of_an_update():
+    kinds = (
+        ("ukf", dict(a=1.0, U=1e-4, dU=1e-4, W=0.03)),
+        ("lkf", dict(Q=1e-4, R=0.03)),
+        ("rls", dict(forgetting=0.95)),
+    )
+    for kind, settings in kinds:
+        est = make_estimator(kind, 4, 2, initial_covariance=1.0, min_motion=0.0, deadzone=0.0,
+                             **settings)  # fmt: skip
+        x0 = est.initial_state(np.zeros((4, 2)))
+        ds, dr = np.array([1.0, -2.0, 0.5, 3.0]), np.array([0.3, -0.1])
+        full, _ = est.update(x0, ds, dr, 1.0)
+        half, _ = est.update(x0, ds, dr, 0.5)
+        moved_full = np.linalg.norm(est.jacobian(full) @ dr)
+        moved_half = np.linalg.norm(est.jacobian(half) @ dr)
+        assert 0 < moved_half < moved_full, kind
+        with pytest.raises(ValueError, match="weight"):
+            est.update(x0, ds, dr, 0.0)
+
+
+@pytest.mark.parametrize(
+    "occluder, message",
+    [
+        ("{center: [0.45, -0.1, 0.05], size: [0.05, 0.05, 0.02]}", "clear the rod"),
+        ("{center: [0.45, -0.1, 0.1], size: [0.05, 0.0, 0.02]}", "size"),
+        ("{center: [0.45, -0.1, 0.1], color: [0.1, 0.3, 0.95, 1.0]}", "inside the rod's HSV"),
+        ("{center: [0.45, -0.1, 0.1], colour: [0.5, 0.5, 0.5, 1.0]}", "colour"),
+    ],
+    ids=["touching", "flat", "rod_colour", "typo"],
+)
+def test_a_bad_occluder_is_refused_by_name(occluder, message):
+    with pytest.raises(ScenarioError, match=message) as e:
+        load_scenario(text=f"occluders: [{occluder}]")
+    assert "occluders[0]" in str(e.value)
