@@ -16,8 +16,11 @@ BASIS = feature_basis(FeatureConfig())
 
 
 def previous(t):
-    """The previous frame's rod: the test curve moved and bent a little."""
-    return np.c_[521 - 400 * t, 241 + 88 * np.sin(2 * np.pi * 0.8 * t) - 40 * t]
+    """The previous frame's rod: the test curve turned by 0.6 degrees and moved by 2 px (a
+    rod does not stretch: the same length)."""
+    c, s = np.cos(0.01), np.sin(0.01)
+    p = wave(t) - [320.0, 240.0]
+    return np.c_[c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1]] + [322.0, 239.0]
 
 
 def _by_arc_length(curve, n=4000):

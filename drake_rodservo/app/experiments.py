@@ -33,7 +33,7 @@ from drake_rodservo.config.build import (
     start_command,
     validate,
 )
-from drake_rodservo.config.scenario import Scenario
+from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core import servo
 from drake_rodservo.core.features import BASES, FeatureBasis, fit_batch
 from drake_rodservo.core.perception import PerceptionError, extract_centerline
@@ -314,6 +314,63 @@ def servo_tasks(s: Scenario, out: Path, tasks=TASKS, estimators=("rls", "lkf", "
         out / "servo_tasks.md",
         "Shape servoing, six tasks x three estimators, fixed lambda (IV-D)",
     )
+
+
+def occluder_over(s: Scenario, fraction: float = 0.2, at: float = 0.5):
+    """An occluder over `fraction` of the rod's length centred at arc length `at` (0: held
+    end, 1: clamp end) of the rod's start shape: a box along the rod there, 4 cm across,
+    5 cm above it."""
+    from drake_rodservo.config.build import rod_geometry
+    from drake_rodservo.config.scenario import OccluderConfig
+    from drake_rodservo.core.rod_statics import chain_points, static_equilibrium
+
+    r, start = s.rod, s.robot.start
+    geo, base = rod_geometry(r), np.radians(r.clamp_angle_deg)
+    clamp = np.array(r.clamp_position)
+    theta = static_equilibrium(geo, clamp, base, np.array(start[:2]), np.radians(start[2]))
+    pts = chain_points(geo, theta, clamp, base)[::-1]  # from the held end
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))] / r.length
+    mid = np.array([np.interp(at, arc, pts[:, i]) for i in (0, 1)])
+    ahead = np.array([np.interp(min(at + 0.05, 1), arc, pts[:, i]) for i in (0, 1)])
+    behind = np.array([np.interp(max(at - 0.05, 0), arc, pts[:, i]) for i in (0, 1)])
+    yaw = np.degrees(np.arctan2(*(ahead - behind)[::-1]))
+    return OccluderConfig(center=[float(mid[0]), float(mid[1]), r.height + 0.05],
+                          size=[fraction * r.length, 0.04, 0.01], yaw_deg=float(yaw))  # fmt: skip
+
+
+def occlusion_tasks(
+    s: Scenario, out: Path, tasks=TASKS, fraction: float = 0.2, workers: int | None = None
+) -> str:
+    """The six IV-D tasks with the arm rendered and an occluder over `fraction` of the rod
+    mid-span (of its start shape): the paper's limitation 3, handled (default estimator)."""
+    from drake_rodservo.app.executor import map_tasks
+
+    units = [{"task": t.name, "fraction": fraction, "scenario": dump_scenario(s)} for t in tasks]
+    results = map_tasks(_occlusion_unit, units, workers=workers, desc="occlusion")
+    rows = [{"task": u["task"], **m} for u, m in zip(units, results, strict=True)]
+    return _write_table(
+        rows,
+        ["task", "end_reason", "servo_steps", "final_error_px", "true_shape_error_m",
+         "min_visible_fraction", "partial_view_fraction", "lost_frames"],
+        out / "occlusion_tasks.md",
+        f"Six IV-D tasks, arm rendered, an occluder over {100 * fraction:.0f} % of the rod "
+        "mid-span",
+    )  # fmt: skip
+
+
+def _occlusion_unit(unit: dict) -> dict:
+    from drake_rodservo.config.build import load_scenario
+
+    s = load_scenario(text=unit["scenario"])
+    task = next(t for t in TASKS if t.name == unit["task"])
+    st = for_task(s, task)
+    st.camera.render_robot = True
+    st.occluders = [occluder_over(st, unit["fraction"])]
+    st = validate(st)
+    result = run_servo(st, record_target(st))
+    keys = ("end_reason", "servo_steps", "final_error_px", "true_shape_error_m",
+            "min_visible_fraction", "partial_view_fraction", "lost_frames", "message")  # fmt: skip
+    return {k: result.metrics[k] for k in keys}
 
 
 FAULTS = {

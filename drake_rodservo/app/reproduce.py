@@ -7,7 +7,8 @@ max_steps after 900 servo steps (converging runs take 100-500). The perturbation
 repetition is the same for every estimator and gain criterion (paired comparisons). Both
 regimes run side by side: ``paper`` (models/paper.scenarios.yaml: FPS sampling, NURBS
 n = 8, the clipped law of eq. 30, no recovery) and ``default`` (the well-conditioned
-default scenario); both without the arm rendered, as the paper assumes a full view. The estimators' measurement noise of each regime is set by
+default scenario); both without the arm rendered, as the paper assumes a full view.
+The estimators' measurement noise of each regime is set by
 ``rodservo noise`` on a calibration motion from the default start (a straight 2 cm pull),
 which is none of the evaluated runs; RLS has no noise setting (forgetting 0.95).
 

@@ -134,15 +134,16 @@ SIMILAR_BLOB = 0.3  # a blob off the rod this large, relative to the rod's, is a
 
 def find_marker(
     rgb: np.ndarray, coarse_hsv: np.ndarray, params: PerceptionParams
-) -> np.ndarray | None:
-    """Centroid (u, v) of the red fiducial marker, or None.
+) -> tuple[np.ndarray | None, float]:
+    """Centroid (u, v) of the red fiducial marker (None if there is none) and its radius
+    (px, from its area; 0 if none).
 
     Found on the 1/4-scale image, then refined at full scale in a window around it.
     """
     mask = _in_range(coarse_hsv, params.marker_hsv_lower, params.marker_hsv_upper)
     moments = cv2.moments(mask, binaryImage=True)
     if moments["m00"] < 1:
-        return None
+        return None, 0.0
     u, v = COARSE * np.array([moments["m10"], moments["m01"]]) / moments["m00"]
     h = 6 * COARSE + params.roi_margin
     u0, v0 = max(int(u) - h, 0), max(int(v) - h, 0)
@@ -150,7 +151,8 @@ def find_marker(
     fine = cv2.moments(
         _in_range(_hsv(window), params.marker_hsv_lower, params.marker_hsv_upper), True
     )
-    return np.array([u0 + fine["m10"] / fine["m00"], v0 + fine["m01"] / fine["m00"]])
+    centroid = np.array([u0 + fine["m10"] / fine["m00"], v0 + fine["m01"] / fine["m00"]])
+    return centroid, float(np.sqrt(fine["m00"] / np.pi))
 
 
 @dataclass(frozen=True)
@@ -281,9 +283,11 @@ FULL_VIEW = 0.95  # one piece at least this long, relative to the guide, is the 
 GUIDE_DISTANCE_PX = 20.0  # a piece farther than this from the guide (median) is not the rod
 BRIDGE_WEIGHT = 0.1  # fit weight of a bridged (assumed, not seen) point
 BRIDGE_COS = 0.5  # a bridge leaves and enters its pieces within 60 degrees of their tangents
+END_ANCHOR = 0.03  # a piece ending this near (x the rod's length) an end of the guide ends
+# at the rod's end there: rho 0 or 1 exactly (else a hidden length error would drift)
 OVERLAP = 0.05  # pieces overlapping along the guide by more than this (rho) are refused
-HELD_END_GAP = 0.12  # without a guide, a marker this far (x the length seen) from the rod's
-# nearest end means the held end is hidden (the marker sits 3-7 % of the length beyond it)
+HELD_END_GAP = 5.0  # without a guide, a marker this far (x its radius) from the rod's
+# nearest end means the held end is hidden (it sits 2.5-3.5 radii beyond the end)
 
 
 def extract_centerline(
@@ -291,6 +295,7 @@ def extract_centerline(
     params: PerceptionParams,
     start: np.ndarray | None = None,
     guide: np.ndarray | None = None,
+    length: float | None = None,
 ) -> Centerline:
     """Ordered centerline of the rod in an RGB(A) image.
 
@@ -299,29 +304,37 @@ def extract_centerline(
 
     Partial views (an occluder or the arm hides part of the rod): `guide` is the previous
     frame's shape moved by the commanded motion, a dense curve (K, 2) from the held end
-    (rho 0) to the clamp end (rho 1). Each visible piece is placed along it: oriented and
-    offset so that its own arc length, over the guide's length, best matches where its
-    pixels project on the guide; so a piece's rho is measured along the rod, a gap is
-    not a kink, and a hidden end is seen as hidden. Without a guide (a first frame), pieces
+    (rho 0) to the clamp end (rho 1). Each visible piece is placed along it: oriented by
+    where its pixels project on the guide, and starting at rho 0 if it starts at the
+    guide's start (within 3 % of the length), ending at rho 1 if it ends at the guide's
+    end, else offset so that its own arc length best matches the projections; so a
+    piece's rho is measured along the rod, a gap is not a kink, and a hidden end is seen
+    as hidden. Without a guide (a first frame), pieces
     are chained from the marker end by smooth continuation, the gaps bridged by a cubic
     Hermite curve along the pieces' end tangents (its points get a low fit weight), and the
     result says it was not guided. A stretch wider than max_gap_fraction of the rod, or a
     visible fraction below min_visible_fraction, is no usable rod.
+
+    `length` (px): the rod's length in the image, if known (the servo passes the target
+    curve's: the rod is inextensible and moves in a plane facing the camera). rho is
+    measured over it; without it, over the guide's own length, which would let a
+    completion's error in the hidden length feed back into the next frame's rho.
     """
     rgb = as_rgb(image)
     coarse_hsv = _hsv(rgb[::COARSE, ::COARSE])
-    marker = find_marker(rgb, coarse_hsv, params)
+    marker, marker_radius = find_marker(rgb, coarse_hsv, params)
     anchor = np.asarray(start, dtype=float) if start is not None else marker
     rm = rod_mask(rgb, coarse_hsv, params)
     mask, offset = rm.mask, rm.offset
     local_anchor = None if anchor is None else anchor - offset
     pieces = skeleton_pieces(mask, params.max_gap)
     guide = None if guide is None else np.asarray(guide, dtype=float)
-    whole = len(pieces) == 1 and (
-        guide is None or _arc(pieces[0])[-1] >= FULL_VIEW * _arc(guide)[-1]
-    )
+    if guide is not None and length is None:
+        length = float(_arc(guide)[-1])
+    whole = len(pieces) == 1 and (guide is None or _arc(pieces[0])[-1] >= FULL_VIEW * length)
     if not whole:
-        return _partial_centerline(pieces, rm, marker, anchor, guide, params)
+        held = (marker, marker_radius) if start is None else (None, 0.0)
+        return _partial_centerline(pieces, rm, held, anchor, guide, length, params)
     path = skeleton_path(mask, local_anchor, params.max_gap) + offset
     _check_one_rod(rm, path)
     if len(path) < params.num_points:
@@ -329,7 +342,7 @@ def extract_centerline(
             f"the rod skeleton has {len(path)} pixels, fewer than num_points = {params.num_points}"
         )
     if guide is None and start is None:
-        _check_held_end(marker, path[0], _arc(path)[-1])
+        _check_held_end(marker, marker_radius, path[0])
     if params.refine_ends:
         path = refine_ends(path, mask, offset)
     if params.smoothing > 0:
@@ -347,16 +360,24 @@ def extract_centerline(
     return Centerline(path[idx], arc[idx] / arc[-1], marker, path, rm.dropped_px)
 
 
-def _partial_centerline(pieces, rm: RodMask, marker, anchor, guide, params) -> Centerline:
+def _partial_centerline(pieces, rm: RodMask, held, anchor, guide, length, params) -> Centerline:
     """The centerline of a partial view (see extract_centerline): visible points with their
-    rho, and the fit weight of each."""
+    rho, and the fit weight of each. held: the marker and its radius (None, 0: unchecked)."""
+    marker = held[0]
     pieces = [p + rm.offset for p in pieces]
-    if params.smoothing > 0:
-        pieces = [smooth_path(p, params.smoothing) if len(p) > 1 else p for p in pieces]
+    width = np.count_nonzero(rm.mask) / max(sum(_arc(p)[-1] for p in pieces), 1.0)
+
+    def finish(path, rod_start: bool, rod_end: bool):
+        """Refine the ends that are the rod's (not an occluder's cut), then smooth."""
+        if params.refine_ends and (rod_start or rod_end) and len(path) > 2:
+            path = refine_ends(path, rm.mask, rm.offset, (rod_start, rod_end), width)
+        return smooth_path(path, params.smoothing) if params.smoothing > 0 else path
+
     if guide is not None:
-        placed, length, left = _place_along_guide(pieces, guide)
+        placed, left = _place_along_guide(pieces, guide, length, finish)
     else:
-        placed, length, left = _chain_from_anchor(pieces, anchor, params)
+        pieces = [finish(p, False, False) if len(p) > 1 else p for p in pieces]
+        placed, length, left = _chain_from_anchor(pieces, anchor, held)
     _check_left_out(rm, placed, left)
     # Hidden stretches (bridged or not): between the seen pieces, and at both ends.
     spans = [(r0, r0 + _arc(p)[-1] / length) for r0, p, w in placed if w == 1.0]
@@ -395,13 +416,14 @@ def _partial_centerline(pieces, rm: RodMask, marker, anchor, guide, params) -> C
     )  # fmt: skip
 
 
-def _place_along_guide(pieces, guide):
-    """[(rho0, path oriented along the guide, weight 1)] sorted by rho0, the rod's length
-    (the guide's, px) and the pieces off the guide."""
-    length = _arc(guide)[-1]
-    if not length > 0:
-        raise PerceptionError("the guide (the previous shape) has no length")
-    guide_rho = _arc(guide) / length
+def _place_along_guide(pieces, guide, length: float, finish):
+    """[(rho0, path oriented along the guide, weight 1)] sorted by rho0 (rho measured over
+    `length`, px), and the pieces off the guide. finish(path, rod_start, rod_end) refines
+    and smooths a raw piece."""
+    guide_arc = _arc(guide)
+    if not guide_arc[-1] > 0 or not length > 0:
+        raise PerceptionError("the guide (the previous shape) or the rod's length is zero")
+    guide_rho = guide_arc / guide_arc[-1]
     tree = cKDTree(guide)
     placed, left = [], []
     for path in pieces:
@@ -409,11 +431,19 @@ def _place_along_guide(pieces, guide):
         if np.median(distance) > GUIDE_DISTANCE_PX:
             left.append(path)
             continue
-        r, a = guide_rho[index], _arc(path)
-        if len(path) > 2 and np.corrcoef(a, r)[0, 1] < 0:
-            path, r = path[::-1], r[::-1]
-            a = _arc(path)
-        placed.append((float(np.median(r - a / length)), path, 1.0))
+        if len(path) > 2 and np.corrcoef(_arc(path), guide_rho[index])[0, 1] < 0:
+            path = path[::-1]
+        rod_start = np.linalg.norm(path[0] - guide[0]) < END_ANCHOR * length
+        rod_end = np.linalg.norm(path[-1] - guide[-1]) < END_ANCHOR * length
+        path = finish(path, rod_start, rod_end)
+        a = _arc(path)
+        if rod_start:
+            r0 = 0.0  # it starts where the rod's held end is expected: that end is seen
+        elif rod_end:
+            r0 = 1.0 - a[-1] / length  # it ends at the clamp end
+        else:
+            r0 = float(np.median(guide_rho[tree.query(path)[1]] - a / length))
+        placed.append((r0, path, 1.0))
     if not placed:
         raise PerceptionError(
             f"no rod-coloured piece lies within {GUIDE_DISTANCE_PX:.0f} px of the previous "
@@ -426,7 +456,7 @@ def _place_along_guide(pieces, guide):
                 "two visible pieces overlap along the previous shape (the rod crosses "
                 "itself, or the shape changed too much between frames)"
             )
-    return placed, length, left
+    return placed, left
 
 
 def _tangent(path: np.ndarray, at_end: bool) -> np.ndarray:
@@ -436,7 +466,7 @@ def _tangent(path: np.ndarray, at_end: bool) -> np.ndarray:
     return d / max(np.linalg.norm(d), 1e-9)
 
 
-def _chain_from_anchor(pieces, anchor, params):
+def _chain_from_anchor(pieces, anchor, held):
     """Without a guide: chain the pieces from the marker end by smooth continuation and
     bridge each gap with a cubic Hermite curve; [(rho0, path, weight)], the length (px) of
     the chain, and the pieces left out."""
@@ -452,7 +482,7 @@ def _chain_from_anchor(pieces, anchor, params):
     if np.linalg.norm(path[-1] - anchor) < np.linalg.norm(path[0] - anchor):
         path = path[::-1]
     chain, rest = [(path, 1.0)], [p for i, p in enumerate(pieces) if i != first]
-    _check_held_end(anchor, path[0], sum(_arc(p)[-1] for p in pieces))
+    _check_held_end(held[0], held[1], path[0])
     while rest:
         end, out = chain[-1][0][-1], _tangent(chain[-1][0], at_end=True)
         best = None
@@ -484,16 +514,16 @@ def _chain_from_anchor(pieces, anchor, params):
     return placed, length, rest
 
 
-def _check_held_end(marker, end, length: float) -> None:
+def _check_held_end(marker, radius: float, end) -> None:
     """Without a guide, refuse a view whose held end is hidden: its length is unknown."""
-    if marker is None:
+    if marker is None or radius <= 0:
         return
     gap = float(np.linalg.norm(np.asarray(end) - marker))
-    if gap > HELD_END_GAP * length:
+    if gap > HELD_END_GAP * radius:
         raise PerceptionError(
             f"the rod's held end looks hidden: the nearest rod end is {gap:.0f} px from the "
-            f"marker ({100 * gap / length:.0f} % of the {length:.0f} px of rod seen); without "
-            "a previous shape the hidden length is unknown"
+            f"marker, {gap / radius:.1f} marker radii (it sits 2.5-3.5 beyond the end); "
+            "without a previous shape the hidden length is unknown"
         )
 
 
@@ -529,8 +559,16 @@ def _check_one_rod(rm: RodMask, path: np.ndarray) -> None:
         )
 
 
-def refine_ends(path: np.ndarray, mask: np.ndarray, offset: np.ndarray) -> np.ndarray:
-    """Extend both path ends to the rod's ends, measured from the mask's area.
+def refine_ends(
+    path: np.ndarray,
+    mask: np.ndarray,
+    offset: np.ndarray,
+    ends: tuple[bool, bool] = (True, True),
+    width: float | None = None,
+) -> np.ndarray:
+    """Extend the path's ends (both, or those `ends` names: start, end) to the rod's ends,
+    measured from the mask's area (`width`: the rod's, px; default: the mask's area over
+    the path's length).
 
     Thinning stops about half a rod width short of each end, at a pixel that jitters from
     frame to frame. The mask area beyond the end (along the end tangent, within a rod
@@ -539,17 +577,20 @@ def refine_ends(path: np.ndarray, mask: np.ndarray, offset: np.ndarray) -> np.nd
     """
     rows, cols = np.nonzero(mask)
     pixels = np.c_[cols, rows] + offset
-    length = np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))
-    width = len(pixels) / max(length, 1.0)
+    if width is None:
+        width = len(pixels) / max(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)), 1.0)
     k = min(8, len(path) - 1)
-    ends = []
-    for end, inner in ((path[0], path[k]), (path[-1], path[-1 - k])):
+    out = []
+    for end, inner, wanted in ((path[0], path[k], ends[0]), (path[-1], path[-1 - k], ends[1])):
+        if not wanted:
+            out.append(np.empty((0, 2)))
+            continue
         t = (end - inner) / max(np.linalg.norm(end - inner), 1e-9)
         rel = pixels - end
         along, across = rel @ t, rel @ np.array([-t[1], t[0]])
         beyond = (along > 0) & (along < 3 * width) & (np.abs(across) <= width)
-        ends.append(end + t * (np.count_nonzero(beyond) / width))
-    return np.vstack([ends[0], path, ends[1]])
+        out.append((end + t * (np.count_nonzero(beyond) / width))[None, :])
+    return np.vstack([out[0], path, out[1]])
 
 
 def smooth_path(path: np.ndarray, sigma: float) -> np.ndarray:

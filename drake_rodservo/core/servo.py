@@ -78,6 +78,7 @@ def observe(
     perception: PerceptionParams,
     basis: FeatureBasis,
     prior: np.ndarray | None = None,
+    length_px: float | None = None,
 ) -> Observation:
     """Perception (Section IV-A) and features (Section III-A) of one RGB(A) frame.
 
@@ -87,6 +88,8 @@ def observe(
     along the prior's curve and fitted to the visible points with the prior
     (core.features.fit_partial), so the hidden part is completed by the prediction.
     Without a prior a partial view's gaps are bridged and the observation says so.
+    `length_px`: the rod's length in the image (``curve_length`` of the target's features,
+    say), over which a partial view's rho is measured; default: the prior curve's length.
     """
     guide = None
     if prior is not None and np.all(np.isfinite(prior)):
@@ -94,7 +97,7 @@ def observe(
     else:
         prior = None
     try:
-        c = extract_centerline(image, perception, guide=guide)
+        c = extract_centerline(image, perception, guide=guide, length=length_px)
         if not c.partial:
             f = fit(c.points, c.rho, basis)
             return Observation(True, f.features, c.points, c.rho, float(f.residual), "")
@@ -116,6 +119,14 @@ def observe(
 
 
 GUIDE_SAMPLES = 400  # points of the prior's curve that a partial view is placed along
+
+
+def curve_length(features: np.ndarray, basis: FeatureBasis) -> float:
+    """Arc length (px) of the curve B s of features s."""
+    curve = reconstruct(features, np.linspace(0.0, 1.0, GUIDE_SAMPLES), basis)
+    return float(np.linalg.norm(np.diff(curve, axis=0), axis=1).sum())
+
+
 BRIDGED = 0.5  # points of a lower fit weight were bridged, not seen
 
 

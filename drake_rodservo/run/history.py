@@ -19,6 +19,7 @@ class History:
 
     time: np.ndarray  # (K,) s, when the controller saw frame k
     valid: np.ndarray  # (K,) bool, the frame gave features
+    visible_fraction: np.ndarray  # (K,) of the rod's length in view (0 without a rod)
     babbling: np.ndarray  # (K,) bool, dr_k came from the initial babbling (Remark 2)
     recovering: np.ndarray  # (K,) bool, dr_k came from a recovery (core.servo)
     holding: np.ndarray  # (K,) bool, the run had converged and was holding the shape
@@ -65,4 +66,6 @@ class History:
     def load(cls, path: Path) -> History:
         with np.load(path) as data:
             names = [f.name for f in dataclasses.fields(cls)]
-            return cls(**{n: data[n] for n in names if n in data})
+            fields = {n: data[n] for n in names if n in data}
+        fields.setdefault("visible_fraction", np.where(fields["valid"], 1.0, 0.0))  # older logs
+        return cls(**fields)

@@ -88,6 +88,7 @@ def _frame(loop, simulator, context, controller_context, ports, target, rows, ru
     row = {
         "time": frame * loop.period,
         "valid": out.valid,
+        "visible_fraction": obs.visible_fraction,
         "babbling": out.babbling,
         "features": obs.features if obs.valid else (out.error + target.features),
         "error": out.error,

@@ -4,6 +4,7 @@
 scene.color_image -> FeatureExtractor -> observation (centerline, s_k, valid)
 observation, s* -> ServoController (core.servo.step: J_k, lambda_k, dr_k, r_k) -> command
 ServoController.prediction (s_prev + J dr, from its state) -> FeatureExtractor.prior
+s* -> FeatureExtractor.target (its curve's length: the rod's length in the image)
 command -> scene.command (workspace guard, differential IK, UR5)
 ```
 
@@ -55,6 +56,7 @@ def build_closed_loop(s: Scenario, meshcat=None) -> ClosedLoop:
     builder.Connect(controller.GetOutputPort("prediction"), extractor.prior_port)
     builder.Connect(controller.GetOutputPort("command"), world.GetInputPort("command"))
     builder.ExportInput(controller.target_port, "target")
+    builder.ConnectInput("target", extractor.target_port)
     exports = {
         "observation": extractor.observation_port,
         "features": extractor.GetOutputPort("features"),

@@ -26,6 +26,7 @@ from drake_rodservo.core.servo import (
     ServoParams,
     ServoState,
     StepOut,
+    curve_length,
     initial_state,
     observe,
     prediction,
@@ -42,6 +43,7 @@ class FeatureExtractor(LeafSystem):
         input_ports:
         - color_image
         - prior (optional)
+        - target (optional)
         output_ports:
         - observation
         - features
@@ -58,6 +60,9 @@ class FeatureExtractor(LeafSystem):
         )
         # The features this frame should show (NaN: none); unconnected: no prior.
         self.prior_port = self.DeclareVectorInputPort("prior", basis.size)
+        # s*: its curve's length is the rod's length in the image (for partial views).
+        self.target_port = self.DeclareVectorInputPort("target", basis.size)
+        self._length_of = {}
         self.observation_port = self.DeclareAbstractOutputPort(
             "observation",
             lambda: AbstractValue.Make(Observation.invalid(basis.size, perception.num_points, "")),
@@ -66,6 +71,7 @@ class FeatureExtractor(LeafSystem):
         ticket = {
             self.input_port_ticket(self.image_port.get_index()),
             self.input_port_ticket(self.prior_port.get_index()),
+            self.input_port_ticket(self.target_port.get_index()),
         }
         self.DeclareVectorOutputPort(
             "features", basis.size, self._calc_features, prerequisites_of_calc=ticket
@@ -80,7 +86,14 @@ class FeatureExtractor(LeafSystem):
             else self._camera(image, context.get_time())
         )
         prior = self.prior_port.Eval(context) if self.prior_port.HasValue(context) else None
-        output.set_value(observe(rgb, self._perception, self._basis, prior))
+        length = None
+        if self.target_port.HasValue(context):
+            target = self.target_port.Eval(context)
+            key = target.tobytes()
+            if key not in self._length_of:  # one target per run: computed once
+                self._length_of = {key: curve_length(target, self._basis)}
+            length = self._length_of[key]
+        output.set_value(observe(rgb, self._perception, self._basis, prior, length))
 
     def _calc_features(self, context, output):
         output.SetFromVector(self.observation_port.Eval(context).features)
