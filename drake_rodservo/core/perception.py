@@ -376,8 +376,7 @@ def _partial_centerline(pieces, rm: RodMask, held, anchor, guide, length, params
     if guide is not None:
         placed, left = _place_along_guide(pieces, guide, length, finish)
     else:
-        pieces = [finish(p, False, False) if len(p) > 1 else p for p in pieces]
-        placed, length, left = _chain_from_anchor(pieces, anchor, held)
+        placed, length, left = _chain_from_anchor(pieces, anchor, held, finish)
     _check_left_out(rm, placed, left)
     # Hidden stretches (bridged or not): between the seen pieces, and at both ends.
     spans = [(r0, r0 + _arc(p)[-1] / length) for r0, p, w in placed if w == 1.0]
@@ -466,10 +465,11 @@ def _tangent(path: np.ndarray, at_end: bool) -> np.ndarray:
     return d / max(np.linalg.norm(d), 1e-9)
 
 
-def _chain_from_anchor(pieces, anchor, held):
+def _chain_from_anchor(pieces, anchor, held, finish):
     """Without a guide: chain the pieces from the marker end by smooth continuation and
     bridge each gap with a cubic Hermite curve; [(rho0, path, weight)], the length (px) of
-    the chain, and the pieces left out."""
+    the chain, and the pieces left out. The chain's two ends are taken as the rod's (refined
+    by finish(path, rod_start, rod_end), as a guided view's are), the cut ends are not."""
     if anchor is None:
         _check_left_out(None, [(0.0, pieces[0], 1.0)], pieces[1:])
         raise PerceptionError(
@@ -502,6 +502,11 @@ def _chain_from_anchor(pieces, anchor, held):
         samples = bridge(np.linspace(0.0, 1.0, max(int(gap), 2) + 1))
         chain += [(samples[1:-1] if len(samples) > 2 else samples, BRIDGE_WEIGHT), (p, 1.0)]
         rest.pop(i)
+    seen = [k for k, (_, w) in enumerate(chain) if w == 1.0]
+    chain = [
+        (finish(p, k == seen[0], k == seen[-1]) if w == 1.0 and len(p) > 1 else p, w)
+        for k, (p, w) in enumerate(chain)
+    ]
     length = sum(_arc(p)[-1] for p, _ in chain) + sum(
         np.linalg.norm(b[0] - a[-1]) for (a, _), (b, _) in zip(chain, chain[1:], strict=False)
     )
@@ -531,12 +536,12 @@ def _check_left_out(rm: RodMask, placed, left) -> None:
     """Pieces that are not part of the rod: refused when as large as a good part of it."""
     if not left:
         return
-    rod_px = sum(len(p) for _, p, w in placed if w == 1.0)
-    big = [len(p) for p in left if len(p) >= SIMILAR_BLOB * rod_px]
+    rod_px = sum(_arc(p)[-1] for _, p, w in placed if w == 1.0)
+    big = [_arc(p)[-1] for p in left if _arc(p)[-1] >= SIMILAR_BLOB * rod_px]
     if big:
         raise PerceptionError(
-            f"several rod-coloured blobs of similar size: the rod's path covers {rod_px} px "
-            f"of skeleton, other pieces {', '.join(map(str, sorted(big, reverse=True)))} px "
+            f"several rod-coloured blobs of similar size: the rod's path is {rod_px:.0f} px "
+            f"long, other pieces {', '.join(f'{b:.0f}' for b in sorted(big, reverse=True))} px "
             "that do not continue it; which is the rod? (check the HSV thresholds, or what "
             "else of the rod's colour is in view)"
         )

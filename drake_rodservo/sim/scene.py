@@ -209,8 +209,10 @@ class Scene:
 def solve_ur5_ik(
     plant: MultibodyPlant, X_WG: RigidTransform, tol: float = 1e-9, q0=None
 ) -> np.ndarray:
-    """UR5 joint angles placing the grip frame at X_WG (damped Newton, elbow up, tool down;
-    from q0 when given, so that a path is followed continuously)."""
+    """UR5 joint angles placing the grip frame at X_WG (damped Newton with steps of at most
+    0.2 rad, elbow up, tool down; from q0 when given, so that a path is followed
+    continuously). Without q0 the angles are wrapped into [-pi, pi) (within the joints'
+    +-2 pi limits)."""
     context = plant.CreateDefaultContext()
     grip = plant.GetFrameByName("grip")
     p = X_WG.translation()
@@ -223,7 +225,7 @@ def solve_ur5_ik(
         err_rot = (X_WG.rotation() @ X.rotation().inverse()).ToAngleAxis()
         err = np.concatenate([err_rot.angle() * err_rot.axis(), p - X.translation()])
         if np.linalg.norm(err) < tol:
-            return q
+            return q if q0 is not None else (q + np.pi) % (2 * np.pi) - np.pi
         J = plant.CalcJacobianSpatialVelocity(
             context,
             JacobianWrtVariable.kQDot,
@@ -232,7 +234,8 @@ def solve_ur5_ik(
             plant.world_frame(),
             plant.world_frame(),
         )
-        q = q + np.linalg.solve(J.T @ J + 1e-6 * np.eye(6), J.T @ err)
+        dq = np.linalg.solve(J.T @ J + 1e-6 * np.eye(6), J.T @ err)
+        q = q + dq * min(1.0, 0.2 / max(np.abs(dq).max(), 1e-12))
     raise ValueError(
         f"the UR5 cannot reach the grip pose at {p} (IK residual {np.linalg.norm(err):.2e})"
     )
