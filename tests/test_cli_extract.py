@@ -108,3 +108,26 @@ def test_extract_uses_the_servo_pipeline_settings(tmp_path):
     assert main(["extract", str(image), "--out", str(out)]) == 0
     expected = extract_centerline(rgb, perception_params(load_scenario().perception))
     np.testing.assert_allclose(json.loads(out.read_text())["centerline"], expected.points)
+
+
+def test_extract_reports_a_partial_view_and_completes_it_with_a_prior(tmp_path, capsys):
+    from test_occlusion import _banded, previous
+
+    before, _, _ = draw_rod(curve=previous)
+    after, _ = _banded(0.2, "end")
+    paths = {}
+    for name, rgb in (("before", before), ("after", after)):
+        paths[name] = tmp_path / f"{name}.png"
+        cv2.imwrite(str(paths[name]), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    prior, out, overlay = tmp_path / "before.json", tmp_path / "after.json", tmp_path / "o.png"
+    assert main(["extract", str(paths["before"]), "--out", str(prior)]) == 0
+    args = ["extract", str(paths["after"]), "--out", str(out), "--overlay", str(overlay)]
+    assert main([*args, "--prior", str(prior)]) == 0
+    record = json.loads(out.read_text())
+    assert record["completed_with_prior"] and 0.7 < record["visible_fraction"] < 0.85
+    assert "% of the rod in view" in capsys.readouterr().out
+    assert len(record["centerline"]) == 50  # the completed curve, hidden part included
+    assert cv2.imread(str(overlay)).shape == after.shape
+    # A prior of another basis is refused by name.
+    assert main([*args, "--prior", str(prior), "--basis", "nurbs"]) == 2
+    assert "--prior" in capsys.readouterr().err

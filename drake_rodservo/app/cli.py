@@ -110,21 +110,27 @@ def cmd_scene_demo(args) -> int:
     return 0
 
 
-def draw_overlay(rgb: np.ndarray, centerline, reconstruction: np.ndarray) -> np.ndarray:
-    """The image with the skeleton path (yellow), the N points (green), the first point
-    (magenta ring), the marker (cyan cross) and the reconstruction B s (red)."""
+def draw_overlay(rgb: np.ndarray, obs, curve: np.ndarray) -> np.ndarray:
+    """The image with the skeleton path (yellow), the points seen (green), the first point
+    (magenta ring), the marker (cyan cross) and the fitted curve B s over the whole rod
+    (red: of a partial view, the completed curve, hidden part included)."""
     import cv2
 
+    c = obs.extraction
     out = np.ascontiguousarray(rgb.copy())
-    cv2.polylines(out, [centerline.path.astype(np.int32)], False, (255, 220, 0), 1)
-    cv2.polylines(out, [np.round(reconstruction).astype(np.int32)], False, (255, 0, 0), 1)
-    for u, v in np.round(centerline.points).astype(int):
+    cv2.polylines(out, [np.round(c.path).astype(np.int32)], False, (255, 220, 0), 1)
+    cv2.polylines(out, [np.round(curve).astype(np.int32)], False, (255, 0, 0), 1)
+    seen = c.points if c.weights is None else c.points[c.weights == 1.0]
+    for u, v in np.round(seen).astype(int):
         cv2.circle(out, (int(u), int(v)), 2, (0, 200, 0), -1)
-    u0, v0 = np.round(centerline.points[0]).astype(int)
+    u0, v0 = np.round(curve[0]).astype(int)
     cv2.circle(out, (int(u0), int(v0)), 6, (255, 0, 255), 2)
-    if centerline.marker is not None:
-        mu, mv = np.round(centerline.marker).astype(int)
+    if c.marker is not None:
+        mu, mv = np.round(c.marker).astype(int)
         cv2.drawMarker(out, (int(mu), int(mv)), (0, 255, 255), cv2.MARKER_CROSS, 12, 2)
+    if c.partial:
+        note = f"{100 * obs.visible_fraction:.0f} % visible" + ("" if obs.guided else ", unguided")
+        cv2.putText(out, note, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 0, 0), 1)
     return out
 
 
@@ -142,10 +148,11 @@ def cmd_extract(args) -> int:
     import cv2
 
     from drake_rodservo.config.build import feature_basis, perception_params, validate
-    from drake_rodservo.core.features import fit
-    from drake_rodservo.core.perception import PerceptionError, extract_centerline
+    from drake_rodservo.core.features import reconstruct
+    from drake_rodservo.core.perception import PerceptionError
+    from drake_rodservo.core.servo import observe
 
-    inputs = [args.image, args.scenario]
+    inputs = [args.image, args.scenario, args.prior]
     check_output_file(args.out, "--out", inputs=inputs)
     if args.overlay is not None:
         check_output_file(args.overlay, "--overlay", inputs=[*inputs, args.out], image=True)
@@ -169,29 +176,54 @@ def cmd_extract(args) -> int:
     validate(s)  # the overrides are scenario values: same checks, same messages
     params = perception_params(s.perception)
     basis = feature_basis(s.features)
-    centerline = extract_centerline(rgb, params, start=args.start)
-    result = fit(centerline.points, centerline.rho, basis)
+    prior = None if args.prior is None else _prior_features(args.prior, basis)
+    obs = observe(rgb, params, basis, prior, start=args.start)
+    if not obs.valid:
+        raise PerceptionError(obs.message)
+    c = obs.extraction
     record = {
         "image": str(args.image),
         "basis": basis.name,
         "order": basis.order,
-        "centerline": centerline.points.tolist(),
-        "rho": centerline.rho.tolist(),
-        "marker": None if centerline.marker is None else centerline.marker.tolist(),
-        "features": result.features.tolist(),
-        "reconstruction_error_px": result.residual,
-        "dropped_px": centerline.dropped_px,
+        "centerline": obs.centerline.tolist(),
+        "rho": obs.rho.tolist(),
+        "marker": None if c.marker is None else c.marker.tolist(),
+        "features": obs.features.tolist(),
+        "reconstruction_error_px": obs.residual,
+        "dropped_px": c.dropped_px,
+        "visible_fraction": obs.visible_fraction,
+        "pieces": c.pieces,
+        "completed_with_prior": obs.guided,
+        "note": obs.message,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(record, indent=2))
     if args.overlay is not None:
-        _write_image(args.overlay, draw_overlay(rgb, centerline, result.reconstruction))
-    dropped = f", {centerline.dropped_px} rod-coloured px dropped" if centerline.dropped_px else ""
+        curve = reconstruct(obs.features, np.linspace(0.0, 1.0, 4 * len(obs.rho)), basis)
+        _write_image(args.overlay, draw_overlay(rgb, obs, curve))
+    dropped = f", {c.dropped_px} rod-coloured px dropped" if c.dropped_px else ""
+    partial = f"; {obs.message}" if c.partial else ""
     print(
-        f"wrote {args.out}: {len(centerline.points)} points, "
-        f"reconstruction error {result.residual:.3f} px{dropped}"
+        f"wrote {args.out}: {len(obs.centerline)} points, "
+        f"reconstruction error {obs.residual:.3f} px{dropped}{partial}"
     )
     return 0
+
+
+def _prior_features(path: Path, basis) -> np.ndarray:
+    """The features of a previous `rodservo extract` output (same basis and order)."""
+    try:
+        data = json.loads(path.read_text())
+        features = np.array(data["features"], dtype=float)
+        same = data["basis"] == basis.name and data["order"] == basis.order
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise OutputError(f"--prior {path}: not the JSON of `rodservo extract` ({e})") from e
+    if not same or features.shape != (basis.size,) or not np.all(np.isfinite(features)):
+        raise OutputError(
+            f"--prior {path}: features of {data['basis']} order {data['order']}, not the "
+            f"{basis.name} order {basis.order} of this extraction"
+        )
+    return features
 
 
 def _summary(metrics: dict, out: Path) -> str:
@@ -453,6 +485,13 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--hsv-upper", nargs=3, type=int, metavar=("H", "S", "V"), default=None)
     ex.add_argument("--out", type=Path, required=True, help="output JSON file")
     ex.add_argument("--overlay", type=Path, default=None, help="save a drawing of what was found")
+    ex.add_argument(
+        "--prior",
+        type=Path,
+        default=None,
+        help="the JSON `rodservo extract` wrote for the previous frame: a partial view is "
+        "placed along its curve and completed with its features",
+    )
     ex.set_defaults(func=cmd_extract)
 
     bm = sub.add_parser(

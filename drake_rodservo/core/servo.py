@@ -47,7 +47,12 @@ from drake_rodservo.core.control import (
 from drake_rodservo.core.estimators import EstimatorError
 from drake_rodservo.core.features import FeatureBasis, FeatureError, fit, fit_partial, reconstruct
 from drake_rodservo.core.gains import GainAdapter, GainError
-from drake_rodservo.core.perception import PerceptionError, PerceptionParams, extract_centerline
+from drake_rodservo.core.perception import (
+    Centerline,
+    PerceptionError,
+    PerceptionParams,
+    extract_centerline,
+)
 
 
 @dataclass(frozen=True)
@@ -64,6 +69,7 @@ class Observation:
     visible_fraction: float = 1.0  # of the rod's length in view
     seen: np.ndarray | None = None  # (M, 2) the visible points of a partial view
     guided: bool = False  # a partial view completed with the prior (else: gaps bridged)
+    extraction: Centerline | None = None  # what perception found (path, marker), to draw
 
     @staticmethod
     def invalid(p: int, num_points: int, message: str) -> Observation:
@@ -79,6 +85,7 @@ def observe(
     basis: FeatureBasis,
     prior: np.ndarray | None = None,
     length_px: float | None = None,
+    start: np.ndarray | None = None,
 ) -> Observation:
     """Perception (Section IV-A) and features (Section III-A) of one RGB(A) frame.
 
@@ -90,6 +97,7 @@ def observe(
     Without a prior a partial view's gaps are bridged and the observation says so.
     `length_px`: the rod's length in the image (``curve_length`` of the target's features,
     say), over which a partial view's rho is measured; default: the prior curve's length.
+    `start`: the pixel the held end is nearest (default: the marker).
     """
     guide = None
     if prior is not None and np.all(np.isfinite(prior)):
@@ -97,10 +105,11 @@ def observe(
     else:
         prior = None
     try:
-        c = extract_centerline(image, perception, guide=guide, length=length_px)
+        c = extract_centerline(image, perception, start=start, guide=guide, length=length_px)
         if not c.partial:
             f = fit(c.points, c.rho, basis)
-            return Observation(True, f.features, c.points, c.rho, float(f.residual), "")
+            return Observation(True, f.features, c.points, c.rho, float(f.residual), "",
+                               extraction=c)  # fmt: skip
         f = fit_partial(c.points, c.rho, basis, c.weights, prior if c.guided else None,
                         perception.prior_std_px, perception.point_std_px,
                         perception.num_points)  # fmt: skip
@@ -114,7 +123,7 @@ def observe(
     )  # fmt: skip
     return Observation(
         True, f.features, reconstruct(f.features, rho, basis), rho, float(f.residual), note,
-        c.visible_fraction, c.points[c.weights > BRIDGED], c.guided,
+        c.visible_fraction, c.points[c.weights > BRIDGED], c.guided, c,
     )  # fmt: skip
 
 
