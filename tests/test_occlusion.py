@@ -142,3 +142,47 @@ def test_a_bad_occluder_is_refused_by_name(occluder, message):
     with pytest.raises(ScenarioError, match=message) as e:
         load_scenario(text=f"occluders: [{occluder}]")
     assert "occluders[0]" in str(e.value)
+
+
+def _rgba_image(rgb):
+    from pydrake.systems.sensors import ImageRgba8U
+
+    image = ImageRgba8U(rgb.shape[1], rgb.shape[0])
+    image.mutable_data[:, :, :3] = rgb
+    image.mutable_data[:, :, 3] = 255
+    return image
+
+
+def test_the_extractor_completes_a_partial_view_with_the_prior_port(prior):
+    from drake_rodservo.sim.systems import FeatureExtractor
+
+    extractor = FeatureExtractor(PARAMS, BASIS)
+    context = extractor.CreateDefaultContext()
+    img, _ = _banded(0.2, "middle")
+    extractor.image_port.FixValue(context, _rgba_image(img))
+    unguided = extractor.observation_port.Eval(context)
+    assert unguided.valid and not unguided.guided
+    extractor.prior_port.FixValue(context, prior)
+    guided = extractor.observation_port.Eval(context)
+    assert guided.valid and guided.guided
+    extractor.prior_port.FixValue(context, np.full(BASIS.size, np.nan))  # no prior yet
+    assert not extractor.observation_port.Eval(context).guided
+
+
+@pytest.mark.slow
+def test_the_servo_reaches_its_target_with_the_arm_and_an_occluder_mid_span():
+    from drake_rodservo.app.experiments import TASKS, for_task, occluder_over
+    from drake_rodservo.config.build import validate
+    from drake_rodservo.run.servo import run_servo
+    from drake_rodservo.run.target import record_target
+
+    s = for_task(load_scenario(), TASKS[0])
+    assert s.camera.render_robot  # the default
+    s.occluders = [occluder_over(s, 0.2)]
+    s = validate(s)
+    m = run_servo(s, record_target(s)).metrics
+    assert m["end_reason"] == "converged", m["message"]
+    assert m["true_shape_error_m"] < 2e-3
+    # The occluder did hide part of the rod all along, and no frame was lost.
+    assert m["partial_view_fraction"] > 0.9 and m["min_visible_fraction"] < 0.85
+    assert m["lost_frames"] == 0

@@ -385,6 +385,9 @@ def cmd_experiment(args) -> int:
         "tasks": lambda: experiments.servo_tasks(s, out / "tasks"),
         "faults": lambda: experiments.fault_cases(s, out / "faults"),
         "gains": lambda: experiments.gain_comparison(s, out / "gains"),
+        "occlusion": lambda: experiments.occlusion_tasks(
+            s, out / "occlusion", fraction=args.fraction
+        ),
     }
     for name in EXPERIMENTS if args.name == "all" else [args.name]:
         t0 = time.perf_counter()
@@ -513,12 +516,16 @@ def build_parser() -> argparse.ArgumentParser:
     ns.set_defaults(func=cmd_noise)
 
     xp = sub.add_parser("experiment", help="run a Section IV experiment (single runs)")
-    xp.add_argument("name", choices=[*EXPERIMENTS, "all"])
+    xp.add_argument("name", choices=[*EXPERIMENTS, "occlusion", "all"],
+                    help="all: the Section IV ones; occlusion: the six IV-D tasks with the arm "
+                         "rendered and an occluder mid-span (beyond the paper)")  # fmt: skip
     xp.add_argument("--scenario", type=Path, default=None)
     _add_out(xp, "out/experiments")
     xp.add_argument("--frames", type=_positive_int, default=2000,
                     help="centerlines for 'features'")  # fmt: skip
     xp.add_argument("--steps", type=_positive_int, default=600, help="circle steps for 'circle'")
+    xp.add_argument("--fraction", type=_number("positive"), default=0.2,
+                    help="of the rod's length the occluder covers, for 'occlusion'")  # fmt: skip
     xp.set_defaults(func=cmd_experiment)
 
     rp = sub.add_parser(

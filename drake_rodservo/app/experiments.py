@@ -345,7 +345,11 @@ def occlusion_tasks(
     mid-span (of its start shape): the paper's limitation 3, handled (default estimator)."""
     from drake_rodservo.app.executor import map_tasks
 
-    units = [{"task": t.name, "fraction": fraction, "scenario": dump_scenario(s)} for t in tasks]
+    out.mkdir(parents=True, exist_ok=True)
+    units = [
+        {"task": t.name, "fraction": fraction, "scenario": dump_scenario(s), "out": str(out)}
+        for t in tasks
+    ]
     results = map_tasks(_occlusion_unit, units, workers=workers, desc="occlusion")
     rows = [{"task": u["task"], **m} for u, m in zip(units, results, strict=True)]
     return _write_table(
@@ -367,7 +371,10 @@ def _occlusion_unit(unit: dict) -> dict:
     st.camera.render_robot = True
     st.occluders = [occluder_over(st, unit["fraction"])]
     st = validate(st)
-    result = run_servo(st, record_target(st))
+    target = record_target(st)
+    result = run_servo(st, target)
+    plots.plot_partial_view(target.image, target.centerline, result.history,
+                            Path(unit["out"]) / f"{task.name}.png")  # fmt: skip
     keys = ("end_reason", "servo_steps", "final_error_px", "true_shape_error_m",
             "min_visible_fraction", "partial_view_fraction", "lost_frames", "message")  # fmt: skip
     return {k: result.metrics[k] for k in keys}

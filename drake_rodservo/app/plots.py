@@ -346,3 +346,21 @@ def plot_reproduction(groups: dict, folder) -> dict:
         fig.suptitle(caption)
         figures[caption] = _save(fig, folder / f"{name}.png")
     return figures
+
+
+def plot_partial_view(target_image, target_centerline, history, path) -> Path:
+    """A partially hidden run: the target frame with s*'s completed curve (red), the last
+    frame's completed curve (blue dashed), and the visible fraction over the run."""
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": [3, 2]})
+    ax.imshow(target_image)
+    ax.plot(*np.asarray(target_centerline).T, "r-", lw=1.5, label="target s* (completed)")
+    last = history.centerline[-1].reshape(-1, 2)
+    ax.plot(*last.T, "b--", lw=1.0, label="last frame (completed)")
+    ax.set_axis_off()
+    ax.legend(loc="lower left", fontsize=8)
+    bx.plot(history.time, history.visible_fraction, "k-")
+    bx.set_xlabel("time (s)")
+    bx.set_ylabel("visible fraction of the rod")
+    bx.set_ylim(0, 1.05)
+    bx.grid(alpha=0.3)
+    return _save(fig, path)
