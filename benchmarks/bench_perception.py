@@ -1,7 +1,10 @@
 """Perception and feature speed: extraction on a 640x480 frame, one fit, a batch of 10000.
 
 Goals (issue 3): extraction <= 3 ms median; one fit (N = 50, n = 8) <= 30 us;
-10000 centerlines fitted in batch <= 0.2 s. The frame is rendered by the default scene.
+10000 centerlines fitted in batch <= 0.2 s. The frame is rendered by the default scene
+(the arm in view). Issue 11: extraction <= 3 ms with the arm in view; also measured, a
+partial view (an occluder over 20 % of the rod mid-span) placed along the prior and
+completed (core.servo.observe with a prior).
 Run: .venv/bin/python benchmarks/bench_perception.py
 """
 
@@ -20,6 +23,7 @@ from drake_rodservo.config.build import feature_basis, perception_params
 from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.features import fit, fit_batch
 from drake_rodservo.core.perception import extract_centerline
+from drake_rodservo.core.servo import observe
 
 
 def per_call(fn, number: int, repeat: int = 15) -> float:
@@ -27,16 +31,20 @@ def per_call(fn, number: int, repeat: int = 15) -> float:
     return float(np.median(timeit.repeat(fn, number=number, repeat=repeat)) / number)
 
 
-def rendered_frame() -> np.ndarray:
-    """A frame of the default scene, rendered in a child process so that the renderer's
-    threads do not share the CPU with the timings."""
+def rendered_frame(occluded: bool = False) -> np.ndarray:
+    """A frame of the default scene (with an occluder over 20 % of the rod mid-span),
+    rendered in a child process so that the renderer's threads do not share the CPU with
+    the timings."""
     code = (
         "import sys, numpy as np\n"
+        "from drake_rodservo.app.experiments import occluder_over\n"
         "from drake_rodservo.sim.motion import SceneRun\n"
         "from drake_rodservo.config.build import validate\n"
         "from drake_rodservo.config.scenario import Scenario\n"
         "from drake_rodservo.sim.scene import build_scene\n"
-        "run = SceneRun.start(build_scene(validate(Scenario())))\n"
+        "s = Scenario()\n"
+        f"s.occluders = [occluder_over(s, 0.2)] if {occluded} else []\n"
+        "run = SceneRun.start(build_scene(validate(s)))\n"
         "np.save(sys.argv[1], np.array(run.output('color_image').data))\n"
     )
     with tempfile.TemporaryDirectory() as folder:
@@ -46,6 +54,13 @@ def rendered_frame() -> np.ndarray:
 
 
 def main() -> None:
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):  # as the servo loop runs
+        _measure()
+
+
+def _measure() -> None:
     frame = rendered_frame()
     scenario = Scenario()  # the servo's own pipeline and features
     params = perception_params(scenario.perception)
@@ -67,6 +82,17 @@ def main() -> None:
     print(f"  one fit N=50 n={basis.order} {basis.name:7s}: {t_fit * 1e6:6.1f} us (goal <= 30 us)")
     print(
         f"  10000 fits in batch   : {t_batch:6.3f} s            (goal <= 0.2 s; 1st {cold:.3f} s)"
+    )
+    hidden = rendered_frame(occluded=True)
+    prior = observe(frame, params, basis).features
+    obs = observe(hidden, params, basis, prior)
+    assert obs.valid and obs.guided, obs.message
+    t_partial = per_call(lambda: observe(hidden, params, basis, prior), number=20)
+    t_full = per_call(lambda: observe(frame, params, basis, prior), number=20)
+    print(f"  observe, arm in view  : {t_full * 1e3:6.2f} ms median   (extraction + fit)")
+    print(
+        f"  observe, 20 % hidden  : {t_partial * 1e3:6.2f} ms median   "
+        f"({100 * obs.visible_fraction:.0f} % visible, placed along the prior, completed)"
     )
 
 

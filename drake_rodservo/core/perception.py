@@ -254,7 +254,14 @@ def skeleton_pieces(mask: np.ndarray, max_gap: float, min_pixels: int = 8) -> li
     longest geodesic path (pixels, in either direction), longest first; pieces of fewer
     than min_pixels pixels are left out."""
     pixels, _, graph = _skeleton_graph(mask, max_gap)
+    return _pieces(pixels, graph, min_pixels)
+
+
+def _pieces(pixels: np.ndarray, graph, min_pixels: int = 8) -> list[np.ndarray]:
+    """The longest geodesic path of each connected piece of the skeleton graph."""
     count, labels = connected_components(graph, directed=False)
+    if count == 1:
+        return [_geodesic(graph, pixels, None, 0)]
     sizes = np.bincount(labels, minlength=count)
     pieces = [
         _geodesic(graph, pixels, None, int(np.flatnonzero(labels == c)[0]))
@@ -327,15 +334,21 @@ def extract_centerline(
     rm = rod_mask(rgb, coarse_hsv, params)
     mask, offset = rm.mask, rm.offset
     local_anchor = None if anchor is None else anchor - offset
-    pieces = skeleton_pieces(mask, params.max_gap)
+    pixels, tree, graph = _skeleton_graph(mask, params.max_gap)
     guide = None if guide is None else np.asarray(guide, dtype=float)
     if guide is not None and length is None:
         length = float(_arc(guide)[-1])
-    whole = len(pieces) == 1 and (guide is None or _arc(pieces[0])[-1] >= FULL_VIEW * length)
+    one_piece = connected_components(graph, directed=False)[0] == 1
+    pieces = None if one_piece and guide is None else _pieces(pixels, graph)
+    whole = pieces is None or (
+        len(pieces) == 1 and (guide is None or _arc(pieces[0])[-1] >= FULL_VIEW * length)
+    )
     if not whole:
         held = (marker, marker_radius) if start is None else (None, 0.0)
         return _partial_centerline(pieces, rm, held, anchor, guide, length, params)
-    path = skeleton_path(mask, local_anchor, params.max_gap) + offset
+    # As skeleton_path, on the graph already built: from the end nearest the anchor.
+    end_a = int(tree.query(local_anchor)[1]) if local_anchor is not None else None
+    path = _geodesic(graph, pixels, end_a, 0) + offset
     _check_one_rod(rm, path)
     if len(path) < params.num_points:
         raise PerceptionError(
