@@ -9,7 +9,12 @@ Task classes (grip moves of the held end, from a start to a target grip pose):
 Start and target lie in the workspace the rod allows (with margins: 1 cm inside the
 stretch limit, 4 cm outside the clamp clearance), the rod's static shape at both is in
 the camera's view (every chain point 20 px inside the image; the projection uses the
-simulated camera and serves only the sampler), and each target is recorded by driving
+simulated camera and serves only the sampler) and fully seen: rendered with the arm there
+(``camera.render_robot``), perception finds the whole rod in one piece, its held end by the
+marker, as long as its projected static shape (within 3 %); a pose where the arm hides
+part of the rod at the start or the target is no task of these classes (the servo needs a
+full first frame; ``rodservo experiment occlusion`` is about hidden parts). Each target
+is recorded by driving
 there from the start, so it is reachable by construction; a target the robot did not
 reach (position 1 mm, yaw 1 degree) is reported as ``unreached``, never as a servo result.
 """
@@ -66,6 +71,45 @@ def rod_in_view(s: Scenario, grip: tuple[float, float, float]) -> bool:
     )
 
 
+class FullView:
+    """Does the camera see the whole rod at a grip pose (the arm there by IK, the rod at
+    its static shape)? One scene is built and re-posed for every question."""
+
+    def __init__(self, s: Scenario):
+        from drake_rodservo.config.build import feature_basis, perception_params
+        from drake_rodservo.sim.scene import build_scene
+
+        self.s, self.scene = s, build_scene(s)
+        self.context = self.scene.diagram.CreateDefaultContext()
+        self.params, self.basis = perception_params(s.perception), feature_basis(s.features)
+
+    def __call__(self, grip: tuple[float, float, float]) -> bool:
+        from drake_rodservo.core.servo import observe
+        from drake_rodservo.sim.scene import camera_frame, start_positions
+
+        posed = copy.deepcopy(self.s)
+        posed.robot.start = list(grip)
+        try:
+            q_ur5, angles = start_positions(posed, self.scene.controller_plant, self.scene.rod)
+        except ValueError:  # the arm cannot reach it, or the rod cannot take it
+            return False
+        plant = self.scene.plant
+        plant_context = plant.GetMyMutableContextFromRoot(self.context)
+        plant.SetPositions(plant_context, self.scene.ur5, q_ur5)
+        plant.SetPositions(plant_context, self.scene.rod.instance, angles)
+        image = self.scene.diagram.GetOutputPort("color_image").Eval(self.context)
+        obs = observe(camera_frame(self.s, image, 0.0), self.params, self.basis)
+        if not obs.valid or obs.visible_fraction < 1.0:
+            return False
+        geo = rod_geometry(self.s.rod)
+        base = np.array(self.s.rod.clamp_position)
+        pts = chain_points(geo, angles, base, math.radians(self.s.rod.clamp_angle_deg))
+        uv = project_to_image(self.s, np.c_[pts, np.full(len(pts), self.s.rod.height)])
+        expected = np.linalg.norm(np.diff(uv, axis=0), axis=1).sum()
+        seen = np.linalg.norm(np.diff(obs.centerline, axis=0), axis=1).sum()
+        return bool(seen >= 0.97 * expected)
+
+
 def _inside(s: Scenario, xy) -> bool:
     guard = workspace_guard(s)
     d = math.dist(xy, guard.clamp_xy)
@@ -78,7 +122,7 @@ def sample_tasks(s: Scenario, cls: str, count: int, seed: int) -> list[dict]:
     rng = np.random.default_rng([seed, list(CLASSES).index(cls)])
     clamp = np.array(s.rod.clamp_position)
     tangent = math.radians(s.rod.clamp_angle_deg)
-    tasks = []
+    tasks, seen = [], FullView(s)
     while len(tasks) < count:
         d = rng.uniform(0.15, s.rod.length - s.robot.stretch_margin - 0.01)
         a = tangent + rng.uniform(-0.7, 0.7)
@@ -93,6 +137,8 @@ def sample_tasks(s: Scenario, cls: str, count: int, seed: int) -> list[dict]:
         if not (_inside(s, start_xy) and _inside(s, target_xy)):
             continue
         if not (rod_in_view(s, start) and rod_in_view(s, target)):
+            continue
+        if not (seen(start) and seen(target)):
             continue
         tasks.append({"class": cls, "index": len(tasks), "start": start, "target": target})
     return tasks
@@ -110,6 +156,7 @@ def task_scenario(base: Scenario, task: dict) -> Scenario:
 
 def run_task(job: dict) -> dict:
     """One benchmark run (in a worker process): record the target, check it, servo."""
+    from drake_rodservo.core.perception import PerceptionError
     from drake_rodservo.run.servo import run_servo
     from drake_rodservo.run.target import GripNotReachedError, record_target
 
@@ -120,6 +167,8 @@ def run_task(job: dict) -> dict:
         target = record_target(s)
     except GripNotReachedError as e:
         return {**result, "end_reason": "unreached", "converged": False, "message": str(e)}
+    except PerceptionError as e:  # the sampler saw the whole rod there: should not happen
+        return {**result, "end_reason": "unobserved", "converged": False, "message": str(e)}
     run = run_servo(s, target)
     m = run.metrics
     return {
