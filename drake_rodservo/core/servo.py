@@ -59,6 +59,9 @@ from drake_rodservo.core.perception import (
 class Observation:
     """What one camera frame gives the servo: the centerline and its features, or why not."""
 
+    def __deepcopy__(self, memo):
+        return self  # immutable: Drake copies abstract state values often (0.5 ms a frame)
+
     valid: bool
     features: np.ndarray  # (p,) s = pinv(B) c, eq. (7); zeros when not valid
     centerline: np.ndarray  # (N, 2) pixels, first point at the marker end (of a partial
@@ -189,6 +192,9 @@ class ServoParams:
 class ServoState:
     """What the servo remembers between frames."""
 
+    def __deepcopy__(self, memo):
+        return self  # immutable: Drake copies abstract state values often (0.5 ms a frame)
+
     estimator: np.ndarray  # the estimator's flat state (J and its covariance)
     gain: float  # lambda_k-1
     s_prev: np.ndarray | None  # features of the last valid frame
@@ -206,6 +212,9 @@ class ServoState:
 @dataclass(frozen=True)
 class StepOut:
     """What one step did; every field is logged per step by the runs."""
+
+    def __deepcopy__(self, memo):
+        return self  # immutable: Drake copies abstract state values often (0.5 ms a frame)
 
     dr: np.ndarray  # (q,) the bounded motion commanded (controller units)
     command: np.ndarray  # (q,) r_k (metres, radians)
