@@ -186,3 +186,12 @@ def test_the_servo_reaches_its_target_with_the_arm_and_an_occluder_mid_span():
     # The occluder did hide part of the rod all along, and no frame was lost.
     assert m["partial_view_fraction"] > 0.9 and m["min_visible_fraction"] < 0.85
     assert m["lost_frames"] == 0
+
+
+def test_with_the_marker_hidden_the_prior_tells_the_held_end(prior):
+    img, _, _ = draw_rod(marker=False)
+    guided = observe(img, PARAMS, BASIS, prior)
+    assert guided.valid
+    assert np.linalg.norm(guided.centerline[0] - wave(np.zeros(1))[0]) < 5  # the held end
+    blind = observe(img, PARAMS, BASIS)
+    assert not blind.valid and "which end of the rod is held is unknown" in blind.message

@@ -307,7 +307,8 @@ def extract_centerline(
     """Ordered centerline of the rod in an RGB(A) image.
 
     The first point is the skeleton end nearest `start` (pixels), or nearest the red marker
-    when `start` is None. Raises PerceptionError when the image holds no usable rod.
+    when `start` is None, or, with the marker hidden, nearest the guide's start. Raises
+    PerceptionError when the image holds no usable rod, or none of the three is known.
 
     Partial views (an occluder or the arm hides part of the rod): `guide` is the previous
     frame's shape moved by the commanded motion, a dense curve (K, 2) from the held end
@@ -331,6 +332,8 @@ def extract_centerline(
     coarse_hsv = _hsv(rgb[::COARSE, ::COARSE])
     marker, marker_radius = find_marker(rgb, coarse_hsv, params)
     anchor = np.asarray(start, dtype=float) if start is not None else marker
+    if anchor is None and guide is not None:
+        anchor = np.asarray(guide, dtype=float)[0]  # the marker is hidden: the predicted end
     rm = rod_mask(rgb, coarse_hsv, params)
     mask, offset = rm.mask, rm.offset
     local_anchor = None if anchor is None else anchor - offset
@@ -346,8 +349,14 @@ def extract_centerline(
     if not whole:
         held = (marker, marker_radius) if start is None else (None, 0.0)
         return _partial_centerline(pieces, rm, held, anchor, guide, length, params)
+    if local_anchor is None:
+        _check_one_rod(rm, _geodesic(graph, pixels, None, 0) + offset)  # two rods: say so
+        raise PerceptionError(
+            "no marker in view (nor a start pixel, nor a previous shape): which end of the "
+            "rod is held is unknown"
+        )
     # As skeleton_path, on the graph already built: from the end nearest the anchor.
-    end_a = int(tree.query(local_anchor)[1]) if local_anchor is not None else None
+    end_a = int(tree.query(local_anchor)[1])
     path = _geodesic(graph, pixels, end_a, 0) + offset
     _check_one_rod(rm, path)
     if len(path) < params.num_points:
