@@ -341,8 +341,15 @@ def extract_centerline(
     guide = None if guide is None else np.asarray(guide, dtype=float)
     if guide is not None and length is None:
         length = float(_arc(guide)[-1])
-    one_piece = connected_components(graph, directed=False)[0] == 1
-    pieces = None if one_piece and guide is None else _pieces(pixels, graph)
+    # One blob kept gives one connected skeleton (8-connected thinning, max_gap >= 1.5).
+    one_piece = len(rm.kept) == 1 or connected_components(graph, directed=False)[0] == 1
+    path = None  # the whole-view path, from the end nearest the anchor
+    if one_piece and local_anchor is not None:
+        # As skeleton_path, on the graph already built; also the one piece of a view.
+        path = _geodesic(graph, pixels, int(tree.query(local_anchor)[1]), 0)
+        pieces = [path]
+    else:
+        pieces = None if one_piece and guide is None else _pieces(pixels, graph)
     whole = pieces is None or (
         len(pieces) == 1 and (guide is None or _arc(pieces[0])[-1] >= FULL_VIEW * length)
     )
@@ -355,9 +362,9 @@ def extract_centerline(
             "no marker in view (nor a start pixel, nor a previous shape): which end of the "
             "rod is held is unknown"
         )
-    # As skeleton_path, on the graph already built: from the end nearest the anchor.
-    end_a = int(tree.query(local_anchor)[1])
-    path = _geodesic(graph, pixels, end_a, 0) + offset
+    if path is None:
+        path = _geodesic(graph, pixels, int(tree.query(local_anchor)[1]), 0)
+    path = path + offset
     _check_one_rod(rm, path)
     if len(path) < params.num_points:
         raise PerceptionError(
