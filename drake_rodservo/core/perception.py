@@ -238,25 +238,6 @@ def _geodesic(graph, pixels: np.ndarray, end_a: int | None, seed: int) -> np.nda
     return pixels[order[::-1]]
 
 
-def skeleton_path(mask: np.ndarray, start_near: np.ndarray | None, max_gap: float) -> np.ndarray:
-    """Ordered pixels (M, 2) of the longest geodesic skeleton path, from the end near start.
-
-    With `start_near`, the path starts at the skeleton pixel nearest it (the marker sits
-    just beyond the rod's held end); without, at one end of a double sweep.
-    """
-    pixels, tree, graph = _skeleton_graph(mask, max_gap)
-    end_a = int(tree.query(start_near)[1]) if start_near is not None else None
-    return _geodesic(graph, pixels, end_a, 0)
-
-
-def skeleton_pieces(mask: np.ndarray, max_gap: float, min_pixels: int = 8) -> list[np.ndarray]:
-    """The skeleton's separate pieces (what an occluder leaves of the rod), each as its
-    longest geodesic path (pixels, in either direction), longest first; pieces of fewer
-    than min_pixels pixels are left out."""
-    pixels, _, graph = _skeleton_graph(mask, max_gap)
-    return _pieces(pixels, graph, min_pixels)
-
-
 def _pieces(pixels: np.ndarray, graph, min_pixels: int = 8) -> list[np.ndarray]:
     """The longest geodesic path of each connected piece of the skeleton graph."""
     count, labels = connected_components(graph, directed=False)
@@ -345,7 +326,7 @@ def extract_centerline(
     one_piece = len(rm.kept) == 1 or connected_components(graph, directed=False)[0] == 1
     path = None  # the whole-view path, from the end nearest the anchor
     if one_piece and local_anchor is not None:
-        # As skeleton_path, on the graph already built; also the one piece of a view.
+        # From the end nearest the anchor; also the one piece of a view.
         path = _geodesic(graph, pixels, int(tree.query(local_anchor)[1]), 0)
         pieces = [path]
     else:
