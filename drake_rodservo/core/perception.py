@@ -387,7 +387,7 @@ def _partial_centerline(pieces, rm: RodMask, held, anchor, guide, length, params
         placed, left = _place_along_guide(pieces, guide, length, finish)
     else:
         placed, length, left = _chain_from_anchor(pieces, anchor, held, finish)
-    _check_left_out(rm, placed, left)
+    _check_left_out(placed, left)
     # Hidden stretches (bridged or not): between the seen pieces, and at both ends.
     spans = [(r0, r0 + _arc(p)[-1] / length) for r0, p, w in placed if w == 1.0]
     edges = [0.0] + [x for span in spans for x in span] + [1.0]
@@ -481,7 +481,7 @@ def _chain_from_anchor(pieces, anchor, held, finish):
     the chain, and the pieces left out. The chain's two ends are taken as the rod's (refined
     by finish(path, rod_start, rod_end), as a guided view's are), the cut ends are not."""
     if anchor is None:
-        _check_left_out(None, [(0.0, pieces[0], 1.0)], pieces[1:])
+        _check_left_out([(0.0, pieces[0], 1.0)], pieces[1:])
         raise PerceptionError(
             f"the rod is seen in {len(pieces)} pieces and there is no marker (nor start) to "
             "order them from, nor a previous shape"
@@ -542,7 +542,7 @@ def _check_held_end(marker, radius: float, end) -> None:
         )
 
 
-def _check_left_out(rm: RodMask, placed, left) -> None:
+def _check_left_out(placed, left) -> None:
     """Pieces that are not part of the rod: refused when as large as a good part of it."""
     if not left:
         return
@@ -593,14 +593,13 @@ def refine_ends(
     rows, cols = np.nonzero(mask)
     pixels = np.c_[cols, rows] + offset
     if width is None:
-        width = len(pixels) / max(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)), 1.0)
-    k = min(8, len(path) - 1)
+        width = len(pixels) / max(_arc(path)[-1], 1.0)
     out = []
-    for end, inner, wanted in ((path[0], path[k], ends[0]), (path[-1], path[-1 - k], ends[1])):
+    for end, at_end, wanted in ((path[0], False, ends[0]), (path[-1], True, ends[1])):
         if not wanted:
             out.append(np.empty((0, 2)))
             continue
-        t = (end - inner) / max(np.linalg.norm(end - inner), 1e-9)
+        t = _tangent(path, at_end)
         rel = pixels - end
         along, across = rel @ t, rel @ np.array([-t[1], t[0]])
         beyond = (along > 0) & (along < 3 * width) & (np.abs(across) <= width)
@@ -614,7 +613,7 @@ def smooth_path(path: np.ndarray, sigma: float) -> np.ndarray:
     Removes the staircase of the skeleton, whose jitter from frame to frame would otherwise
     dominate the change of the features between two frames.
     """
-    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    arc = _arc(path)
     s = np.linspace(0.0, arc[-1], max(int(np.ceil(arc[-1])) + 1, 2))
     dense = np.c_[np.interp(s, arc, path[:, 0]), np.interp(s, arc, path[:, 1])]
     return gaussian_filter1d(dense, sigma, axis=0, mode="nearest")
