@@ -120,8 +120,7 @@ def draw_overlay(rgb: np.ndarray, obs, curve: np.ndarray) -> np.ndarray:
     out = np.ascontiguousarray(rgb.copy())
     cv2.polylines(out, [np.round(c.path).astype(np.int32)], False, (255, 220, 0), 1)
     cv2.polylines(out, [np.round(curve).astype(np.int32)], False, (255, 0, 0), 1)
-    seen = c.points if c.weights is None else c.points[c.weights == 1.0]
-    for u, v in np.round(seen).astype(int):
+    for u, v in np.round(c.points if obs.seen is None else obs.seen).astype(int):
         cv2.circle(out, (int(u), int(v)), 2, (0, 200, 0), -1)
     u0, v0 = np.round(curve[0]).astype(int)
     cv2.circle(out, (int(u0), int(v0)), 6, (255, 0, 255), 2)
