@@ -62,7 +62,6 @@ class FeatureExtractor(LeafSystem):
         self.prior_port = self.DeclareVectorInputPort("prior", basis.size)
         # s*: its curve's length is the rod's length in the image (for partial views).
         self.target_port = self.DeclareVectorInputPort("target", basis.size)
-        self._length_of = {}
         self.observation_port = self.DeclareAbstractOutputPort(
             "observation",
             lambda: AbstractValue.Make(Observation.invalid(basis.size, perception.num_points, "")),
@@ -86,13 +85,9 @@ class FeatureExtractor(LeafSystem):
             else self._camera(image, context.get_time())
         )
         prior = self.prior_port.Eval(context) if self.prior_port.HasValue(context) else None
-        length = None
+        length = None  # 24 us a frame: not worth a cache beside the Context
         if self.target_port.HasValue(context):
-            target = self.target_port.Eval(context)
-            key = target.tobytes()
-            if key not in self._length_of:  # one target per run: computed once
-                self._length_of = {key: curve_length(target, self._basis)}
-            length = self._length_of[key]
+            length = curve_length(self.target_port.Eval(context), self._basis)
         output.set_value(observe(rgb, self._perception, self._basis, prior, length))
 
     def _calc_features(self, context, output):
