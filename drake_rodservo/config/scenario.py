@@ -104,8 +104,9 @@ class CameraConfig:
     table_as_background: bool = True
     """Draw the table top (which fills the view, flat and evenly lit) as the renderer's
     clear colour: the same image, 2.8 ms a frame faster at 640x480 (12.2 -> 9.4 ms). Only
-    when neither the arm nor an occluder is rendered: with five or more arm bodies in view
-    VTK's clear colour comes out black (measured with Drake 1.51), so the table is drawn."""
+    when neither the arm nor an occluder is rendered: with the whole arm in view VTK's
+    clear colour came out black (Drake 1.51; some subsets of five arm links did it too,
+    others not, and no rule was found), so the table is drawn."""
 
 
 @dataclass
