@@ -148,3 +148,40 @@ def test_a_growing_error_starts_a_recovery_that_returns_to_the_best_pose(params,
         if np.allclose(state.command, wrong.r0, atol=1e-9):
             break
     np.testing.assert_allclose(state.command, wrong.r0, atol=1e-9)
+
+
+class SnappingRod(LinearRod):
+    """A rod with two branches: it snaps to the second once the grip passes x0 + 5 mm and
+    back below x0 + 1 mm; the second branch's shapes are the first's moved by `offset`."""
+
+    def __init__(self, params, rng, offset):
+        super().__init__(params, rng)
+        self.offset, self.snapped = offset, False
+
+    def features(self, r) -> np.ndarray:
+        dx = r[0] - self.r0[0]
+        self.snapped = dx > 0.005 or (self.snapped and dx > 0.001)
+        return super().features(r) + (self.offset if self.snapped else 0.0)
+
+
+def test_a_stall_on_the_wrong_branch_is_met_by_a_probe_that_finds_the_target_branch(params, rng):
+    """The target lies on the second branch 8 mm along x; on the first, the error's
+    minimum lies 12 mm the other way (a stationary point with an accurate J, the two
+    stalled benchmark tasks). Without a probe the servo stalls there; with one it snaps."""
+    rod = SnappingRod(params, rng, 0.0)
+    perp = rng.normal(0.0, 1.0, params.p)
+    perp -= rod.A @ np.linalg.lstsq(rod.A, perp, rcond=None)[0]  # outside the range of A
+    rod.offset = 0.8 * perp / np.linalg.norm(perp) * np.sqrt(params.p) * 25 + rod.A @ [-20, 0]
+    target = rod.features(params.r0 + [0.008, 0.0])
+    rod.snapped = False
+    ends = {}
+    for radius in (0.0, 0.02):
+        probe = dataclasses.replace(params, J0=rod.A, max_recoveries=1, stall_steps=40,
+                                    floor_px=0.5, probe_radius=radius)  # fmt: skip
+        state, rod.snapped, probed = servo.initial_state(probe), False, 0
+        for _ in range(1500):
+            state, out = servo.step(probe, state, rod.features(state.command), target)
+            probed += out.probing
+        ends[radius] = (out.pixel_error, probed, rod.snapped)
+    assert ends[0.0][0] > 10.0 and ends[0.0][1] == 0 and not ends[0.0][2]  # stalled
+    assert ends[0.02][0] < 0.05 and ends[0.02][1] > 0 and ends[0.02][2]  # snapped, converged

@@ -116,6 +116,7 @@ RANGES = {
     "recovery.error_px": (0.0, 1e4),
     "recovery.covariance_inflation": (1.0, 1e6),
     "recovery.stall_steps": (0, 10000),
+    "recovery.probe_radius": (0.0, 0.2),
 }
 CHOICES = {
     "camera.renderer": ("vtk", "gl"),
@@ -430,6 +431,7 @@ def servo_params(s: Scenario) -> ServoParams:
         recovery_px=s.recovery.error_px,
         covariance_inflation=s.recovery.covariance_inflation,
         stall_steps=s.recovery.stall_steps,
+        probe_radius=s.recovery.probe_radius,
         floor_px=s.controller.tolerance_px,
         min_visible_fraction=s.estimator.min_visible_fraction,
     )

@@ -289,6 +289,10 @@ class RecoveryConfig:
     stall_steps: int = 60
     """A recovery also starts when the error has not improved by 3 % for this many steps
     (while above controller.tolerance_px); 0 turns that off."""
+    probe_radius: float = 0.02
+    """The first stall of a run is met by a compass probe (m): the grip goes this far out
+    and back along 8 directions until the error falls by a quarter (the rod snapped to a
+    better branch; core.servo); 0 turns probing off (a stall recovers by babbling)."""
 
 
 @dataclass

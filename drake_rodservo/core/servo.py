@@ -22,6 +22,18 @@ estimate's covariance is inflated by ``covariance_inflation`` and the servo driv
 the best pose seen and babbles there again before it resumes. At most ``max_recoveries``
 times per run.
 
+Probe (not in the paper; ``probe_radius`` > 0): the first stall of a run is met by a
+compass probe instead. An elastic rod has branches: driven along a path, it can snap
+through a fold to another equilibrium, and a target recorded past the fold lies on a
+branch that no descent on the start's branch reaches (measured: the two stalled small
+benchmark tasks, 22 px from their targets with an accurate J; their targets' recording
+paths snap 1-2 cm from the start). From the best pose the grip goes out ``probe_radius``
+and back along 8 planar directions, in the order the current estimate predicts best. The
+first frame whose error is below ``1 - PROBE_IMPROVEMENT`` times the best (the rod took a
+better branch) ends the probe: that frame's jump does not update the estimate, whose
+covariance is inflated, and the servo babbles there (J differs between branches) and
+resumes.
+
 ``s_k`` is None when the frame holds no usable rod. The Drake LeafSystem
 (``sim.systems.ServoController``), the real-robot loop (``examples/real_robot.py``) and the
 circle experiment call this function; none re-implements any of it. Motions dr are in
@@ -151,6 +163,8 @@ def prediction(params: ServoParams, state: ServoState) -> np.ndarray | None:
 
 
 STALL_IMPROVEMENT = 0.03  # an improvement by less than this fraction is no progress
+PROBE_IMPROVEMENT = 0.25  # a probe ends when the error fell by this fraction of the best
+PROBE_DIRECTIONS = 8  # planar directions of a probe, 45 degrees apart
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -174,6 +188,7 @@ class ServoParams:
     stall_steps: int = 0  # 0: no recovery from a stall
     floor_px: float = 0.0  # no stall recovery below this error (the servo's tolerance)
     min_visible_fraction: float = 0.0  # below: no estimator update (a partial view)
+    probe_radius: float = 0.0  # metres; 0: no probe (a stall recovers by babbling)
 
     def __post_init__(self):
         if self.law not in ("clip", "qp"):
@@ -207,6 +222,8 @@ class ServoState:
     recoveries: int  # recoveries started so far
     mark_px: float  # the error at the last improvement by 3 %
     since_mark: int  # servo steps since then
+    probing: bool = False  # the script is a probe (it ends at a better branch)
+    probed: bool = False  # a probe ran in this run (at most one)
 
 
 @dataclass(frozen=True)
@@ -224,6 +241,7 @@ class StepOut:
     valid: bool  # the frame gave features
     babbling: bool  # dr came from the initial babbling
     recovering: bool  # dr came from a recovery's script (or this step started one)
+    probing: bool  # dr came from a probe (a recovery that ends at a better branch)
     pixel_error: float  # RMS distance (px) of B s to B s* (of the last valid features)
     updated: bool  # the estimator updated J
     saturated: bool  # the bound clipped dr
@@ -268,7 +286,11 @@ def step(
     J_prior = est.jacobian(x)
     t2_prior = t2_post = float("nan")
     updated = False
-    if valid and state.s_prev is not None:  # 1. eq. (15)-(21)
+    err_px = pixel_error(params.basis, s_k, s_target) if valid else np.inf
+    # a probe's frame with a much lower error: the rod snapped to another branch, and the
+    # jump ds is no effect of dr (no update from it)
+    found = valid and state.probing and err_px < (1 - PROBE_IMPROVEMENT) * state.best_error_px
+    if valid and state.s_prev is not None and not found:  # 1. eq. (15)-(21)
         ds, dr_prev = s_k - state.s_prev, state.dr_since_prev
         weight = min(visible, 1.0) if visible >= params.min_visible_fraction else 0.0
         try:
@@ -281,7 +303,8 @@ def step(
     J = est.jacobian(x)
     s_ref = s_k if valid else state.s_prev
     e = (s_ref - s_target) if s_ref is not None else np.zeros(params.p)  # 2. eq. (26)
-    err_px = pixel_error(params.basis, e, np.zeros_like(e)) if s_ref is not None else np.inf
+    if not valid and s_ref is not None:
+        err_px = pixel_error(params.basis, e, np.zeros_like(e))
     script, babbling, lam, hold = (
         state.script,
         state.babbling and len(state.script) > 0,
@@ -290,6 +313,10 @@ def step(
     )
     best_px, best_r, recoveries = state.best_error_px, state.best_command, state.recoveries
     mark_px, since_mark = state.mark_px, state.since_mark
+    probing, probed = state.probing, state.probed
+    if found:  # a better branch: relearn J there (babbling), then servo from there
+        x = est.inflate(x, params.covariance_inflation)
+        script, probing = np.asarray(params.babbling, dtype=float), False
     if valid and len(script) == 0:
         if err_px < (1 - STALL_IMPROVEMENT) * mark_px:
             mark_px, since_mark = err_px, 0
@@ -297,9 +324,14 @@ def step(
             since_mark += 1
         if err_px < best_px:
             best_px, best_r = err_px, state.command
-        elif _needs_recovery(params, err_px, best_px, since_mark, recoveries):
+        elif kind := _needs_recovery(params, err_px, best_px, since_mark, recoveries):
             x = est.inflate(x, params.covariance_inflation)
-            script = np.vstack([_path(params, state.command, best_r), params.babbling])
+            back = _path(params, state.command, best_r)
+            if kind == "stalled" and params.probe_radius > 0 and not probed:
+                script = np.vstack([back, _probe(params, J, e)])
+                probing = probed = True
+            else:
+                script = np.vstack([back, params.babbling])
             recoveries, mark_px, since_mark = recoveries + 1, float("inf"), 0
     recovering = len(script) > 0 and not babbling
     if len(script) > 0:  # 4. scripted: babbling (Remark 2) or a recovery
@@ -332,6 +364,8 @@ def step(
         recoveries=recoveries,
         mark_px=mark_px,
         since_mark=since_mark,
+        probing=probing and len(script) > 0,
+        probed=probed,
     )
     out = StepOut(
         dr=dr,
@@ -342,6 +376,7 @@ def step(
         valid=valid,
         babbling=babbling,
         recovering=recovering,
+        probing=probing and recovering,
         pixel_error=float(err_px),
         updated=updated,
         saturated=saturated,
@@ -374,12 +409,31 @@ def _project(params: ServoParams, command, dr) -> np.ndarray:
 
 def _needs_recovery(
     params: ServoParams, err_px: float, best_px: float, since_mark: int, recoveries: int
-) -> bool:
+) -> str | None:
+    """Why a recovery should start now ("grown", "stalled"), or None."""
     if recoveries >= params.max_recoveries or not np.isfinite(best_px):
-        return False
-    grown = err_px > params.recovery_ratio * best_px and err_px > best_px + params.recovery_px
-    stalled = 0 < params.stall_steps <= since_mark and err_px > params.floor_px
-    return grown or stalled
+        return None
+    if err_px > params.recovery_ratio * best_px and err_px > best_px + params.recovery_px:
+        return "grown"
+    if 0 < params.stall_steps <= since_mark and err_px > params.floor_px:
+        return "stalled"
+    return None
+
+
+def _probe(params: ServoParams, J: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """The motions of a compass probe (controller units): out probe_radius and back along
+    PROBE_DIRECTIONS planar directions, those the estimate predicts to lower the error
+    most (||e + J d||) first; the other coordinates (yaw) stay."""
+    angles = 2 * np.pi * np.arange(PROBE_DIRECTIONS) / PROBE_DIRECTIONS
+    legs = np.zeros((PROBE_DIRECTIONS, params.q))
+    legs[:, :2] = (
+        params.probe_radius / params.motion_units[:2] * np.c_[np.cos(angles), np.sin(angles)]
+    )
+    legs = sorted(legs, key=lambda d: float(np.linalg.norm(e + J @ d)))
+    zero = np.zeros(params.q)
+    return np.vstack([np.vstack([_path(params, zero, d * params.motion_units),
+                                 _path(params, d * params.motion_units, zero)])
+                      for d in legs])  # fmt: skip
 
 
 def _path(params: ServoParams, start, goal) -> np.ndarray:

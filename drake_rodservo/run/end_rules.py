@@ -66,9 +66,20 @@ class RunEnd:
     def holding(self) -> bool:
         return self.converged_message is not None
 
-    def update(self, error_px: float, valid: bool, clipped: bool) -> tuple[str | None, str]:
-        """(end reason, message) after a servo step, or (None, "") to go on."""
+    def update(
+        self, error_px: float, valid: bool, clipped: bool, probing: bool = False
+    ) -> tuple[str | None, str]:
+        """(end reason, message) after a servo step, or (None, "") to go on. A probe's
+        frames (core.servo: scripted, bounded excursions) count only toward lost_rod and
+        the workspace: its error is not the servo's, it neither stalls nor diverges."""
         k = self.k
+        if probing and not self.holding:
+            self.lost = 0 if valid else self.lost + 1
+            if self.lost >= k.lost_rod_frames:
+                return "lost_rod", f"no rod found in {self.lost} consecutive frames"
+            if clipped and k.stop_on_clip:
+                return "workspace", "the workspace guard clipped a command (rod stretch or clamp)"
+            return None, ""
         if self.holding:
             self.hold_errors_px.append(error_px)
             if len(self.hold_errors_px) < k.hold_steps:

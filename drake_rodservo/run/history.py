@@ -22,6 +22,7 @@ class History:
     visible_fraction: np.ndarray  # (K,) of the rod's length in view (0 without a rod)
     babbling: np.ndarray  # (K,) bool, dr_k came from the initial babbling (Remark 2)
     recovering: np.ndarray  # (K,) bool, dr_k came from a recovery (core.servo)
+    probing: np.ndarray  # (K,) bool, dr_k came from a probe (a stall's recovery)
     holding: np.ndarray  # (K,) bool, the run had converged and was holding the shape
     features: np.ndarray  # (K, p) s_k
     error: np.ndarray  # (K, p) e_k = s_k - s*
@@ -67,5 +68,6 @@ class History:
         with np.load(path) as data:
             names = [f.name for f in dataclasses.fields(cls)]
             fields = {n: data[n] for n in names if n in data}
+        fields.setdefault("probing", np.zeros(len(fields["valid"]), dtype=bool))  # older logs
         fields.setdefault("visible_fraction", np.where(fields["valid"], 1.0, 0.0))  # older logs
         return cls(**fields)

@@ -76,6 +76,7 @@ def run_metrics(
         "holding_error_max_px": float(hold.max()) if len(hold) else None,
         "holding_error_mean_px": float(hold.mean()) if len(hold) else None,
         "recoveries": int(np.sum(np.diff(np.r_[0, h.recovering.astype(int)]) == 1)),
+        "probe_steps": int(np.sum(h.probing)),  # frames of a stall's compass probe
         # occlusion: how much of the rod the valid frames showed, and how often a part hid
         "min_visible_fraction": float(h.visible_fraction[h.valid].min()) if h.valid.any() else 0.0,
         "partial_view_fraction": float(np.mean(h.visible_fraction[h.valid] < 1.0))

@@ -94,6 +94,7 @@ def _frame(loop, simulator, context, controller_context, ports, target, rows, ru
         "error": out.error,
         "pixel_error": out.pixel_error,
         "recovering": out.recovering,
+        "probing": out.probing,
         "holding": rules.holding,
         "dr": out.dr,
         "command": out.command,
@@ -118,4 +119,4 @@ def _frame(loop, simulator, context, controller_context, ports, target, rows, ru
         on_step(frame, row)
     if out.babbling:
         return None, ""
-    return rules.update(out.pixel_error, out.valid, row["command_clipped"])
+    return rules.update(out.pixel_error, out.valid, row["command_clipped"], out.probing)
