@@ -123,9 +123,50 @@ def test_command_guard_reports_clipping(scenario):
 
 
 def test_table_as_background_gives_the_same_image(scenario):
+    scenario.camera.render_robot = False  # with the arm drawn the table always is
+    scenario.camera.crop_render = False
     images = []
     for as_background in (True, False):
         scenario.camera.table_as_background = as_background
         run = SceneRun.start(build_scene(scenario))
         images.append(np.array(run.output("color_image").data).astype(int))
     assert np.abs(images[0] - images[1]).max() <= 1
+
+
+def test_cropped_render_is_the_full_render_but_for_a_few_edge_pixels(scenario):
+    """At the start and after a 6 cm move: the window holds every pixel that is not the
+    background, inside it at most 0.1 % of the pixels differ (edge pixels: 4 of 73 700 by
+    up to 12 grey levels, measured), and the features differ by less than 0.02 px."""
+    from drake_rodservo.config.build import feature_basis, perception_params
+    from drake_rodservo.core.control import pixel_error
+    from drake_rodservo.core.servo import observe
+    from drake_rodservo.sim.cropped_camera import CroppedColorCamera
+    from drake_rodservo.sim.scene import camera_frame
+
+    params, basis = perception_params(scenario.perception), feature_basis(scenario.features)
+
+    scenario.camera.render_robot = False
+    runs = {}
+    for crop in (True, False):
+        scenario.camera.crop_render = crop
+        runs[crop] = SceneRun.start(build_scene(scenario))
+    cropped = [s for s in runs[True].scene.diagram.GetSystems()
+               if isinstance(s, CroppedColorCamera)]  # fmt: skip
+    assert len(cropped) == 1 and cropped[0].background is not None  # it crops
+    for step in (0, 1):
+        if step:
+            for run in runs.values():
+                run.move_to(start_command(scenario) + [-0.06, 0.0], speed=0.05)
+        full = np.array(runs[False].output("color_image").data).astype(int)
+        crop = np.array(runs[True].output("color_image").data).astype(int)
+        query = cropped[0].get_input_port().Eval(cropped[0].GetMyContextFromRoot(
+            runs[True].context))  # fmt: skip
+        x0, y0, w, h = cropped[0].window(query)
+        assert w * h < 0.5 * full.shape[0] * full.shape[1]  # it saves pixels
+        outside = np.ones(full.shape[:2], dtype=bool)
+        outside[y0 : y0 + h, x0 : x0 + w] = False
+        assert np.all(full[outside] == full[outside][0])  # only background out there
+        assert (np.abs(full - crop).sum(axis=2) > 0).sum() <= 1e-3 * w * h
+        seen = [observe(camera_frame(scenario, im.astype(np.uint8), 0.0), params, basis)
+                for im in (full, crop)]  # fmt: skip
+        assert pixel_error(basis, seen[0].features, seen[1].features) < 0.02

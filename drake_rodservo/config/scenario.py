@@ -107,6 +107,10 @@ class CameraConfig:
     when neither the arm nor an occluder is rendered: with the whole arm in view VTK's
     clear colour came out black (Drake 1.51; some subsets of five arm links did it too,
     others not, and no rule was found), so the table is drawn."""
+    crop_render: bool = True
+    """With the table as the clear colour, render only the window that the rod, the clamp
+    and the marker can cover and fill the rest with the background (sim.cropped_camera):
+    the same image but for a few edge pixels, fewer pixels to render."""
 
 
 @dataclass

@@ -47,6 +47,7 @@ from drake_rodservo.config.build import rod_geometry, start_command, workspace_g
 from drake_rodservo.config.scenario import MODELS_DIR, Scenario
 from drake_rodservo.core.rod_statics import static_equilibrium
 from drake_rodservo.sim import ur5_model
+from drake_rodservo.sim.cropped_camera import CroppedColorCamera
 from drake_rodservo.sim.rod import RodHandles, add_elastic_rod
 
 PACKAGE_XML = MODELS_DIR / "package.xml"
@@ -249,9 +250,20 @@ def _add_ur5_controller_plant(s: Scenario) -> MultibodyPlant:
     return plant
 
 
+RENDERER = "rodservo_renderer"
+
+
+def _camera_info(s: Scenario) -> CameraInfo:
+    return CameraInfo(s.camera.width, s.camera.height, np.radians(s.camera.fov_y_deg))
+
+
+def X_W_camera(s: Scenario) -> RigidTransform:
+    return RigidTransform(RollPitchYaw(np.radians(s.camera.rpy_deg)), s.camera.position)
+
+
 def _make_camera(s: Scenario, scene_graph, clear_color=None) -> RgbdSensor:
     c = s.camera
-    renderer = "rodservo_renderer"
+    renderer = RENDERER
     params = RenderEngineGlParams() if c.renderer == "gl" else RenderEngineVtkParams()
     if clear_color is not None:  # an Rgba; VTK wants its r, g, b as an array
         rgb = np.array([clear_color.r(), clear_color.g(), clear_color.b()])
@@ -260,16 +272,10 @@ def _make_camera(s: Scenario, scene_graph, clear_color=None) -> RgbdSensor:
         scene_graph.AddRenderer(renderer, MakeRenderEngineGl(params))
     else:
         scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(params))
-    core = RenderCameraCore(
-        renderer,
-        CameraInfo(c.width, c.height, np.radians(c.fov_y_deg)),
-        ClippingRange(0.05, 5.0),
-        RigidTransform(),
-    )
-    X_WC = RigidTransform(RollPitchYaw(np.radians(c.rpy_deg)), c.position)
+    core = RenderCameraCore(renderer, _camera_info(s), ClippingRange(0.05, 5.0), RigidTransform())
     return RgbdSensor(
         scene_graph.world_frame_id(),
-        X_WC,
+        X_W_camera(s),
         ColorRenderCamera(core, False),
         DepthRenderCamera(core, DepthRange(0.06, 4.9)),
     )
@@ -341,7 +347,7 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
     builder.ExportOutput(truth.GetOutputPort("true_centerline"), "true_centerline")
     builder.ExportOutput(truth.GetOutputPort("gripper_pose"), "gripper_pose")
 
-    camera = None
+    camera = cropped = None
     if with_camera:
         if not s.camera.render_robot:
             _hide_arm_from_camera(plant, scene_graph, ur5)
@@ -350,7 +356,14 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
             clear_color = _table_to_background(plant, scene_graph)
         camera = builder.AddSystem(_make_camera(s, scene_graph, clear_color))
         builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
-        builder.ExportOutput(camera.color_image_output_port(), "color_image")
+        color = camera.color_image_output_port()
+        if clear_color is not None and s.camera.crop_render:
+            cropped = builder.AddSystem(
+                CroppedColorCamera(scene_graph, RENDERER, _camera_info(s), X_W_camera(s))
+            )
+            builder.Connect(scene_graph.get_query_output_port(), cropped.get_input_port())
+            color = cropped.GetOutputPort("color_image")
+        builder.ExportOutput(color, "color_image")
         builder.ExportOutput(camera.label_image_output_port(), "label_image")
     if meshcat is not None:
         from pydrake.geometry import MeshcatVisualizer
@@ -358,6 +371,8 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
         MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
     diagram = builder.Build()
     diagram.set_name("rodservo_scene")
+    if cropped is not None:
+        cropped.calibrate(diagram.CreateDefaultContext())
     return Scene(s, diagram, plant, controller_plant, rod, ur5, diff_ik, camera, q_ur5, rod_angles)
 
 

@@ -1,0 +1,133 @@
+"""A colour camera that renders only the part of the image its geometry can cover.
+
+With the table as the clear colour (``camera.table_as_background``: no arm, no occluder
+drawn) a frame is a few hundred pixels of rod and clamp on a uniform background, and most
+of the render time goes to pixels that can only show that background (VTK renders on the
+CPU: 640 x 480 costs about twice a 390 x 190 window). ``CroppedColorCamera`` projects
+the bounding boxes of every perceptible geometry into the image, renders only the window
+that holds them (plus a margin, its size rounded up so that VTK seldom resizes) with the
+camera's own focal lengths and a shifted principal point, and fills the rest with the
+background colour. ``calibrate`` (``build_scene`` calls it once, at the start pose)
+renders the full image and checks that everything outside the window is one colour, the
+background; if not, or if a geometry is no box or cylinder, the camera renders full
+frames. The window's pixels are the full render's but for edge pixels of a different
+rasterisation (measured: 2 of 74 000 pixels by one grey level; tests bound it).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (
+    Box,
+    ClippingRange,
+    ColorRenderCamera,
+    Cylinder,
+    QueryObject,
+    RenderCameraCore,
+)
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import CameraInfo, ImageRgba8U
+
+WINDOW_MARGIN_PX = 8  # around the projected boxes (they already contain the shapes)
+WINDOW_STEP_PX = 32  # window sizes are multiples of this (fewer resizes of VTK's window)
+
+
+def _corners(shape) -> np.ndarray | None:
+    """The 8 corners (3, 8) of a shape's bounding box in its own frame, None if unknown."""
+    if isinstance(shape, Cylinder):
+        half = np.array([shape.radius(), shape.radius(), 0.5 * shape.length()])
+    elif isinstance(shape, Box):
+        half = 0.5 * np.array([shape.width(), shape.depth(), shape.height()])
+    else:
+        return None
+    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1)
+    return half[:, None] * signs
+
+
+class CroppedColorCamera(LeafSystem):
+    """Input ``query_object``; output ``color_image`` (ImageRgba8U, the camera's size)."""
+
+    def __init__(self, scene_graph, renderer: str, info: CameraInfo, X_WC: RigidTransform):
+        super().__init__()
+        self.info, self.X_WC, self.renderer = info, X_WC, renderer
+        self.X_CW = X_WC.inverse()
+        self.world = scene_graph.world_frame_id()
+        inspector = scene_graph.model_inspector()
+        self.boxes, croppable = [], True
+        for gid in inspector.GetAllGeometryIds():
+            if inspector.GetPerceptionProperties(gid) is None:
+                continue
+            corners = _corners(inspector.GetShape(gid))
+            croppable = croppable and corners is not None  # a mesh, say: full frames
+            self.boxes.append((gid, corners))
+        self.boxes = self.boxes if croppable else []
+        self.background: np.ndarray | None = None  # RGBA outside the window; None: full
+        self.query_port = self.DeclareAbstractInputPort(
+            "query_object", AbstractValue.Make(QueryObject())
+        ).get_index()
+        self.DeclareAbstractOutputPort(
+            "color_image",
+            lambda: AbstractValue.Make(ImageRgba8U(info.width(), info.height())),
+            self._calc_image,
+        )
+
+    def window(self, query) -> tuple[int, int, int, int]:
+        """(x0, y0, width, height) of the image window that holds every perceptible
+        geometry's projected bounding box, with the margin, in steps of WINDOW_STEP_PX."""
+        pts = []
+        for gid, corners in self.boxes:
+            X_CG = self.X_CW @ query.GetPoseInWorld(gid)
+            pts.append(X_CG.rotation().matrix() @ corners + X_CG.translation()[:, None])
+        p = np.hstack(pts)
+        W, H = self.info.width(), self.info.height()
+        if np.any(p[2] <= 1e-3):  # something at or behind the camera: no window
+            return 0, 0, W, H
+        u = self.info.focal_x() * p[0] / p[2] + self.info.center_x()
+        v = self.info.focal_y() * p[1] / p[2] + self.info.center_y()
+        m = WINDOW_MARGIN_PX
+        x0, x1 = max(0, math.floor(u.min()) - m), min(W, math.ceil(u.max()) + m + 1)
+        y0, y1 = max(0, math.floor(v.min()) - m), min(H, math.ceil(v.max()) + m + 1)
+        if x1 <= x0 or y1 <= y0:
+            return 0, 0, W, H
+        w = min(W, WINDOW_STEP_PX * math.ceil((x1 - x0) / WINDOW_STEP_PX))
+        h = min(H, WINDOW_STEP_PX * math.ceil((y1 - y0) / WINDOW_STEP_PX))
+        return min(x0, W - w), min(y0, H - h), w, h
+
+    def _render(self, query, x0: int, y0: int, w: int, h: int) -> np.ndarray:
+        i = self.info
+        info = CameraInfo(w, h, i.focal_x(), i.focal_y(), i.center_x() - x0, i.center_y() - y0)
+        core = RenderCameraCore(self.renderer, info, ClippingRange(0.05, 5.0), RigidTransform())
+        image = query.RenderColorImage(ColorRenderCamera(core, False), self.world, self.X_WC)
+        return np.asarray(image.data)
+
+    def _calc_image(self, context, output) -> None:
+        query = self.get_input_port(self.query_port).Eval(context)
+        W, H = self.info.width(), self.info.height()
+        x0, y0, w, h = self.window(query) if self.background is not None else (0, 0, W, H)
+        data = output.get_mutable_value().mutable_data
+        if (w, h) == (W, H):
+            data[:] = self._render(query, 0, 0, W, H)
+            return
+        data[:] = self.background
+        data[y0 : y0 + h, x0 : x0 + w] = self._render(query, x0, y0, w, h)
+
+    def calibrate(self, root_context) -> bool:
+        """Render the full frame at the poses of `root_context` (a context of the diagram
+        that holds this camera): if everything outside the window is one colour, crop from
+        now on with it as the background. Returns whether the camera crops."""
+        self.background = None
+        if not self.boxes:
+            return False
+        query = self.get_input_port(self.query_port).Eval(self.GetMyContextFromRoot(root_context))
+        x0, y0, w, h = self.window(query)
+        full = self._render(query, 0, 0, self.info.width(), self.info.height())
+        outside = np.ones(full.shape[:2], dtype=bool)
+        outside[y0 : y0 + h, x0 : x0 + w] = False
+        colours = np.unique(full[outside].reshape(-1, full.shape[2]), axis=0)
+        if len(colours) == 1:
+            self.background = colours[0].copy()
+        return self.background is not None
