@@ -57,9 +57,14 @@ def step_time(law: str, q: int) -> float:
     return float(np.median(runs) / 200)
 
 
-def closed_loop_rtf(renderer: str) -> tuple[float, str]:
+def closed_loop_rtf(renderer: str, rod_only: bool = False, crop: bool = True) -> tuple[float, str]:
+    """Real-time factor of the default run; rod_only: without the arm drawn (the
+    reproduction's view, where the table is the clear colour and the render is cropped
+    unless crop is False)."""
     s = load_scenario()
     s.camera.renderer = renderer
+    s.camera.render_robot = not rod_only
+    s.camera.crop_render = crop
     target = record_target(s)
     result = run_servo(s, target)
     return result.metrics["real_time_factor"], result.end_reason
@@ -76,6 +81,10 @@ def main() -> None:
         print(f"  one servo step, law {law}, q = {q}   : {step_time(law, q) * 1e6:7.1f} us")
     rtf, reason = closed_loop_rtf("vtk")
     print(f"  closed loop, vtk 640x480 @ 30 Hz: {rtf:5.2f} x real time ({reason})")
+    for crop in (False, True):
+        rtf, reason = closed_loop_rtf("vtk", rod_only=True, crop=crop)
+        label = "cropped render" if crop else "full render   "
+        print(f"  closed loop, rod only, {label}: {rtf:5.2f} x real time ({reason})")
     if os.environ.get("DISPLAY"):
         rtf, reason = closed_loop_rtf("gl")
         print(f"  closed loop, gl  640x480 @ 30 Hz: {rtf:5.2f} x real time ({reason})")

@@ -65,7 +65,7 @@ class CroppedColorCamera(LeafSystem):
             croppable = croppable and corners is not None  # a mesh, say: full frames
             self.boxes.append((gid, corners))
         self.boxes = self.boxes if croppable else []
-        self.background: np.ndarray | None = None  # RGBA outside the window; None: full
+        self.background: np.ndarray | None = None  # the image of the background; None: full
         self.query_port = self.DeclareAbstractInputPort(
             "query_object", AbstractValue.Make(QueryObject())
         ).get_index()
@@ -112,7 +112,7 @@ class CroppedColorCamera(LeafSystem):
         if (w, h) == (W, H):
             data[:] = self._render(query, 0, 0, W, H)
             return
-        data[:] = self.background
+        np.copyto(data, self.background)  # a memcpy (filling with one colour is slower)
         data[y0 : y0 + h, x0 : x0 + w] = self._render(query, x0, y0, w, h)
 
     def calibrate(self, root_context) -> bool:
@@ -129,5 +129,5 @@ class CroppedColorCamera(LeafSystem):
         outside[y0 : y0 + h, x0 : x0 + w] = False
         colours = np.unique(full[outside].reshape(-1, full.shape[2]), axis=0)
         if len(colours) == 1:
-            self.background = colours[0].copy()
+            self.background = np.broadcast_to(colours[0], full.shape).copy()
         return self.background is not None
