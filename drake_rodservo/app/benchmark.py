@@ -183,6 +183,7 @@ def run_task(job: dict) -> dict:
         "true_shape_error_mm": m["true_shape_error_m"] * 1e3,
         "holding_error_max_px": m["holding_error_max_px"],
         "recoveries": m["recoveries"],
+        "probe_steps": m["probe_steps"],
         "min_visible_fraction": m["min_visible_fraction"],
         "partial_view_fraction": m["partial_view_fraction"],
         "lost_frames": m["lost_frames"],

@@ -168,7 +168,7 @@ def _servo_metrics(m: dict) -> dict:
 def run_unit(unit: dict) -> dict:
     """One run of the reproduction (in a worker process); its result depends on unit only."""
     from drake_rodservo.app import experiments as ex
-    from drake_rodservo.run.servo import run_servo
+    from drake_rodservo.run.servo import run_servo, run_servos
     from drake_rodservo.run.target import record_target
 
     if unit["exp"] == "features":
@@ -181,12 +181,16 @@ def run_unit(unit: dict) -> dict:
         task = next(t for t in ex.TASKS if t.name == unit["task"])
         st = perturbed(ex.for_task(s, task), ("tasks", unit["regime"], task.name), unit["rep"])
         target = record_target(st)
-        runs = {}
+        configs = []
         for kind in unit["configs"]:
-            se = copy.deepcopy(st)
-            se.estimator.kind = kind
-            runs[kind] = _servo_metrics(run_servo(se, target).metrics)
-        return {"runs": runs}
+            configs.append(copy.deepcopy(st))
+            configs[-1].estimator.kind = kind
+        results = run_servos(configs, target)  # one babbling for all (same results)
+        return {
+            "runs": {
+                k: _servo_metrics(r.metrics) for k, r in zip(unit["configs"], results, strict=True)
+            }
+        }
     if unit["exp"] == "faults":
         st = perturbed(ex.for_task(s, ex.TASKS[0]), ("faults", unit["regime"]), unit["rep"])
         st.estimator.seed = unit["rep"]  # the random J0 of fault 1
@@ -200,10 +204,12 @@ def run_unit(unit: dict) -> dict:
     if unit["exp"] == "gains":
         st = perturbed(ex.for_task(s, ex.TASKS[1]), ("gains", unit["regime"]), unit["rep"])
         target = record_target(st)
-        runs = {}
-        for label in unit["configs"]:
-            runs[label] = _servo_metrics(run_servo(ex.gain_scenario(st, label), target).metrics)
-        return {"runs": runs}
+        results = run_servos([ex.gain_scenario(st, label) for label in unit["configs"]], target)
+        return {
+            "runs": {
+                k: _servo_metrics(r.metrics) for k, r in zip(unit["configs"], results, strict=True)
+            }
+        }
     raise ValueError(f"exp: unknown experiment {unit['exp']!r}")
 
 
