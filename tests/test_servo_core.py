@@ -185,3 +185,17 @@ def test_a_stall_on_the_wrong_branch_is_met_by_a_probe_that_finds_the_target_bra
         ends[radius] = (out.pixel_error, probed, rod.snapped)
     assert ends[0.0][0] > 10.0 and ends[0.0][1] == 0 and not ends[0.0][2]  # stalled
     assert ends[0.02][0] < 0.05 and ends[0.02][1] > 0 and ends[0.02][2]  # snapped, converged
+
+
+def test_a_probe_at_the_workspace_edge_shortens_its_legs_and_returns_to_its_centre(params):
+    guard = params.workspace
+    centre = params.r0.copy()
+    centre[:2] = guard.clamp_xy + (guard.max_distance - 0.005) * np.array([0.0, 1.0])
+    probe = dataclasses.replace(params, probe_radius=0.02)
+    J, e = np.ones((params.p, params.q)), np.ones(params.p)
+    motions = servo._probe(probe, J, e, centre)
+    path = centre + np.cumsum(motions * params.motion_units, axis=0)
+    assert np.all([guard.allows(r) for r in path])  # no leg leaves the workspace
+    np.testing.assert_allclose(path[-1], centre, atol=1e-12)  # and it ends at the centre
+    reach = np.abs(path[:, :2] - centre[:2]).max()
+    assert 0.019 < reach <= 0.02 + 1e-12  # the legs along the edge keep their length

@@ -328,7 +328,7 @@ def step(
             x = est.inflate(x, params.covariance_inflation)
             back = _path(params, state.command, best_r)
             if kind == "stalled" and params.probe_radius > 0 and not probed:
-                script = np.vstack([back, _probe(params, J, e)])
+                script = np.vstack([back, _probe(params, J, e, best_r)])
                 probing = probed = True
             else:
                 script = np.vstack([back, params.babbling])
@@ -420,20 +420,33 @@ def _needs_recovery(
     return None
 
 
-def _probe(params: ServoParams, J: np.ndarray, e: np.ndarray) -> np.ndarray:
-    """The motions of a compass probe (controller units): out probe_radius and back along
-    PROBE_DIRECTIONS planar directions, those the estimate predicts to lower the error
-    most (||e + J d||) first; the other coordinates (yaw) stay."""
+def _probe(params: ServoParams, J: np.ndarray, e: np.ndarray, centre) -> np.ndarray:
+    """The motions of a compass probe from `centre` (controller units): out probe_radius
+    and back along PROBE_DIRECTIONS planar directions, those the estimate predicts to lower
+    the error most (||e + J d||) first; the other coordinates (yaw) stay. A leg that would
+    leave the workspace is shortened, so that every leg returns to the centre."""
     angles = 2 * np.pi * np.arange(PROBE_DIRECTIONS) / PROBE_DIRECTIONS
     legs = np.zeros((PROBE_DIRECTIONS, params.q))
     legs[:, :2] = (
         params.probe_radius / params.motion_units[:2] * np.c_[np.cos(angles), np.sin(angles)]
     )
+    legs = [d * _reach(params, centre, d) for d in legs]
     legs = sorted(legs, key=lambda d: float(np.linalg.norm(e + J @ d)))
     zero = np.zeros(params.q)
     return np.vstack([np.vstack([_path(params, zero, d * params.motion_units),
                                  _path(params, d * params.motion_units, zero)])
                       for d in legs])  # fmt: skip
+
+
+def _reach(params: ServoParams, centre, leg) -> float:
+    """The largest share (in twentieths) of the motion `leg` (controller units) from
+    `centre` (metres, radians) whose path stays in the workspace."""
+    if params.workspace is None:
+        return 1.0
+    steps = np.linspace(0.0, 1.0, 21)
+    inside = [params.workspace.allows(np.asarray(centre) + s * leg * params.motion_units)
+              for s in steps]  # fmt: skip
+    return 1.0 if all(inside) else float(steps[max(int(np.argmin(inside)) - 1, 0)])
 
 
 def _path(params: ServoParams, start, goal) -> np.ndarray:
