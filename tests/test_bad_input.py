@@ -174,9 +174,12 @@ def test_ctrl_c_keeps_the_results_and_exits_130(tmp_path):
     scenario.write_text("camera: {width: 320, height: 240}\nperception: {opening_kernel: 1}\n")
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    # SIGINT at its default in the child: a test runner started in the background by a
+    # shell without job control inherits it ignored, and so would the run (measured)
     proc = subprocess.Popen(
         [sys.executable, "-m", "drake_rodservo.app.cli", "run", str(scenario), "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     deadline = time.time() + 120
     for line in proc.stderr:  # progress lines once a second while servoing
