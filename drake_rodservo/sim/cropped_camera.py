@@ -48,6 +48,21 @@ def _corners(shape) -> np.ndarray | None:
     return half[:, None] * signs
 
 
+def pixel_window(u: np.ndarray, v: np.ndarray, info: CameraInfo) -> tuple[int, int, int, int]:
+    """(x0, y0, width, height): the window of the image that holds the pixels (u, v) with
+    WINDOW_MARGIN_PX around them and the principal point strictly inside (a CameraInfo
+    refuses a principal point outside its image), its size in steps of WINDOW_STEP_PX."""
+    W, H, m = info.width(), info.height(), WINDOW_MARGIN_PX
+    cx, cy = info.center_x(), info.center_y()
+    x0 = max(0, min(math.floor(u.min()) - m, math.floor(cx) - 1))
+    x1 = min(W, max(math.ceil(u.max()) + m + 1, math.ceil(cx) + 2))
+    y0 = max(0, min(math.floor(v.min()) - m, math.floor(cy) - 1))
+    y1 = min(H, max(math.ceil(v.max()) + m + 1, math.ceil(cy) + 2))
+    w = min(W, WINDOW_STEP_PX * math.ceil((x1 - x0) / WINDOW_STEP_PX))
+    h = min(H, WINDOW_STEP_PX * math.ceil((y1 - y0) / WINDOW_STEP_PX))
+    return min(x0, W - w), min(y0, H - h), w, h
+
+
 class CroppedColorCamera(LeafSystem):
     """Input ``query_object``; output ``color_image`` (ImageRgba8U, the camera's size)."""
 
@@ -88,14 +103,7 @@ class CroppedColorCamera(LeafSystem):
             return 0, 0, W, H
         u = self.info.focal_x() * p[0] / p[2] + self.info.center_x()
         v = self.info.focal_y() * p[1] / p[2] + self.info.center_y()
-        m = WINDOW_MARGIN_PX
-        x0, x1 = max(0, math.floor(u.min()) - m), min(W, math.ceil(u.max()) + m + 1)
-        y0, y1 = max(0, math.floor(v.min()) - m), min(H, math.ceil(v.max()) + m + 1)
-        if x1 <= x0 or y1 <= y0:
-            return 0, 0, W, H
-        w = min(W, WINDOW_STEP_PX * math.ceil((x1 - x0) / WINDOW_STEP_PX))
-        h = min(H, WINDOW_STEP_PX * math.ceil((y1 - y0) / WINDOW_STEP_PX))
-        return min(x0, W - w), min(y0, H - h), w, h
+        return pixel_window(u, v, self.info)
 
     def _render(self, query, x0: int, y0: int, w: int, h: int) -> np.ndarray:
         i = self.info
