@@ -7,11 +7,12 @@ CPU: 640 x 480 costs about twice a 390 x 190 window). ``CroppedColorCamera`` pro
 the bounding boxes of every perceptible geometry into the image, renders only the window
 that holds them and the principal point (plus a margin, its size rounded up so that VTK
 seldom resizes) with the camera's own focal lengths and a shifted principal point, and
-fills the rest with the background colour. ``calibrate`` (``build_scene`` calls it once, at the start pose)
-renders the full image and checks that everything outside the window is one colour, the
-background; if not, or if a geometry is no box or cylinder, the camera renders full
-frames. The window's pixels are the full render's but for edge pixels of a different
-rasterisation (measured: 2 of 74 000 pixels by one grey level; tests bound it).
+fills the rest with the background colour. ``calibrate`` (``build_scene`` calls it
+once, at the start pose) renders the full image and checks that everything outside the
+window is one colour, the background; if not, or if a geometry is no box or cylinder, the
+camera renders full frames. The window's pixels are the full render's but for edge pixels
+of a different rasterisation (measured: 2 to 4 of about 74 000 pixels, by up to 12 grey
+levels; tests bound it).
 """
 
 from __future__ import annotations
