@@ -286,7 +286,8 @@ def step(
     J_prior = est.jacobian(x)
     t2_prior = t2_post = float("nan")
     updated = False
-    err_px = pixel_error(params.basis, s_k, s_target) if valid else np.inf
+    s_ref = s_k if valid else state.s_prev  # the last valid features
+    err_px = pixel_error(params.basis, s_ref, s_target) if s_ref is not None else np.inf
     # a probe's frame with a much lower error: the rod snapped to another branch, and the
     # jump ds is no effect of dr (no update from it)
     found = valid and state.probing and err_px < (1 - PROBE_IMPROVEMENT) * state.best_error_px
@@ -301,10 +302,7 @@ def step(
         t2_prior = float(np.linalg.norm(ds - J_prior @ dr_prev))  # eq. (24), a priori
         t2_post = float(np.linalg.norm(ds - J @ dr_prev))  # eq. (24), a posteriori
     J = est.jacobian(x)
-    s_ref = s_k if valid else state.s_prev
     e = (s_ref - s_target) if s_ref is not None else np.zeros(params.p)  # 2. eq. (26)
-    if not valid and s_ref is not None:
-        err_px = pixel_error(params.basis, e, np.zeros_like(e))
     script, babbling, lam, hold = (
         state.script,
         state.babbling and len(state.script) > 0,

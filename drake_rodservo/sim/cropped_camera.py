@@ -23,7 +23,6 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     Box,
-    ClippingRange,
     ColorRenderCamera,
     Cylinder,
     QueryObject,
@@ -67,9 +66,10 @@ def pixel_window(u: np.ndarray, v: np.ndarray, info: CameraInfo) -> tuple[int, i
 class CroppedColorCamera(LeafSystem):
     """Input ``query_object``; output ``color_image`` (ImageRgba8U, the camera's size)."""
 
-    def __init__(self, scene_graph, renderer: str, info: CameraInfo, X_WC: RigidTransform):
+    def __init__(self, scene_graph, core: RenderCameraCore, X_WC: RigidTransform):
+        """`core`: the full camera's (renderer, intrinsics, clipping, sensor pose)."""
         super().__init__()
-        self.info, self.X_WC, self.renderer = info, X_WC, renderer
+        self.core, self.info, self.X_WC = core, core.intrinsics(), X_WC
         self.X_CW = X_WC.inverse()
         self.world = scene_graph.world_frame_id()
         inspector = scene_graph.model_inspector()
@@ -87,7 +87,7 @@ class CroppedColorCamera(LeafSystem):
         ).get_index()
         self.DeclareAbstractOutputPort(
             "color_image",
-            lambda: AbstractValue.Make(ImageRgba8U(info.width(), info.height())),
+            lambda: AbstractValue.Make(ImageRgba8U(self.info.width(), self.info.height())),
             self._calc_image,
         )
 
@@ -109,7 +109,10 @@ class CroppedColorCamera(LeafSystem):
     def _render(self, query, x0: int, y0: int, w: int, h: int) -> np.ndarray:
         i = self.info
         info = CameraInfo(w, h, i.focal_x(), i.focal_y(), i.center_x() - x0, i.center_y() - y0)
-        core = RenderCameraCore(self.renderer, info, ClippingRange(0.05, 5.0), RigidTransform())
+        c = self.core
+        core = RenderCameraCore(
+            c.renderer_name(), info, c.clipping(), c.sensor_pose_in_camera_body()
+        )
         image = query.RenderColorImage(ColorRenderCamera(core, False), self.world, self.X_WC)
         return np.asarray(image.data)
 

@@ -253,8 +253,9 @@ def _add_ur5_controller_plant(s: Scenario) -> MultibodyPlant:
 RENDERER = "rodservo_renderer"
 
 
-def _camera_info(s: Scenario) -> CameraInfo:
-    return CameraInfo(s.camera.width, s.camera.height, np.radians(s.camera.fov_y_deg))
+def _camera_core(s: Scenario) -> RenderCameraCore:
+    info = CameraInfo(s.camera.width, s.camera.height, np.radians(s.camera.fov_y_deg))
+    return RenderCameraCore(RENDERER, info, ClippingRange(0.05, 5.0), RigidTransform())
 
 
 def X_W_camera(s: Scenario) -> RigidTransform:
@@ -263,16 +264,15 @@ def X_W_camera(s: Scenario) -> RigidTransform:
 
 def _make_camera(s: Scenario, scene_graph, clear_color=None) -> RgbdSensor:
     c = s.camera
-    renderer = RENDERER
     params = RenderEngineGlParams() if c.renderer == "gl" else RenderEngineVtkParams()
     if clear_color is not None:  # an Rgba; VTK wants its r, g, b as an array
         rgb = np.array([clear_color.r(), clear_color.g(), clear_color.b()])
         params.default_clear_color = clear_color if c.renderer == "gl" else rgb
     if c.renderer == "gl":
-        scene_graph.AddRenderer(renderer, MakeRenderEngineGl(params))
+        scene_graph.AddRenderer(RENDERER, MakeRenderEngineGl(params))
     else:
-        scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(params))
-    core = RenderCameraCore(renderer, _camera_info(s), ClippingRange(0.05, 5.0), RigidTransform())
+        scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(params))
+    core = _camera_core(s)
     return RgbdSensor(
         scene_graph.world_frame_id(),
         X_W_camera(s),
@@ -359,7 +359,7 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
         color = camera.color_image_output_port()
         if clear_color is not None and s.camera.crop_render:
             cropped = builder.AddSystem(
-                CroppedColorCamera(scene_graph, RENDERER, _camera_info(s), X_W_camera(s))
+                CroppedColorCamera(scene_graph, _camera_core(s), X_W_camera(s))
             )
             builder.Connect(scene_graph.get_query_output_port(), cropped.get_input_port())
             color = cropped.GetOutputPort("color_image")
