@@ -20,3 +20,24 @@ def test_results_keep_the_task_order_and_a_cached_sweep_resumes(tmp_path):
     results = map_tasks(square, [*tasks, {"x": 7}], workers=1, cache=tmp_path, seconds=again)
     assert results[-1] == {"x": 7, "square": 49}
     assert again[:6] == [float(f"{s:.3f}") for s in seconds]
+
+
+def thread_settings(task: dict) -> dict:
+    import os
+
+    return {name: os.environ.get(name) for name in ("LP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+
+
+def test_workers_that_fill_the_cores_compute_on_one_thread_each(monkeypatch):
+    import os
+
+    from drake_rodservo.app.executor import default_workers
+
+    monkeypatch.delenv("LP_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")  # the user's setting wins
+    (full,) = map_tasks(thread_settings, [{}], workers=default_workers())
+    assert full == {"LP_NUM_THREADS": "0", "OPENBLAS_NUM_THREADS": "3"}
+    assert "LP_NUM_THREADS" not in os.environ  # this process's environment is left as it was
+    if default_workers() > 1:  # fewer workers than cores: the renderer may use the rest
+        (fewer,) = map_tasks(thread_settings, [{}], workers=default_workers() - 1)
+        assert fewer["LP_NUM_THREADS"] is None

@@ -159,3 +159,26 @@ def test_a_huge_image_is_refused_by_its_size():
     img = np.zeros((5000, 4000, 3), np.uint8)
     with pytest.raises(PerceptionError, match="20.0 megapixels"):
         extract_centerline(img, PARAMS)
+
+
+def test_the_skeleton_of_the_masks_bounding_box_is_the_whole_masks():
+    """_skeleton_graph thins only the mask's bounding box: the same pixels, also for masks
+    that touch the image border (whose pixels the thinning keeps)."""
+    import cv2
+
+    from drake_rodservo.core.perception import _skeleton_graph
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        h, w = rng.integers(12, 90, 2)
+        mask = np.zeros((h, w), np.uint8)
+        corners = rng.random((4, 2)) * [1.3 * w, 1.3 * h] - [0.15 * w, 0.15 * h]
+        cv2.polylines(mask, [corners.astype(np.int32)], False, 255, int(rng.integers(1, 8)))
+        rows, cols = np.nonzero(cv2.ximgproc.thinning(mask))
+        if len(rows) < 2:
+            continue
+        try:
+            pixels, _, _ = _skeleton_graph(mask, 1.5)
+        except PerceptionError:  # a ring: no ends
+            continue
+        np.testing.assert_array_equal(pixels, np.c_[cols, rows])

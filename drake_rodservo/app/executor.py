@@ -35,19 +35,44 @@ def task_key(task) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+# A worker computes on one thread when the workers fill the cores: extra threads of Mesa's
+# llvmpipe rasteriser or of OpenBLAS would only compete with the other workers (a 384 x 192
+# render: 5.2 ms of CPU time on the calling thread alone, 5.6-5.7 ms with two threads).
+# Set for the processes this machine starts, unless the environment already says otherwise.
+WORKER_THREADS = {"LP_NUM_THREADS": "0", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+
+
+@contextmanager
+def _worker_environment(workers: int):
+    added = (
+        [] if workers < default_workers() else [k for k in WORKER_THREADS if k not in os.environ]
+    )
+    os.environ.update({name: WORKER_THREADS[name] for name in added})
+    try:
+        yield
+    finally:
+        for name in added:
+            os.environ.pop(name, None)
+
+
 @contextmanager
 def executor(workers: int | None = None, dask: str | None = None):
     """A concurrent.futures executor: processes on this machine, or a Dask cluster."""
-    if dask is None:
-        context = multiprocessing.get_context("spawn")  # no forked renderer state
-        with cf.ProcessPoolExecutor(workers or default_workers(), mp_context=context) as pool:
-            yield pool
-        return
-    from distributed import Client, LocalCluster
+    workers = workers or default_workers()
+    with _worker_environment(workers if dask in (None, "local") else 0):
+        if dask is None:
+            context = multiprocessing.get_context("spawn")  # no forked renderer state
+            with cf.ProcessPoolExecutor(workers, mp_context=context) as pool:
+                yield pool
+            return
+        from distributed import Client, LocalCluster
 
-    if dask == "local":
+        if dask != "local":
+            with Client(dask) as client:
+                yield client.get_executor(pure=False)
+            return
         cluster = LocalCluster(
-            n_workers=workers or default_workers(),
+            n_workers=workers,
             threads_per_worker=1,
             host="127.0.0.1",
             dashboard_address=None,
@@ -55,9 +80,6 @@ def executor(workers: int | None = None, dask: str | None = None):
         )
         with cluster, Client(cluster) as client:
             yield client.get_executor(pure=False)
-        return
-    with Client(dask) as client:
-        yield client.get_executor(pure=False)
 
 
 def _timed(fn: Callable[[dict], dict], task: dict) -> tuple[dict, float]:

@@ -195,27 +195,33 @@ def rod_mask(rgb: np.ndarray, coarse_hsv: np.ndarray, params: PerceptionParams) 
     kept = np.nonzero(areas >= 0.05 * areas.max())[0]
     kept = kept[kept > 0]
     dropped = int(areas[1:].sum() - areas[kept].sum())
-    return RodMask(np.isin(labels, kept).astype(np.uint8) * 255, np.array([u0, v0], float),
+    keep = np.zeros(count, np.uint8)
+    keep[kept] = 255
+    return RodMask(keep[labels], np.array([u0, v0], float),
                    labels, kept, areas, dropped)  # fmt: skip
 
 
 def _skeleton_graph(mask: np.ndarray, max_gap: float):
     """The skeleton's pixels (K, 2), their KD-tree and the graph joining pixels nearer than
     max_gap (edge weight: distance)."""
-    skeleton = cv2.ximgproc.thinning(mask)
-    rows, cols = np.nonzero(skeleton)
-    pixels = np.c_[cols, rows].astype(float)
+    # Thin the mask's bounding box with a 1-pixel border: the same skeleton (the thinning
+    # is local and never removes the image's border pixels), on fewer pixels.
+    x, y, w, h = cv2.boundingRect(mask)
+    x0, y0 = max(x - 1, 0), max(y - 1, 0)
+    box = np.s_[y0 : min(y + h + 1, mask.shape[0]), x0 : min(x + w + 1, mask.shape[1])]
+    rows, cols = np.nonzero(cv2.ximgproc.thinning(mask[box]))
+    pixels = np.c_[cols + x0, rows + y0].astype(float)
     if len(pixels) < 2:
         raise PerceptionError("the rod skeleton has fewer than 2 pixels")
     tree = cKDTree(pixels)
-    neighbours = np.bincount(tree.query_pairs(1.5, output_type="ndarray").ravel(),
-                             minlength=len(pixels))  # fmt: skip
+    pairs = tree.query_pairs(max_gap, output_type="ndarray")  # max_gap >= 1.5
+    weights = np.linalg.norm(pixels[pairs[:, 0]] - pixels[pairs[:, 1]], axis=1)
+    # 8-connected neighbours: pairs at most 1.5 px apart (1 or sqrt 2 on the pixel grid)
+    neighbours = np.bincount(pairs[weights <= 1.5].ravel(), minlength=len(pixels))
     if not np.any(neighbours <= 1):
         raise PerceptionError(
             "the rod's skeleton is a closed curve without ends (a ring?): no end to start from"
         )
-    pairs = tree.query_pairs(max_gap, output_type="ndarray")
-    weights = np.linalg.norm(pixels[pairs[:, 0]] - pixels[pairs[:, 1]], axis=1)
     n = len(pixels)
     graph = coo_matrix((weights, (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
     return pixels, tree, graph

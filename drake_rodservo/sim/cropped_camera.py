@@ -73,14 +73,14 @@ class CroppedColorCamera(LeafSystem):
         self.X_CW = X_WC.inverse()
         self.world = scene_graph.world_frame_id()
         inspector = scene_graph.model_inspector()
-        self.boxes, croppable = [], True
+        self.ids, corners = [], []
         for gid in inspector.GetAllGeometryIds():
-            if inspector.GetPerceptionProperties(gid) is None:
-                continue
-            corners = _corners(inspector.GetShape(gid))
-            croppable = croppable and corners is not None  # a mesh, say: full frames
-            self.boxes.append((gid, corners))
-        self.boxes = self.boxes if croppable else []
+            if inspector.GetPerceptionProperties(gid) is not None:
+                self.ids.append(gid)
+                corners.append(_corners(inspector.GetShape(gid)))
+        if any(c is None for c in corners):  # a mesh, say: full frames
+            self.ids, corners = [], []
+        self.corners = np.array(corners)  # (geometries, 3, 8), in the geometries' frames
         self.background: np.ndarray | None = None  # the image of the background; None: full
         self.query_port = self.DeclareAbstractInputPort(
             "query_object", AbstractValue.Make(QueryObject())
@@ -94,11 +94,10 @@ class CroppedColorCamera(LeafSystem):
     def window(self, query) -> tuple[int, int, int, int]:
         """(x0, y0, width, height) of the image window that holds every perceptible
         geometry's projected bounding box, with the margin, in steps of WINDOW_STEP_PX."""
-        pts = []
-        for gid, corners in self.boxes:
-            X_CG = self.X_CW @ query.GetPoseInWorld(gid)
-            pts.append(X_CG.rotation().matrix() @ corners + X_CG.translation()[:, None])
-        p = np.hstack(pts)
+        X_WG = np.array([query.GetPoseInWorld(gid).GetAsMatrix34() for gid in self.ids])
+        p_W = X_WG[:, :, :3] @ self.corners + X_WG[:, :, 3:]  # (geometries, 3, 8)
+        X_CW = self.X_CW.GetAsMatrix34()
+        p = X_CW[:, :3] @ np.hstack(p_W) + X_CW[:, 3:]  # (3, 8 x geometries), camera frame
         W, H = self.info.width(), self.info.height()
         if np.any(p[2] <= 1e-3):  # something at or behind the camera: no window
             return 0, 0, W, H
@@ -132,14 +131,14 @@ class CroppedColorCamera(LeafSystem):
         that holds this camera): if everything outside the window is one colour, crop from
         now on with it as the background. Returns whether the camera crops."""
         self.background = None
-        if not self.boxes:
+        if not self.ids:
             return False
         query = self.get_input_port(self.query_port).Eval(self.GetMyContextFromRoot(root_context))
         x0, y0, w, h = self.window(query)
         full = self._render(query, 0, 0, self.info.width(), self.info.height())
         outside = np.ones(full.shape[:2], dtype=bool)
         outside[y0 : y0 + h, x0 : x0 + w] = False
-        colours = np.unique(full[outside].reshape(-1, full.shape[2]), axis=0)
-        if len(colours) == 1:
-            self.background = np.broadcast_to(colours[0], full.shape).copy()
+        pixels = full[outside]  # (N, 4); one colour? (np.unique would sort them: 0.2 s)
+        if np.all(pixels == pixels[0]):
+            self.background = np.broadcast_to(pixels[0], full.shape).copy()
         return self.background is not None
