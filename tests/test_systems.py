@@ -74,3 +74,36 @@ def test_controller_delegates_to_the_servo_step(scenario, extractor, rng):
         )
     assert not out.babbling or len(params.babbling) > len(frames)
     assert controller.GetOutputPort("jacobian").size() == params.p * params.q
+
+
+def test_set_params_servos_with_other_parameters_in_the_same_diagram(scenario, extractor, rng):
+    """A controller whose context holds other parameters (set_params) steps as core.servo.step
+    with those; parameters of another feature or command size are refused."""
+    import copy
+
+    other = copy.deepcopy(scenario)
+    other.estimator.kind = "rls" if scenario.estimator.kind != "rls" else "ukf"
+    params, params2 = servo_params(scenario), servo_params(other)
+    controller = ServoController(params, 1 / 30)
+    simulator = Simulator(controller)
+    context = simulator.get_mutable_context()
+    controller.set_params(context, params2)
+    target = rng.normal(200, 30, params.p)
+    controller.target_port.FixValue(context, target)
+    state, state2 = servo.initial_state(params), servo.initial_state(params2)
+    for k, bend in enumerate(np.linspace(90, 70, 4)):
+        x_context = extractor.CreateDefaultContext()
+        rgb = draw_rod(curve=_curve(bend), thickness=5)[0]
+        extractor.image_port.FixValue(x_context, _rgba(rgb))
+        obs = extractor.observation_port.Eval(x_context)
+        controller.observation_port.FixValue(context, obs)
+        simulator.AdvanceTo((k + 0.5) / 30)
+        state, _ = servo.step(params, state, obs.features, target)
+        state2, _ = servo.step(params2, state2, obs.features, target)
+    J = controller.GetOutputPort("jacobian").Eval(context)
+    np.testing.assert_array_equal(J, params2.estimator.jacobian(state2.estimator).reshape(-1))
+    assert not np.array_equal(J, params.estimator.jacobian(state.estimator).reshape(-1))
+    smaller = copy.deepcopy(scenario)
+    smaller.features.order -= 1
+    with pytest.raises(ValueError, match="set_params: .* but this controller was built for"):
+        controller.set_params(context, servo_params(smaller))

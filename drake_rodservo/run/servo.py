@@ -71,7 +71,7 @@ def _finish(s, target, loop, context, rows, frame, on_step, share=None) -> Servo
                                      target, rows, rules, frame, on_step)  # fmt: skip
             frame += 1
             if share is not None and frame == share.frames:
-                share.keep(context, rows, loop.controller.last_step(controller_context)[1])
+                share.keep(loop, context, rows, loop.controller.last_step(controller_context)[1])
     except KeyboardInterrupt:
         if not rows:
             raise
@@ -93,8 +93,10 @@ def run_servos(scenarios: list[Scenario], target: Target, shared: list | None = 
     babbling of Remark 2 simulated once: its motions are scripted, so scenarios that differ
     only in what babbling does not use (estimator, gain criterion, lambda0) see the same
     frames. Each later scenario's controller replays the first's babbling observations
-    (core.servo.step) and its run goes on from a copy of the simulation state at the end of
-    babbling; its results are those of its own run_servo (tested). A scenario that differs
+    (core.servo.step) and its run goes on from a copy of the first's Context at the end of
+    babbling, in the first's diagram with its own servo parameters
+    (``ServoController.set_params``); its results are those of its own run_servo
+    (tested). A scenario that differs
     otherwise, a babbling frame with part of the rod hidden (the prior would differ) or a
     replayed motion that differs runs on its own. `shared` (if given) collects the
     scenarios that shared. Wall times (real_time_factor) of the later runs leave out the
@@ -126,15 +128,16 @@ def _babbles_alike(a: Scenario, b: Scenario) -> bool:
 
 
 class _Shared:
-    """The first run's state at the end of babbling, and its rows until then."""
+    """The first run's loop and Context at the end of babbling, and its rows until then."""
 
     def __init__(self, frames: int):
-        self.frames, self.context, self.rows, self.observation = frames, None, None, None
+        self.frames, self.loop, self.context, self.rows = frames, None, None, None
+        self.observation = None
 
-    def keep(self, context, rows, observation) -> None:
+    def keep(self, loop, context, rows, observation) -> None:
         if all(r["visible_fraction"] >= 1.0 or not r["valid"] for r in rows):
-            self.context, self.rows = context.Clone(), [dict(r) for r in rows]
-            self.observation = observation
+            self.loop, self.context = loop, context.Clone()
+            self.rows, self.observation = [dict(r) for r in rows], observation
 
     def resume(self, s: Scenario, target: Target) -> ServoResult | None:
         """s's run from the end of the shared babbling, or None if its replay differs."""
@@ -146,17 +149,18 @@ class _Shared:
             if not (out.babbling and np.array_equal(out.dr, row["dr"])):
                 return None
             rows.append({**row, **_step_fields(out)})
-        loop = build_closed_loop(s)
-        context = loop.diagram.CreateDefaultContext()
-        # time and state only: SceneGraph's parameters hold its own diagram's geometry ids
+        # A new Context with the kept time and state, not a clone of the kept Context: that
+        # would clone the used render engine in SceneGraph's parameters too, whose images
+        # then differ now and then (measured: a gain run went another way from frame 112 on).
+        loop, context = self.loop, self.loop.diagram.CreateDefaultContext()
         context.SetTime(self.context.get_time())
-        state_from = self.context.get_state()
-        to = context.get_mutable_state()
+        state_from, to = self.context.get_state(), context.get_mutable_state()
         to.get_mutable_discrete_state().SetFrom(state_from.get_discrete_state())
         to.get_mutable_abstract_state().SetFrom(state_from.get_abstract_state())
         to.get_mutable_continuous_state().SetFrom(state_from.get_continuous_state())
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
         controller_context = loop.controller.GetMyMutableContextFromRoot(context)
+        loop.controller.set_params(controller_context, params)
         controller_context.get_mutable_abstract_state(0).set_value(state)
         controller_context.get_mutable_abstract_state(1).set_value((out, self.observation))
         return _finish(s, target, loop, context, rows, self.frames, None)

@@ -116,9 +116,10 @@ class ServoController(LeafSystem):
     """
 
     def __init__(self, params: ServoParams, period: float):
+        """`params`: the default of the context's parameter (``set_params`` changes it)."""
         super().__init__()
-        self._params = params
-        p, q = params.p, params.q
+        self._p, self._q = p, q = params.p, params.q
+        self._params = self.DeclareAbstractParameter(AbstractValue.Make(params))
         self.observation_port = self.DeclareAbstractInputPort(
             "observation", AbstractValue.Make(Observation.invalid(p, 2, ""))
         )
@@ -142,6 +143,22 @@ class ServoController(LeafSystem):
             prerequisites_of_calc=ticket,
         )
 
+    def params(self, context) -> ServoParams:
+        return context.get_abstract_parameter(self._params).get_value()
+
+    def set_params(self, context, params: ServoParams) -> None:
+        """Servo with other parameters (estimator, gain criterion, ...) in this context,
+        without building another diagram, from their initial state (the estimator's state
+        is laid out by its kind); the feature and command sizes must stay."""
+        if (params.p, params.q) != (self._p, self._q):
+            raise ValueError(
+                f"set_params: {params.p} features and {params.q} commands, but this "
+                f"controller was built for {self._p} and {self._q}"
+            )
+        context.get_mutable_abstract_parameter(self._params).set_value(params)
+        context.get_mutable_abstract_state(self._servo_state).set_value(initial_state(params))
+        context.get_mutable_abstract_state(self._last).set_value(_NoStepYet())
+
     def servo_state(self, context) -> ServoState:
         return context.get_abstract_state(self._servo_state).get_value()
 
@@ -154,7 +171,7 @@ class ServoController(LeafSystem):
         obs = self.observation_port.Eval(context)
         s_k = obs.features if obs.valid else None
         new, out = step(
-            self._params,
+            self.params(context),
             self.servo_state(context),
             s_k,
             self.target_port.Eval(context),
@@ -168,18 +185,18 @@ class ServoController(LeafSystem):
 
     def _calc_dr(self, context, output):
         last = self.last_step(context)
-        output.SetFromVector(np.zeros(self._params.q) if last is None else last[0].dr)
+        output.SetFromVector(np.zeros(self._q) if last is None else last[0].dr)
 
     def _calc_jacobian(self, context, output):
-        J = self._params.estimator.jacobian(self.servo_state(context).estimator)
+        J = self.params(context).estimator.jacobian(self.servo_state(context).estimator)
         output.SetFromVector(J.reshape(-1))
 
     def _calc_gain(self, context, output):
         output.SetAtIndex(0, self.servo_state(context).gain)
 
     def _calc_prediction(self, context, output):
-        s = prediction(self._params, self.servo_state(context))
-        output.SetFromVector(np.full(self._params.p, np.nan) if s is None else s)
+        s = prediction(self.params(context), self.servo_state(context))
+        output.SetFromVector(np.full(self._p, np.nan) if s is None else s)
 
     def _calc_step(self, context, output):
         last = self.last_step(context)
