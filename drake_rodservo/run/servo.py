@@ -93,14 +93,13 @@ def run_servos(scenarios: list[Scenario], target: Target, shared: list | None = 
     babbling of Remark 2 simulated once: its motions are scripted, so scenarios that differ
     only in what babbling does not use (estimator, gain criterion, lambda0) see the same
     frames. Each later scenario's controller replays the first's babbling observations
-    (core.servo.step) and its run goes on from a copy of the first's Context at the end of
+    (core.servo.step) and its run goes on from the first's time and state at the end of
     babbling, in the first's diagram with its own servo parameters
     (``ServoController.set_params``); its results are those of its own run_servo
-    (tested). A scenario that differs
-    otherwise, a babbling frame with part of the rod hidden (the prior would differ) or a
-    replayed motion that differs runs on its own. `shared` (if given) collects the
-    scenarios that shared. Wall times (real_time_factor) of the later runs leave out the
-    shared babbling."""
+    (tested). A scenario that differs otherwise, a babbling frame with part of the rod
+    hidden (the prior would differ) or a replayed motion that differs runs on its own.
+    `shared` (if given) collects the scenarios that shared. Wall times (real_time_factor)
+    of the later runs leave out the shared babbling."""
     with threadpool_limits(limits=1, user_api="blas"):
         first = scenarios[0]
         share = _Shared(len(servo_params(first).babbling))

@@ -7,7 +7,9 @@
   the control rate.
 - ``ServoController``: one periodic update at the camera period that calls
   ``core.servo.step`` on the current observation; its ``ServoState`` and the last
-  ``StepOut`` live in the Context (abstract state), and its outputs are read from them
+  ``StepOut`` live in the Context (abstract state), its ``ServoParams`` too (an abstract
+  parameter: ``set_params`` servos with others in a built diagram), and its outputs are
+  read from them
   (never fed through from the inputs). The loop's order is the order of the code in
   ``step``: no stage offsets.
 """
