@@ -54,3 +54,16 @@ def test_a_process_pool_and_a_dask_cluster_give_the_same_results(tiny, tmp_path)
     dask = reproduce("tiny", only, tmp_path, workers=2, dask="local")
     assert dask["units"] == plan_units("tiny", only)
     assert _comparable(dask["results"]) == _comparable([data["results"][i] for i in subset])
+
+
+def test_a_resumed_reproduction_says_how_many_runs_came_from_the_cache(tmp_path):
+    cache = tmp_path / "cache"
+    first = reproduce("tiny", ("features",), tmp_path / "a", workers=1, cache=cache)
+    assert first["meta"]["cached_runs"] == 0
+    assert "Resumed" not in (tmp_path / "a" / "REPRODUCTION.md").read_text()
+    again = reproduce("tiny", ("features",), tmp_path / "b", workers=1, cache=cache)
+    assert again["meta"]["cached_runs"] == 1 and again["results"] == first["results"]
+    assert (
+        "Resumed: 1 of the 1 runs came from the cache"
+        in (tmp_path / "b" / "REPRODUCTION.md").read_text()
+    )

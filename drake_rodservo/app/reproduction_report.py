@@ -337,6 +337,18 @@ def _ends(runs) -> str:
     return ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) + f" of {len(runs)}"
 
 
+def _resumed(m: dict) -> list[str]:
+    """The header's note on runs that came from the cache (none: no lines)."""
+    if not m.get("cached_runs"):
+        return []
+    return [
+        f"Resumed: {m['cached_runs']} of the {m['runs']} runs came from the cache, computed "
+        "by an earlier call: the wall time above is this call's alone; the runs' own times "
+        "include those runs' (measured when they were computed).",
+        "",
+    ]
+
+
 def write_report(data: dict, out: Path) -> Path:
     """REPRODUCTION.md (and its figures) in out/."""
     from drake_rodservo.app import plots
@@ -352,6 +364,7 @@ def write_report(data: dict, out: Path) -> Path:
         f"`{m['plan']}`. Regimes: `paper` (models/paper.scenarios.yaml) and `default`. "
         "Every number below is computed from `reproduction_results.json` beside this file.",
         "",
+        *_resumed(m),
         __doc__.split("\n\n", 1)[1].strip(),
         "",
         "| section | claim | regime | status | evidence | why it differs |",
