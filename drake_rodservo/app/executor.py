@@ -35,6 +35,11 @@ def task_key(task) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def cache_file(cache: Path, task) -> Path:
+    """Where map_tasks keeps a task's result in the folder `cache`."""
+    return cache / f"{task_key(task)}.json"
+
+
 # A worker computes on one thread when the workers fill the cores: extra threads of Mesa's
 # llvmpipe rasteriser or of OpenBLAS would only compete with the other workers (a 384 x 192
 # render: 5.2 ms of CPU time on the calling thread alone, 5.6-5.7 ms with two threads).
@@ -43,10 +48,9 @@ WORKER_THREADS = {"LP_NUM_THREADS": "0", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_T
 
 
 @contextmanager
-def _worker_environment(workers: int):
-    added = (
-        [] if workers < default_workers() else [k for k in WORKER_THREADS if k not in os.environ]
-    )
+def _worker_environment(one_thread: bool):
+    """WORKER_THREADS in os.environ meanwhile (if one_thread), where not set already."""
+    added = [k for k in WORKER_THREADS if k not in os.environ] if one_thread else []
     os.environ.update({name: WORKER_THREADS[name] for name in added})
     try:
         yield
@@ -59,7 +63,8 @@ def _worker_environment(workers: int):
 def executor(workers: int | None = None, dask: str | None = None):
     """A concurrent.futures executor: processes on this machine, or a Dask cluster."""
     workers = workers or default_workers()
-    with _worker_environment(workers if dask in (None, "local") else 0):
+    local = dask in (None, "local")  # workers this machine starts
+    with _worker_environment(local and workers >= default_workers()):
         if dask is None:
             context = multiprocessing.get_context("spawn")  # no forked renderer state
             with cf.ProcessPoolExecutor(workers, mp_context=context) as pool:
@@ -107,7 +112,7 @@ def map_tasks(
     times: list[float | None] = [None] * len(tasks)
     todo = []
     for i, task in enumerate(tasks):
-        path = None if cache is None else cache / f"{task_key(task)}.json"
+        path = None if cache is None else cache_file(cache, task)
         if path is not None and path.is_file():
             results[i] = json.loads(path.read_text())
             timing = path.with_suffix(".seconds")

@@ -261,11 +261,11 @@ def unit_cost(unit: dict) -> float:
 
 def reproduce(plan: str, only, out: Path, workers=None, dask=None, cache: Path | None = None):
     """Run a plan (see PLANS) over the executor; write results.json, figures, REPRODUCTION.md."""
-    from drake_rodservo.app.executor import default_workers, map_tasks, task_key
+    from drake_rodservo.app.executor import cache_file, default_workers, map_tasks
     from drake_rodservo.app.reproduction_report import write_report
 
     units = plan_units(plan, only)
-    cached = 0 if cache is None else sum((cache / f"{task_key(u)}.json").is_file() for u in units)
+    cached = 0 if cache is None else sum(cache_file(cache, u).is_file() for u in units)
     t0, seconds = time.perf_counter(), []
     results = map_tasks(
         run_unit,

@@ -70,7 +70,7 @@ class CroppedColorCamera(LeafSystem):
         """`core`: the full camera's (renderer, intrinsics, clipping, sensor pose)."""
         super().__init__()
         self.core, self.info, self.X_WC = core, core.intrinsics(), X_WC
-        self.X_CW = X_WC.inverse()
+        self.X_CW = X_WC.inverse().GetAsMatrix34()  # (3, 4), for window()
         self.world = scene_graph.world_frame_id()
         inspector = scene_graph.model_inspector()
         self.ids, corners = [], []
@@ -96,8 +96,7 @@ class CroppedColorCamera(LeafSystem):
         geometry's projected bounding box, with the margin, in steps of WINDOW_STEP_PX."""
         X_WG = np.array([query.GetPoseInWorld(gid).GetAsMatrix34() for gid in self.ids])
         p_W = X_WG[:, :, :3] @ self.corners + X_WG[:, :, 3:]  # (geometries, 3, 8)
-        X_CW = self.X_CW.GetAsMatrix34()
-        p = X_CW[:, :3] @ np.hstack(p_W) + X_CW[:, 3:]  # (3, 8 x geometries), camera frame
+        p = self.X_CW[:, :3] @ np.hstack(p_W) + self.X_CW[:, 3:]  # camera frame, (3, 8 x n)
         W, H = self.info.width(), self.info.height()
         if np.any(p[2] <= 1e-3):  # something at or behind the camera: no window
             return 0, 0, W, H
