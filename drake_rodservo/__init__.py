@@ -2,7 +2,43 @@
 
 Reproduces Qi et al., "Adaptive Shape Servoing of Elastic Rods using Parameterized
 Regression Features and Auto-Tuning Motion Controls". The algorithm cores (features,
-perception, estimators, gains, control law) import no pydrake and can drive a real robot.
+perception, estimators, gains, control law, supervisor, end rules) import no pydrake and
+can drive a real robot; the Drake systems wrap them one per piece:
+
+    from drake_rodservo import (load_scenario, build_scene, build_closed_loop,
+        FeatureExtractor, JacobianEstimator, GainAdapter, ShapeController, ServoSupervisor)
+
+The names are loaded on first use, so ``import drake_rodservo.core`` stays free of pydrake.
 """
 
+from importlib import import_module
+
 __version__ = "0.1.0"
+
+_EXPORTS = {
+    "load_scenario": "drake_rodservo.config.build",
+    "Scenario": "drake_rodservo.config.scenario",
+    "build_scene": "drake_rodservo.sim.scene",
+    "build_closed_loop": "drake_rodservo.sim.closed_loop",
+    "connect_servo": "drake_rodservo.sim.closed_loop",
+    "ServoSystems": "drake_rodservo.sim.closed_loop",
+    "CameraNoise": "drake_rodservo.sim.camera_noise",
+    "FeatureExtractor": "drake_rodservo.sim.systems",
+    "JacobianEstimator": "drake_rodservo.sim.systems",
+    "GainAdapter": "drake_rodservo.sim.systems",
+    "ShapeController": "drake_rodservo.sim.systems",
+    "ServoSupervisor": "drake_rodservo.sim.systems",
+    "record_target": "drake_rodservo.run.target",
+    "run_servo": "drake_rodservo.run.servo",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'drake_rodservo' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + __all__)

@@ -1,7 +1,9 @@
 """Drive a robot with the pydrake-free cores: the loop a real UR5 + camera would run.
 
-The controller is ``core.servo.step`` (the same function the Drake LeafSystem calls) and
-``core.servo.observe`` (perception and features); its settings come from a scenario
+The loop is ``core.servo.observe`` (perception and features, as the FeatureExtractor
+system), ``core.servo.step`` (the estimator, supervisor, gain adapter and controller
+pieces that the Diagram's systems run, composed in the same order) and the supervisor's
+end rules (``core.end_rules``): no policy of its own. Its settings come from a scenario
 (``config.build.servo_params``). Only `SimulatedRobot` below touches the simulator; on a
 real setup write a class with the same two methods around your camera driver and your
 robot's Cartesian command (e.g. URScript servoL), keeping the units: frames RGB uint8,
@@ -24,7 +26,7 @@ from drake_rodservo.config.build import (
     servo_params,
 )
 from drake_rodservo.core import servo
-from drake_rodservo.core.control import pixel_error
+from drake_rodservo.core.end_rules import EndRules
 
 
 class SimulatedRobot:
@@ -66,18 +68,21 @@ def main() -> None:
     if not goal.valid:
         raise SystemExit(f"the target image holds no rod: {goal.message}")
     robot = SimulatedRobot(s)
-    state = servo.initial_state(params)
+    state, rules = servo.initial_state(params), EndRules(s.controller)
+    end = rules.initial()
     for k in range(args.steps):
         obs = servo.observe(robot.frame(), perception, basis)
         if not obs.valid:
             print(f"step {k}: {obs.message}; holding still")
-        state, out = servo.step(params, state, obs.features if obs.valid else None, goal.features)
+        state, out = servo.step(params, state, obs.features if obs.valid else None,
+                                goal.features, obs.visible_fraction)  # fmt: skip
         robot.move_to(out.command)
-        err = pixel_error(basis, out.error, np.zeros_like(out.error))
+        if not out.babbling:  # the supervisor's end rules (a real guard sends `clipped`)
+            end = rules.update(end, out.pixel_error, out.valid, False, out.probing)
         if k % 50 == 0:
-            print(f"step {k:4d}: pixel error {err:6.2f} px, lambda {out.gain:.2f}")
-        if not out.babbling and err < s.controller.tolerance_px:
-            print(f"step {k}: converged, pixel error {err:.2f} px")
+            print(f"step {k:4d}: pixel error {out.pixel_error:6.2f} px, lambda {out.gain:.2f}")
+        if rules.reason(end):
+            print(f"step {k}: {rules.reason(end)}: {rules.message(end)}")
             break
 
 

@@ -57,10 +57,8 @@ def test_loop_never_reads_the_plant(easy_run):
     scene = loop.diagram.GetSubsystemByName("rodservo_scene")
     for name in ("true_centerline", "gripper_pose", "label_image"):
         port = scene.GetOutputPort(name)
-        # exported for evaluation, but wired to no subsystem of the loop
-        for system in loop.diagram.GetSystems():
-            if system is scene:
-                continue
+        # exported and logged for evaluation, but wired to no system of the servo
+        for system in loop.systems.all():
             for i in range(system.num_input_ports()):
                 assert loop.diagram.AreConnected(port, system.get_input_port(i)) is False
 

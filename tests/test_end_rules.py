@@ -1,41 +1,83 @@
-"""The end rules of a servo run, from error sequences."""
+"""The end rules of a servo run (core.end_rules), from error sequences."""
 
 import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
 
 from drake_rodservo.config.build import load_scenario
-from drake_rodservo.run.end_rules import end_check
+from drake_rodservo.core.end_rules import END_REASONS, EndRules
+
+
+def _feed(k, errors, valid=None, clipped=None, probing=None):
+    """The end reason after feeding the errors (None: the run goes on), and the rules."""
+    rules = EndRules(k)
+    x = rules.initial()
+    for i, e in enumerate(errors):
+        x = rules.update(x, e, True if valid is None else valid[i],
+                         bool(clipped and clipped[i]), bool(probing and probing[i]))  # fmt: skip
+        if rules.reason(x):
+            break
+    return rules.reason(x), rules, x
 
 
 def test_end_reasons_from_error_sequences():
-    s = load_scenario(text="controller: {settle_steps: 3, stall_window: 10, max_steps: 100}")
-    s = s.controller
-    assert end_check(s, [30.0, 10.0, 1.0, 1.0, 1.0], 5, 0, False)[0] == "converged"
-    assert end_check(s, [30.0, 50.0], 2, 0, False)[0] == "diverged"
-    assert end_check(s, [30.0, 29.0], 2, 0, True)[0] == "workspace"
-    assert end_check(s, [30.0, 29.0], 2, 30, False)[0] == "lost_rod"
+    k = load_scenario(text="controller: {settle_steps: 3, stall_window: 10, max_steps: 100, "
+                      "hold_steps: 0}").controller  # fmt: skip
+    assert _feed(k, [30.0, 10.0, 1.0, 1.0, 1.0])[0] == "converged"
+    assert _feed(k, [30.0, 10.0, 1.0, 1.0])[0] is None  # two below: not yet
+    assert _feed(k, [30.0, 50.0])[0] == "diverged"
+    assert _feed(k, [30.0, 29.0], clipped=[False, True])[0] == "workspace"
+    k.lost_rod_frames = 5
+    assert _feed(k, [30.0] + [29.0] * 4, valid=[True] + [False] * 4)[0] is None
+    assert _feed(k, [30.0] + [29.0] * 5, valid=[True] + [False] * 5)[0] == "lost_rod"
     flat = list(np.linspace(30, 20, 10)) + [20.0] * 10
-    assert end_check(s, flat, 20, 0, False)[0] == "stalled"
-    assert end_check(s, list(np.linspace(30, 3, 20)), 20, 0, False)[0] is None
+    assert _feed(k, flat)[0] == "stalled"
+    assert _feed(k, list(np.linspace(30, 3, 20)))[0] is None
     # No progress on the start error: stalled one window after the start, not before.
-    assert end_check(s, [30.0] * 10, 10, 0, False)[0] is None
-    assert end_check(s, [30.0] * 11, 11, 0, False)[0] == "stalled"
-    assert end_check(s, list(np.linspace(30, 25, 11)), 11, 0, False)[0] is None
-    assert end_check(s, list(np.linspace(30, 3, 100)), 100, 0, False)[0] == "max_steps"
+    assert _feed(k, [30.0] * 10)[0] is None
+    assert _feed(k, [30.0] * 11)[0] == "stalled"
+    assert _feed(k, list(np.linspace(30, 25, 11)))[0] is None
+    assert _feed(k, list(np.linspace(30, 3, 100)))[0] == "max_steps"
+    # The stall boundary: an improvement of just under stall_improvement is none.
+    before = [30.0] + [20.0] * 9
+    assert _feed(k, before + [20.0 * (1 - 0.0299)] * 10)[0] == "stalled"
+    assert _feed(k, before + [20.0 * (1 - 0.0301)] * 10)[0] is None
+
+
+def test_holding_after_converging_ends_as_converged_or_drifted():
+    k = load_scenario(text="controller: {settle_steps: 2, hold_steps: 3, tolerance_px: 2.0}"
+                      ).controller  # fmt: skip
+    reason, rules, x = _feed(k, [30.0, 1.0, 1.0])
+    assert reason is None and rules.holding(x)
+    assert _feed(k, [30.0, 1.0, 1.0, 1.5, 0.5, 1.9])[0] == "converged"
+    reason, rules, x = _feed(k, [30.0, 1.0, 1.0, 1.5, 2.5, 1.0])
+    assert reason == "drifted" and "2.50 px" in rules.message(x)
 
 
 def test_a_probes_frames_neither_stall_nor_diverge_but_can_lose_the_rod():
-    from drake_rodservo.run.end_rules import RunEnd
+    k = load_scenario(text="controller: {stall_window: 10, lost_rod_frames: 5}").controller
+    errors = [30.0] * 8 + [60.0] * 40 + [30.0, 60.0]
+    probing = [False] * 8 + [True] * 40 + [False, False]
+    reason, rules, x = _feed(k, errors[:49], probing=probing[:49])
+    assert reason is None and rules.get(x, "steps") == 9  # a probe's frames are no steps
+    assert _feed(k, errors, probing=probing)[0] == "diverged"  # outside a probe it diverges
+    reason, _, _ = _feed(k, [30.0] + [np.inf] * 5, valid=[True] + [False] * 5,
+                         probing=[False] + [True] * 5)  # fmt: skip
+    assert reason == "lost_rod"
 
-    s = load_scenario(text="controller: {stall_window: 10, lost_rod_frames: 5}").controller
-    rules = RunEnd(s)
-    for _ in range(8):
-        assert rules.update(30.0, True, False) == (None, "")
-    for _ in range(40):  # a probe: the error doubles and does not improve for 40 frames
-        assert rules.update(60.0, True, False, probing=True) == (None, "")
-    assert len(rules.errors_px) == 8  # its frames are not servo steps of the end rules
-    assert rules.update(30.0, True, False)[0] is None  # still within one window
-    assert rules.update(60.0, True, False)[0] == "diverged"  # outside a probe it diverges
-    rules = RunEnd(s)
-    rules.update(30.0, True, False)
-    reasons = [rules.update(np.inf, False, False, probing=True)[0] for _ in range(5)]
-    assert reasons == [None] * 4 + ["lost_rod"]
+
+@given(st.lists(st.floats(0.0, 100.0), min_size=1, max_size=60), st.integers(2, 12))
+def test_the_ring_of_recent_errors_gives_the_stall_rule_of_whole_lists(errors, window):
+    """The stall rule on the state's ring equals min(errors[:-w]) vs min(errors[-w:])."""
+    k = load_scenario().controller
+    k.stall_window, k.max_steps, k.tolerance_px = window, 1000, -1.0  # only the stall rule
+    k.diverged_ratio = k.diverged_px = 1e9
+    reason, _, _ = _feed(k, errors)
+    stalled_at = None
+    for n in range(window + 1, len(errors) + 1):
+        seen = errors[:n]
+        if min(seen[-window:]) > (1 - k.stall_improvement) * min(seen[:-window]):
+            stalled_at = n
+            break
+    assert (reason == "stalled") == (stalled_at is not None)
+    assert reason in (None, "stalled") and "stalled" in END_REASONS

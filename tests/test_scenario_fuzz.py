@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from drake_rodservo.app.cli import main
 from drake_rodservo.config.build import RANGES
 from drake_rodservo.config.scenario import Scenario
-from drake_rodservo.run.end_rules import END_REASONS
+from drake_rodservo.core.end_rules import END_REASONS
 
 pytestmark = pytest.mark.slow
 

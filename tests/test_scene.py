@@ -141,7 +141,7 @@ def test_cropped_render_is_the_full_render_but_for_a_few_edge_pixels(scenario):
     from drake_rodservo.core.control import pixel_error
     from drake_rodservo.core.servo import observe
     from drake_rodservo.sim.cropped_camera import CroppedColorCamera
-    from drake_rodservo.sim.scene import camera_frame
+    from drake_rodservo.sim.scene import rgb_frame
 
     params, basis = perception_params(scenario.perception), feature_basis(scenario.features)
 
@@ -167,6 +167,6 @@ def test_cropped_render_is_the_full_render_but_for_a_few_edge_pixels(scenario):
         outside[y0 : y0 + h, x0 : x0 + w] = False
         assert np.all(full[outside] == full[outside][0])  # only background out there
         assert (np.abs(full - crop).sum(axis=2) > 0).sum() <= 1e-3 * w * h
-        seen = [observe(camera_frame(scenario, im.astype(np.uint8), 0.0), params, basis)
+        seen = [observe(rgb_frame(im.astype(np.uint8)), params, basis)
                 for im in (full, crop)]  # fmt: skip
         assert pixel_error(basis, seen[0].features, seen[1].features) < 0.02

@@ -4,10 +4,10 @@ import dataclasses
 
 import numpy as np
 import pytest
-from fake_robot import LinearRod
+from fake_robot import LinearRod, SnappingRod
 
 from drake_rodservo.config.build import servo_params
-from drake_rodservo.core import servo
+from drake_rodservo.core import servo, supervisor
 from drake_rodservo.core.control import bound_command, damped_command
 
 
@@ -122,10 +122,10 @@ def test_a_stall_from_an_unexcited_direction_is_recovered_by_babbling_again(scen
             base, J0=J0, max_recoveries=attempts, stall_steps=40, floor_px=0.5
         )
         # no initial babbling (the fault), but a recovery babbles with params.babbling
-        state = dataclasses.replace(servo.initial_state(params), script=base.babbling[:0])
+        state = _without_babbling(params, servo.initial_state(params))
         for _ in range(600):
             state, out = servo.step(params, state, rod.features(state.command), target)
-        ends[attempts] = (out.pixel_error, state.recoveries)
+        ends[attempts] = (out.pixel_error, _recoveries(params, state))
     assert ends[0][0] > 5.0 and ends[0][1] == 0  # stalled, never moved along r_2
     assert ends[2][0] < 0.05 and ends[2][1] >= 1  # recovered and converged
 
@@ -141,27 +141,13 @@ def test_a_growing_error_starts_a_recovery_that_returns_to_the_best_pose(params,
         state, out = servo.step(wrong, state, rod.features(state.command), target)
         if out.recovering:
             break
-    assert out.recovering and state.recoveries == 1
+    assert out.recovering and _recoveries(wrong, state) == 1
     # the recovery's script first drives back to the best pose seen (the start)
     for _ in range(200):
         state, out = servo.step(wrong, state, rod.features(state.command), target)
         if np.allclose(state.command, wrong.r0, atol=1e-9):
             break
     np.testing.assert_allclose(state.command, wrong.r0, atol=1e-9)
-
-
-class SnappingRod(LinearRod):
-    """A rod with two branches: it snaps to the second once the grip passes x0 + 5 mm and
-    back below x0 + 1 mm; the second branch's shapes are the first's moved by `offset`."""
-
-    def __init__(self, params, rng, offset):
-        super().__init__(params, rng)
-        self.offset, self.snapped = offset, False
-
-    def features(self, r) -> np.ndarray:
-        dx = r[0] - self.r0[0]
-        self.snapped = dx > 0.005 or (self.snapped and dx > 0.001)
-        return super().features(r) + (self.offset if self.snapped else 0.0)
 
 
 def test_a_stall_on_the_wrong_branch_is_met_by_a_probe_that_finds_the_target_branch(params, rng):
@@ -193,9 +179,27 @@ def test_a_probe_at_the_workspace_edge_shortens_its_legs_and_returns_to_its_cent
     centre[:2] = guard.clamp_xy + (guard.max_distance - 0.005) * np.array([0.0, 1.0])
     probe = dataclasses.replace(params, probe_radius=0.02)
     J, e = np.ones((params.p, params.q)), np.ones(params.p)
-    motions = servo._probe(probe, J, e, centre)
+    layout = supervisor.SupervisorLayout(params.p, params.q)
+    x = layout.set(
+        layout.initial(probe.supervisor(), centre),
+        kind=supervisor.PROBE,
+        back_from=centre,
+        back_to=centre,
+        legs=supervisor.probe_legs(probe.supervisor(), J, e, centre).ravel(),
+    )
+    motions = supervisor.script(probe.supervisor(), layout, x)
     path = centre + np.cumsum(motions * params.motion_units, axis=0)
     assert np.all([guard.allows(r) for r in path])  # no leg leaves the workspace
     np.testing.assert_allclose(path[-1], centre, atol=1e-12)  # and it ends at the centre
     reach = np.abs(path[:, :2] - centre[:2]).max()
     assert 0.019 < reach <= 0.02 + 1e-12  # the legs along the edge keep their length
+
+
+def _without_babbling(params, state):
+    layout = supervisor.SupervisorLayout(params.p, params.q)
+    x = layout.set(state.supervisor.copy(), kind=supervisor.NO_SCRIPT)
+    return dataclasses.replace(state, supervisor=x)
+
+
+def _recoveries(params, state) -> int:
+    return int(supervisor.SupervisorLayout(params.p, params.q).get(state.supervisor, "recoveries"))

@@ -1,14 +1,31 @@
-"""The servo LeafSystems: ports, and that each delegates to its core (core.servo)."""
+"""The servo's LeafSystems, each alone: ports, known input to known output, state rules.
+
+Every system is driven with ``FixValue`` and ``EvalUniquePeriodicDiscreteUpdate`` (no
+Simulator); a cache test per system checks that a Context changed in one input, state or
+its time gives the outputs of a fresh Context set to the same values.
+"""
+
+import dataclasses
 
 import numpy as np
 import pytest
+from fake_robot import LinearRod
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageRgba8U
 from synthetic import draw_rod
 
 from drake_rodservo.config.build import feature_basis, perception_params, servo_params
-from drake_rodservo.core import servo
-from drake_rodservo.sim.systems import FeatureExtractor, ServoController
+from drake_rodservo.core import gains, supervisor
+from drake_rodservo.core.control import HOLD, SCRIPTED, SERVO, bound_command, damped_command
+from drake_rodservo.core.servo import Observation, observe
+from drake_rodservo.sim.camera_noise import CameraNoise
+from drake_rodservo.sim.systems import (
+    FeatureExtractor,
+    GainAdapter,
+    JacobianEstimator,
+    ServoSupervisor,
+    ShapeController,
+)
 
 
 def _rgba(rgb):
@@ -18,23 +35,40 @@ def _rgba(rgb):
     return image
 
 
+def _step(system, context):
+    """Run the system's periodic discrete update once on its own Context."""
+    context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
+    context.SetTime(context.get_time() + system.GetUniquePeriodicDiscreteUpdateAttribute()
+                    .period_sec())  # fmt: skip
+
+
+def _fix(system, context, **values):
+    for name, value in values.items():
+        system.GetInputPort(name).FixValue(context, np.atleast_1d(np.asarray(value, float)))
+
+
 @pytest.fixture
-def extractor(scenario):
-    return FeatureExtractor(
-        perception_params(scenario.perception), feature_basis(scenario.features)
-    )
+def params(scenario):
+    return servo_params(scenario)
 
 
-def test_feature_extractor_is_observe(scenario, extractor):
+# --- FeatureExtractor -------------------------------------------------------------------
+
+
+def test_feature_extractor_is_observe(scenario):
+    extractor = FeatureExtractor.from_scenario(scenario)
     context = extractor.CreateDefaultContext()
     rgb, _, _ = draw_rod(thickness=5)
     extractor.image_port.FixValue(context, _rgba(rgb))
     obs = extractor.observation_port.Eval(context)
-    expected = servo.observe(rgb, perception_params(scenario.perception),
-                             feature_basis(scenario.features))  # fmt: skip
-    assert obs.valid
+    expected = observe(rgb, perception_params(scenario.perception),
+                       feature_basis(scenario.features))  # fmt: skip
+    assert obs.valid and extractor.get_name() == "feature_extractor"
     np.testing.assert_array_equal(obs.features, expected.features)
     np.testing.assert_array_equal(extractor.GetOutputPort("features").Eval(context), obs.features)
+    np.testing.assert_array_equal(extractor.GetOutputPort("centerline").Eval(context),
+                                  obs.centerline.reshape(-1))  # fmt: skip
+    assert extractor.GetOutputPort("visible_fraction").Eval(context)[0] == 1.0
     # A frame without the rod: invalid, with the reason, never NaN.
     extractor.image_port.FixValue(context, _rgba(np.full_like(rgb, 200)))
     obs = extractor.observation_port.Eval(context)
@@ -42,68 +76,324 @@ def test_feature_extractor_is_observe(scenario, extractor):
     assert extractor.GetOutputPort("valid").Eval(context)[0] == 0.0
 
 
-def _curve(bend):
-    return lambda t: np.c_[520 - 400 * t, 240 + bend * np.sin(2 * np.pi * 0.8 * t) - 40 * t]
+def test_feature_extractor_latches_the_frame_for_late_readers(scenario):
+    extractor = FeatureExtractor.from_scenario(scenario)
+    context = extractor.CreateDefaultContext()
+    assert extractor.GetOutputPort("last_observation").Eval(context).message == "no frame yet"
+    extractor.image_port.FixValue(context, _rgba(draw_rod(thickness=5)[0]))
+    simulator = Simulator(extractor, context)
+    simulator.AdvanceTo(0.5 / scenario.camera.rate_hz)  # the update at t = 0 ran
+    latched = extractor.GetOutputPort("last_observation").Eval(context)
+    assert latched.valid
+    np.testing.assert_array_equal(latched.features,
+                                  extractor.observation_port.Eval(context).features)  # fmt: skip
 
 
-def test_controller_delegates_to_the_servo_step(scenario, extractor, rng):
-    """Same dr sequence as core.servo.step on a recorded stream of images."""
+# --- JacobianEstimator -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["ukf", "lkf", "rls"])
+def test_estimator_alone_recovers_the_jacobian_of_a_linear_rod(scenario, kind, rng):
+    scenario.estimator.kind = kind
     params = servo_params(scenario)
-    period = 1 / 30
-    controller = ServoController(params, period)
-    simulator = Simulator(controller)
-    context = simulator.get_mutable_context()
-    assert not controller.HasDirectFeedthrough(1, 0)  # target -> command
-    x_context = extractor.CreateDefaultContext()
-    frames = [draw_rod(curve=_curve(b), thickness=5)[0] for b in np.linspace(90, 60, 8)]
-    frames[4] = np.full_like(frames[4], 200)  # one frame without a rod
-    target = rng.normal(200, 30, params.p)
-    controller.target_port.FixValue(context, target)
-    state = servo.initial_state(params)
-    for k, rgb in enumerate(frames):
-        extractor.image_port.FixValue(x_context, _rgba(rgb))
-        obs = extractor.observation_port.Eval(x_context)
-        controller.observation_port.FixValue(context, obs)
-        simulator.AdvanceTo((k + 0.5) * period)  # the update at k T has run
-        state, expected = servo.step(params, state, obs.features if obs.valid else None, target)
-        out, seen = controller.last_step(context)
-        assert seen is obs or seen.valid == obs.valid
-        np.testing.assert_array_equal(out.dr, expected.dr)
-        np.testing.assert_array_equal(
-            controller.GetOutputPort("command").Eval(context), expected.command
-        )
-    assert not out.babbling or len(params.babbling) > len(frames)
-    assert controller.GetOutputPort("jacobian").size() == params.p * params.q
+    estimator = JacobianEstimator.from_scenario(scenario)
+    assert estimator.get_name() == "jacobian_estimator"
+    context = estimator.CreateDefaultContext()
+    rod = LinearRod(params, rng)
+    r = params.r0.copy()
+    for _ in range(80):
+        dr = rng.uniform(-0.3, 0.3, params.q)
+        _fix(estimator, context, features=rod.features(r), valid=1.0, dr=dr)
+        _step(estimator, context)
+        r = r + params.motion_units * dr
+    _fix(estimator, context, features=rod.features(r), valid=1.0, dr=np.zeros(params.q))
+    J = estimator.GetOutputPort("jacobian").Eval(context).reshape(params.p, params.q)
+    np.testing.assert_allclose(J, rod.A, atol=0.05 * np.abs(rod.A).max())
+    updated, t2_prior, t2_post = estimator.GetOutputPort("diagnostics").Eval(context)
+    assert updated == 1.0 and t2_post <= t2_prior + 1e-9
+    # the prediction (from state only) is s_prev + J dr_since
+    assert not estimator.HasDirectFeedthrough(estimator.GetOutputPort("prediction").get_index())
 
 
-def test_set_params_servos_with_other_parameters_in_the_same_diagram(scenario, extractor, rng):
-    """A controller whose context holds other parameters (set_params) steps as core.servo.step
-    with those; parameters of another feature or command size are refused."""
-    import copy
+def test_estimator_skips_or_inflates_as_told_and_waits_without_a_rod(params, rng):
+    estimator = JacobianEstimator(params.estimator, params.J0, params.period)
+    context = estimator.CreateDefaultContext()
+    rod = LinearRod(params, rng)
+    s0, dr = rod.features(params.r0), np.array([0.3, -0.2])
+    _fix(estimator, context, features=s0, valid=1.0, dr=dr)
+    _step(estimator, context)  # s_prev = s0, dr_since = dr
+    x0 = estimator.get_state(context)[0]
+    s1 = rod.features(params.r0 + params.motion_units * dr)
+    for directive, moved in (([1.0, 0.0], False), ([0.0, 0.0], True)):
+        _fix(estimator, context, features=s1, directive=directive)
+        J = estimator.GetOutputPort("jacobian").Eval(context)
+        assert moved != np.array_equal(J, params.estimator.jacobian(x0).reshape(-1))
+    _fix(estimator, context, directive=[0.0, 10.0])  # a recovery: P -> 10 P + P0
+    state = estimator.EvalUniquePeriodicDiscreteUpdate(context)
+    x_new = state.get_vector(0).get_value()
+    updated, _ = params.estimator.update(x0, s1 - s0, dr)
+    np.testing.assert_allclose(
+        params.estimator.covariance(x_new),
+        params.estimator.covariance(params.estimator.inflate(updated, 10)),
+    )
+    # A frame without a rod: no update, and the motion since s_prev adds up.
+    _fix(estimator, context, directive=[0.0, 0.0], valid=0.0, dr=[0.1, 0.1])
+    _step(estimator, context)
+    x, s_prev, dr_since = estimator.get_state(context)
+    np.testing.assert_array_equal(x, x0)
+    np.testing.assert_array_equal(s_prev, s0)
+    np.testing.assert_allclose(dr_since, dr + [0.1, 0.1])
 
-    other = copy.deepcopy(scenario)
-    other.estimator.kind = "rls" if scenario.estimator.kind != "rls" else "ukf"
-    params, params2 = servo_params(scenario), servo_params(other)
-    controller = ServoController(params, 1 / 30)
-    simulator = Simulator(controller)
-    context = simulator.get_mutable_context()
-    controller.set_params(context, params2)
-    target = rng.normal(200, 30, params.p)
-    controller.target_port.FixValue(context, target)
-    state, state2 = servo.initial_state(params), servo.initial_state(params2)
-    for k, bend in enumerate(np.linspace(90, 70, 4)):
-        x_context = extractor.CreateDefaultContext()
-        rgb = draw_rod(curve=_curve(bend), thickness=5)[0]
-        extractor.image_port.FixValue(x_context, _rgba(rgb))
-        obs = extractor.observation_port.Eval(x_context)
-        controller.observation_port.FixValue(context, obs)
-        simulator.AdvanceTo((k + 0.5) / 30)
-        state, _ = servo.step(params, state, obs.features, target)
-        state2, _ = servo.step(params2, state2, obs.features, target)
-    J = controller.GetOutputPort("jacobian").Eval(context)
-    np.testing.assert_array_equal(J, params2.estimator.jacobian(state2.estimator).reshape(-1))
-    assert not np.array_equal(J, params.estimator.jacobian(state.estimator).reshape(-1))
-    smaller = copy.deepcopy(scenario)
-    smaller.features.order -= 1
-    with pytest.raises(ValueError, match="set_params: .* but this controller was built for"):
-        controller.set_params(context, servo_params(smaller))
+
+# --- GainAdapter -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("criterion", ["ise", "iae"])
+def test_adapter_moves_lambda_by_eq_40_and_43(params, criterion, rng):
+    core = gains.GainAdapter(criterion=criterion, lambda0=2.0, d=0.5)
+    adapter = GainAdapter(core, params.p, params.q, params.period)
+    context = adapter.CreateDefaultContext()
+    J, e = rng.normal(0, 2, (params.p, params.q)), rng.normal(0, 5, params.p)
+    _fix(adapter, context, jacobian=J.reshape(-1), error=e, active=1.0)
+    grad = (gains.ise_gradient if criterion == "ise" else gains.iae_gradient)(J, e, 2.0)
+    assert adapter.GetOutputPort("gain").Eval(context)[0] == max(core.eps, 2.0 - 0.5 * grad)
+    _fix(adapter, context, active=0.0)  # not servoing: lambda stays
+    assert adapter.GetOutputPort("gain").Eval(context)[0] == 2.0
+
+
+def test_adapter_jeu_drives_lambda_to_w2_over_w1(params, rng):
+    core = gains.GainAdapter(criterion="jeu", lambda0=5.0, d=2.0, w1=0.75, w2=0.25)
+    adapter = GainAdapter(core, params.p, params.q, params.period)
+    context = adapter.CreateDefaultContext()
+    J = rng.normal(0, 0.5, (params.p, params.q))
+    for _ in range(3000):
+        _fix(adapter, context, jacobian=J.reshape(-1), error=rng.normal(0, 3, params.p))
+        _step(adapter, context)
+    assert adapter.get_gain(context) == pytest.approx(0.25 / 0.75, rel=0.02)
+
+
+# --- ShapeController ---------------------------------------------------------------------
+
+
+def test_controller_dr_is_eq_30_bounded_and_its_command_is_held(params, rng):
+    controller = ShapeController(dataclasses.replace(params.control(), law="clip"), params.p)
+    context = controller.CreateDefaultContext()
+    J, e = rng.normal(0, 2, (params.p, params.q)), rng.normal(0, 30, params.p)
+    _fix(controller, context, jacobian=J.reshape(-1), error=e, gain=2.8)
+    expected, saturated = bound_command(damped_command(J, e, 2.8), params.bound)
+    dr = controller.GetOutputPort("dr").Eval(context)
+    np.testing.assert_array_equal(dr, expected)
+    assert saturated and np.all(np.abs(dr) <= params.bound)
+    assert controller.GetOutputPort("status").Eval(context)[0] == 1.0
+    _fix(controller, context, error=0.01 * e)  # small: eq. (30) unclipped
+    np.testing.assert_array_equal(controller.GetOutputPort("dr").Eval(context),
+                                  damped_command(J, 0.01 * e, 2.8))  # fmt: skip
+    command = controller.GetOutputPort("command")
+    np.testing.assert_array_equal(command.Eval(context), params.r0)
+    for i in range(controller.num_input_ports()):
+        assert not controller.HasDirectFeedthrough(i, command.get_index())
+    _step(controller, context)
+    np.testing.assert_array_equal(command.Eval(context), params.r0 + params.motion_units
+                                  * damped_command(J, 0.01 * e, 2.8))  # fmt: skip
+
+
+def test_controller_runs_scripted_motions_bounded_and_holds(params):
+    controller = ShapeController(params.control(), params.p)
+    context = controller.CreateDefaultContext()
+    _fix(
+        controller,
+        context,
+        jacobian=np.ones(params.p * params.q),
+        error=np.ones(params.p),
+        gain=1.0,
+        motion=np.r_[SCRIPTED, 10 * params.bound],
+    )
+    np.testing.assert_allclose(controller.GetOutputPort("dr").Eval(context), params.bound)
+    _fix(controller, context, motion=np.r_[HOLD, params.bound])
+    np.testing.assert_array_equal(controller.GetOutputPort("dr").Eval(context), 0.0)
+    assert controller.GetOutputPort("status").Eval(context)[1] == 1.0
+
+
+# --- ServoSupervisor ----------------------------------------------------------------------
+
+
+def _supervisor(params, scenario, **changes):
+    p = dataclasses.replace(params, **changes)
+    system = ServoSupervisor(p.supervisor(), scenario.controller, p.r0)
+    return system, system.CreateDefaultContext(), p
+
+
+def _frame(system, context, s, target, J=None, command=None):
+    p, q = system._params.p, system._params.q
+    _fix(system, context, features=s, valid=1.0, target=target,
+         jacobian=np.zeros(p * q) if J is None else J, command=command)  # fmt: skip
+    status = system.GetOutputPort("status").Eval(context).copy()
+    motion = system.GetOutputPort("motion").Eval(context).copy()
+    directive = system.GetOutputPort("directive").Eval(context).copy()
+    _step(system, context)
+    return status, motion, directive
+
+
+def test_supervisor_modes_babbling_servo_recovery_holding_end(params, scenario, rng):
+    scenario.controller.settle_steps, scenario.controller.hold_steps = 2, 2
+    system, context, p = _supervisor(params, scenario, babbling=params.babbling[:3],
+                                     max_recoveries=1)  # fmt: skip
+    target = rng.normal(200, 20, p.p)
+    e = rng.normal(0, 1, p.p)
+    e *= 10 / supervisor.pixel_error(p.basis, target + e, target)  # 10 px
+    r = p.r0
+    for k in range(3):
+        status, motion, _ = _frame(system, context, target + e, target, command=r)
+        assert status[0] == 1 and motion[0] == SCRIPTED
+        np.testing.assert_array_equal(motion[1:], p.babbling[k])
+    status, motion, directive = _frame(system, context, target + e, target, command=r)
+    assert status[0] == 0 and motion[0] == SERVO and directive[1] == 0
+    # The error grows by 30 % and 5 px: a recovery, with the covariance inflated.
+    status, motion, directive = _frame(system, context, target + 1.6 * e, target,
+                                       command=r + 0.01)  # fmt: skip
+    assert status[1] == 1 and motion[0] == SCRIPTED and directive[1] == p.covariance_inflation
+    while system.GetOutputPort("motion").Eval(context)[0] == SCRIPTED:
+        status, motion, _ = _frame(system, context, target + e, target, command=r)
+    for _ in range(2):  # settle below tolerance, then hold
+        _frame(system, context, target + 0.01 * e, target, command=r)
+    assert system.GetOutputPort("status").Eval(context)[3] == 1  # holding
+    assert system.end_reason(context) is None
+    for _ in range(2):
+        _frame(system, context, target + 0.01 * e, target, command=r)
+    assert system.end_reason(context) == "converged"
+    assert "held 2 steps" in system.end_message(context)
+
+
+@pytest.mark.parametrize(("growth", "recovers"), [(1.4 * 10, False), (10 + 6.0, True),
+                                                  (100 + 6.0, False)])  # fmt: skip
+def test_a_recovery_needs_both_a_relative_and_an_absolute_growth(params, growth, recovers):
+    """recovery_ratio 1.3 and recovery_px 5: 10 -> 14 px (x1.4, +4) and 100 -> 106 (x1.06,
+    +6) start none, 10 -> 16 (x1.6, +6) does."""
+    best = 100.0 if growth > 50 else 10.0
+    p = dataclasses.replace(params, max_recoveries=1).supervisor()
+    assert supervisor.needs_recovery(p, growth, best, 0, 0) == ("grown" if recovers else None)
+
+
+def test_a_stall_recovers_at_exactly_stall_steps_without_progress(params, rng):
+    p = dataclasses.replace(
+        params,
+        max_recoveries=1,
+        stall_steps=5,
+        floor_px=1.0,
+        babbling=params.babbling[:0],
+        probe_radius=0.0,
+    ).supervisor()
+    layout = supervisor.SupervisorLayout(params.p, params.q)
+    x = layout.initial(p, params.r0)
+    target = rng.normal(200, 20, params.p)
+    s = target + 3.0
+    starts = []
+    for _ in range(8):
+        a = supervisor.assess(p, layout, x, s, target)
+        starts.append(a.start)
+        x, _ = supervisor.plan(p, layout, x, a, np.zeros((params.p, params.q)), params.r0, s)
+        if a.start:
+            break
+    assert starts == [None] * 5 + ["stalled"]  # the mark at frame 0, then 5 without progress
+
+
+def _curve(bend):
+    return lambda t: np.c_[520 - 400 * t, 240 + bend * t]
+
+
+# --- the cache test ------------------------------------------------------------------------
+
+
+def _outputs(system, context):
+    values = []
+    for i in range(system.num_output_ports()):
+        v = system.get_output_port(i).Eval(context)
+        if isinstance(v, Observation):
+            v = np.r_[v.features, float(v.valid), v.visible_fraction]
+        elif isinstance(v, ImageRgba8U):
+            v = np.array(v.data, dtype=float)
+        values.append(np.array(v, dtype=float, copy=True))
+    return values
+
+
+def _assert_cache_consistent(system, inputs: dict, steps: int = 2):
+    """Change each input, the state (by an update) and the time of a used Context in turn;
+    after each change its outputs equal those of a fresh Context set to the same values."""
+    used = system.CreateDefaultContext()
+    current = {name: values[0] for name, values in inputs.items()}
+
+    def fix(context, values):
+        for name, value in values.items():
+            port = system.GetInputPort(name)
+            port.FixValue(context, value if isinstance(value, ImageRgba8U)
+                          else np.atleast_1d(np.asarray(value, float)))  # fmt: skip
+
+    def check():
+        fresh = system.CreateDefaultContext()
+        fresh.SetTimeStateAndParametersFrom(used)
+        fix(fresh, current)
+        for a, b in zip(_outputs(system, used), _outputs(system, fresh), strict=True):
+            np.testing.assert_array_equal(a, b)
+
+    fix(used, current)
+    _outputs(system, used)  # fill the caches
+    for name, values in inputs.items():
+        for value in values[1:]:
+            current[name] = value
+            fix(used, {name: value})
+            check()
+    for _ in range(steps):  # state changes by the system's own update
+        if system.num_discrete_state_groups():
+            used.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(used))
+        check()
+    used.SetTime(used.get_time() + 0.37)
+    check()
+
+
+def test_every_system_gives_a_used_context_the_outputs_of_a_fresh_one(params, scenario, rng):
+    p, q = params.p, params.q
+    J = [rng.normal(0, 1, p * q) for _ in range(3)]
+    s = [rng.normal(200, 30, p) for _ in range(3)]
+    images = [_rgba(draw_rod(thickness=5, curve=_curve(b))[0]) for b in (40, 60)]
+    _assert_cache_consistent(
+        FeatureExtractor.from_scenario(scenario),
+        {"color_image": images, "target": s[:2], "prior": [np.full(p, np.nan), s[2]]},
+    )
+    _assert_cache_consistent(CameraNoise(8.0, 3), {"color_image": images})
+    _assert_cache_consistent(
+        JacobianEstimator.from_scenario(scenario),
+        {
+            "features": s,
+            "valid": [1.0, 0.0, 1.0],
+            "visible_fraction": [1.0, 0.7],
+            "directive": [[0, 0], [1, 0], [0, 10]],
+            "dr": [[0.3, 0.1], [-0.2, 0.4]],
+        },
+        steps=3,
+    )
+    scenario.gain.criterion = "ise"
+    _assert_cache_consistent(
+        GainAdapter.from_scenario(scenario),
+        {"jacobian": J, "error": [x - s[0] for x in s[1:]], "active": [1.0, 0.0, 1.0]},
+    )
+    _assert_cache_consistent(
+        ShapeController.from_scenario(scenario),
+        {
+            "jacobian": J,
+            "error": [10 * (x - s[0]) for x in s[1:]],
+            "gain": [2.8, 0.5],
+            "motion": [np.r_[SERVO, 0, 0], np.r_[SCRIPTED, 0.2, 0.1], np.r_[HOLD, 0, 0]],
+        },
+    )
+    _assert_cache_consistent(
+        ServoSupervisor.from_scenario(scenario),
+        {
+            "features": s,
+            "valid": [1.0, 0.0, 1.0],
+            "target": [s[0], s[1]],
+            "jacobian": J,
+            "command": [params.r0, params.r0 + 0.01],
+            "command_clipped": [0.0, 1.0],
+        },
+        steps=4,
+    )

@@ -85,7 +85,7 @@ class FullView:
 
     def __call__(self, grip: tuple[float, float, float]) -> bool:
         from drake_rodservo.core.servo import observe
-        from drake_rodservo.sim.scene import camera_frame, start_positions
+        from drake_rodservo.sim.scene import rgb_frame, start_positions
 
         posed = copy.deepcopy(self.s)
         posed.robot.start = list(grip)
@@ -98,7 +98,7 @@ class FullView:
         plant.SetPositions(plant_context, self.scene.ur5, q_ur5)
         plant.SetPositions(plant_context, self.scene.rod.instance, angles)
         image = self.scene.diagram.GetOutputPort("color_image").Eval(self.context)
-        obs = observe(camera_frame(self.s, image, 0.0), self.params, self.basis)
+        obs = observe(rgb_frame(image), self.params, self.basis)
         if not obs.valid or obs.visible_fraction < 1.0:
             return False
         geo = rod_geometry(self.s.rod)

@@ -41,7 +41,7 @@ from drake_rodservo.run.metrics import t1_open_loop
 from drake_rodservo.run.servo import run_servo
 from drake_rodservo.run.target import record_target
 from drake_rodservo.sim.motion import SceneRun
-from drake_rodservo.sim.scene import build_scene, camera_frame
+from drake_rodservo.sim.scene import build_scene, rgb_frame
 
 
 @dataclass(frozen=True)
@@ -106,7 +106,7 @@ def observe_centerlines(s: Scenario, frames: int, amplitude: float = 0.07):
         run.set_command(_wander(k, frames, r0, amplitude))
         run.advance(1.0 / s.camera.rate_hz)
         try:
-            c = extract_centerline(camera_frame(s, run.output("color_image"), run.time), params)
+            c = extract_centerline(rgb_frame(run.output("color_image")), params)
         except PerceptionError:
             continue
         points.append(c.points)
@@ -134,7 +134,7 @@ def feature_noise(s: Scenario, frames: int = 60, step_m: float | None = None) ->
     for k in range(frames + 1):
         run.set_command(np.r_[r0[:1] - k * step_m, r0[1:]])
         run.advance(1.0 / s.camera.rate_hz)
-        obs = servo.observe(camera_frame(s, run.output("color_image"), run.time), params, basis)
+        obs = servo.observe(rgb_frame(run.output("color_image")), params, basis)
         if not obs.valid:
             raise PerceptionError(f"frame {k} of the noise measurement: {obs.message}")
         feats.append(obs.features)
@@ -208,7 +208,7 @@ def jacobian_circle_curves(s: Scenario, steps: int = 600, radius: float = 0.04) 
         r = r + units * dr
         run.set_command(r)
         run.advance(1.0 / s.camera.rate_hz)
-        frame = camera_frame(s, run.output("color_image"), run.time)
+        frame = rgb_frame(run.output("color_image"))
         observations.append(servo.observe(frame, params, basis))
     if not all(o.valid for o in observations):
         bad = next(o for o in observations if not o.valid)

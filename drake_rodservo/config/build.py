@@ -422,6 +422,7 @@ def servo_params(s: Scenario) -> ServoParams:
         bound=command_bound(s),
         babbling=babbling_motions(s),
         motion_units=motion_units(s),
+        period=1.0 / s.camera.rate_hz,
         J0=initial_jacobian(s),
         r0=start_command(s),
         law=s.controller.law,

@@ -14,6 +14,7 @@ the workspace the servo slides along it rather than being clipped across it.
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -133,3 +134,77 @@ def constrained_command(
     if best is None:
         raise ControlError("no motion satisfies the bound and the workspace constraints")
     return best
+
+
+# What a frame's motion is (the supervisor's plan; the controller's ``motion`` input).
+HOLD, SERVO, SCRIPTED = range(3)  # no motion (no rod), the control law, a scripted motion
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControlParams:
+    """Settings of the shape controller; built from a scenario by ``ServoParams.control``."""
+
+    bound: np.ndarray  # (q,) |dr_i| <= bound_i, controller units
+    motion_units: np.ndarray  # (q,) metres (x, y) and radians (yaw) per controller unit
+    r0: np.ndarray  # (q,) the start command (metres, radians)
+    period: float  # T, seconds: the camera's, of which `bound` is the motion
+    law: str = "qp"  # "clip" (the paper: eq. 30, clipped) or "qp" (constraints inside)
+    workspace: object | None = None  # a core.workspace.WorkspaceGuard, for law "qp"
+
+    def __post_init__(self):
+        if self.law not in ("clip", "qp"):
+            raise ValueError(f"law: must be clip or qp, got {self.law!r}")
+
+
+@dataclass(frozen=True)
+class FrameCommand:
+    """The motion of one frame (``frame_command``)."""
+
+    dr: np.ndarray  # (q,) the bounded motion commanded (controller units)
+    command: np.ndarray  # (q,) r_k = r_k-1 + motion_units dr_k (metres, radians)
+    saturated: bool  # a constraint bounded dr
+    hold: bool  # no motion: no rod in view, or the law failed (a singular Phi)
+
+
+def frame_command(
+    params: ControlParams, command_prev, J, e, lam: float, mode: int, scripted=None
+) -> FrameCommand:
+    """dr_k and r_k of one frame. `mode` (core.supervisor): SERVO runs the control law
+    (eq. 30 clipped, or eq. 28 under the constraints); SCRIPTED bounds (and, law "qp",
+    keeps in the workspace) the motion `scripted`; HOLD does not move."""
+    q = len(params.bound)
+    dr, saturated, hold = np.zeros(q), False, mode not in (SERVO, SCRIPTED)
+    if mode == SCRIPTED:
+        dr, saturated = bound_command(np.asarray(scripted, dtype=float), params.bound)
+        if params.law == "qp" and params.workspace is not None:
+            dr = _project(params, command_prev, dr)
+    elif mode == SERVO:
+        try:
+            dr, saturated = _control_law(params, J, e, lam, command_prev)
+        except ControlError:
+            dr, hold = np.zeros(q), True
+    return FrameCommand(dr, np.asarray(command_prev) + params.motion_units * dr, saturated, hold)
+
+
+def _constraints(params: ControlParams, command) -> tuple[np.ndarray, np.ndarray]:
+    """The bound and (if any) the workspace as rows G dr <= h at the command."""
+    G, h = box_constraints(params.bound)
+    if params.workspace is not None:
+        Gw, hw = workspace_constraints(params.workspace, command, params.motion_units[0])
+        G, h = np.vstack([G, Gw]), np.r_[h, np.maximum(hw, 0.0)]
+    return G, h
+
+
+def _control_law(params: ControlParams, J, e, lam, command) -> tuple[np.ndarray, bool]:
+    """dr of the control law and whether a constraint bounded it."""
+    if params.law == "clip":
+        return bound_command(damped_command(J, e, lam), params.bound)  # eq. (30), clipped
+    G, h = _constraints(params, command)
+    dr = constrained_command(J, e, lam, G, h)  # eq. (28) under the constraints
+    return dr, bool(np.any(G @ dr >= h - 1e-9))
+
+
+def _project(params: ControlParams, command, dr) -> np.ndarray:
+    """The motion nearest dr that keeps the grip point in the workspace (and the bound)."""
+    G, h = _constraints(params, command)
+    return constrained_command(np.eye(len(params.bound)), -dr, 0.0, G, h)

@@ -52,11 +52,11 @@ def _symmetric_pd(P: np.ndarray, floor: float) -> np.ndarray:
 class _EstimatorBase:
     """Settings common to every estimator (the scenario's ``estimator`` section)."""
 
-    p: int
-    q: int
-    initial_covariance: float
-    min_motion: float
-    deadzone: float
+    p: int  # features
+    q: int  # motion coordinates
+    initial_covariance: float = 1.0  # P0 = initial_covariance I
+    min_motion: float = 0.02  # no update from a smaller ||dr|| (controller units)
+    deadzone: float = 0.0  # px; 0: none
     covariance_floor: float = 1e-9
     """Numerical floor of P's eigenvalues (not a tuning knob)."""
 
@@ -158,10 +158,10 @@ class _EstimatorBase:
 class UKF(_EstimatorBase):
     """The paper's UKF, eq. (31), (19), (21)."""
 
-    a: float
-    U: float
-    dU: float
-    W: float
+    a: float = 1.0  # sigma-point scaling
+    U: float = 1e-4  # process noise
+    dU: float = 1e-4  # stabilising term added to U
+    W: float = 0.03  # measurement noise (px^2)
 
     def weights(self) -> np.ndarray:
         """Sigma-point weights of eq. (19): w_0 = 1 - 1/a^2, w_i = 1 / (2 p q a^2)."""
@@ -197,8 +197,8 @@ class UKF(_EstimatorBase):
 class LinearKF(_EstimatorBase):
     """Qian and Su (2002): x_k = x_k-1 + eta (cov Q), y_k = M_k x_k + nu (cov R)."""
 
-    Q: float
-    R: float
+    Q: float = 1e-4  # process noise
+    R: float = 0.03  # measurement noise (px^2)
 
     def _step(self, x, P, ds, dr, weight):
         P_pred = P.copy()
@@ -216,7 +216,7 @@ class RLS(_EstimatorBase):
     eigenvalues after each update.
     """
 
-    forgetting: float
+    forgetting: float = 0.95
     max_covariance: float = 0.0
 
     @property
@@ -238,8 +238,68 @@ class RLS(_EstimatorBase):
 
 
 def make_estimator(kind: str, p: int, q: int, **settings):
-    """An estimator by name: 'ukf', 'lkf' or 'rls'."""
+    """An estimator by name: 'ukf', 'lkf' or 'rls', for p features and q motion coordinates;
+    `settings` override the defaults of its class (those of the default scenario)."""
     classes = {"ukf": UKF, "lkf": LinearKF, "rls": RLS}
     if kind not in classes:
         raise EstimatorError(f"kind: unknown estimator {kind!r}; choose ukf, lkf or rls")
     return classes[kind](p=p, q=q, **settings)
+
+
+@dataclass(frozen=True)
+class FrameEstimate:
+    """One frame of an estimator in the servo loop (``estimate_frame``)."""
+
+    state: np.ndarray  # the estimator's state after this frame's update (and inflation)
+    jacobian: np.ndarray  # (p, q) J_k
+    updated: bool  # the estimate was updated from this frame's ds
+    prediction_error: float  # a priori T2 of eq. (24): ||ds - J_k-1 dr||, NaN without ds
+    posterior_error: float  # a posteriori T2 (the paper's literal formula): ||ds - J_k dr||
+
+
+def estimate_frame(
+    estimator,
+    state: np.ndarray,
+    s_prev: np.ndarray | None,
+    dr_since_prev: np.ndarray,
+    s_k: np.ndarray | None,
+    visible: float = 1.0,
+    min_visible_fraction: float = 0.0,
+    skip: bool = False,
+    inflation: float = 0.0,
+) -> FrameEstimate:
+    """J_k from frame k's features s_k (None: no usable rod), eq. (15)-(21).
+
+    The measurement is ds = s_k - s_prev (the last valid frame's features) caused by
+    dr_since_prev, the motion commanded since s_prev was seen. `visible`: the fraction of
+    the rod the frame showed; below `min_visible_fraction` the features are mostly the
+    prior and no update is made, above it the measurement noise is divided by it. `skip`:
+    no update from this frame's jump (a probe reached another branch); `inflation` > 0:
+    the covariance is inflated by it after the update (a recovery starts). A NaN upstream
+    keeps the last estimate.
+    """
+    x, J_prior = state, estimator.jacobian(state)
+    t2_prior = t2_post = float("nan")
+    updated = False
+    if s_k is not None and s_prev is not None and not skip:
+        ds = s_k - s_prev
+        weight = min(visible, 1.0) if visible >= min_visible_fraction else 0.0
+        try:
+            x, updated = estimator.update(x, ds, dr_since_prev, weight) if weight > 0 else (
+                x, False)  # fmt: skip
+        except EstimatorError:
+            updated = False
+        J = estimator.jacobian(x)
+        t2_prior = float(np.linalg.norm(ds - J_prior @ dr_since_prev))  # eq. (24), a priori
+        t2_post = float(np.linalg.norm(ds - J @ dr_since_prev))  # eq. (24), a posteriori
+    if inflation > 0:
+        x = estimator.inflate(x, inflation)
+    return FrameEstimate(x, estimator.jacobian(x), updated, t2_prior, t2_post)
+
+
+def latch_motion(s_prev, dr_since_prev, s_k, dr) -> tuple[np.ndarray | None, np.ndarray]:
+    """What the estimator keeps for the next frame: the last valid features, and the motion
+    commanded since they were seen (dr_k on a valid frame; accumulated on a frame without)."""
+    if s_k is not None:
+        return np.array(s_k, dtype=float), np.asarray(dr, dtype=float)
+    return s_prev, np.asarray(dr_since_prev) + dr

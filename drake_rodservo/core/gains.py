@@ -70,12 +70,12 @@ def one_step_cost(criterion: str, J, e_prev, lam, w1: float = 0.5, w2: float = 0
 class GainAdapter:
     """lambda_k = max(eps, lambda_k-1 - d grad H) (eq. 33); settings: the scenario's ``gain``."""
 
-    criterion: str
-    lambda0: float
-    d: float
-    eps: float
-    w1: float
-    w2: float
+    criterion: str = "fix"  # fix, ise, iae or jeu
+    lambda0: float = 2.8  # lambda at the first frame
+    d: float = 0.001  # learning rate of eq. (33)
+    eps: float = 0.01  # lambda's lower bound
+    w1: float = 0.5  # JEU's weight of the error
+    w2: float = 0.5  # JEU's weight of the motion
 
     def __post_init__(self):
         if self.criterion not in CRITERIA:
@@ -101,3 +101,13 @@ class GainAdapter:
         if not (np.all(np.isfinite(J)) and np.all(np.isfinite(e_prev))):
             raise GainError("J or e is not finite")
         return max(self.eps, lam_prev - self.d * self.gradient(J, e_prev, lam_prev))
+
+    def frame(self, lam_prev: float, J, e_prev, active: bool) -> float:
+        """lambda_k of one servo frame: eq. (33) when `active` (the control law runs on a
+        valid frame), else lambda_k-1; a step that fails (NaN, singular Phi) keeps it."""
+        if not active:
+            return lam_prev
+        try:
+            return self.step(lam_prev, J, e_prev)
+        except (GainError, np.linalg.LinAlgError):
+            return lam_prev

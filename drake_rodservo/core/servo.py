@@ -1,44 +1,24 @@
-"""One step of the per-frame servo policy, as plain Python: the only place it is written.
+"""The per-frame servo policy as plain Python: the composition of its five pieces.
 
 ``step(params, state, s_k, s_target) -> (state, StepOut)`` runs, for the camera frame k,
+the pieces that the Drake Diagram runs as LeafSystems (``sim.systems``), in the order of
+the dataflow, each written once in its own core module:
 
-1. the Jacobian estimate (eq. 15-21) from the feature change ds = s_k - s_prev and the
-   motion commanded since s_prev was seen (the sum of dr over frames without a rod);
-2. the shape error e_k = s_k - s* (eq. 26);
-3. the gain lambda_k (eq. 33), adapted only while servoing on a valid frame;
-4. the motion dr_k: a scripted motion while one is queued (the babbling of Remark 2 at the
-   start, a recovery's), otherwise the control law: ``law = "clip"`` is the paper's eq. (30)
-   clipped per coordinate to |dr_i| <= v_max T, ``law = "qp"`` the minimiser of eq. (28)
-   under that bound and the workspace (core.control.constrained_command); no motion
-   (``hold``) on a frame without a rod or a singular Phi;
-5. the command r_k = r_k-1 + motion_units * dr_k (metres, radians).
+1. ``core.supervisor.assess``: the shape error e_k = s_k - s* (eq. 26) and what the
+   supervisor decides before J_k is known (a recovery starts, a probe found a branch);
+2. ``core.estimators.estimate_frame``: J_k from ds = s_k - s_prev and the motion commanded
+   since s_prev was seen (eq. 15-21), skipped or inflated as the supervisor says;
+3. ``core.supervisor.plan``: the motion's mode (the babbling of Remark 2, a recovery's or
+   a probe's scripted motion, the control law, or no motion on a frame without a rod);
+4. ``core.gains.GainAdapter.frame``: the gain lambda_k (eq. 33) while the law runs;
+5. ``core.control.frame_command``: dr_k (eq. 30 clipped, or eq. 28 under the bound and the
+   workspace) and r_k = r_k-1 + motion_units dr_k.
 
-Recovery (not in the paper; ``max_recoveries`` > 0): when the pixel error of a servo step
-has grown to ``recovery_ratio`` times the best seen and by ``recovery_px`` (a wrong
-estimate drives the rod away), or has not improved by 3 % for ``stall_steps`` steps while
-above ``floor_px`` (the estimate is wrong in a direction the motions stopped exciting:
-after long saturated motion along one direction, J^T e = 0 away from the target), the
-estimate's covariance is inflated by ``covariance_inflation`` and the servo drives back to
-the best pose seen and babbles there again before it resumes. At most ``max_recoveries``
-times per run.
-
-Probe (not in the paper; ``probe_radius`` > 0): the first stall of a run is met by a
-compass probe instead. An elastic rod has branches: driven along a path, it can snap
-through a fold to another equilibrium, and a target recorded past the fold lies on a
-branch that no descent on the start's branch reaches (measured: the two stalled small
-benchmark tasks, 22 px from their targets with an accurate J; their targets' recording
-paths snap 1-2 cm from the start). From the best pose the grip goes out ``probe_radius``
-and back along 8 planar directions, in the order the current estimate predicts best. The
-first frame whose error is below ``1 - PROBE_IMPROVEMENT`` times the best (the rod took a
-better branch) ends the probe: that frame's jump does not update the estimate, whose
-covariance is inflated, and the servo babbles there (J differs between branches) and
-resumes.
-
-``s_k`` is None when the frame holds no usable rod. The Drake LeafSystem
-(``sim.systems.ServoController``), the real-robot loop (``examples/real_robot.py``) and the
-circle experiment call this function; none re-implements any of it. Motions dr are in
-controller units (``motion_units``: metres for x, y, radians for yaw, per unit); the state
-is immutable (a new one per step).
+``s_k`` is None when the frame holds no usable rod. The real-robot loop
+(``examples/real_robot.py``), the circle experiment and the replay of a shared babbling
+call this function; the Diagram's systems call the same pieces, and a test checks that
+both give the same numbers. Motions dr are in controller units (``motion_units``: metres
+for x, y, radians for yaw, per unit); the state is immutable (a new one per step).
 """
 
 from __future__ import annotations
@@ -47,18 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_rodservo.core.control import (
-    ControlError,
-    bound_command,
-    box_constraints,
-    constrained_command,
-    damped_command,
-    pixel_error,
-    workspace_constraints,
-)
-from drake_rodservo.core.estimators import EstimatorError
+from drake_rodservo.core import supervisor
+from drake_rodservo.core.control import ControlParams, frame_command
+from drake_rodservo.core.estimators import estimate_frame, latch_motion
 from drake_rodservo.core.features import FeatureBasis, FeatureError, fit, fit_partial, reconstruct
-from drake_rodservo.core.gains import GainAdapter, GainError
+from drake_rodservo.core.gains import GainAdapter
 from drake_rodservo.core.perception import (
     Centerline,
     PerceptionError,
@@ -162,11 +135,6 @@ def prediction(params: ServoParams, state: ServoState) -> np.ndarray | None:
     return state.s_prev + params.estimator.jacobian(state.estimator) @ state.dr_since_prev
 
 
-STALL_IMPROVEMENT = 0.03  # an improvement by less than this fraction is no progress
-PROBE_IMPROVEMENT = 0.25  # a probe ends when the error fell by this fraction of the best
-PROBE_DIRECTIONS = 8  # planar directions of a probe, 45 degrees apart
-
-
 @dataclass(frozen=True, kw_only=True)
 class ServoParams:
     """Everything a servo step needs; built from a scenario by ``config.build.servo_params``."""
@@ -174,9 +142,10 @@ class ServoParams:
     basis: FeatureBasis
     estimator: object  # a UKF, LinearKF or RLS of core.estimators
     adapter: GainAdapter
-    bound: np.ndarray  # (q,) |dr_i| <= bound_i, controller units
+    bound: np.ndarray  # (q,) |dr_i| <= bound_i = v_max_i T / motion_unit_i, controller units
     babbling: np.ndarray  # (steps, q) babbling motions, controller units
     motion_units: np.ndarray  # (q,) metres (x, y) and radians (yaw) per controller unit
+    period: float  # T, seconds: the camera's, of which `bound` is the motion
     J0: np.ndarray  # (p, q) initial Jacobian estimate
     r0: np.ndarray  # (q,) start command (metres, radians)
     law: str = "qp"  # "clip" (the paper: eq. 30, clipped) or "qp" (constraints inside)
@@ -202,28 +171,37 @@ class ServoParams:
     def q(self) -> int:
         return len(self.r0)
 
+    def supervisor(self) -> supervisor.SupervisorParams:
+        """The supervisor's share of these parameters."""
+        return supervisor.SupervisorParams(
+            basis=self.basis, bound=self.bound, babbling=self.babbling,
+            motion_units=self.motion_units, period=self.period, workspace=self.workspace,
+            max_recoveries=self.max_recoveries, recovery_ratio=self.recovery_ratio,
+            recovery_px=self.recovery_px, covariance_inflation=self.covariance_inflation,
+            stall_steps=self.stall_steps, floor_px=self.floor_px,
+            probe_radius=self.probe_radius,
+        )  # fmt: skip
+
+    def control(self) -> ControlParams:
+        """The shape controller's share of these parameters."""
+        return ControlParams(bound=self.bound, motion_units=self.motion_units, r0=self.r0,
+                             period=self.period, law=self.law,
+                             workspace=self.workspace)  # fmt: skip
+
 
 @dataclass(frozen=True)
 class ServoState:
-    """What the servo remembers between frames."""
+    """What the servo remembers between frames: each piece's state."""
 
     def __deepcopy__(self, memo):
-        return self  # immutable: Drake copies abstract state values often (0.5 ms a frame)
+        return self  # immutable
 
     estimator: np.ndarray  # the estimator's flat state (J and its covariance)
-    gain: float  # lambda_k-1
-    s_prev: np.ndarray | None  # features of the last valid frame
+    s_prev: np.ndarray | None  # features of the last valid frame (the estimator's)
     dr_since_prev: np.ndarray  # motion (controller units) commanded since s_prev was seen
-    command: np.ndarray  # r_k-1 (metres, radians)
-    script: np.ndarray  # (m, q) scripted motions still to run (babbling, recovery)
-    babbling: bool  # the script is the initial babbling
-    best_error_px: float  # the least pixel error seen while servoing
-    best_command: np.ndarray  # the command at which it was seen
-    recoveries: int  # recoveries started so far
-    mark_px: float  # the error at the last improvement by 3 %
-    since_mark: int  # servo steps since then
-    probing: bool = False  # the script is a probe (it ends at a better branch)
-    probed: bool = False  # a probe ran in this run (at most one)
+    gain: float  # lambda_k-1 (the gain adapter's)
+    command: np.ndarray  # r_k-1 (metres, radians; the controller's)
+    supervisor: np.ndarray  # the supervisor's flat state (core.supervisor.SupervisorLayout)
 
 
 @dataclass(frozen=True)
@@ -251,19 +229,15 @@ class StepOut:
 
 
 def initial_state(params: ServoParams) -> ServoState:
+    r0 = np.asarray(params.r0, dtype=float).copy()
+    layout = supervisor.SupervisorLayout(params.p, params.q)
     return ServoState(
         estimator=params.estimator.initial_state(params.J0),
-        gain=params.adapter.lambda0,
         s_prev=None,
         dr_since_prev=np.zeros(params.q),
-        command=np.asarray(params.r0, dtype=float).copy(),
-        script=np.asarray(params.babbling, dtype=float),
-        babbling=len(params.babbling) > 0,
-        best_error_px=float("inf"),
-        best_command=np.asarray(params.r0, dtype=float).copy(),
-        recoveries=0,
-        mark_px=float("inf"),
-        since_mark=0,
+        gain=params.adapter.lambda0,
+        command=r0,
+        supervisor=layout.initial(params.supervisor(), r0),
     )
 
 
@@ -274,181 +248,39 @@ def step(
     s_target: np.ndarray,
     visible: float = 1.0,
 ) -> tuple[ServoState, StepOut]:
-    """One frame of the servo (see the module docstring for the order of its parts).
+    """One frame of the servo (see the module docstring for the order of its pieces).
 
-    `visible`: the fraction of the rod the frame showed (Observation.visible_fraction).
-    Below params.min_visible_fraction the features are mostly the prior, not a measurement,
-    and the estimator skips the update; above it, the update's measurement noise is divided
-    by the visible fraction."""
-    est = params.estimator
-    valid = s_k is not None and bool(np.all(np.isfinite(s_k)))
-    x = state.estimator
-    J_prior = est.jacobian(x)
-    t2_prior = t2_post = float("nan")
-    updated = False
-    s_ref = s_k if valid else state.s_prev  # the last valid features
-    err_px = pixel_error(params.basis, s_ref, s_target) if s_ref is not None else np.inf
-    # a probe's frame with a much lower error: the rod snapped to another branch, and the
-    # jump ds is no effect of dr (no update from it)
-    found = valid and state.probing and err_px < (1 - PROBE_IMPROVEMENT) * state.best_error_px
-    if valid and state.s_prev is not None and not found:  # 1. eq. (15)-(21)
-        ds, dr_prev = s_k - state.s_prev, state.dr_since_prev
-        weight = min(visible, 1.0) if visible >= params.min_visible_fraction else 0.0
-        try:
-            x, updated = est.update(x, ds, dr_prev, weight) if weight > 0 else (x, False)
-        except EstimatorError:
-            updated = False  # a NaN upstream: keep the last estimate
-        J = est.jacobian(x)
-        t2_prior = float(np.linalg.norm(ds - J_prior @ dr_prev))  # eq. (24), a priori
-        t2_post = float(np.linalg.norm(ds - J @ dr_prev))  # eq. (24), a posteriori
-    J = est.jacobian(x)
-    e = (s_ref - s_target) if s_ref is not None else np.zeros(params.p)  # 2. eq. (26)
-    script, babbling, lam, hold = (
-        state.script,
-        state.babbling and len(state.script) > 0,
-        state.gain,
-        False,
-    )
-    best_px, best_r, recoveries = state.best_error_px, state.best_command, state.recoveries
-    mark_px, since_mark = state.mark_px, state.since_mark
-    probing, probed = state.probing, state.probed
-    if found:  # a better branch: relearn J there (babbling), then servo from there
-        x = est.inflate(x, params.covariance_inflation)
-        script, probing = np.asarray(params.babbling, dtype=float), False
-    if valid and len(script) == 0:
-        if err_px < (1 - STALL_IMPROVEMENT) * mark_px:
-            mark_px, since_mark = err_px, 0
-        else:
-            since_mark += 1
-        if err_px < best_px:
-            best_px, best_r = err_px, state.command
-        elif kind := _needs_recovery(params, err_px, best_px, since_mark, recoveries):
-            x = est.inflate(x, params.covariance_inflation)
-            back = _path(params, state.command, best_r)
-            if kind == "stalled" and params.probe_radius > 0 and not probed:
-                script = np.vstack([back, _probe(params, J, e, best_r)])
-                probing = probed = True
-            else:
-                script = np.vstack([back, params.babbling])
-            recoveries, mark_px, since_mark = recoveries + 1, float("inf"), 0
-    recovering = len(script) > 0 and not babbling
-    if len(script) > 0:  # 4. scripted: babbling (Remark 2) or a recovery
-        dr, script = script[0].copy(), script[1:]
-        dr, saturated = bound_command(dr, params.bound)
-        if params.law == "qp" and params.workspace is not None:
-            dr = _project(params, state.command, dr)
-    elif not valid:
-        dr, hold, saturated = np.zeros(params.q), True, False
-    else:
-        try:
-            lam = params.adapter.step(lam, J, e)  # 3. eq. (33)
-        except (GainError, np.linalg.LinAlgError):
-            pass  # keep lambda
-        try:
-            dr, saturated = _control_law(params, J, e, lam, state.command)
-        except ControlError:
-            dr, hold, saturated = np.zeros(params.q), True, False
-    command = state.command + params.motion_units * dr  # 5.
-    new_state = ServoState(
-        estimator=x,
-        gain=lam,
-        s_prev=np.array(s_k, dtype=float) if valid else state.s_prev,
-        dr_since_prev=dr if valid else state.dr_since_prev + dr,
-        command=command,
-        script=script,
-        babbling=babbling and len(script) > 0,
-        best_error_px=best_px,
-        best_command=best_r,
-        recoveries=recoveries,
-        mark_px=mark_px,
-        since_mark=since_mark,
-        probing=probing and len(script) > 0,
-        probed=probed,
-    )
+    `visible`: the fraction of the rod the frame showed (Observation.visible_fraction);
+    below params.min_visible_fraction the estimator skips the update."""
+    sp, layout = params.supervisor(), supervisor.SupervisorLayout(params.p, params.q)
+    a = supervisor.assess(sp, layout, state.supervisor, s_k, s_target)  # 1.
+    s_k = np.asarray(s_k, dtype=float) if a.valid else None
+    est = estimate_frame(params.estimator, state.estimator, state.s_prev,
+                         state.dr_since_prev, s_k, visible, params.min_visible_fraction,
+                         skip=a.found, inflation=a.inflation)  # fmt: skip # 2.
+    sup, plan = supervisor.plan(sp, layout, state.supervisor, a, est.jacobian,
+                                state.command, s_k)  # fmt: skip # 3.
+    lam = params.adapter.frame(state.gain, est.jacobian, a.error,
+                               active=plan.mode == supervisor.SERVO)  # fmt: skip # 4.
+    cmd = frame_command(params.control(), state.command, est.jacobian, a.error, lam,
+                        plan.mode, plan.scripted)  # fmt: skip # 5.
+    s_prev, dr_since = latch_motion(state.s_prev, state.dr_since_prev, s_k, cmd.dr)
+    new_state = ServoState(est.state, s_prev, dr_since, lam, cmd.command, sup)
     out = StepOut(
-        dr=dr,
-        command=command,
-        error=e,
-        jacobian=est.jacobian(x),
+        dr=cmd.dr,
+        command=cmd.command,
+        error=a.error,
+        jacobian=est.jacobian,
         gain=lam,
-        valid=valid,
-        babbling=babbling,
-        recovering=recovering,
-        probing=probing and recovering,
-        pixel_error=float(err_px),
-        updated=updated,
-        saturated=saturated,
-        hold=hold,
-        prediction_error=t2_prior,
-        posterior_error=t2_post,
+        valid=a.valid,
+        babbling=plan.babbling,
+        recovering=plan.recovering,
+        probing=plan.probing,
+        pixel_error=a.pixel_error,
+        updated=est.updated,
+        saturated=cmd.saturated,
+        hold=cmd.hold,
+        prediction_error=est.prediction_error,
+        posterior_error=est.posterior_error,
     )
     return new_state, out
-
-
-def _control_law(params: ServoParams, J, e, lam, command) -> tuple[np.ndarray, bool]:
-    """dr of the control law and whether a constraint bounded it."""
-    if params.law == "clip":
-        return bound_command(damped_command(J, e, lam), params.bound)  # eq. (30), clipped
-    G, h = box_constraints(params.bound)
-    if params.workspace is not None:
-        Gw, hw = workspace_constraints(params.workspace, command, params.motion_units[0])
-        G, h = np.vstack([G, Gw]), np.r_[h, np.maximum(hw, 0.0)]
-    dr = constrained_command(J, e, lam, G, h)  # eq. (28) under the constraints
-    return dr, bool(np.any(G @ dr >= h - 1e-9))
-
-
-def _project(params: ServoParams, command, dr) -> np.ndarray:
-    """The motion nearest dr that keeps the grip point in the workspace (and the bound)."""
-    G, h = box_constraints(params.bound)
-    Gw, hw = workspace_constraints(params.workspace, command, params.motion_units[0])
-    G, h = np.vstack([G, Gw]), np.r_[h, np.maximum(hw, 0.0)]
-    return constrained_command(np.eye(params.q), -dr, 0.0, G, h)
-
-
-def _needs_recovery(
-    params: ServoParams, err_px: float, best_px: float, since_mark: int, recoveries: int
-) -> str | None:
-    """Why a recovery should start now ("grown", "stalled"), or None."""
-    if recoveries >= params.max_recoveries or not np.isfinite(best_px):
-        return None
-    if err_px > params.recovery_ratio * best_px and err_px > best_px + params.recovery_px:
-        return "grown"
-    if 0 < params.stall_steps <= since_mark and err_px > params.floor_px:
-        return "stalled"
-    return None
-
-
-def _probe(params: ServoParams, J: np.ndarray, e: np.ndarray, centre) -> np.ndarray:
-    """The motions of a compass probe from `centre` (controller units): out probe_radius
-    and back along PROBE_DIRECTIONS planar directions, those the estimate predicts to lower
-    the error most (||e + J d||) first; the other coordinates (yaw) stay. A leg that would
-    leave the workspace is shortened, so that every leg returns to the centre."""
-    angles = 2 * np.pi * np.arange(PROBE_DIRECTIONS) / PROBE_DIRECTIONS
-    legs = np.zeros((PROBE_DIRECTIONS, params.q))
-    legs[:, :2] = (
-        params.probe_radius / params.motion_units[:2] * np.c_[np.cos(angles), np.sin(angles)]
-    )
-    legs = [d * _reach(params, centre, d) for d in legs]
-    legs = sorted(legs, key=lambda d: float(np.linalg.norm(e + J @ d)))
-    zero = np.zeros(params.q)
-    return np.vstack([np.vstack([_path(params, zero, d * params.motion_units),
-                                 _path(params, d * params.motion_units, zero)])
-                      for d in legs])  # fmt: skip
-
-
-def _reach(params: ServoParams, centre, leg) -> float:
-    """The largest share (in twentieths) of the motion `leg` (controller units) from
-    `centre` (metres, radians) whose path stays in the workspace."""
-    if params.workspace is None:
-        return 1.0
-    steps = np.linspace(0.0, 1.0, 21)
-    inside = [params.workspace.allows(np.asarray(centre) + s * leg * params.motion_units)
-              for s in steps]  # fmt: skip
-    return 1.0 if all(inside) else float(steps[max(int(np.argmin(inside)) - 1, 0)])
-
-
-def _path(params: ServoParams, start, goal) -> np.ndarray:
-    """Equal bounded steps (controller units) along the straight line from start to goal."""
-    delta = (np.asarray(goal) - np.asarray(start)) / params.motion_units
-    n = int(np.ceil(np.max(np.abs(delta) / params.bound))) if np.any(delta) else 0
-    return np.tile(delta / max(n, 1), (n, 1))

@@ -44,6 +44,62 @@ class History:
     T1: np.ndarray | None = None  # (K,) T1 of eq. (24), filled in by run.metrics
 
     @classmethod
+    def from_logs(
+        cls, logs: dict[str, np.ndarray], time: np.ndarray, target: np.ndarray, motion_units
+    ) -> History:
+        """The history of a run from the closed loop's frame logs (sim.closed_loop.LOGGED:
+        name -> (size, K) array, column k recorded at time k T, before frame k's updates).
+
+        A frame without a rod shows the last valid features (the error's reference) and
+        repeats the last centerline seen (``valid`` says which); the command of frame k is
+        r_k = r_k-1 + motion_units dr_k (the controller's state holds r_k-1 at k T)."""
+        valid = logs["valid"][0] > 0.5
+        status, diag, ctl = (logs[n] for n in ("supervisor_status", "estimator_diagnostics",
+                                                "controller_status"))  # fmt: skip
+        features = np.where(valid, logs["features"], logs["error"] + np.asarray(target)[:, None])
+        centerline, rho = logs["centerline"].T.copy(), logs["rho"].T.copy()
+        for k in range(1, len(valid)):
+            if not valid[k]:
+                centerline[k], rho[k] = centerline[k - 1], rho[k - 1]
+        dr = logs["dr"].T
+        return cls(
+            time=np.asarray(time, dtype=float),
+            valid=valid,
+            visible_fraction=logs["visible_fraction"][0],
+            babbling=status[0] > 0.5,
+            recovering=status[1] > 0.5,
+            probing=status[2] > 0.5,
+            holding=status[3] > 0.5,
+            features=features.T,
+            error=logs["error"].T,
+            pixel_error=logs["pixel_error"][0],
+            dr=dr,
+            command=logs["command"].T + np.asarray(motion_units) * dr,
+            command_clipped=logs["command_clipped"][0] > 0.5,
+            jacobian=logs["jacobian"].T,
+            gain=logs["gain"][0],
+            updated=diag[0] > 0.5,
+            saturated=ctl[0] > 0.5,
+            hold=ctl[1] > 0.5,
+            prediction_error=diag[1],
+            posterior_error=diag[2],
+            centerline=centerline,
+            rho=rho,
+            true_centerline=logs["true_centerline"].T,
+            gripper_pose=logs["gripper_pose"].T,
+        )
+
+    def rows(self, start: int = 0, stop: int | None = None) -> History:
+        """The frames start..stop of this history."""
+        return History(**{k: (v[start:stop] if v is not None else None)
+                          for k, v in dataclasses.asdict(self).items()})  # fmt: skip
+
+    @classmethod
+    def concatenate(cls, parts: list[History]) -> History:
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "T1"]
+        return cls(**{n: np.concatenate([getattr(h, n) for h in parts]) for n in names})
+
+    @classmethod
     def from_rows(cls, rows: list[dict]) -> History:
         names = [f.name for f in dataclasses.fields(cls) if f.name != "T1"]
         return cls(**{n: np.array([row[n] for row in rows]) for n in names})

@@ -14,7 +14,7 @@ from drake_rodservo.core.perception import PerceptionError
 from drake_rodservo.core.rod_statics import wrap_angle
 from drake_rodservo.core.servo import observe
 from drake_rodservo.sim.motion import SceneRun
-from drake_rodservo.sim.scene import build_scene, camera_frame
+from drake_rodservo.sim.scene import build_scene, rgb_frame
 
 
 @dataclass
@@ -66,7 +66,7 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
         run = SceneRun.start(build_scene(recorder))
         run.move_to([x, y, np.radians(yaw_deg)], speed=speed)
         run.settle(settle)
-        image = np.array(camera_frame(s, run.output("color_image"), run.time))[:, :, :3]
+        image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
         obs = observe(image, perception_params(s.perception), feature_basis(s.features))
         true = np.asarray(run.output("true_centerline")).reshape(-1, 2)
         reached = np.array(run.output("gripper_pose"))

@@ -1,31 +1,105 @@
 """The whole closed loop of the paper as one Diagram: camera to robot and back.
 
 ```
-scene.color_image -> FeatureExtractor -> observation (centerline, s_k, valid)
-observation, s* -> ServoController (core.servo.step: J_k, lambda_k, dr_k, r_k) -> command
-ServoController.prediction (s_prev + J dr, from its state) -> FeatureExtractor.prior
-s* -> FeatureExtractor.target (its curve's length: the rod's length in the image)
-command -> scene.command (workspace guard, differential IK, UR5)
+scene.color_image -> feature_extractor -> features, valid, visible_fraction
+features, valid, s* -> servo_supervisor -> error, directive ---------+
+features, valid, visible_fraction, directive -> jacobian_estimator -> jacobian
+jacobian, controller.command -> servo_supervisor -> motion, active
+jacobian, error, active -> gain_adapter -> gain
+jacobian, error, gain, motion -> shape_controller -> dr (-> estimator), command -> scene
+jacobian_estimator.prediction (from its state) -> feature_extractor.prior
+s* -> feature_extractor.target (its curve's length: the rod's length in the image)
+scene.command_clipped -> servo_supervisor (the end rules)
 ```
 
-The controller updates once per camera period T; within the update the order of the
-stages is the order of the code in ``core.servo.step``. Exported ports: input ``target``
-(s*); outputs ``observation``, ``features``, ``feature_valid``, ``step`` (the last
-StepOut and its Observation), ``command``, ``dr``, ``jacobian``, ``gain``,
-``command_clipped``, ``color_image`` and the scene's evaluation outputs
-``true_centerline`` and ``gripper_pose`` (never read by the loop).
+Every system updates once per camera period T at offsets 0; the order within a frame is
+the dataflow (``sim.systems``). ``connect_servo`` wires the five systems by port names
+(for a diagram of one's own). The closed loop exports input ``target`` (s*) and the
+outputs named in ``LOGGED``; with ``log=True`` a ``VectorLogSink`` at period T records
+each of them (frame k at k T), from which ``run.history.History.from_logs`` builds a run's
+history. The scene's evaluation outputs ``true_centerline`` and ``gripper_pose`` are
+never read by the loop.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
 
-from drake_rodservo.config.build import feature_basis, perception_params, servo_params
 from drake_rodservo.config.scenario import Scenario
-from drake_rodservo.sim.scene import Scene, build_scene, camera_frame
-from drake_rodservo.sim.systems import FeatureExtractor, ServoController
+from drake_rodservo.core.servo import ServoState
+from drake_rodservo.sim.scene import Scene, build_scene
+from drake_rodservo.sim.systems import (
+    FeatureExtractor,
+    GainAdapter,
+    JacobianEstimator,
+    ServoSupervisor,
+    ShapeController,
+)
+
+# Exported output -> (system, its port): what a run's history is made of.
+LOGGED = {
+    "features": ("feature_extractor", "features"),
+    "valid": ("feature_extractor", "valid"),
+    "visible_fraction": ("feature_extractor", "visible_fraction"),
+    "centerline": ("feature_extractor", "centerline"),
+    "rho": ("feature_extractor", "rho"),
+    "jacobian": ("jacobian_estimator", "jacobian"),
+    "estimator_diagnostics": ("jacobian_estimator", "diagnostics"),
+    "error": ("servo_supervisor", "error"),
+    "pixel_error": ("servo_supervisor", "pixel_error"),
+    "supervisor_status": ("servo_supervisor", "status"),
+    "gain": ("gain_adapter", "gain"),
+    "dr": ("shape_controller", "dr"),
+    "controller_status": ("shape_controller", "status"),
+    "command": ("shape_controller", "command"),
+    "command_clipped": ("rodservo_scene", "command_clipped"),
+    "true_centerline": ("rodservo_scene", "true_centerline"),
+    "gripper_pose": ("rodservo_scene", "gripper_pose"),
+}
+
+
+@dataclass
+class ServoSystems:
+    """The five systems of the servo, each a LeafSystem named after its piece."""
+
+    extractor: FeatureExtractor
+    estimator: JacobianEstimator
+    supervisor: ServoSupervisor
+    adapter: GainAdapter
+    controller: ShapeController
+
+    @classmethod
+    def from_scenario(cls, s: Scenario) -> ServoSystems:
+        return cls(
+            FeatureExtractor.from_scenario(s),
+            JacobianEstimator.from_scenario(s),
+            ServoSupervisor.from_scenario(s),
+            GainAdapter.from_scenario(s),
+            ShapeController.from_scenario(s),
+        )
+
+    def all(self) -> list:
+        return [self.extractor, self.estimator, self.supervisor, self.adapter, self.controller]
+
+    def set_state(self, root_context, state: ServoState, frames: int = 0,
+                  last_pixel_error: float = float("nan")) -> None:  # fmt: skip
+        """Put a core.servo.ServoState (the pure loop's) into the systems' Contexts."""
+        self.estimator.set_state(root_context, state.estimator, state.s_prev,
+                                 state.dr_since_prev)  # fmt: skip
+        self.adapter.set_gain(root_context, state.gain)
+        self.controller.set_command(root_context, state.command)
+        self.supervisor.set_state(root_context, state.supervisor, frames=frames,
+                                  last_pixel_error=last_pixel_error)  # fmt: skip
+
+    def get_state(self, root_context) -> ServoState:
+        """The systems' state as a core.servo.ServoState."""
+        x, s_prev, dr_since = self.estimator.get_state(root_context)
+        return ServoState(x, s_prev, dr_since, self.adapter.get_gain(root_context),
+                          self.controller.get_command(root_context),
+                          self.supervisor.get_state(root_context))  # fmt: skip
 
 
 @dataclass
@@ -33,41 +107,62 @@ class ClosedLoop:
     scenario: Scenario
     diagram: Diagram
     scene: Scene
-    controller: ServoController
+    systems: ServoSystems
     period: float
+    loggers: dict = field(default_factory=dict)  # LOGGED name -> VectorLogSink
+
+    @property
+    def supervisor(self) -> ServoSupervisor:
+        return self.systems.supervisor
 
 
-def build_closed_loop(s: Scenario, meshcat=None) -> ClosedLoop:
+def connect_servo(builder: DiagramBuilder, systems: ServoSystems) -> None:
+    """Wire the five systems to each other by port names (not to a camera or robot)."""
+    x, est, sup, gain, ctl = systems.all()
+    for name in ("features", "valid"):
+        builder.Connect(x.GetOutputPort(name), sup.GetInputPort(name))
+        builder.Connect(x.GetOutputPort(name), est.GetInputPort(name))
+    builder.Connect(x.GetOutputPort("visible_fraction"), est.GetInputPort("visible_fraction"))
+    builder.Connect(est.GetOutputPort("prediction"), x.GetInputPort("prior"))
+    builder.Connect(sup.GetOutputPort("directive"), est.GetInputPort("directive"))
+    for system in (sup, gain, ctl):
+        builder.Connect(est.GetOutputPort("jacobian"), system.GetInputPort("jacobian"))
+    for system in (gain, ctl):
+        builder.Connect(sup.GetOutputPort("error"), system.GetInputPort("error"))
+    builder.Connect(sup.GetOutputPort("active"), gain.GetInputPort("active"))
+    builder.Connect(sup.GetOutputPort("motion"), ctl.GetInputPort("motion"))
+    builder.Connect(gain.GetOutputPort("gain"), ctl.GetInputPort("gain"))
+    builder.Connect(ctl.GetOutputPort("dr"), est.GetInputPort("dr"))
+    builder.Connect(ctl.GetOutputPort("command"), sup.GetInputPort("command"))
+
+
+def build_closed_loop(s: Scenario, meshcat=None, log: bool = True) -> ClosedLoop:
     """The closed-loop Diagram for scenario s (see the module docstring)."""
     period = 1.0 / s.camera.rate_hz
     scene = build_scene(s, with_camera=True, meshcat=meshcat)
     builder = DiagramBuilder()
     world = builder.AddSystem(scene.diagram)
-    extractor = builder.AddSystem(
-        FeatureExtractor(
-            perception_params(s.perception),
-            feature_basis(s.features),
-            camera=lambda image, t: camera_frame(s, image, t),
-        )
-    )
-    controller = builder.AddSystem(ServoController(servo_params(s), period))
-    builder.Connect(world.GetOutputPort("color_image"), extractor.image_port)
-    builder.Connect(extractor.observation_port, controller.observation_port)
-    builder.Connect(controller.GetOutputPort("prediction"), extractor.prior_port)
-    builder.Connect(controller.GetOutputPort("command"), world.GetInputPort("command"))
-    builder.ExportInput(controller.target_port, "target")
-    builder.ConnectInput("target", extractor.target_port)
-    exports = {
-        "observation": extractor.observation_port,
-        "features": extractor.GetOutputPort("features"),
-        "feature_valid": extractor.GetOutputPort("valid"),
-    }
-    for name in ("step", "command", "dr", "jacobian", "gain"):
-        exports[name] = controller.GetOutputPort(name)
-    for name in ("command_clipped", "true_centerline", "gripper_pose", "color_image"):
-        exports[name] = world.GetOutputPort(name)
-    for name, port in exports.items():
-        builder.ExportOutput(port, name)
+    systems = ServoSystems.from_scenario(s)
+    for system in systems.all():
+        builder.AddSystem(system)
+    connect_servo(builder, systems)
+    builder.Connect(world.GetOutputPort("color_image"), systems.extractor.image_port)
+    builder.Connect(systems.controller.GetOutputPort("command"), world.GetInputPort("command"))
+    builder.Connect(world.GetOutputPort("command_clipped"),
+                    systems.supervisor.GetInputPort("command_clipped"))  # fmt: skip
+    builder.ExportInput(systems.supervisor.GetInputPort("target"), "target")
+    builder.ConnectInput("target", systems.extractor.GetInputPort("target"))
+    by_name = {system.get_name(): system for system in systems.all()}
+    by_name[world.get_name()] = world
+    loggers = {}
+    for name, (system, port) in LOGGED.items():
+        output = by_name[system].GetOutputPort(port)
+        builder.ExportOutput(output, name)
+        if log:
+            loggers[name] = LogVectorOutput(output, builder, publish_period=period)
+            loggers[name].set_name(f"log_{name}")
+    builder.ExportOutput(systems.extractor.GetOutputPort("observation"), "observation")
+    builder.ExportOutput(world.GetOutputPort("color_image"), "color_image")
     diagram = builder.Build()
     diagram.set_name("rodservo_closed_loop")
-    return ClosedLoop(s, diagram, scene, controller, period)
+    return ClosedLoop(s, diagram, scene, systems, period, loggers)

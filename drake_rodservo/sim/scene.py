@@ -3,7 +3,9 @@
 ``build_scene(scenario)`` returns a :class:`Scene` whose diagram exports
 
 - input ``command``: planar grip command r = (x, y) or (x, y, yaw) (world frame, m, rad);
-- output ``color_image``: the camera's RGBA image (the only output a controller may use);
+- output ``color_image``: the camera's RGBA image as the camera delivers it, with
+  camera.noise_std of pixel noise (``sim.camera_noise``); the only output a controller
+  may use;
 - output ``command_clipped``: 1.0 when the workspace guard moved the last command;
 - outputs ``gripper_pose`` (x, y, yaw of the held end) and ``true_centerline``
   (2 (N + 2) world x, y of the chain points, fixed end first), for tests, targets and
@@ -13,7 +15,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -39,7 +40,7 @@ from pydrake.multibody.inverse_kinematics import (
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import JacobianWrtVariable, PdControllerGains
-from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, Multiplexer
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
@@ -47,6 +48,7 @@ from drake_rodservo.config.build import rod_geometry, start_command, workspace_g
 from drake_rodservo.config.scenario import MODELS_DIR, Scenario
 from drake_rodservo.core.rod_statics import static_equilibrium
 from drake_rodservo.sim import ur5_model
+from drake_rodservo.sim.camera_noise import CameraNoise
 from drake_rodservo.sim.cropped_camera import CroppedColorCamera
 from drake_rodservo.sim.rod import RodHandles, add_elastic_rod
 
@@ -61,37 +63,11 @@ def make_parser(plant: MultibodyPlant) -> Parser:
     return parser
 
 
-NOISE_MARGIN = 64  # px: the noise field is this much larger than the image on each axis
-
-
-@lru_cache(maxsize=4)
-def _noise_field(std: float, seed: int, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """A field of Gaussian pixel noise (grey levels), larger than the image, as its positive
-    and negative parts (uint8 each, never both nonzero at one element)."""
-    rng = np.random.default_rng(seed)
-    shape = (height + NOISE_MARGIN, width + NOISE_MARGIN, 3)
-    field = np.clip(np.rint(rng.normal(0.0, std, shape)), -255, 255)
-    return np.maximum(field, 0).astype(np.uint8), np.maximum(-field, 0).astype(np.uint8)
-
-
-def camera_frame(s: Scenario, image, time: float) -> np.ndarray:
-    """The RGB camera frame at `time` as the camera delivers it: the rendered image plus
-    camera.noise_std of Gaussian pixel noise. The noise of a frame is a window of a seeded
-    noise field (camera.noise_seed) at an offset seeded by the frame's time: independent
-    from frame to frame to within the field's size, and far cheaper than drawing it anew
-    (0.3 against 12 ms at 640 x 480). Adding the positive and subtracting the negative part
-    with saturation is clip(rgb + noise, 0, 255) exactly."""
+def rgb_frame(image) -> np.ndarray:
+    """The RGB array of a camera frame (an ImageRgba8U or an RGB(A) array); the scene's
+    ``color_image`` already is the frame as the camera delivers it (noise included)."""
     data = np.asarray(image.data if hasattr(image, "data") else image)
-    rgb = cv2.cvtColor(data, cv2.COLOR_RGBA2RGB) if data.shape[-1] == 4 else data
-    if s.camera.noise_std <= 0:
-        return rgb
-    h, w = rgb.shape[:2]
-    up, down = _noise_field(s.camera.noise_std, s.camera.noise_seed, h, w)
-    dy, dx = np.random.default_rng([s.camera.noise_seed, int(round(time * 1e6))]).integers(
-        0, NOISE_MARGIN, 2
-    )
-    window = np.s_[dy : dy + h, dx : dx + w]
-    return cv2.subtract(cv2.add(np.ascontiguousarray(rgb), up[window]), down[window])
+    return cv2.cvtColor(data, cv2.COLOR_RGBA2RGB) if data.shape[-1] == 4 else data
 
 
 def X_W_clamp(s: Scenario) -> RigidTransform:
@@ -125,7 +101,11 @@ class PlanarMotionCommand(LeafSystem):
         super().__init__()
         self._scenario = scenario
         self._guard = workspace_guard(scenario)
-        self.command_port = self.DeclareVectorInputPort("command", scenario.robot.num_commands)
+        # The model value (what ``command.Allocate()`` gives) is the start pose: fixed at it,
+        # a default Context holds the grip where it starts.
+        self.command_port = self.DeclareVectorInputPort(
+            "command", BasicVector(start_command(scenario))
+        )
         self.DeclareAbstractOutputPort(
             "X_WG_desired", lambda: AbstractValue.Make(RigidTransform()), self._calc_pose
         )
@@ -186,8 +166,9 @@ class Scene:
     def set_start_state(self, context) -> None:
         """Put robot, rod and IK at the scenario's start pose with the rod at equilibrium.
 
-        The plant's default positions already are this pose; this also starts the
-        differential IK there. `context` is the scene diagram's own or a containing one's.
+        A default Context already is this start (the plant's default positions are the
+        pose, and the differential IK starts from the measured joints at initialisation);
+        this puts a used Context back there. `context`: the scene's own or a containing one.
         """
         plant_context = self.plant.GetMyMutableContextFromRoot(context)
         self.plant.SetPositions(plant_context, self.ur5, self.q_ur5_start)
@@ -273,19 +254,29 @@ def _make_camera(s: Scenario, scene_graph, clear_color=None) -> RgbdSensor:
     else:
         scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(params))
     core = _camera_core(s)
-    return RgbdSensor(
+    camera = RgbdSensor(
         scene_graph.world_frame_id(),
         X_W_camera(s),
         ColorRenderCamera(core, False),
         DepthRenderCamera(core, DepthRange(0.06, 4.9)),
     )
+    camera.set_name("camera")
+    return camera
 
 
 def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
     """Build the world Diagram for scenario s (see the module docstring for its ports)."""
     builder = DiagramBuilder()
+    # Unsampled output ports: the plant then steps by a discrete update, as the servo's
+    # systems do, and all updates at a camera frame are computed from one Context. (With
+    # sampled ports it steps by an unrestricted update, applied first, which made every
+    # frame that falls on a plant step render and perceive twice.)
     plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=s.plant.time_step, discrete_contact_approximation="sap"),
+        MultibodyPlantConfig(
+            time_step=s.plant.time_step,
+            discrete_contact_approximation="sap",
+            use_sampled_output_ports=False,
+        ),
         builder,
     )
     parser = make_parser(plant)
@@ -329,7 +320,12 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
             _diff_ik_parameters(s, controller_plant),
         )
     )
+    # At initialisation the integrator starts from the measured joint angles (the plant's
+    # default positions are the start pose), so a default Context is a valid start.
+    builder.Connect(plant.get_state_output_port(ur5), diff_ik.GetInputPort("robot_state"))
+    diff_ik.set_name("differential_ik")
     command = builder.AddSystem(PlanarMotionCommand(s))
+    command.set_name("planar_motion_command")
     builder.Connect(command.GetOutputPort("X_WG_desired"), diff_ik.GetInputPort("X_AE_desired"))
     # PD toward the IK joint targets with zero desired speed: a well-damped position servo.
     # (The staircase derivative of the IK output as desired speed made the tool overshoot
@@ -343,6 +339,7 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
     builder.ExportOutput(command.GetOutputPort("clipped"), "command_clipped")
 
     truth = builder.AddSystem(GroundTruth(plant, rod, grip))
+    truth.set_name("ground_truth")
     builder.Connect(plant.get_body_poses_output_port(), truth.poses_port)
     builder.ExportOutput(truth.GetOutputPort("true_centerline"), "true_centerline")
     builder.ExportOutput(truth.GetOutputPort("gripper_pose"), "gripper_pose")
@@ -361,8 +358,13 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
             cropped = builder.AddSystem(
                 CroppedColorCamera(scene_graph, _camera_core(s), X_W_camera(s))
             )
+            cropped.set_name("cropped_camera")
             builder.Connect(scene_graph.get_query_output_port(), cropped.get_input_port())
             color = cropped.GetOutputPort("color_image")
+        if s.camera.noise_std > 0:
+            noise = builder.AddSystem(CameraNoise(s.camera.noise_std, s.camera.noise_seed))
+            builder.Connect(color, noise.image_port)
+            color = noise.GetOutputPort("color_image")
         builder.ExportOutput(color, "color_image")
         builder.ExportOutput(camera.label_image_output_port(), "label_image")
     if meshcat is not None:

@@ -1,47 +1,82 @@
-"""The servo loop's two LeafSystems: thin shells around the pure cores.
+"""The servo's five LeafSystems, one per piece of the method: thin shells around the cores.
 
-- ``FeatureExtractor``: camera image (and, for a partial view, the controller's
-  prediction of the features as the prior) -> Observation (centerline, rho, features s,
-  valid, visible fraction), by ``core.servo.observe``; a cached output, computed when
-  someone asks (the controller, once per camera period), so the camera renders only at
-  the control rate.
-- ``ServoController``: one periodic update at the camera period that calls
-  ``core.servo.step`` on the current observation; its ``ServoState`` and the last
-  ``StepOut`` live in the Context (abstract state), its ``ServoParams`` too (an abstract
-  parameter: ``set_params`` servos with others in a built diagram), and its outputs are
-  read from them
-  (never fed through from the inputs). The loop's order is the order of the code in
-  ``step``: no stage offsets.
+Each system has one periodic update at the camera period T (offset 0) and outputs, for
+frame k, the value its update latches at k T, computed from its state and this frame's
+inputs (direct feedthrough), so that within a frame the order is the dataflow alone:
+
+```
+color_image -> FeatureExtractor -> features s_k, valid, visible_fraction
+s_k, s* -> ServoSupervisor.error e_k, .directive (skip / inflate)
+s_k, directive -> JacobianEstimator -> jacobian J_k         (its dr input: for the update)
+J_k, r_k-1 -> ServoSupervisor.motion (mode, scripted dr), .active
+J_k, e_k, active -> GainAdapter -> gain lambda_k
+J_k, e_k, lambda_k, motion -> ShapeController -> dr_k; command r_k-1 (from state only)
+```
+
+Numeric state is discrete state and every output declares its real dependencies, so a
+system can be tested alone with ``FixValue`` and ``EvalUniquePeriodicDiscreteUpdate`` and
+logged with Drake's loggers (at publish_period T: a logger without a period evaluates its
+port at every plant step, and a perception output then re-runs perception each time). A
+log at k T records frame k. ``from_scenario(s)`` builds a system from a scenario; the
+constructors take the cores' parameter objects, whose fields have documented defaults.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, ValueProducer
 from pydrake.systems.sensors import ImageRgba8U
 
+from drake_rodservo.core import gains, supervisor
+from drake_rodservo.core.control import SERVO, ControlParams, frame_command
+from drake_rodservo.core.end_rules import EndRules
+from drake_rodservo.core.estimators import estimate_frame, latch_motion
 from drake_rodservo.core.features import FeatureBasis
 from drake_rodservo.core.perception import PerceptionParams
-from drake_rodservo.core.servo import (
-    Observation,
-    ServoParams,
-    ServoState,
-    StepOut,
-    curve_length,
-    initial_state,
-    observe,
-    prediction,
-    step,
-)
+from drake_rodservo.core.servo import Observation, curve_length, observe
+
+DEFAULT_PERIOD = 1.0 / 30.0  # s: the paper's 30 Hz camera
+
+
+def _cache(system: LeafSystem, description: str, calc, prerequisites) -> object:
+    """A cache entry holding a Python object computed by calc(context)."""
+
+    def fill(context, value):
+        value.set_value(calc(context))
+
+    return system.DeclareCacheEntry(
+        description,
+        ValueProducer(allocate=lambda: AbstractValue.Make(object()), calc=fill),
+        prerequisites,
+    )
+
+
+def _vector_input(system: LeafSystem, name: str, default) -> object:
+    """A vector input whose model value (``Allocate()``) is `default`."""
+    return system.DeclareVectorInputPort(name, BasicVector(np.asarray(default, dtype=float)))
+
+
+def _value(port, context) -> np.ndarray:
+    """An optional input's value: its model value (``Allocate()``) when not connected."""
+    if port.HasValue(context):
+        return port.Eval(context)
+    return port.Allocate().get_value().get_value()
 
 
 class FeatureExtractor(LeafSystem):
-    """RGBA camera image -> Observation (eq. 1 centerline, eq. 7 features, valid).
+    """Camera image -> the frame's Observation: centerline (eq. 1), features s (eq. 7).
+
+    ``core.servo.observe``: perception (Section IV-A) and the regression features. The
+    observation output is this frame's (computed from the image); the update latches it
+    in the Context (``last_observation``) for readers after the frame. Vector outputs:
+    ``features`` (p), ``valid`` (1: 1.0 when the frame gave features), ``visible_fraction``
+    (1: of the rod's length in view), ``centerline`` (2 N px, first point at the held end)
+    and ``rho`` (N).
 
     .. pydrake_system::
 
-        name: FeatureExtractor
+        name: feature_extractor
         input_ports:
         - color_image
         - prior (optional)
@@ -50,160 +85,541 @@ class FeatureExtractor(LeafSystem):
         - observation
         - features
         - valid
+        - visible_fraction
+        - centerline
+        - rho
+        - last_observation
     """
 
-    def __init__(self, perception: PerceptionParams, basis: FeatureBasis, camera=None):
-        """`camera(image, time) -> RGB array`: the camera's delivery of a rendered frame
-        (e.g. sim.scene.camera_frame with noise); None takes the image as rendered."""
+    def __init__(
+        self, perception: PerceptionParams, basis: FeatureBasis, period: float = DEFAULT_PERIOD
+    ):
+        """`perception`, `basis`: the cores' settings; `period`: the camera's (s)."""
         super().__init__()
-        self._perception, self._basis, self._camera = perception, basis, camera
+        self.set_name("feature_extractor")
+        self._perception, self._basis = perception, basis
+        p, n = basis.size, perception.num_points
         self.image_port = self.DeclareAbstractInputPort(
             "color_image", AbstractValue.Make(ImageRgba8U())
         )
-        # The features this frame should show (NaN: none); unconnected: no prior.
-        self.prior_port = self.DeclareVectorInputPort("prior", basis.size)
+        # The features this frame is expected to show (NaN or unconnected: no prior).
+        self.prior_port = _vector_input(self, "prior", np.full(p, np.nan))
         # s*: its curve's length is the rod's length in the image (for partial views).
-        self.target_port = self.DeclareVectorInputPort("target", basis.size)
+        self.target_port = _vector_input(self, "target", np.full(p, np.nan))
+        self._latched = self.DeclareAbstractState(
+            AbstractValue.Make(Observation.invalid(p, n, "no frame yet"))
+        )
+        inputs = {port.ticket() for port in (self.image_port, self.prior_port, self.target_port)}
         self.observation_port = self.DeclareAbstractOutputPort(
             "observation",
-            lambda: AbstractValue.Make(Observation.invalid(basis.size, perception.num_points, "")),
+            lambda: AbstractValue.Make(Observation.invalid(p, n, "")),
             self._calc_observation,
+            prerequisites_of_calc=inputs | {self.all_parameters_ticket()},
         )
-        ticket = {
-            self.input_port_ticket(self.image_port.get_index()),
-            self.input_port_ticket(self.prior_port.get_index()),
-            self.input_port_ticket(self.target_port.get_index()),
-        }
-        self.DeclareVectorOutputPort(
-            "features", basis.size, self._calc_features, prerequisites_of_calc=ticket
-        )
-        self.DeclareVectorOutputPort("valid", 1, self._calc_valid, prerequisites_of_calc=ticket)
+        seen = {self.observation_port.cache_entry().ticket()}
+        for name, size, field in (
+            ("features", p, lambda o: o.features),
+            ("valid", 1, lambda o: [float(o.valid)]),
+            ("visible_fraction", 1, lambda o: [o.visible_fraction]),
+            ("centerline", 2 * n, lambda o: o.centerline.reshape(-1)),
+            ("rho", n, lambda o: o.rho),
+        ):
+            self.DeclareVectorOutputPort(
+                name, size, self._vector_of(field), prerequisites_of_calc=seen
+            )
+        self.DeclareStateOutputPort("last_observation", self._latched)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._latch)
+
+    @classmethod
+    def from_scenario(cls, s) -> FeatureExtractor:
+        from drake_rodservo.config.build import feature_basis, perception_params
+
+        return cls(perception_params(s.perception), feature_basis(s.features), 1 / s.camera.rate_hz)
 
     def _calc_observation(self, context, output):
         image = self.image_port.Eval(context)
-        rgb = (
-            np.asarray(image.data)
-            if self._camera is None
-            else self._camera(image, context.get_time())
-        )
-        prior = self.prior_port.Eval(context) if self.prior_port.HasValue(context) else None
-        length = None  # 24 us a frame: not worth a cache beside the Context
-        if self.target_port.HasValue(context):
-            length = curve_length(self.target_port.Eval(context), self._basis)
-        output.set_value(observe(rgb, self._perception, self._basis, prior, length))
+        if not isinstance(image, ImageRgba8U):
+            raise TypeError(f"feature_extractor: color_image must be an ImageRgba8U, got "
+                            f"{type(image).__name__}")  # fmt: skip
+        prior = _value(self.prior_port, context)
+        target = _value(self.target_port, context)
+        length = curve_length(target, self._basis) if np.all(np.isfinite(target)) else None
+        prior = prior if np.all(np.isfinite(prior)) else None
+        output.set_value(observe(image.data, self._perception, self._basis, prior, length))
 
-    def _calc_features(self, context, output):
-        output.SetFromVector(self.observation_port.Eval(context).features)
+    def _vector_of(self, field):
+        def calc(context, output):
+            output.SetFromVector(field(self.observation_port.Eval(context)))
 
-    def _calc_valid(self, context, output):
-        output.SetAtIndex(0, float(self.observation_port.Eval(context).valid))
+        return calc
+
+    def _latch(self, context, state):
+        obs = self.observation_port.Eval(context)
+        state.get_mutable_abstract_state(int(self._latched)).set_value(obs)
 
 
-class ServoController(LeafSystem):
-    """Observation s_k, target s* -> command r_k, every camera period (core.servo.step).
+class JacobianEstimator(LeafSystem):
+    """Features s_k -> the Jacobian estimate J_k (eq. 15-21: UKF, linear KF or RLS).
+
+    Discrete state: the estimator's flat state (vec J and its covariance), the last valid
+    features s_prev (NaN before any) and the motion commanded since they were seen. The
+    update reads ``dr`` (this frame's motion dr_k, from the controller) to latch it; no
+    output depends on it. ``directive`` (from the supervisor, [skip, inflation]; default
+    [0, 0]): skip this frame's update (a probe's jump), inflate the covariance by
+    `inflation` after it (a recovery). Outputs: ``jacobian`` J_k (p q, rows of J),
+    ``diagnostics`` [updated, a priori T2, a posteriori T2] (eq. 24; NaN without a ds),
+    ``prediction`` s_prev + J dr_since (from state only; NaN before any valid frame).
 
     .. pydrake_system::
 
-        name: ServoController
+        name: jacobian_estimator
         input_ports:
-        - observation
-        - target
-        output_ports:
-        - command
+        - features
+        - valid
+        - visible_fraction (optional)
+        - directive (optional)
         - dr
+        output_ports:
         - jacobian
-        - gain
+        - diagnostics
         - prediction
-        - step
     """
 
-    def __init__(self, params: ServoParams, period: float):
-        """`params`: the default of the context's parameter (``set_params`` changes it)."""
+    def __init__(
+        self,
+        estimator,
+        J0: np.ndarray | None = None,
+        period: float = DEFAULT_PERIOD,
+        min_visible_fraction: float = 0.0,
+    ):
+        """`estimator`: a core.estimators UKF, LinearKF or RLS (``make_estimator``); `J0`:
+        the initial estimate (default zeros); `min_visible_fraction`: no update from a view
+        showing less of the rod."""
         super().__init__()
-        self._p, self._q = p, q = params.p, params.q
-        self._params = self.DeclareAbstractParameter(AbstractValue.Make(params))
-        self.observation_port = self.DeclareAbstractInputPort(
-            "observation", AbstractValue.Make(Observation.invalid(p, 2, ""))
-        )
-        self.target_port = self.DeclareVectorInputPort("target", p)
-        self._servo_state = self.DeclareAbstractState(AbstractValue.Make(initial_state(params)))
-        self._last = self.DeclareAbstractState(AbstractValue.Make(_NoStepYet()))
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
-        ticket = {self.all_state_ticket()}
-        for name, size, calc in (
-            ("command", q, self._calc_command),
-            ("dr", q, self._calc_dr),
-            ("jacobian", p * q, self._calc_jacobian),
-            ("gain", 1, self._calc_gain),
-            ("prediction", p, self._calc_prediction),
-        ):
-            self.DeclareVectorOutputPort(name, size, calc, prerequisites_of_calc=ticket)
-        self.DeclareAbstractOutputPort(
-            "step",
-            lambda: AbstractValue.Make(_NoStepYet()),
-            self._calc_step,
-            prerequisites_of_calc=ticket,
-        )
+        self.set_name("jacobian_estimator")
+        p, q = estimator.p, estimator.q
+        self._est, self._min_visible = estimator, float(min_visible_fraction)
+        J0 = np.zeros((p, q)) if J0 is None else np.asarray(J0, dtype=float)
+        self.features_port = _vector_input(self, "features", np.zeros(p))
+        self.valid_port = _vector_input(self, "valid", [0.0])
+        self.visible_port = _vector_input(self, "visible_fraction", [1.0])
+        self.directive_port = _vector_input(self, "directive", [0.0, 0.0])
+        self.dr_port = _vector_input(self, "dr", np.zeros(q))
+        self._x = self.DeclareDiscreteState(estimator.initial_state(J0))
+        self._s_prev = self.DeclareDiscreteState(np.full(p, np.nan))
+        self._dr_since = self.DeclareDiscreteState(np.zeros(q))
+        frame_inputs = [self.features_port, self.valid_port, self.visible_port,
+                        self.directive_port]  # fmt: skip
+        self._estimate = _cache(
+            self, "estimate", self._calc_estimate,
+            {port.ticket() for port in frame_inputs} | {self.xd_ticket()},
+        )  # fmt: skip
+        ticket = {self._estimate.ticket()}
+        self.DeclareVectorOutputPort("jacobian", p * q, self._calc_jacobian,
+                                     prerequisites_of_calc=ticket)  # fmt: skip
+        self.DeclareVectorOutputPort("diagnostics", 3, self._calc_diagnostics,
+                                     prerequisites_of_calc=ticket)  # fmt: skip
+        self.DeclareVectorOutputPort("prediction", p, self._calc_prediction,
+                                     prerequisites_of_calc={self.xd_ticket()})  # fmt: skip
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
 
-    def params(self, context) -> ServoParams:
-        return context.get_abstract_parameter(self._params).get_value()
+    @classmethod
+    def from_scenario(cls, s) -> JacobianEstimator:
+        from drake_rodservo.config.build import estimator_of, initial_jacobian
 
-    def set_params(self, context, params: ServoParams) -> None:
-        """Servo with other parameters (estimator, gain criterion, ...) in this context,
-        without building another diagram, from their initial state (the estimator's state
-        is laid out by its kind); the feature and command sizes must stay."""
-        if (params.p, params.q) != (self._p, self._q):
-            raise ValueError(
-                f"set_params: {params.p} features and {params.q} commands, but this "
-                f"controller was built for {self._p} and {self._q}"
-            )
-        context.get_mutable_abstract_parameter(self._params).set_value(params)
-        context.get_mutable_abstract_state(self._servo_state).set_value(initial_state(params))
-        context.get_mutable_abstract_state(self._last).set_value(_NoStepYet())
+        return cls(estimator_of(s), initial_jacobian(s), 1 / s.camera.rate_hz,
+                   s.estimator.min_visible_fraction)  # fmt: skip
 
-    def servo_state(self, context) -> ServoState:
-        return context.get_abstract_state(self._servo_state).get_value()
+    @property
+    def estimator(self):
+        return self._est
 
-    def last_step(self, context) -> tuple[StepOut, Observation] | None:
-        """This period's StepOut and the Observation it used (None before the first)."""
-        value = context.get_abstract_state(self._last).get_value()
-        return None if isinstance(value, _NoStepYet) else value
+    def set_state(self, root_context, x, s_prev=None, dr_since_prev=None) -> None:
+        """Set the estimator's flat state x, the last valid features (None: none) and the
+        motion commanded since they were seen (default zeros)."""
+        context = self.GetMyMutableContextFromRoot(root_context)
+        p, q = self._est.p, self._est.q
+        context.SetDiscreteState(int(self._x), np.asarray(x, dtype=float))
+        context.SetDiscreteState(int(self._s_prev), np.full(p, np.nan) if s_prev is None
+                                 else np.asarray(s_prev, dtype=float))  # fmt: skip
+        context.SetDiscreteState(int(self._dr_since), np.zeros(q) if dr_since_prev is None
+                                 else np.asarray(dr_since_prev, dtype=float))  # fmt: skip
 
-    def _update(self, context, state):
-        obs = self.observation_port.Eval(context)
-        s_k = obs.features if obs.valid else None
-        new, out = step(
-            self.params(context),
-            self.servo_state(context),
-            s_k,
-            self.target_port.Eval(context),
-            obs.visible_fraction,
-        )
-        state.get_mutable_abstract_state(self._servo_state).set_value(new)
-        state.get_mutable_abstract_state(self._last).set_value((out, obs))
+    def get_state(self, root_context) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """(x, s_prev or None, dr_since_prev) of a Context."""
+        context = self.GetMyContextFromRoot(root_context)
+        return (np.array(context.get_discrete_state(self._x).get_value()),
+                self._last_valid(context),
+                np.array(context.get_discrete_state(self._dr_since).get_value()))  # fmt: skip
 
-    def _calc_command(self, context, output):
-        output.SetFromVector(self.servo_state(context).command)
+    def _frame_features(self, context) -> np.ndarray | None:
+        s_k = self.features_port.Eval(context)
+        valid = self.valid_port.Eval(context)[0] > 0.5 and np.all(np.isfinite(s_k))
+        return np.array(s_k) if valid else None
 
-    def _calc_dr(self, context, output):
-        last = self.last_step(context)
-        output.SetFromVector(np.zeros(self._q) if last is None else last[0].dr)
+    def _last_valid(self, context) -> np.ndarray | None:
+        s = context.get_discrete_state(self._s_prev).get_value()
+        return np.array(s) if np.all(np.isfinite(s)) else None
+
+    def _calc_estimate(self, context):
+        skip, inflation = _value(self.directive_port, context)
+        return estimate_frame(
+            self._est,
+            np.array(context.get_discrete_state(self._x).get_value()),
+            self._last_valid(context),
+            np.array(context.get_discrete_state(self._dr_since).get_value()),
+            self._frame_features(context),
+            float(_value(self.visible_port, context)[0]),
+            self._min_visible,
+            skip=bool(skip > 0.5),
+            inflation=float(inflation),
+        )  # eq. (15)-(21)
 
     def _calc_jacobian(self, context, output):
-        J = self.params(context).estimator.jacobian(self.servo_state(context).estimator)
-        output.SetFromVector(J.reshape(-1))
+        output.SetFromVector(self._estimate.Eval(context).jacobian.reshape(-1))
 
-    def _calc_gain(self, context, output):
-        output.SetAtIndex(0, self.servo_state(context).gain)
+    def _calc_diagnostics(self, context, output):
+        e = self._estimate.Eval(context)
+        output.SetFromVector([float(e.updated), e.prediction_error, e.posterior_error])
 
     def _calc_prediction(self, context, output):
-        s = prediction(self.params(context), self.servo_state(context))
-        output.SetFromVector(np.full(self._p, np.nan) if s is None else s)
+        s_prev = self._last_valid(context)
+        if s_prev is None:
+            output.SetFromVector(np.full(self._est.p, np.nan))
+            return
+        x = context.get_discrete_state(self._x).get_value()
+        dr_since = context.get_discrete_state(self._dr_since).get_value()
+        output.SetFromVector(s_prev + self._est.jacobian(x) @ dr_since)
 
-    def _calc_step(self, context, output):
-        last = self.last_step(context)
-        output.set_value(_NoStepYet() if last is None else last)
+    def _update(self, context, state):
+        estimate = self._estimate.Eval(context)
+        s_prev, dr_since = latch_motion(
+            self._last_valid(context),
+            context.get_discrete_state(self._dr_since).get_value(),
+            self._frame_features(context),
+            self.dr_port.Eval(context),
+        )
+        state.get_mutable_vector(self._x).SetFromVector(estimate.state)
+        state.get_mutable_vector(self._s_prev).SetFromVector(
+            np.full(self._est.p, np.nan) if s_prev is None else s_prev
+        )
+        state.get_mutable_vector(self._dr_since).SetFromVector(dr_since)
 
 
-class _NoStepYet:
-    """Marker value of the controller's last-step state before its first update."""
+class GainAdapter(LeafSystem):
+    """J_k, e_k -> the gain lambda_k: eq. (33) with the ISE, IAE or JEU gradient (eq. 40,
+    43, 35), or a fixed lambda (FIX). It adapts only while ``active`` (default 1: the
+    supervisor says the control law runs on a valid frame). Discrete state: lambda_k-1.
+
+    .. pydrake_system::
+
+        name: gain_adapter
+        input_ports:
+        - jacobian
+        - error
+        - active (optional)
+        output_ports:
+        - gain
+    """
+
+    def __init__(self, adapter: gains.GainAdapter, p: int, q: int, period: float = DEFAULT_PERIOD):
+        """`adapter`: the core's settings (criterion, lambda0, d, eps, w1, w2), for p
+        features and q motion coordinates."""
+        super().__init__()
+        self.set_name("gain_adapter")
+        self._adapter, self._p, self._q = adapter, p, q
+        self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q))
+        self.error_port = _vector_input(self, "error", np.zeros(p))
+        self.active_port = _vector_input(self, "active", [1.0])
+        self._lam = self.DeclareDiscreteState([adapter.lambda0])
+        self._gain = _cache(
+            self, "gain", self._calc_gain,
+            {self.jacobian_port.ticket(), self.error_port.ticket(), self.active_port.ticket(),
+             self.xd_ticket()},
+        )  # fmt: skip
+        self.DeclareVectorOutputPort(
+            "gain", 1, lambda c, o: o.SetAtIndex(0, self._gain.Eval(c)),
+            prerequisites_of_calc={self._gain.ticket()},
+        )  # fmt: skip
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+
+    @classmethod
+    def from_scenario(cls, s) -> GainAdapter:
+        from drake_rodservo.config.build import feature_basis, gain_adapter
+
+        return cls(gain_adapter(s.gain), feature_basis(s.features).size,
+                   s.robot.num_commands, 1 / s.camera.rate_hz)  # fmt: skip
+
+    def set_gain(self, root_context, lam: float) -> None:
+        """Set lambda_k-1 (the state)."""
+        self.GetMyMutableContextFromRoot(root_context).SetDiscreteState(int(self._lam), [lam])
+
+    def get_gain(self, root_context) -> float:
+        return float(self.GetMyContextFromRoot(root_context).get_discrete_state(
+            self._lam).get_value()[0])  # fmt: skip
+
+    def _calc_gain(self, context) -> float:
+        J = self.jacobian_port.Eval(context).reshape(self._p, self._q)
+        active = _value(self.active_port, context)[0] > 0.5
+        lam_prev = float(context.get_discrete_state(self._lam).get_value()[0])
+        return self._adapter.frame(lam_prev, J, self.error_port.Eval(context), active)  # (33)
+
+    def _update(self, context, state):
+        state.get_mutable_vector(self._lam).SetAtIndex(0, self._gain.Eval(context))
+
+
+class ShapeController(LeafSystem):
+    """J_k, e_k, lambda_k -> the motion dr_k and the held command r_k.
+
+    Law ``clip``: eq. (30), dr = -(lambda I + J^T J)^-1 J^T e, clipped per coordinate to
+    |dr_i| <= v_max T; law ``qp``: the minimiser of eq. (28) under that bound and the
+    workspace (``core.control.frame_command``). ``motion`` (from the supervisor; default
+    servo): [mode, scripted dr (q)], mode HOLD / SERVO / SCRIPTED of core.control.
+    Discrete state: the command r (metres, radians); ``command`` is that state (r_k-1 at
+    frame k, r_k after its update), so it breaks the loop through the plant. Outputs
+    ``dr`` (q, controller units) and ``status`` [saturated, hold] are this frame's.
+
+    .. pydrake_system::
+
+        name: shape_controller
+        input_ports:
+        - jacobian
+        - error
+        - gain
+        - motion (optional)
+        output_ports:
+        - dr
+        - status
+        - command
+    """
+
+    def __init__(self, params: ControlParams, p: int):
+        """`params`: the core's settings (bound, motion units, start command r0, period,
+        law, workspace), for p features."""
+        super().__init__()
+        self.set_name("shape_controller")
+        self._params, self._p = params, p
+        q = self._q = len(params.bound)
+        self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q))
+        self.error_port = _vector_input(self, "error", np.zeros(p))
+        self.gain_port = _vector_input(self, "gain", [1.0])
+        self.motion_port = _vector_input(self, "motion", np.r_[SERVO, np.zeros(q)])
+        self._command = self.DeclareDiscreteState(np.asarray(params.r0, dtype=float))
+        inputs = {port.ticket() for port in (self.jacobian_port, self.error_port,
+                                             self.gain_port, self.motion_port)}  # fmt: skip
+        self._frame = _cache(self, "frame command", self._calc_frame, inputs | {self.xd_ticket()})
+        ticket = {self._frame.ticket()}
+        self.DeclareVectorOutputPort("dr", q, lambda c, o: o.SetFromVector(
+            self._frame.Eval(c).dr), prerequisites_of_calc=ticket)  # fmt: skip
+        self.DeclareVectorOutputPort("status", 2, self._calc_status, prerequisites_of_calc=ticket)
+        self.DeclareStateOutputPort("command", self._command)
+        self.DeclarePeriodicDiscreteUpdateEvent(params.period, 0.0, self._update)
+
+    @classmethod
+    def from_scenario(cls, s) -> ShapeController:
+        from drake_rodservo.config.build import servo_params
+
+        params = servo_params(s)
+        return cls(params.control(), params.p)
+
+    @property
+    def params(self) -> ControlParams:
+        return self._params
+
+    def set_command(self, root_context, r) -> None:
+        """Set the held command r (metres, radians)."""
+        self.GetMyMutableContextFromRoot(root_context).SetDiscreteState(
+            int(self._command), np.asarray(r, dtype=float))  # fmt: skip
+
+    def get_command(self, root_context) -> np.ndarray:
+        return np.array(self.GetMyContextFromRoot(root_context).get_discrete_state(
+            self._command).get_value())  # fmt: skip
+
+    def _calc_frame(self, context):
+        motion = _value(self.motion_port, context)
+        return frame_command(
+            self._params,
+            np.array(context.get_discrete_state(self._command).get_value()),
+            self.jacobian_port.Eval(context).reshape(self._p, self._q),
+            self.error_port.Eval(context),
+            float(self.gain_port.Eval(context)[0]),
+            int(round(motion[0])),
+            motion[1:],
+        )  # eq. (30) / (28)
+
+    def _calc_status(self, context, output):
+        frame = self._frame.Eval(context)
+        output.SetFromVector([float(frame.saturated), float(frame.hold)])
+
+    def _update(self, context, state):
+        state.get_mutable_vector(self._command).SetFromVector(self._frame.Eval(context).command)
+
+
+class ServoSupervisor(LeafSystem):
+    """The servo's modes beyond the paper and the run's end rules (core.supervisor,
+    core.end_rules): the babbling of Remark 2, recovery, probe, holding, and the end.
+
+    Outputs of frame k: ``error`` e_k = s_k - s* (p; of the last valid features on a frame
+    without a rod), ``pixel_error`` (RMS px of B s to B s*), ``directive`` [skip,
+    inflation] for the estimator, ``motion`` [mode, scripted dr] for the controller,
+    ``active`` (1: the control law runs, lambda adapts) and ``status`` [babbling,
+    recovering, probing, holding, end code] (end code: index of core.end_rules.END_REASONS,
+    -1 while running; a run ends at the frame whose update sets it). Inputs ``jacobian``
+    (J_k) and ``command`` (r_k-1, the controller's state) serve the motion plan only;
+    ``command_clipped`` (the scene's workspace guard; default 0) the end rules only.
+    Discrete state: the supervisor's flat state, the end rules', and [frames done, the
+    last frame's pixel error].
+    ``monitor`` ends a simulation at the end (``Simulator.set_monitor``).
+
+    .. pydrake_system::
+
+        name: servo_supervisor
+        input_ports:
+        - features
+        - valid
+        - target
+        - jacobian
+        - command
+        - command_clipped (optional)
+        output_ports:
+        - error
+        - pixel_error
+        - directive
+        - motion
+        - active
+        - status
+    """
+
+    def __init__(self, params: supervisor.SupervisorParams, controller_config, r0):
+        """`params`: the core's settings; `controller_config`: the end rules' thresholds
+        (a scenario's ``controller`` section, config.scenario.ControllerConfig); `r0`: the
+        start command (the first best pose)."""
+        super().__init__()
+        self.set_name("servo_supervisor")
+        self._params, p, q = params, params.p, params.q
+        self._layout = supervisor.SupervisorLayout(p, q)
+        self._rules = EndRules(controller_config)
+        self.features_port = _vector_input(self, "features", np.zeros(p))
+        self.valid_port = _vector_input(self, "valid", [0.0])
+        self.target_port = _vector_input(self, "target", np.zeros(p))
+        self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q))
+        self.command_port = _vector_input(self, "command", r0)
+        self.clipped_port = _vector_input(self, "command_clipped", [0.0])
+        self._x = self.DeclareDiscreteState(
+            self._layout.initial(params, np.asarray(r0, dtype=float))
+        )
+        self._end = self.DeclareDiscreteState(self._rules.initial())
+        self._frames = self.DeclareDiscreteState([0.0, np.nan])  # count, last pixel error
+        frame = {port.ticket() for port in (self.features_port, self.valid_port,
+                                            self.target_port)} | {self.xd_ticket()}  # fmt: skip
+        self._assessment = _cache(self, "assessment", self._calc_assessment, frame)
+        self._plan = _cache(
+            self,
+            "plan",
+            self._calc_plan,
+            {self._assessment.ticket(), self.jacobian_port.ticket(), self.command_port.ticket()},
+        )
+        seen, planned = {self._assessment.ticket()}, {self._plan.ticket()}
+        for name, size, calc, ticket in (
+            ("error", p, lambda a: a.error, seen),
+            ("pixel_error", 1, lambda a: [a.pixel_error], seen),
+            ("directive", 2, lambda a: [float(a.found), a.inflation], seen),
+            ("motion", 1 + q, lambda m: np.r_[m[1].mode, m[1].scripted], planned),
+            ("active", 1, lambda m: [float(m[1].mode == SERVO)], planned),
+        ):
+            entry = self._assessment if ticket is seen else self._plan
+            self.DeclareVectorOutputPort(name, size, self._vector_of(entry, calc),
+                                         prerequisites_of_calc=ticket)  # fmt: skip
+        self.DeclareVectorOutputPort("status", 5, self._calc_status,
+                                     prerequisites_of_calc=planned)  # fmt: skip
+        self.DeclarePeriodicDiscreteUpdateEvent(params.period, 0.0, self._update)
+
+    @classmethod
+    def from_scenario(cls, s) -> ServoSupervisor:
+        from drake_rodservo.config.build import servo_params
+
+        params = servo_params(s)
+        return cls(params.supervisor(), s.controller, params.r0)
+
+    @staticmethod
+    def _vector_of(entry, field):
+        def calc(context, output):
+            output.SetFromVector(field(entry.Eval(context)))
+
+        return calc
+
+    def _frame_features(self, context):
+        s_k = self.features_port.Eval(context)
+        return np.array(s_k) if self.valid_port.Eval(context)[0] > 0.5 else None
+
+    def _calc_assessment(self, context):
+        x = context.get_discrete_state(self._x).get_value()
+        return supervisor.assess(self._params, self._layout, x, self._frame_features(context),
+                                 self.target_port.Eval(context))  # fmt: skip
+
+    def _calc_plan(self, context):
+        a = self._assessment.Eval(context)
+        x = context.get_discrete_state(self._x).get_value()
+        J = self.jacobian_port.Eval(context).reshape(self._params.p, self._params.q)
+        s_k = self._frame_features(context) if a.valid else None
+        return supervisor.plan(self._params, self._layout, x, a, J,
+                               np.array(self.command_port.Eval(context)), s_k)  # fmt: skip
+
+    def _calc_status(self, context, output):
+        plan = self._plan.Eval(context)[1]
+        end = context.get_discrete_state(self._end).get_value()
+        holding, code = float(self._rules.holding(end)), self._rules.get(end, "code")
+        output.SetFromVector([plan.babbling, plan.recovering, plan.probing, holding, code])
+
+    def _update(self, context, state):
+        x, plan = self._plan.Eval(context)
+        a = self._assessment.Eval(context)
+        end = context.get_discrete_state(self._end).get_value()
+        if not plan.babbling:
+            clipped = _value(self.clipped_port, context)[0] > 0.5
+            end = self._rules.update(end, a.pixel_error, a.valid, clipped, plan.probing)
+        state.get_mutable_vector(self._x).SetFromVector(x)
+        state.get_mutable_vector(self._end).SetFromVector(end)
+        frames = context.get_discrete_state(self._frames).get_value()[0]
+        state.get_mutable_vector(self._frames).SetFromVector([frames + 1, a.pixel_error])
+
+    def set_state(self, root_context, x, end=None, frames: int = 0,
+                  last_pixel_error: float = np.nan) -> None:  # fmt: skip
+        """Set the supervisor's flat state x (core.supervisor.SupervisorLayout), the end
+        rules' (default: initial) and the count of frames done."""
+        context = self.GetMyMutableContextFromRoot(root_context)
+        context.SetDiscreteState(int(self._x), np.asarray(x, dtype=float))
+        context.SetDiscreteState(int(self._end), self._rules.initial() if end is None else end)
+        context.SetDiscreteState(int(self._frames), [float(frames), last_pixel_error])
+
+    def get_state(self, root_context) -> np.ndarray:
+        """The supervisor's flat state x of a Context."""
+        context = self.GetMyContextFromRoot(root_context)
+        return np.array(context.get_discrete_state(self._x).get_value())
+
+    # The run's end, read from a Context (this system's own or a containing one's).
+    def frames(self, root_context) -> int:
+        """Frames whose update ran."""
+        context = self.GetMyContextFromRoot(root_context)
+        return int(context.get_discrete_state(self._frames).get_value()[0])
+
+    def last_pixel_error(self, root_context) -> float:
+        """The pixel error of the last frame whose update ran (NaN before any)."""
+        context = self.GetMyContextFromRoot(root_context)
+        return float(context.get_discrete_state(self._frames).get_value()[1])
+
+    def end_reason(self, root_context) -> str | None:
+        """Why the run ended (core.end_rules.END_REASONS), or None while it goes on."""
+        context = self.GetMyContextFromRoot(root_context)
+        return self._rules.reason(context.get_discrete_state(self._end).get_value())
+
+    def end_message(self, root_context) -> str:
+        context = self.GetMyContextFromRoot(root_context)
+        return self._rules.message(context.get_discrete_state(self._end).get_value())
+
+    def monitor(self, root_context) -> EventStatus:
+        """For ``Simulator.set_monitor``: ends the simulation once an end rule fired."""
+        reason = self.end_reason(root_context)
+        if reason is None:
+            return EventStatus.Succeeded()
+        return EventStatus.ReachedTermination(self, f"{reason}: {self.end_message(root_context)}")
