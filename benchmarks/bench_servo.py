@@ -37,17 +37,18 @@ def step_time(law: str, q: int) -> float:
     """Median time of one core.servo.step after babbling (law qp or clip), at a state
     where the error pulls the grip point against the bound."""
     from drake_rodservo.config.build import servo_params
-    from drake_rodservo.core import servo
+    from drake_rodservo.core import servo, supervisor
 
     s = load_scenario()
     s.controller.law, s.robot.num_commands = law, q
     params = servo_params(s)
     rng = np.random.default_rng(1)
     A = rng.normal(0, 2, (params.p, q))
-    state = dataclasses.replace(
-        servo.initial_state(params),
-        script=params.babbling[:0],
-        babbling=False,
+    state = servo.initial_state(params)
+    layout = supervisor.SupervisorLayout(params.p, params.q)
+    state = dataclasses.replace(  # babbling done
+        state,
+        supervisor=layout.set(state.supervisor.copy(), kind=supervisor.NO_SCRIPT),
         estimator=params.estimator.initial_state(A),
     )
     s_k, target = rng.normal(200, 30, params.p), rng.normal(200, 30, params.p)

@@ -42,6 +42,8 @@ def test_end_reasons_from_error_sequences():
     before = [30.0] + [20.0] * 9
     assert _feed(k, before + [20.0 * (1 - 0.0299)] * 10)[0] == "stalled"
     assert _feed(k, before + [20.0 * (1 - 0.0301)] * 10)[0] is None
+    exact = (1 - k.stall_improvement) * 20.0  # an improvement of exactly 3 % is progress
+    assert _feed(k, before + [exact] * 10)[0] is None
 
 
 def test_holding_after_converging_ends_as_converged_or_drifted():

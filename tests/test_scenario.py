@@ -57,3 +57,27 @@ def test_bad_values_name_the_key(text, key):
 def test_missing_file_is_named(tmp_path):
     with pytest.raises(ScenarioError, match="not found"):
         load_scenario(tmp_path / "nope.yaml")
+
+
+def test_every_scenario_key_is_documented_where_it_is_defined():
+    """Each field of the scenario's dataclasses has a docstring (or a comment) beside it."""
+    import ast
+    from pathlib import Path
+
+    import drake_rodservo.config.scenario as module
+
+    source = Path(module.__file__).read_text()
+    lines, missing = source.splitlines(), []
+    for node in ast.parse(source).body:
+        if not isinstance(node, ast.ClassDef):
+            continue
+        for i, item in enumerate(node.body):
+            if not isinstance(item, ast.AnnAssign):
+                continue
+            after = node.body[i + 1] if i + 1 < len(node.body) else None
+            documented = isinstance(after, ast.Expr) and isinstance(
+                getattr(after, "value", None), ast.Constant
+            )
+            if not documented and "#" not in lines[item.lineno - 1]:
+                missing.append(f"{node.name}.{item.target.id}")
+    assert missing == []

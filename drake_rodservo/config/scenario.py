@@ -39,9 +39,14 @@ class RodConfig:
     """The elastic rod: a chain of rigid links joined by revolute joints about world z."""
 
     length: float = 0.5
+    """Length (m) of the rod from the clamp to the held end."""
     diameter: float = 0.006
+    """Diameter (m) of its circular cross-section (bending stiffness E I, mass, image width)."""
     youngs_modulus: float = 0.6e9
+    """Young's modulus E (Pa); joint stiffness k = E I / l (DESIGN: matches the cantilever to
+    0.07 %)."""
     density: float = 1150.0
+    """Density (kg/m^3) of the rod material."""
     num_links: int = 20
     """Number of full-length links; the chain has half-length links at both ends."""
     damping: float = 0.02
@@ -53,9 +58,11 @@ class RodConfig:
     clamp_angle_deg: float = 90.0
     """Direction of the rod's tangent at the fixed end, from world x."""
     height: float = 0.05
+    """Height (m) above the world origin of the plane the rod moves in (the table top is below)."""
     grip_mass: float = 0.2
     """Mass of the gripper jaws added to the grasped link (keeps the weld tight)."""
     color: list[float] = field(default_factory=lambda: [0.1, 0.3, 0.95, 1.0])
+    """RGBA in [0, 1] of the rod as rendered; must fall inside perception.rod_hsv_lower/upper."""
 
 
 @dataclass
@@ -69,7 +76,9 @@ class RobotConfig:
     kp: list[float] = field(
         default_factory=lambda: [10000.0, 10000.0, 8000.0, 1500.0, 1500.0, 800.0]
     )
+    """Proportional gains (N m / rad) of the UR5's six in-plant PD joint actuators."""
     kd: list[float] = field(default_factory=lambda: [240.0, 240.0, 200.0, 40.0, 40.0, 24.0])
+    """Derivative gains (N m s / rad) of the same actuators."""
     reflected_inertia: list[float] = field(default_factory=lambda: [0.4, 0.4, 0.3, 0.1, 0.1, 0.1])
     """Rotor inertia times gear ratio squared (kg m^2) of each joint's drive."""
     max_tool_speed: float = 0.1
@@ -85,12 +94,17 @@ class CameraConfig:
     """A static RGB camera above the table looking down (eye-to-hand)."""
 
     width: int = 640
+    """Image width (px)."""
     height: int = 480
+    """Image height (px)."""
     fov_y_deg: float = 50.0
+    """Vertical field of view (degrees); the servo never reads it (uncalibrated)."""
     position: list[float] = field(default_factory=lambda: [0.45, -0.10, 0.75])
+    """x, y, z (m) of the camera in the world frame."""
     rpy_deg: list[float] = field(default_factory=lambda: [180.0, 0.0, 90.0])
     """Roll-pitch-yaw of the camera frame C (z along the optical axis, x right, y down)."""
     rate_hz: float = 30.0
+    """Frames per second: the control period T = 1 / rate_hz of every servo system."""
     renderer: str = "vtk"
     """"vtk" works headless everywhere; "gl" is faster but needs an X display."""
     render_robot: bool = True
@@ -101,6 +115,7 @@ class CameraConfig:
     """Standard deviation (grey levels) of Gaussian noise added to every camera frame; 0 is
     the renderer's exact image. The noise of a frame is seeded by noise_seed and its time."""
     noise_seed: int = 0
+    """Seed of the noise field (sim.camera_noise)."""
     table_as_background: bool = True
     """Draw the table top (which fills the view, flat and evenly lit) as the renderer's
     clear colour: the same image, 2.8 ms a frame faster at 640x480 (12.2 -> 9.4 ms). Only
@@ -133,18 +148,28 @@ class PerceptionConfig:
     """Centerline extraction (Section IV-A); HSV in OpenCV units (H 0-180, S, V 0-255)."""
 
     num_points: int = 50
+    """N: points sampled along the centerline (eq. 1)."""
     rod_hsv_lower: list[int] = field(default_factory=lambda: [100, 120, 60])
+    """Lower HSV bound of the rod colour."""
     rod_hsv_upper: list[int] = field(default_factory=lambda: [130, 255, 255])
+    """Upper HSV bound of the rod colour."""
     marker_hsv_lower: list[int] = field(default_factory=lambda: [0, 150, 100])
+    """Lower HSV bound of the gripper's red fiducial marker (it tells the held end)."""
     marker_hsv_upper: list[int] = field(default_factory=lambda: [10, 255, 255])
+    """Upper HSV bound of the marker's colour."""
     opening_kernel: int = 3
+    """Side (px) of the morphological opening that removes specks from the mask (1: none)."""
     max_gap: float = 2.9
+    """Skeleton pixels within this distance (px) are neighbours (bridges one-pixel gaps)."""
     roi_margin: int = 12
+    """Margin (px) around the rod-coloured region of interest found on a 1/4-scale image."""
     sampling: str = "uniform"
     """uniform (equal arc length on the smoothed path) or fps (the paper's farthest point
     sampling of skeleton pixels, 2-3x more frame-to-frame feature jitter)."""
     smoothing: float = 2.0
+    """Smoothing (px, Gaussian) of the skeleton path before uniform sampling."""
     refine_ends: bool = True
+    """Extend the path's ends to the mask's ends (the skeleton's ends jitter by a pixel)."""
     max_gap_fraction: float = 0.4
     """The widest hidden stretch (a gap between visible pieces, or a hidden end) allowed,
     as a fraction of the rod's length; a frame with a wider one holds no usable rod. A
@@ -170,10 +195,14 @@ class FeatureConfig:
     bezier, nurbs, sinusoidal. The paper's Bernstein-type bases amplify sub-pixel centerline
     jitter about 30x more (||pinv(B)|| 59 against 1.8): see README, "Why B-spline"."""
     order: int = 8
+    """n: the basis has n + 1 functions, so s has 2 (n + 1) entries (x and y control points)."""
     weights: list[float] = field(default_factory=list)
     """NURBS weights w_0..w_n; empty means all equal (the paper's 0.327, which cancel)."""
     degree: int = 3
+    """Degree m < n of the bspline basis (unused by the other bases)."""
     frequency_scale: float = 1.0
+    """Multiplies the sinusoidal basis' arguments (1: as printed in eq. 6; pi: the half-range
+    Fourier basis)."""
 
 
 @dataclass
@@ -183,6 +212,7 @@ class EstimatorConfig:
     kind: str = "ukf"
     """ukf (the paper's), lkf (Qian and Su 2002) or rls (Hosoda and Asada 1994)."""
     initial_covariance: float = 1.0
+    """P0 = initial_covariance I; also the floor a recovery inflates the covariance to."""
     min_motion: float = 0.02
     """Updates are skipped for ||dr|| below this (controller units)."""
     min_visible_fraction: float = 0.6
@@ -193,16 +223,21 @@ class EstimatorConfig:
     """Skip updates whose prediction error ||ds - J dr|| is below this (px); 0 = the paper.
     About 7 px with NURBS features stops the estimate drifting near the target."""
     ukf_a: float = 1.0
+    """Sigma-point scaling a of eq. (31) and the weights of eq. (19)."""
     ukf_U: float = 1e-4
+    """Process noise U of eq. (19)."""
     ukf_dU: float = 1e-4
+    """Stabilising term dU added to U (eq. 19): the UKF equals a linear KF with Q = U + dU."""
     ukf_W: float = 0.03
     """Measurement noise variance (px^2) of ds, set by ``rodservo noise`` (the procedure is
     in app.experiments.feature_noise): 0.029 for the default B-spline n = 8 features, 11.8
     for the paper's NURBS n = 8 (examples/scenarios/paper.yaml)."""
     lkf_Q: float = 1e-4
+    """Process noise Q of the linear KF."""
     lkf_R: float = 0.03
     """As ukf_W."""
     rls_forgetting: float = 0.95
+    """Forgetting factor of RLS, in (0, 1]."""
     rls_max_covariance: float = 10.0
     """Cap on the eigenvalues of RLS's covariance (0 = none, as Hosoda and Asada): with
     forgetting < 1 it winds up during long motion in one direction (0.87 -> 146 measured)."""
@@ -211,6 +246,7 @@ class EstimatorConfig:
     initial_jacobian_scale: float = 1.0
     """Standard deviation (px per motion unit) of the entries of a random J0."""
     seed: int = 0
+    """Seed of a random initial_jacobian."""
 
 
 @dataclass
@@ -230,11 +266,17 @@ class GainConfig:
     """The gain lambda of eq. (30): fixed (fix) or adapted by eq. (33) (ise, iae, jeu)."""
 
     criterion: str = "fix"
+    """fix (lambda stays lambda0), ise, iae or jeu (eq. 40, 43, 35 in eq. 33)."""
     lambda0: float = 2.8
+    """lambda at the first frame (the paper: 7.2 adapted, 2.8 fixed)."""
     d: float = 0.001
+    """Learning rate d of eq. (33)."""
     eps: float = 0.01
+    """lambda never drops below eps > 0 (eq. 33)."""
     w1: float = 0.5
+    """JEU's weight of the error (w1 + w2 = 1)."""
     w2: float = 0.5
+    """JEU's weight of the motion; its one-step gradient vanishes at lambda = w2 / w1."""
 
 
 @dataclass
@@ -262,6 +304,7 @@ class ControllerConfig:
     stall_improvement: float = 0.03
     """... improved on the best before it by less than this fraction."""
     max_steps: int = 2400
+    """A run ends as max_steps after this many servo steps (babbling not counted)."""
     law: str = "qp"
     """qp: the minimiser of eq. (28) under the bound and the workspace (slides along the
     edge); clip: the paper's eq. (30) clipped per coordinate."""
@@ -290,6 +333,7 @@ class RecoveryConfig:
     error_px: float = 5.0
     """... and by at least this many pixels."""
     covariance_inflation: float = 10.0
+    """A recovery sets the estimator's covariance to this times P plus P0."""
     stall_steps: int = 60
     """A recovery also starts when the error has not improved by 3 % for this many steps
     (while above controller.tolerance_px); 0 turns that off."""
@@ -306,30 +350,48 @@ class TaskConfig:
     target: list[float] = field(default_factory=lambda: [0.44, -0.02, 90.0])
     """x, y (m) and yaw_deg of the grip pose whose image gives s*."""
     name: str = "default"
+    """A label for outputs and reports."""
 
 
 @dataclass
 class PlantConfig:
+    """The simulation's time steps (Drake's discrete MultibodyPlant with SAP)."""
+
     time_step: float = 0.002
+    """Plant step (s); the rod's implicit PD stiffness keeps SAP stable up to about 1e-2."""
     diff_ik_time_step: float = 0.01
+    """Period (s) of the differential IK integrator that turns grip poses into joint targets."""
 
 
 @dataclass
 class Scenario:
-    """A whole run. This docstring and the dataclasses above define the YAML format."""
+    """A whole run. This docstring and the dataclasses above define the YAML format: one
+    section per field below, each key of a section documented where it is defined."""
 
     rod: RodConfig = field(default_factory=RodConfig)
+    """The elastic rod (RodConfig)."""
     robot: RobotConfig = field(default_factory=RobotConfig)
+    """The UR5, its start pose and its motion interface (RobotConfig)."""
     camera: CameraConfig = field(default_factory=CameraConfig)
+    """The static camera (CameraConfig)."""
     plant: PlantConfig = field(default_factory=PlantConfig)
+    """The simulation's time steps (PlantConfig)."""
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    """Centerline extraction (PerceptionConfig)."""
     features: FeatureConfig = field(default_factory=FeatureConfig)
+    """The regression features (FeatureConfig)."""
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    """The Jacobian estimator (EstimatorConfig)."""
     babbling: BabblingConfig = field(default_factory=BabblingConfig)
+    """The initial babbling of Remark 2 (BabblingConfig)."""
     gain: GainConfig = field(default_factory=GainConfig)
+    """The gain lambda and its adaptation (GainConfig)."""
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    """The control law, its bound and the end rules (ControllerConfig)."""
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
+    """Recovery and the compass probe, beyond the paper (RecoveryConfig)."""
     task: TaskConfig = field(default_factory=TaskConfig)
+    """The target grip pose (TaskConfig)."""
     occluders: list[OccluderConfig] = field(default_factory=list)
     """Boxes above the table that hide parts of the rod from the camera (none by default)."""
 
