@@ -169,7 +169,15 @@ def test_a_robot_too_weak_to_reach_the_target_is_reported_not_servoed(tmp_path, 
 
 
 @pytest.mark.slow
-def test_ctrl_c_keeps_the_results_and_exits_130(tmp_path):
+@pytest.mark.parametrize(
+    ("signum", "code", "name"),
+    [
+        (signal.SIGINT, 130, "Ctrl-C"),
+        (signal.SIGTERM, 143, "SIGTERM"),
+        (signal.SIGHUP, 129, "SIGHUP"),
+    ],
+)
+def test_a_signal_keeps_the_results_and_exits_128_plus_its_number(tmp_path, signum, code, name):
     scenario = tmp_path / "s.yaml"
     scenario.write_text("camera: {width: 320, height: 240}\nperception: {opening_kernel: 1}\n")
     out = tmp_path / "out"
@@ -185,11 +193,11 @@ def test_ctrl_c_keeps_the_results_and_exits_130(tmp_path):
     for line in proc.stderr:  # progress lines once a second while servoing
         if line.startswith("frame ") or time.time() > deadline:
             break
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stderr
+    assert proc.returncode == code, stderr
     assert "Traceback" not in stderr
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["end_reason"] == "interrupted"
+    assert metrics["end_reason"] == "interrupted" and f"({name})" in metrics["message"]
     assert metrics["steps"] > 0 and (out / "history.npz").exists()
     assert stdout.startswith("interrupted")

@@ -41,3 +41,31 @@ def test_workers_that_fill_the_cores_compute_on_one_thread_each(monkeypatch):
     if default_workers() > 1:  # fewer workers than cores: the renderer may use the rest
         (fewer,) = map_tasks(thread_settings, [{}], workers=default_workers() - 1)
         assert fewer["LP_NUM_THREADS"] is None
+
+
+def test_a_corrupt_cache_entry_is_named_set_aside_and_recomputed(tmp_path, capsys):
+    from drake_rodservo.app.executor import cache_file
+
+    tasks = [{"x": x} for x in range(4)]
+    map_tasks(square, tasks, workers=1, cache=tmp_path)
+    spoilt = {0: "", 1: '{"x": 1, "squ', 2: "[1, 2]"}
+    for x, text in spoilt.items():
+        cache_file(tmp_path, tasks[x]).write_text(text)
+    cache_file(tmp_path, tasks[3]).with_suffix(".seconds").write_text("garbage")
+    results = map_tasks(square, tasks, workers=1, cache=tmp_path)
+    assert [r["square"] for r in results] == [0, 1, 4, 9]
+    err = capsys.readouterr().err
+    for x in (0, 1, 2, 3):
+        assert str(cache_file(tmp_path, tasks[x])) in err
+        assert cache_file(tmp_path, tasks[x]).with_name(
+            cache_file(tmp_path, tasks[x]).name + ".corrupt").exists()  # fmt: skip
+    assert map_tasks(square, tasks, workers=1, cache=tmp_path) == results  # healed
+
+
+def test_a_cache_key_holds_the_code_version(monkeypatch):
+    from drake_rodservo.app import executor
+
+    key = executor.task_key({"x": 1})
+    monkeypatch.setattr(executor, "CODE_VERSION", executor.CODE_VERSION + "-changed")
+    assert executor.task_key({"x": 1}) != key
+    assert executor.CODE_VERSION.startswith("0.")

@@ -303,7 +303,7 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
     metrics = save_result(s, target, result, out)
     print(_summary(metrics, out))
     if result.end_reason == "interrupted":
-        return EXIT_INTERRUPTED
+        return result.exit_code or EXIT_INTERRUPTED
     if meshcat is not None and sys.stdin.isatty():
         input("press Enter to close meshcat ")
     return 0
@@ -558,13 +558,16 @@ def _bad_input_errors() -> tuple[type[Exception], ...]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from drake_rodservo.app import signals
+
     args = build_parser().parse_args(argv)
     prefix = f"rodservo {args.command}"
     try:
-        return args.func(args)
-    except KeyboardInterrupt:
-        print(f"{prefix}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        with signals.handled_signals(prefix):
+            return args.func(args)
+    except KeyboardInterrupt as e:
+        print(f"{prefix}: interrupted ({signals.describe(e)})", file=sys.stderr)
+        return signals.exit_code(e)
     except _bad_input_errors() as e:
         kind = {"ScenarioError": "bad scenario: ", "UnreachableGripError": "unreachable: "}
         print(f"{prefix}: {kind.get(type(e).__name__, '')}{e}", file=sys.stderr)

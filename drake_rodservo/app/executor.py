@@ -5,8 +5,12 @@ process pool (default: one worker per core) or on a Dask cluster (``dask="local"
 LocalCluster on 127.0.0.1, or a scheduler address such as ``tcp://host:8786``), through
 the same ``concurrent.futures`` interface, with a progress bar on a terminal and a line
 per finished task otherwise. With ``cache``, each result is stored as JSON under a key
-derived from the task, so an interrupted sweep resumes where it stopped. A task's result
-depends only on the task (its seed), never on the executor or the order.
+derived from the task and the code (``CODE_VERSION``), so an interrupted sweep resumes
+where it stopped and results of other code are never mixed in; entries are written
+atomically, and a corrupt one is set aside (named) and recomputed. A task's result depends
+only on the task (its seed), never on the executor or the order. On a signal the pool's
+workers are ended at once (what finished is cached); they ignore the terminal's signals
+and die with their parent (``app.signals.worker_init``).
 """
 
 from __future__ import annotations
@@ -24,15 +28,67 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from drake_rodservo import __version__
+from drake_rodservo.app.signals import worker_init
+
 
 def default_workers() -> int:
     return max(1, os.cpu_count() or 1)
 
 
+def _code_version() -> str:
+    """The package version and a digest of its source and model files."""
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256(__version__.encode())
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode() + path.read_bytes())
+    from drake_rodservo.config.scenario import MODELS_DIR
+
+    for path in sorted(Path(MODELS_DIR).rglob("*")):
+        if path.is_file() and path.suffix in (".yaml", ".sdf", ".xml"):
+            digest.update(path.name.encode() + path.read_bytes())
+    return f"{__version__}+{digest.hexdigest()[:12]}"
+
+
+CODE_VERSION = _code_version()
+
+
 def task_key(task) -> str:
-    """A stable name for a task (a JSON-able mapping): 16 hex digits of its SHA-256."""
-    text = json.dumps(task, sort_keys=True, default=str)
+    """A stable name for a task (a JSON-able mapping) run by this code: 16 hex digits of
+    the SHA-256 of the task and CODE_VERSION."""
+    text = json.dumps({"task": task, "code": CODE_VERSION}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write text to path through a temporary file and a rename: never half a file."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def read_cached(path: Path) -> tuple[dict | None, float | None]:
+    """A cached result and its run time, or (None, None) if there is none; a corrupt
+    entry is renamed to *.corrupt, named on stderr, and counts as none."""
+    if not path.is_file():
+        return None, None
+    timing = path.with_suffix(".seconds")
+    try:
+        result = json.loads(path.read_text())
+        if not isinstance(result, dict):
+            raise ValueError(f"a {type(result).__name__}, not a result")
+        seconds = float(timing.read_text()) if timing.is_file() else None
+        return result, seconds
+    except (ValueError, OSError, UnicodeDecodeError) as e:
+        for f in (path, timing):
+            if f.is_file():
+                os.replace(f, f.with_name(f.name + ".corrupt"))
+        print(f"rodservo: cache entry {path} is corrupt ({str(e)[:80]}): set aside as "
+              f"{path.name}.corrupt, recomputing", file=sys.stderr)  # fmt: skip
+        return None, None
 
 
 def cache_file(cache: Path, task) -> Path:
@@ -67,8 +123,13 @@ def executor(workers: int | None = None, dask: str | None = None):
     with _worker_environment(local and workers >= default_workers()):
         if dask is None:
             context = multiprocessing.get_context("spawn")  # no forked renderer state
-            with cf.ProcessPoolExecutor(workers, mp_context=context) as pool:
+            pool = cf.ProcessPoolExecutor(workers, mp_context=context, initializer=worker_init)
+            try:
                 yield pool
+            except BaseException:
+                _end_at_once(pool)
+                raise
+            pool.shutdown(wait=True)
             return
         from distributed import Client, LocalCluster
 
@@ -85,6 +146,17 @@ def executor(workers: int | None = None, dask: str | None = None):
         )
         with cluster, Client(cluster) as client:
             yield client.get_executor(pure=False)
+
+
+def _end_at_once(pool: cf.ProcessPoolExecutor) -> None:
+    """Stop a process pool now: cancel what has not started, end the running workers."""
+    processes = list(getattr(pool, "_processes", {}).values())  # no public handle (3.11)
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            process.kill()
+    for process in processes:
+        process.join(timeout=5)
 
 
 def _timed(fn: Callable[[dict], dict], task: dict) -> tuple[dict, float]:
@@ -113,11 +185,9 @@ def map_tasks(
     todo = []
     for i, task in enumerate(tasks):
         path = None if cache is None else cache_file(cache, task)
-        if path is not None and path.is_file():
-            results[i] = json.loads(path.read_text())
-            timing = path.with_suffix(".seconds")
-            times[i] = float(timing.read_text()) if timing.is_file() else None
-        else:
+        if path is not None:
+            results[i], times[i] = read_cached(path)
+        if results[i] is None:
             todo.append((i, path))
     if cost is not None:
         todo.sort(key=lambda item: -cost(tasks[item[0]]))
@@ -133,8 +203,8 @@ def map_tasks(
                 i, path = futures[future]
                 results[i], times[i] = future.result()
                 if path is not None:
-                    path.write_text(json.dumps(results[i]))
-                    path.with_suffix(".seconds").write_text(f"{times[i]:.3f}")
+                    write_atomic(path.with_suffix(".seconds"), f"{times[i]:.3f}")
+                    write_atomic(path, json.dumps(results[i]))
                 done += 1
                 bar.update(1)
                 if bar.disable:

@@ -17,6 +17,7 @@ import yaml
 from pydrake.systems.analysis import InitializeParams, Simulator
 from threadpoolctl import threadpool_limits
 
+from drake_rodservo.app import signals
 from drake_rodservo.config.build import feature_basis, motion_units, servo_params
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core.servo import initial_state, step
@@ -33,6 +34,7 @@ class ServoResult:
     message: str
     history: History = field(repr=False)
     metrics: dict = field(default_factory=dict)
+    exit_code: int | None = None  # of the signal that interrupted the run (130, 143, 129)
 
 
 def run_servo(s: Scenario, target: Target, meshcat=None, on_step=None) -> ServoResult:
@@ -65,7 +67,7 @@ def _finish(s, target, loop, context, before: History | None = None, on_step=Non
     elsewhere) from the loggers; metrics. With `share`, keep the state after babbling."""
     simulator = start_simulator(loop, context, resume=before is not None)
     supervisor = loop.supervisor
-    reason, message = None, ""
+    reason, message, exit_code = None, "", None
     wall0 = time.perf_counter()
     try:
         while reason is None:
@@ -77,9 +79,9 @@ def _finish(s, target, loop, context, before: History | None = None, on_step=Non
                 share.keep(loop, context)
             reason = supervisor.end_reason(context)
             message = supervisor.end_message(context)
-    except KeyboardInterrupt:
-        reason = "interrupted"
-        message = f"interrupted (Ctrl-C) after {supervisor.frames(context)} frames"
+    except KeyboardInterrupt as e:  # Ctrl-C, SIGTERM, SIGHUP (app.signals)
+        reason, exit_code = "interrupted", signals.exit_code(e)
+        message = f"interrupted ({signals.describe(e)}) after {supervisor.frames(context)} frames"
     except SimulationError as e:
         reason, message = "simulation_failed", str(e)
     wall = time.perf_counter() - wall0
@@ -90,7 +92,7 @@ def _finish(s, target, loop, context, before: History | None = None, on_step=Non
         raise SimulationError(message) if reason == "simulation_failed" else KeyboardInterrupt
     basis = feature_basis(s.features)
     metrics = run_metrics(s, history, reason, message, target.true_centerline, wall, basis)
-    return ServoResult(reason, message, history, metrics)
+    return ServoResult(reason, message, history, metrics, exit_code)
 
 
 def frame_history(loop: ClosedLoop, context) -> History:
