@@ -89,7 +89,7 @@ def test_cli_numbers_are_checked_by_argparse(tmp_path, capsys):
         (["extract", str(image), "--out", "x.json", "--start", "nan", "nan"], "must be finite"),
         (["shape", "--grip", "0.45", "0", "--out", "x.json", "--speed", "0"], "must be > 0"),
         (["shape", "--grip", "0.45", "0", "--out", "x.json", "--settle", "-1"], "must be >= 0"),
-        (["benchmark", "--tasks", "0"], "must be a whole number >= 1"),
+        (["benchmark", "--tasks", "0"], "must be a whole number in [1, 1000]"),
     ):
         with pytest.raises(SystemExit) as info:
             main(argv)

@@ -54,6 +54,11 @@ def test_holding_after_converging_ends_as_converged_or_drifted():
     assert _feed(k, [30.0, 1.0, 1.0, 1.5, 0.5, 1.9])[0] == "converged"
     reason, rules, x = _feed(k, [30.0, 1.0, 1.0, 1.5, 2.5, 1.0])
     assert reason == "drifted" and "2.50 px" in rules.message(x)
+    # Frames without a rod while holding are lost: with lost_rod_frames of them, lost_rod
+    k.lost_rod_frames, k.hold_steps = 3, 60
+    errors = [30.0, 1.0, 1.0] + [1.0] * 3
+    assert _feed(k, errors, valid=[True] * 3 + [False] * 3)[0] == "lost_rod"
+    assert _feed(k, errors, valid=[True] * 3 + [False, True, False])[0] is None
 
 
 def test_a_probes_frames_neither_stall_nor_diverge_but_can_lose_the_rod():

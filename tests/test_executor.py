@@ -69,3 +69,16 @@ def test_a_cache_key_holds_the_code_version(monkeypatch):
     monkeypatch.setattr(executor, "CODE_VERSION", executor.CODE_VERSION + "-changed")
     assert executor.task_key({"x": 1}) != key
     assert executor.CODE_VERSION.startswith("0.")
+
+
+def stamped(task: dict) -> dict:
+    import time
+
+    return {"x": task["x"], "at": time.perf_counter_ns()}
+
+
+def test_the_costliest_tasks_start_first():
+    tasks = [{"x": x} for x in (3, 9, 1, 7)]
+    results = map_tasks(stamped, tasks, workers=1, cost=lambda t: t["x"])
+    started = [r["x"] for r in sorted(results, key=lambda r: r["at"])]
+    assert started == [9, 7, 3, 1] and [r["x"] for r in results] == [3, 9, 1, 7]

@@ -31,6 +31,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from scipy.stats import binomtest
 
+from drake_rodservo.app.outputs import write_text
 from drake_rodservo.config.build import load_scenario, rod_geometry, validate, workspace_guard
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core.rod_statics import chain_points, static_equilibrium
@@ -261,10 +262,10 @@ def benchmark(
         "classes": summarize(results),
     }
     out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    (out / "tasks.json").write_text(json.dumps(results, indent=2))
-    (out / "scenario.yaml").write_text(text)
-    (out / "benchmark.md").write_text(table(summary))
+    write_text(out / "summary.json", json.dumps(summary, indent=2))
+    write_text(out / "tasks.json", json.dumps(results, indent=2))
+    write_text(out / "scenario.yaml", text)
+    write_text(out / "benchmark.md", table(summary))
     plots.plot_benchmark(results, summary, out / "benchmark.png")
     return summary
 

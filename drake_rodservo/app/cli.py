@@ -11,27 +11,34 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from drake_rodservo.app.outputs import OutputError, check_output_file, prepare_run_folder
+from drake_rodservo.app.outputs import (
+    OutputError,
+    check_output_file,
+    prepare_run_folder,
+    same_file,
+    write_image,
+    write_text,
+)
 from drake_rodservo.config.build import load_scenario
 from drake_rodservo.config.scenario import ScenarioError
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 LONG_RUN_WARNING_S = 600.0
+MAX_TASKS = 1000  # benchmark tasks per class
+MIN_NOISE_FRAMES = 10  # the noise estimate detrends the changes of this many frames at least
 
 
 def _write_image(path: Path, rgb: np.ndarray) -> None:
-    import cv2
-
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
-        raise OutputError(f"could not write image {path}")
+    write_image(path, rgb)
 
 
 def rgb_of(image) -> np.ndarray:
@@ -79,7 +86,7 @@ def cmd_shape(args) -> int:
     record["command"] = list(map(float, goal))
     record["reached"] = reached.tolist()
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(record, indent=2))
+    write_text(args.out, json.dumps(record, indent=2))
     if args.image is not None:
         _write_image(args.image, rgb_of(run.output("color_image")))
     print(f"wrote {args.out}")
@@ -94,7 +101,7 @@ def cmd_scene_demo(args) -> int:
     from drake_rodservo.sim.scene import build_scene
 
     s = load_scenario(args.scenario)
-    out = prepare_run_folder(args.out, force=args.force)
+    out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
     run = SceneRun.start(build_scene(s))
     r0 = start_command(s)
     path = [r0 + d for d in ([0.0, -0.06], [-0.08, -0.06], [-0.08, 0.0], [0.0, 0.0])]
@@ -155,8 +162,7 @@ def cmd_extract(args) -> int:
     check_output_file(args.out, "--out", inputs=inputs)
     if args.overlay is not None:
         check_output_file(args.overlay, "--overlay", inputs=[*inputs, args.out], image=True)
-    if not args.image.is_file():
-        raise PerceptionError(f"image {args.image}: no such file")
+    _check_input_file(args.image, "image", PerceptionError, MAX_IMAGE_BYTES)
     bgr = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
     if bgr is None:
         raise PerceptionError(f"image {args.image}: not an image OpenCV can read")
@@ -196,7 +202,7 @@ def cmd_extract(args) -> int:
         "note": obs.message,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(record, indent=2))
+    write_text(args.out, json.dumps(record, indent=2))
     if args.overlay is not None:
         curve = reconstruct(obs.features, np.linspace(0.0, 1.0, 4 * len(obs.rho)), basis)
         _write_image(args.overlay, draw_overlay(rgb, obs, curve))
@@ -209,8 +215,29 @@ def cmd_extract(args) -> int:
     return 0
 
 
+MAX_IMAGE_BYTES = 200_000_000
+MAX_PRIOR_BYTES = 10_000_000
+
+
+def _check_input_file(path: Path, what: str, error, max_bytes: int) -> None:
+    """An input that is a regular file of at most max_bytes, or `error` saying what it is."""
+    path = Path(path)
+    if not path.exists():
+        raise error(f"{what} {path}: no such file")
+    if path.is_dir():
+        raise error(f"{what} {path}: is a folder, not a file")
+    if not path.is_file():
+        raise error(f"{what} {path}: is not a regular file (a device or a pipe?)")
+    size = path.stat().st_size
+    if size == 0:
+        raise error(f"{what} {path}: is empty")
+    if size > max_bytes:
+        raise error(f"{what} {path}: {size} bytes, more than the {max_bytes} allowed")
+
+
 def _prior_features(path: Path, basis) -> np.ndarray:
     """The features of a previous `rodservo extract` output (same basis and order)."""
+    _check_input_file(path, "--prior", OutputError, MAX_PRIOR_BYTES)
     try:
         data = json.loads(path.read_text())
         features = np.array(data["features"], dtype=float)
@@ -279,9 +306,9 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
     from drake_rodservo.run.servo import run_servo
     from drake_rodservo.run.target import record_target
 
-    if scenario_path is not None and Path(out).resolve() == Path(scenario_path).resolve():
+    if scenario_path is not None and same_file(out, scenario_path):
         raise OutputError(f"--out {out}: is the scenario file")
-    out = prepare_run_folder(out, force=force)
+    out = prepare_run_folder(out, force=force, inputs=[scenario_path])
     estimate = estimated_wall_time(s)
     if estimate > LONG_RUN_WARNING_S:
         print(f"rodservo: warning: this run may take up to {estimate / 60:.0f} min (camera, "
@@ -332,7 +359,8 @@ def cmd_benchmark(args) -> int:
     s = load_scenario(args.scenario)
     if args.estimator is not None:
         s.estimator.kind = args.estimator
-    out = prepare_run_folder(args.out, force=args.force)
+    _unique(args.classes, "--class")
+    out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
     summary = benchmark(s, args.classes, args.tasks, args.seed, out, args.workers)
     print(table(summary))
     print(f"results in {out}/ (summary.json, tasks.json, benchmark.md, benchmark.png)")
@@ -359,10 +387,21 @@ EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
 
 def cmd_reproduce(args) -> int:
     """Section IV with statistics over seeded perturbations; REPRODUCTION.md."""
+    from drake_rodservo.app.executor import check_dask
     from drake_rodservo.app.reproduce import reproduce
 
+    check_dask(args.dask)
     out = prepare_run_folder(args.out, force=args.force)
     cache = args.cache if args.cache is not None else out / ".cache"
+    if cache.exists() and not cache.is_dir():
+        raise OutputError(f"--cache {cache}: is a file, not a folder")
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        probe = cache / f".probe.{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise OutputError(f"--cache {cache}: cannot write there: {e.strerror}") from e
     plan = "quick" if args.quick else "full"
     data = reproduce(plan, args.only or EXPERIMENTS, out, args.workers, args.dask, cache)
     m = data["meta"]
@@ -377,7 +416,7 @@ def cmd_experiment(args) -> int:
     from drake_rodservo.app import experiments
 
     s = load_scenario(args.scenario)
-    out = prepare_run_folder(args.out, force=args.force)
+    out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
     runs = {
         "features": lambda: experiments.feature_comparison(s, out / "features", args.frames),
         "circle": lambda: experiments.jacobian_circle(s, out / "circle", args.steps),
@@ -395,33 +434,53 @@ def cmd_experiment(args) -> int:
     return 0
 
 
-def _number(kind: str):
-    """An argparse type: a finite float that is positive, non-negative or any."""
+def _number(kind: str, low: float | None = None, high: float | None = None):
+    """An argparse type: a finite float that is positive, non-negative or any, within
+    [low, high] where given."""
 
     def parse(text: str) -> float:
         try:
             value = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+            raise argparse.ArgumentTypeError(f"not a number: {text[:80]!r}") from None
         if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+            raise argparse.ArgumentTypeError(f"must be finite, got {text[:80]}")
         if kind == "positive" and value <= 0:
-            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text[:80]}")
         if kind == "nonnegative" and value < 0:
-            raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+            raise argparse.ArgumentTypeError(f"must be >= 0, got {text[:80]}")
+        if (low is not None and value < low) or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"must lie in [{low:g}, {high:g}], got {text[:80]}")
         return value
 
     return parse
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text}")
-    return value
+def _whole(low: int = 1, high: int | None = None):
+    """An argparse type: a whole number in [low, high]."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a whole number: {text[:80]!r}") from None
+        if value < low or (high is not None and value > high):
+            bound = f"in [{low}, {high}]" if high is not None else f">= {low}"
+            raise argparse.ArgumentTypeError(f"must be a whole number {bound}, got {text[:80]}")
+        return value
+
+    return parse
+
+
+_positive_int = _whole(1)
+
+
+def _unique(values: list, flag: str) -> list:
+    """values, refused if one repeats (each would be counted twice)."""
+    repeated = sorted({v for v in values if values.count(v) > 1})
+    if repeated:
+        raise OutputError(f"{flag}: {', '.join(repeated)} given more than once")
+    return values
 
 
 def _add_out(parser, default: str, help_text: str = "results folder (new, or one rodservo wrote)"):
@@ -431,11 +490,10 @@ def _add_out(parser, default: str, help_text: str = "results folder (new, or one
 
 
 def build_parser() -> argparse.ArgumentParser:
-    finite, positive, nonneg = _number("any"), _number("positive"), _number("nonnegative")
     p = argparse.ArgumentParser(
         prog="rodservo",
         description="Vision-based adaptive shape servoing of an elastic rod, simulated in Drake.",
-        epilog="Exit codes: 0 done, 2 bad input, 130 interrupted.",
+        epilog="Exit codes: 0 done, 2 bad input, 130, 143, 129 interrupted (SIGINT, TERM, HUP).",
     )
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -457,15 +515,17 @@ def build_parser() -> argparse.ArgumentParser:
     rn.set_defaults(func=cmd_run)
 
     sh = sub.add_parser("shape", help="move the gripper to a grip pose and record the rod shape")
-    sh.add_argument("--grip", nargs=2, type=finite, metavar=("X", "Y"), required=True,
-                    help="grip point in the world frame (m)")  # fmt: skip
-    sh.add_argument("--yaw", type=finite, default=None,
+    sh.add_argument("--grip", nargs=2, type=_number("any", -2.0, 2.0), metavar=("X", "Y"),
+                    required=True, help="grip point in the world frame (m)")  # fmt: skip
+    sh.add_argument("--yaw", type=_number("any", -360.0, 360.0), default=None,
                     help="yaw of the held end's tangent (deg); turns the tool (q = 3)")  # fmt: skip
     sh.add_argument("--scenario", type=Path, default=None, help="scenario YAML")
     sh.add_argument("--out", type=Path, required=True, help="output JSON file")
     sh.add_argument("--image", type=Path, default=None, help="also save the camera frame (PNG)")
-    sh.add_argument("--speed", type=positive, default=0.05, help="gripper speed (m/s)")
-    sh.add_argument("--settle", type=nonneg, default=1.0, help="settling time at the goal (s)")
+    sh.add_argument("--speed", type=_number("positive", 0.001, 1.0), default=0.05,
+                    help="gripper speed (m/s), in [0.001, 1]")  # fmt: skip
+    sh.add_argument("--settle", type=_number("nonnegative", 0.0, 60.0), default=1.0,
+                    help="settling time at the goal (s), at most 60")  # fmt: skip
     sh.set_defaults(func=cmd_shape)
 
     ex = sub.add_parser("extract", help="centerline and features of a rod in any image file")
@@ -479,7 +539,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="fitting order n (default: the scenario's)")  # fmt: skip
     ex.add_argument("--scenario", type=Path, default=None,
                     help="scenario whose perception and features settings to use")  # fmt: skip
-    ex.add_argument("--start", nargs=2, type=finite, metavar=("U", "V"), default=None,
+    ex.add_argument("--start", nargs=2, type=_number("any", -1e5, 1e5), metavar=("U", "V"),
+                    default=None,
                     help="start the centerline at the rod end nearest this pixel "
                     "(default: nearest the red marker)")  # fmt: skip
     ex.add_argument("--hsv-lower", nargs=3, type=int, metavar=("H", "S", "V"), default=None,
@@ -503,15 +564,21 @@ def build_parser() -> argparse.ArgumentParser:
     bm.add_argument("--class", dest="classes", nargs="+", default=["small", "large", "yaw"],
                     choices=["small", "large", "yaw"], help="task classes")  # fmt: skip
     bm.add_argument("--estimator", choices=["ukf", "lkf", "rls"], default=None)
-    bm.add_argument("--tasks", type=_positive_int, default=30, help="tasks per class")
-    bm.add_argument("--seed", type=int, default=0)
-    bm.add_argument("--workers", type=_positive_int, default=None, help="default: one per core")
+    bm.add_argument("--tasks", type=_whole(1, MAX_TASKS), default=30,
+                    help=f"tasks per class (at most {MAX_TASKS})")  # fmt: skip
+    bm.add_argument("--seed", type=_whole(0, 2**32 - 1), default=0)
+    bm.add_argument("--workers", type=_whole(1, 256), default=None, help="default: one per core")
     _add_out(bm, "out/benchmark")
     bm.set_defaults(func=cmd_benchmark)
 
     ns = sub.add_parser("noise", help="measure the features' noise (sets estimator W and R)")
     ns.add_argument("--scenario", type=Path, default=None)
-    ns.add_argument("--frames", type=_positive_int, default=60)
+    ns.add_argument(
+        "--frames",
+        type=_whole(MIN_NOISE_FRAMES, 10_000),
+        default=60,
+        help=f"frames of the calibration pull, at least {MIN_NOISE_FRAMES}",
+    )
     ns.set_defaults(func=cmd_noise)
 
     xp = sub.add_parser("experiment", help="run a Section IV experiment (single runs)")
@@ -548,13 +615,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _bad_input_errors() -> tuple[type[Exception], ...]:
+    from drake_rodservo.app.executor import ExecutorError
     from drake_rodservo.core.features import FeatureError
     from drake_rodservo.core.perception import PerceptionError
     from drake_rodservo.run.target import GripNotReachedError
     from drake_rodservo.sim.motion import SimulationError, UnreachableGripError
 
     return (ScenarioError, OutputError, PerceptionError, FeatureError, UnreachableGripError,
-            GripNotReachedError, SimulationError)  # fmt: skip
+            GripNotReachedError, SimulationError, ExecutorError)  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,6 +20,7 @@ import hashlib
 import json
 import multiprocessing
 import os
+import re
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -134,7 +135,7 @@ def executor(workers: int | None = None, dask: str | None = None):
         from distributed import Client, LocalCluster
 
         if dask != "local":
-            with Client(dask) as client:
+            with _connect(dask) as client:
                 yield client.get_executor(pure=False)
             return
         cluster = LocalCluster(
@@ -146,6 +147,31 @@ def executor(workers: int | None = None, dask: str | None = None):
         )
         with cluster, Client(cluster) as client:
             yield client.get_executor(pure=False)
+
+
+DASK_ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx)://[^\s:/]+(:[0-9]{1,5})?$")
+
+
+class ExecutorError(ValueError):
+    """A sweep's executor cannot be had (a bad or unreachable Dask address)."""
+
+
+def check_dask(dask: str | None) -> None:
+    """Refuse a --dask value that is neither 'local' nor a scheduler address."""
+    if dask is not None and dask != "local" and not DASK_ADDRESS.match(dask):
+        raise ExecutorError(f"--dask {dask[:80]}: not 'local' nor a scheduler address such as "
+                            "tcp://host:8786")  # fmt: skip
+
+
+def _connect(dask: str, timeout: float = 10.0):
+    from distributed import Client
+
+    check_dask(dask)
+    try:
+        return Client(dask, timeout=timeout)
+    except (OSError, TimeoutError, ValueError) as e:
+        raise ExecutorError(f"--dask {dask}: no scheduler answered within {timeout:.0f} s "
+                            f"({str(e)[:120]})") from e  # fmt: skip
 
 
 def _end_at_once(pool: cf.ProcessPoolExecutor) -> None:

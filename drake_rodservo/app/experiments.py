@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_rodservo.app import plots
+from drake_rodservo.app.outputs import write_text
 from drake_rodservo.app.report import save_result
 from drake_rodservo.config.build import (
     babbling_motions,
@@ -82,8 +83,8 @@ def _write_table(rows: list[dict], columns: list[str], path: Path, title: str) -
         lines.append("| " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
-    path.with_suffix(".json").write_text(json.dumps(rows, indent=2))
+    write_text(path, text)
+    write_text(path.with_suffix(".json"), json.dumps(rows, indent=2))
     return text
 
 
@@ -338,6 +339,19 @@ def occluder_over(s: Scenario, fraction: float = 0.2, at: float = 0.5):
                           size=[fraction * r.length, 0.04, 0.01], yaw_deg=float(yaw))  # fmt: skip
 
 
+def _task_refusals() -> tuple[type[Exception], ...]:
+    from drake_rodservo.core.features import FeatureError
+    from drake_rodservo.core.perception import PerceptionError
+    from drake_rodservo.run.target import GripNotReachedError
+    from drake_rodservo.sim.motion import SimulationError, UnreachableGripError
+
+    return (PerceptionError, FeatureError, GripNotReachedError, UnreachableGripError,
+            SimulationError)  # fmt: skip
+
+
+TASK_REFUSALS = _task_refusals()  # why a task's target cannot be recorded or seen
+
+
 def occlusion_tasks(
     s: Scenario, out: Path, tasks=TASKS, fraction: float = 0.2, workers: int | None = None
 ) -> str:
@@ -371,12 +385,15 @@ def _occlusion_unit(unit: dict) -> dict:
     st.camera.render_robot = True
     st.occluders = [occluder_over(st, unit["fraction"])]
     st = validate(st)
-    target = record_target(st)
+    keys = ("end_reason", "servo_steps", "final_error_px", "true_shape_error_m",
+            "min_visible_fraction", "partial_view_fraction", "lost_frames", "message")  # fmt: skip
+    try:
+        target = record_target(st)
+    except TASK_REFUSALS as e:  # this task's end; the sweep goes on
+        return {**dict.fromkeys(keys), "end_reason": "target_refused", "message": str(e)}
     result = run_servo(st, target)
     plots.plot_partial_view(target.image, target.centerline, result.history,
                             Path(unit["out"]) / f"{task.name}.png")  # fmt: skip
-    keys = ("end_reason", "servo_steps", "final_error_px", "true_shape_error_m",
-            "min_visible_fraction", "partial_view_fraction", "lost_frames", "message")  # fmt: skip
     return {k: result.metrics[k] for k in keys}
 
 

@@ -1,8 +1,16 @@
-"""Output paths, checked before any work: writable, never an input, never a stranger's folder."""
+"""Output paths, checked before any work: writable, never an input, never a stranger's folder.
+
+An output is compared with the inputs by identity of the file (device and inode: hard
+links and symlinks included), not by name. A results folder is locked while a command
+writes it (a second command into it is refused, naming the first). Every file is written
+atomically (a temporary file, then a rename) and every write is checked.
+"""
 
 from __future__ import annotations
 
+import fcntl
 import os
+from contextlib import contextmanager
 from pathlib import Path
 
 RUN_MARKER = ".rodservo-run"  # written into every results folder a run fills
@@ -24,14 +32,37 @@ def _writable_parent(path: Path, flag: str) -> None:
         raise OutputError(f"{flag} {path}: cannot write in {probe} (permission denied)")
 
 
+def same_file(a, b) -> bool:
+    """a and b are one file: the same inode (through links), or the same resolved path."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one does not exist (or cannot be read): compare the paths
+        try:
+            return Path(a).resolve() == Path(b).resolve()
+        except (OSError, RuntimeError):  # a symlink loop
+            return False
+
+
+def _resolved(path: Path, flag: str) -> Path:
+    try:
+        return path.resolve(strict=False)
+    except (OSError, RuntimeError) as e:  # a symlink loop
+        raise OutputError(f"{flag} {path}: cannot be resolved ({e})") from e
+
+
 def check_output_file(path: Path, flag: str, inputs=(), image: bool = False) -> Path:
-    """A file we may write: not a folder, not one of `inputs`, in a writable place; with
-    `image`, of a format OpenCV can write."""
+    """A file we may write: not a folder, not one of `inputs` (by identity), in a writable
+    place; with `image`, of a format OpenCV can write."""
     path = Path(path)
+    _resolved(path, flag)
+    if path.is_symlink() and not path.exists():
+        raise OutputError(f"{flag} {path}: is a dangling symbolic link")
     if path.is_dir():
         raise OutputError(f"{flag} {path}: is a folder; give a file name")
+    if path.exists() and not path.is_file():
+        raise OutputError(f"{flag} {path}: is not a regular file (a device?)")
     for other in inputs:
-        if other is not None and path.resolve() == Path(other).resolve():
+        if other is not None and same_file(path, other):
             raise OutputError(f"{flag} {path}: is an input of this command; it would be lost")
     if image:
         import cv2
@@ -45,13 +76,23 @@ def check_output_file(path: Path, flag: str, inputs=(), image: bool = False) -> 
     return path
 
 
-def prepare_run_folder(path: Path, flag: str = "--out", force: bool = False) -> Path:
+def prepare_run_folder(path: Path, flag: str = "--out", force: bool = False, inputs=()) -> Path:
     """A results folder: new, empty, or one a previous run wrote (it holds RUN_MARKER).
 
-    A folder holding files of someone else's is refused unless `force`; the folder is
-    created and marked before the run starts, so a bad path fails before any work.
+    A folder holding files of someone else's is refused unless `force`, one holding an
+    input of the command (`inputs`, by identity) always; the folder is created, marked and
+    locked (``lock_folder``) before the run starts, so a bad path fails before any work.
     """
     path = Path(path)
+    _resolved(path, flag)
+    if path.is_symlink() and not path.exists():
+        raise OutputError(f"{flag} {path}: is a dangling symbolic link")
+    for other in inputs:
+        if other is not None and Path(other).exists() and _inside(Path(other), path):
+            raise OutputError(
+                f"{flag} {path}: holds {other}, an input of this command, which its results "
+                "would overwrite; choose another folder"
+            )
     if path.exists() and not path.is_dir():
         raise OutputError(f"{flag} {path}: is a file, not a folder")
     if path.is_dir() and any(path.iterdir()) and not (path / RUN_MARKER).exists() and not force:
@@ -63,7 +104,71 @@ def prepare_run_folder(path: Path, flag: str = "--out", force: bool = False) -> 
     _writable_parent(path / "x", flag)
     try:
         path.mkdir(parents=True, exist_ok=True)
-        (path / RUN_MARKER).write_text("results of rodservo; safe to overwrite by rodservo\n")
+        lock_folder(path, flag)
+        write_text(path / RUN_MARKER, "results of rodservo; safe to overwrite by rodservo\n")
     except OSError as e:
         raise OutputError(f"{flag} {path}: cannot write there: {e.strerror}") from e
     return path
+
+
+def _inside(file: Path, folder: Path) -> bool:
+    """file lies in folder (at any depth), by identity of the folders on its path."""
+    if not folder.is_dir():
+        return False
+    return any(same_file(parent, folder) for parent in file.resolve().parents)
+
+
+LOCK_NAME = ".rodservo-lock"
+_held_locks: dict[str, int] = {}  # folder -> file descriptor, held until the process ends
+
+
+def lock_folder(folder: Path, flag: str = "--out") -> None:
+    """Hold an exclusive lock on folder for this process (released when it exits, however
+    it exits); refuse if another process holds it, naming that process."""
+    key = str(folder.resolve())
+    if key in _held_locks:
+        return
+    fd = os.open(folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 300, 0).decode(errors="replace").strip() or "another process"
+        os.close(fd)
+        raise OutputError(
+            f"{flag} {folder}: is being written by {holder}; wait for it or choose another folder"
+        ) from None
+    import sys
+
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"process {os.getpid()} ({' '.join(sys.argv)[:200]})\n".encode(), 0)
+    _held_locks[key] = fd
+
+
+@contextmanager
+def atomic_path(path: Path):
+    """A temporary path beside `path` (same suffix) to write to; renamed to `path` when the
+    block ends without an error, removed otherwise."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except OSError as e:
+        raise OutputError(f"could not write {path}: {e.strerror or e}") from e
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write a text file atomically; a failure (a full disk) is an OutputError."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+def write_image(path: Path, rgb) -> None:
+    """Write an RGB uint8 image atomically through OpenCV; a failed write is an error."""
+    import cv2
+
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
+            raise OutputError(f"could not write image {path} (a full disk?)")

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from drake_rodservo.app import plots
+from drake_rodservo.app.outputs import write_image, write_text
 from drake_rodservo.config.build import command_bound, motion_units
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.run.servo import ServoResult, run_servo
@@ -14,11 +15,9 @@ from drake_rodservo.run.target import Target, record_target
 
 def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> dict:
     """Write metrics.json, history.npz, scenario.yaml and the plots of a run into out/."""
-    import cv2
-
     out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(result.metrics, indent=2))
-    (out / "scenario.yaml").write_text(dump_scenario(s))
+    write_text(out / "metrics.json", json.dumps(result.metrics, indent=2))
+    write_text(out / "scenario.yaml", dump_scenario(s))
     result.history.save(
         out / "history.npz",
         target_features=target.features,
@@ -46,7 +45,7 @@ def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> 
         labels=["start", "final", "target"],
         title="True rod shapes (evaluation only)",
     )
-    cv2.imwrite(str(out / "target.png"), cv2.cvtColor(target.image, cv2.COLOR_RGB2BGR))
+    write_image(out / "target.png", target.image)
     return result.metrics
 
 

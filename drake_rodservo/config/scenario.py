@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -396,6 +397,10 @@ class Scenario:
     """Boxes above the table that hide parts of the rod from the camera (none by default)."""
 
 
+def _cut(text: str, limit: int = 400) -> str:
+    return text if len(text) <= limit else text[:limit] + " ..."
+
+
 def _convert(tp, value, path: str):
     """Convert a YAML value to type tp, raising ScenarioError naming `path`."""
     if dataclasses.is_dataclass(tp):
@@ -404,25 +409,29 @@ def _convert(tp, value, path: str):
     if origin is list:
         (item_tp,) = typing.get_args(tp)
         if not isinstance(value, list):
-            raise ScenarioError(f"{path}: expected a list, got {value!r}")
+            raise ScenarioError(f"{path}: expected a list, got {_quote(value)}")
         return [_convert(item_tp, v, f"{path}[{i}]") for i, v in enumerate(value)]
     if tp is bool:
         if not isinstance(value, bool):
-            raise ScenarioError(f"{path}: expected true or false, got {value!r}")
+            raise ScenarioError(f"{path}: expected true or false, got {_quote(value)}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{path}: expected an integer, got {value!r}")
+            raise ScenarioError(f"{path}: expected an integer, got {_quote(value)}")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"{path}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ScenarioError(f"{path}: must be finite, got {value!r}")
-        return float(value)
+            raise ScenarioError(f"{path}: expected a number, got {_quote(value)}")
+        try:
+            number = float(value)
+        except OverflowError:
+            number = math.inf
+        if not math.isfinite(number):
+            raise ScenarioError(f"{path}: must be finite, got {_quote(value)}")
+        return number
     if tp is str:
         if not isinstance(value, str):
-            raise ScenarioError(f"{path}: expected a string, got {value!r}")
+            raise ScenarioError(f"{path}: expected a string, got {_quote(value)}")
         return value
     raise TypeError(f"unsupported scenario field type {tp} at {path}")  # a bug, not bad input
 
@@ -431,15 +440,16 @@ def _from_dict(cls, data, path: str = ""):
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ScenarioError(f"{path or 'scenario'}: expected a mapping, got {data!r}")
+        raise ScenarioError(f"{path or 'scenario'}: expected a mapping, got {_quote(data)}")
     prefix = f"{path}." if path else ""
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     for key in data:
         if key not in names:
-            close = difflib.get_close_matches(str(key), names, n=1)
+            close = difflib.get_close_matches(str(key)[:80], names, n=1)
             hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise ScenarioError(f"{prefix}{key}: unknown key{hint}; known keys: {', '.join(names)}")
+            raise ScenarioError(f"{prefix}{str(key)[:80]}: unknown key{hint}; known keys: "
+                                f"{', '.join(names)}")  # fmt: skip
     return cls(**{k: _convert(hints[k], v, f"{prefix}{k}") for k, v in data.items()})
 
 
@@ -467,18 +477,55 @@ def parse_scenario(path: str | Path | None = None, text: str | None = None) -> S
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader)
     except yaml.YAMLError as e:
-        raise ScenarioError(f"{where} is not valid YAML: {e}") from e
+        raise ScenarioError(f"{where} is not valid YAML: {_cut(str(e))}") from e
+    except (ValueError, OverflowError, RecursionError) as e:  # e.g. a 5000-digit integer
+        raise ScenarioError(f"{where}: a value YAML cannot read: {_cut(str(e))}") from e
     return _from_dict(Scenario, data)
 
 
+MAX_DEPTH = 16  # nesting of a scenario's YAML (it needs 3)
+
+
 class _UniqueKeyLoader(yaml.SafeLoader):
-    """yaml.SafeLoader that refuses a mapping holding the same key twice."""
+    """yaml.SafeLoader for scenarios: a key twice in a mapping, an anchor or alias (& *: an
+    alias bomb expands without bound), or nesting deeper than MAX_DEPTH are refused by
+    name; numbers are read as YAML 1.2 reads them (1e-3 is a number, not a string); merge
+    keys (<<: {...}) are accepted."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.events.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, f"aliases (*{event.anchor}) are not allowed in a scenario; write "
+                "the value out", event.start_mark)  # fmt: skip
+        event = self.peek_event()
+        if getattr(event, "anchor", None):
+            raise yaml.composer.ComposerError(
+                None, None, f"anchors (&{event.anchor}) are not allowed in a scenario",
+                event.start_mark)  # fmt: skip
+        self._depth = getattr(self, "_depth", 0) + 1
+        try:
+            if self._depth > MAX_DEPTH:
+                raise yaml.composer.ComposerError(
+                    None, None, f"nested deeper than {MAX_DEPTH} levels", event.start_mark
+                )
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
     def construct_mapping(self, node, deep=False):
         seen = {}
         for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue  # merged keys may be overridden by explicit ones
             key = self.construct_object(key_node, deep=deep)
-            if key in seen:
+            try:
+                duplicate = key in seen
+            except TypeError:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"a key must be a name, got {_quote(key)}", key_node.start_mark
+                ) from None
+            if duplicate:
                 line = key_node.start_mark.line + 1
                 raise yaml.constructor.ConstructorError(
                     None, None, f"duplicate key {key!r} (line {line}; first on line "
@@ -486,6 +533,22 @@ class _UniqueKeyLoader(yaml.SafeLoader):
                 )  # fmt: skip
             seen[key] = key_node.start_mark.line + 1
         return super().construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.yaml_implicit_resolvers = {
+    k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_UniqueKeyLoader.add_implicit_resolver(  # YAML 1.2 floats: 1e-3, 2E5, .5e1
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*\.?[0-9_]*|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+
+def _quote(value, limit: int = 80) -> str:
+    """repr(value), cut to its first `limit` characters."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 def dump_scenario(s: Scenario) -> str:

@@ -12,7 +12,9 @@
   tell feasible shapes);
 - ``max_steps``: max_steps servo steps without any of the above;
 - ``interrupted``: the user pressed Ctrl-C (what was computed is kept);
-- ``simulation_failed``: Drake's physics solver failed (the message says when).
+- ``simulation_failed``: Drake's physics solver failed (the message says when);
+- ``target_refused`` (a sweep's task, not a run): its target could not be recorded or
+  seen (the message says why); the sweep goes on with the other tasks.
 
 The rules run one servo step at a time on a flat state vector (``EndRules``), so that the
 Drake supervisor keeps them as discrete state; no pydrake here.
@@ -23,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 END_REASONS = ("converged", "drifted", "diverged", "workspace", "lost_rod", "stalled",
-               "max_steps", "interrupted", "simulation_failed")  # fmt: skip
+               "max_steps", "interrupted", "simulation_failed", "target_refused")  # fmt: skip
 NOT_ENDED = -1
 
 _WORKSPACE_MESSAGE = "the workspace guard clipped a command (rod stretch or clamp)"
@@ -82,7 +84,10 @@ class EndRules:
             if x[i["lost"]] >= k.lost_rod_frames:
                 return end("lost_rod", x[i["lost"]])
             return end("workspace") if clipped and k.stop_on_clip else x
-        if self.holding(x):
+        if self.holding(x):  # a frame without a rod is lost while holding too
+            x[i["lost"]] = 0 if valid else x[i["lost"]] + 1
+            if x[i["lost"]] >= k.lost_rod_frames:
+                return end("lost_rod", x[i["lost"]])
             x[i["hold_count"]] += 1
             x[i["hold_worst"]] = max(x[i["hold_worst"]], error_px)
             if x[i["hold_count"]] < k.hold_steps:

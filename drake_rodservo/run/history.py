@@ -117,7 +117,10 @@ class History:
 
     def save(self, path: Path, **extra: np.ndarray) -> None:
         """Write every field (and `extra` arrays) to a compressed .npz file."""
-        np.savez_compressed(path, **self.arrays(), **extra)
+        from drake_rodservo.app.outputs import atomic_path
+
+        with atomic_path(Path(path).with_suffix(".npz")) as tmp:
+            np.savez_compressed(tmp, **self.arrays(), **extra)
 
     @classmethod
     def load(cls, path: Path) -> History:
