@@ -156,21 +156,31 @@ def task_scenario(base: Scenario, task: dict) -> Scenario:
 
 
 def run_task(job: dict) -> dict:
-    """One benchmark run (in a worker process): record the target, check it, servo."""
+    """One benchmark run (in a worker process): record the target, check it, servo. A task
+    that cannot run ends as this task's end (unreached, unobserved, target_refused,
+    simulation_failed or task_failed, with its message); the sweep goes on."""
+    from drake_rodservo.core.features import FeatureError
     from drake_rodservo.core.perception import PerceptionError
     from drake_rodservo.run.servo import run_servo
     from drake_rodservo.run.target import GripNotReachedError, record_target
+    from drake_rodservo.sim.motion import SimulationError, UnreachableGripError
 
     s = task_scenario(load_scenario(text=job["scenario"]), job["task"])
     t0 = time.perf_counter()
-    result = {**job["task"], "estimator": s.estimator.kind}
+    result = {**job["task"], "estimator": s.estimator.kind, "converged": False}
     try:
         target = record_target(s)
+        run = run_servo(s, target)
     except GripNotReachedError as e:
-        return {**result, "end_reason": "unreached", "converged": False, "message": str(e)}
+        return {**result, "end_reason": "unreached", "message": str(e)}
     except PerceptionError as e:  # the sampler saw the whole rod there: should not happen
-        return {**result, "end_reason": "unobserved", "converged": False, "message": str(e)}
-    run = run_servo(s, target)
+        return {**result, "end_reason": "unobserved", "message": str(e)}
+    except (UnreachableGripError, FeatureError) as e:
+        return {**result, "end_reason": "target_refused", "message": str(e)}
+    except SimulationError as e:
+        return {**result, "end_reason": "simulation_failed", "message": str(e)}
+    except Exception as e:  # a bug: recorded with the task, the others still run
+        return {**result, "end_reason": "task_failed", "message": f"{type(e).__name__}: {e}"}
     m = run.metrics
     return {
         **result,
@@ -250,8 +260,9 @@ def benchmark(
         for task in sample_tasks(base, cls, count, seed)
     ]
     t0 = time.perf_counter()
+    stats: dict = {}
     results = map_tasks(run_task, jobs, workers=workers, dask=dask, cache=out / "cache",
-                        desc=f"benchmark {base.estimator.kind}")  # fmt: skip
+                        desc=f"benchmark {base.estimator.kind}", stats=stats)  # fmt: skip
     wall = time.perf_counter() - t0
     summary = {
         "estimator": base.estimator.kind,
@@ -259,6 +270,7 @@ def benchmark(
         "law": base.controller.law,
         "seed": seed,
         "wall_time_s": wall,
+        "cached_runs": stats["cached"],  # results an earlier call computed (the wall time's not)
         "classes": summarize(results),
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -278,7 +290,12 @@ def table(summary: dict) -> str:
 
     lines = [
         f"{summary['estimator'].upper()}, {summary['features']} features, law "
-        f"{summary['law']}, seed {summary['seed']}, {summary['wall_time_s'] / 60:.1f} min",
+        f"{summary['law']}, seed {summary['seed']}, {summary['wall_time_s'] / 60:.1f} min"
+        + (
+            f" ({summary['cached_runs']} results from the cache of an earlier call)"
+            if summary.get("cached_runs")
+            else ""
+        ),
         "",
         "| class | converged | success rate (95 % CI) | median steps | median final px "
         "| median shape error mm | median holding px | median wall s | other ends |",

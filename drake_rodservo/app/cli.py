@@ -363,6 +363,10 @@ def cmd_benchmark(args) -> int:
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
     summary = benchmark(s, args.classes, args.tasks, args.seed, out, args.workers)
     print(table(summary))
+    if summary["cached_runs"]:
+        total = len(args.classes) * args.tasks
+        print(f"{summary['cached_runs']} of {total} results came from the cache of an earlier "
+              f"call ({out / 'cache'}); the wall time is this call's")  # fmt: skip
     print(f"results in {out}/ (summary.json, tasks.json, benchmark.md, benchmark.png)")
     return 0
 

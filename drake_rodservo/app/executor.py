@@ -200,12 +200,14 @@ def map_tasks(
     desc: str = "runs",
     cost: Callable[[dict], float] | None = None,
     seconds: list | None = None,
+    stats: dict | None = None,
 ) -> list[dict]:
     """fn(task) for every task, in the order of tasks (see the module docstring). With
     cost (an estimate of a task's run time), the costliest tasks are submitted first, so
     that no long task is left to run alone at the end (the results keep the task order).
     With seconds (a list), it receives each task's run time in its worker (None for a task
-    whose result came from the cache without one): their sum is the one-worker time."""
+    whose result came from the cache without one): their sum is the one-worker time. With
+    stats (a dict), stats["cached"] is how many results came from the cache."""
     results: list[dict | None] = [None] * len(tasks)
     times: list[float | None] = [None] * len(tasks)
     todo = []
@@ -215,6 +217,8 @@ def map_tasks(
             results[i], times[i] = read_cached(path)
         if results[i] is None:
             todo.append((i, path))
+    if stats is not None:
+        stats["cached"] = len(tasks) - len(todo)
     if cost is not None:
         todo.sort(key=lambda item: -cost(tasks[item[0]]))
     bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, unit="run",
