@@ -4,6 +4,8 @@ import os
 import time
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from drake_rodservo.app.cli import main
 from drake_rodservo.app.outputs import lock_folder, prepare_run_folder
@@ -112,3 +114,22 @@ def test_a_folder_being_written_is_refused_to_a_second_writer(tmp_path):
                            text=True, timeout=60)  # fmt: skip
     assert other.returncode == 2 and f"process {os.getpid()}" in other.stdout
     assert "is being written by" in other.stdout
+
+
+@given(st.one_of(st.text(max_size=30), st.floats().map(repr), st.integers().map(str)))
+def test_every_cli_number_is_a_finite_value_in_range_or_a_named_refusal(text):
+    """The CLI's number types (fuzzed): a value within the bounds, or argparse's error."""
+    import argparse
+    import math
+
+    from drake_rodservo.app.cli import _number, _whole
+
+    for parse, low, high in ((_number("positive", 0.001, 1.0), 0.001, 1.0),
+                             (_number("any", -360.0, 360.0), -360.0, 360.0),
+                             (_whole(0, 2**32 - 1), 0, 2**32 - 1)):  # fmt: skip
+        try:
+            value = parse(text)
+        except argparse.ArgumentTypeError as e:
+            assert len(str(e)) < 200
+            continue
+        assert math.isfinite(value) and low <= value <= high
