@@ -19,6 +19,7 @@ from drake_rodservo.core import gains, supervisor
 from drake_rodservo.core.control import HOLD, SCRIPTED, SERVO, bound_command, damped_command
 from drake_rodservo.core.servo import Observation, observe
 from drake_rodservo.sim.camera_noise import CameraNoise
+from drake_rodservo.sim.scene import PlanarMotionCommand
 from drake_rodservo.sim.systems import (
     FeatureExtractor,
     GainAdapter,
@@ -312,6 +313,8 @@ def _outputs(system, context):
             v = np.r_[v.features, float(v.valid), v.visible_fraction]
         elif isinstance(v, ImageRgba8U):
             v = np.array(v.data, dtype=float)
+        elif hasattr(v, "GetAsMatrix4"):  # a RigidTransform
+            v = v.GetAsMatrix4()
         values.append(np.array(v, dtype=float, copy=True))
     return values
 
@@ -360,6 +363,10 @@ def test_every_system_gives_a_used_context_the_outputs_of_a_fresh_one(params, sc
         {"color_image": images, "target": s[:2], "prior": [np.full(p, np.nan), s[2]]},
     )
     _assert_cache_consistent(CameraNoise(8.0, 3), {"color_image": images})
+    _assert_cache_consistent(
+        PlanarMotionCommand(scenario),
+        {"command": [params.r0, params.r0 + [0.3, 0.0], params.r0 + [0.01, 0.02]]},
+    )
     _assert_cache_consistent(
         JacobianEstimator.from_scenario(scenario),
         {
