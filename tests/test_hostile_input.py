@@ -133,3 +133,30 @@ def test_every_cli_number_is_a_finite_value_in_range_or_a_named_refusal(text):
             assert len(str(e)) < 200
             continue
         assert math.isfinite(value) and low <= value <= high
+
+
+def test_a_failed_image_write_is_an_error_and_leaves_no_file(tmp_path, monkeypatch):
+    import cv2
+    import numpy as np
+
+    from drake_rodservo.app.outputs import OutputError, write_image
+
+    monkeypatch.setattr(cv2, "imwrite", lambda *a, **k: False)  # as on a full disk
+    with pytest.raises(OutputError, match="could not write image"):
+        write_image(tmp_path / "target.png", np.zeros((8, 8, 3), np.uint8))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_occlusion_task_whose_target_is_refused_ends_alone(monkeypatch, scenario):
+    from drake_rodservo.app import experiments
+    from drake_rodservo.config.scenario import dump_scenario
+    from drake_rodservo.core.perception import PerceptionError
+
+    def refuse(s):
+        raise PerceptionError("several rod-coloured blobs of similar size")
+
+    monkeypatch.setattr(experiments, "record_target", refuse)
+    unit = {"task": experiments.TASKS[0].name, "fraction": 0.3,
+            "scenario": dump_scenario(scenario), "out": "."}  # fmt: skip
+    result = experiments._occlusion_unit(unit)
+    assert result["end_reason"] == "target_refused" and "blobs" in result["message"]
