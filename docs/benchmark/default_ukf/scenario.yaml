@@ -32,6 +32,7 @@ camera:
   noise_std: 0.0
   noise_seed: 0
   table_as_background: true
+  crop_render: true
 plant: {time_step: 0.002, diff_ik_time_step: 0.01}
 perception:
   num_points: 50
