@@ -24,6 +24,7 @@ def draw_rod(
     specks=0,
     rng=None,
     samples=400,
+    color=ROD,
 ):
     """An RGB uint8 image of a rod along curve(t), its true points, and the marker pixel."""
     rng = rng or np.random.default_rng(0)
@@ -33,14 +34,20 @@ def draw_rod(
     pts = curve(t)
     shift = 4  # sub-pixel drawing
     cv2.polylines(
-        img, [np.round(pts * 2**shift).astype(np.int32)], False, ROD, thickness, cv2.LINE_AA, shift
+        img,
+        [np.round(pts * 2**shift).astype(np.int32)],
+        False,
+        color,
+        thickness,
+        cv2.LINE_AA,
+        shift,
     )
     if spur:
         mid = pts[samples // 2]
         tangent = pts[samples // 2 + 1] - pts[samples // 2 - 1]
         normal = np.array([-tangent[1], tangent[0]]) / np.linalg.norm(tangent)
         tip = mid + 10 * normal
-        cv2.line(img, tuple(np.round(mid).astype(int)), tuple(np.round(tip).astype(int)), ROD, 3)
+        cv2.line(img, tuple(np.round(mid).astype(int)), tuple(np.round(tip).astype(int)), color, 3)
     if gap:
         mid = pts[samples // 3]
         tangent = pts[samples // 3 + 1] - pts[samples // 3 - 1]
@@ -55,7 +62,7 @@ def draw_rod(
         cv2.circle(img, tuple(np.round(marker_px).astype(int)), 7, MARKER, -1)
     for _ in range(specks):
         u, v = rng.integers(0, size[1]), rng.integers(0, size[0])
-        img[v, u] = ROD
+        img[v, u] = color
     if noise > 0:
         img = np.clip(img + rng.normal(0, noise, img.shape), 0, 255).astype(np.uint8)
     return img, pts, marker_px

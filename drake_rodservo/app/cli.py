@@ -151,22 +151,16 @@ def _hsv_triple(values, flag: str):
 
 def cmd_extract(args) -> int:
     """The servo's own perception and features (the scenario's settings) on an image file."""
-    import cv2
-
     from drake_rodservo.config.build import feature_basis, perception_params, validate
     from drake_rodservo.core.features import reconstruct
-    from drake_rodservo.core.perception import PerceptionError
+    from drake_rodservo.core.perception import PerceptionError, rod_colors
     from drake_rodservo.core.servo import observe
 
     inputs = [args.image, args.scenario, args.prior]
     check_output_file(args.out, "--out", inputs=inputs)
     if args.overlay is not None:
         check_output_file(args.overlay, "--overlay", inputs=[*inputs, args.out], image=True)
-    _check_input_file(args.image, "image", PerceptionError, MAX_IMAGE_BYTES)
-    bgr = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise PerceptionError(f"image {args.image}: not an image OpenCV can read")
-    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    rgb = _read_image(args.image)
     s = load_scenario(args.scenario)
     if args.basis is not None:
         s.features.basis = args.basis
@@ -176,16 +170,29 @@ def cmd_extract(args) -> int:
         s.perception.num_points = args.points
     lower = _hsv_triple(args.hsv_lower, "--hsv-lower")
     upper = _hsv_triple(args.hsv_upper, "--hsv-upper")
+    colors = None
+    if args.color == "auto":
+        if args.start is None:
+            raise OutputError("--color auto: needs --start U V, a pixel on the rod at its held "
+                              "end, to learn the rod's colour from")  # fmt: skip
+        if lower or upper:
+            raise OutputError("--color auto: learns the thresholds; give no --hsv-lower/upper")
+        colors = rod_colors(rgb, args.start)
+        lower, upper = colors.lower, colors.upper
+        s.perception.closing_kernel = colors.closing_kernel
     s.perception.rod_hsv_lower = list(lower or s.perception.rod_hsv_lower)
     s.perception.rod_hsv_upper = list(upper or s.perception.rod_hsv_upper)
     validate(s)  # the overrides are scenario values: same checks, same messages
     params = perception_params(s.perception)
     basis = feature_basis(s.features)
     prior = None if args.prior is None else _prior_features(args.prior, basis)
-    obs = observe(rgb, params, basis, prior, start=args.start)
+    obs = observe(rgb, params, basis, prior, length_px=args.length, start=args.start)
     if not obs.valid:
         raise PerceptionError(obs.message)
     c = obs.extraction
+    coverage = obs.visible_fraction if c.coverage_known else None
+    if args.length is not None:
+        coverage = min(c.length_px / args.length, 1.0)
     record = {
         "image": str(args.image),
         "basis": basis.name,
@@ -196,8 +203,12 @@ def cmd_extract(args) -> int:
         "features": obs.features.tolist(),
         "reconstruction_error_px": obs.residual,
         "dropped_px": c.dropped_px,
-        "visible_fraction": obs.visible_fraction,
+        # of the rod's length, when that is known (a prior, or --length); else null
+        "visible_fraction": coverage,
+        "length_found_px": c.length_px,
         "pieces": c.pieces,
+        "rod_hsv_lower": list(s.perception.rod_hsv_lower),
+        "rod_hsv_upper": list(s.perception.rod_hsv_upper),
         "completed_with_prior": obs.guided,
         "note": obs.message,
     }
@@ -208,11 +219,60 @@ def cmd_extract(args) -> int:
         _write_image(args.overlay, draw_overlay(rgb, obs, curve))
     dropped = f", {c.dropped_px} rod-coloured px dropped" if c.dropped_px else ""
     partial = f"; {obs.message}" if c.partial else ""
+    if coverage is None:
+        partial += (f"; {c.length_px:.0f} px of rod found, coverage unknown (give --length or "
+                    "--prior to measure it)")  # fmt: skip
+    else:
+        partial += f"; {100 * coverage:.0f} % of the rod's length found"
+    learned = (
+        "" if colors is None else (f"; rod colour learned at {args.start}: {_colors_yaml(colors)}")
+    )
     print(
         f"wrote {args.out}: {len(obs.centerline)} points, "
-        f"reconstruction error {obs.residual:.3f} px{dropped}{partial}"
+        f"reconstruction error {obs.residual:.3f} px{dropped}{partial}{learned}"
     )
     return 0
+
+
+def _read_image(path: Path) -> np.ndarray:
+    """An image file as RGB uint8, or PerceptionError saying why not."""
+    import cv2
+
+    from drake_rodservo.core.perception import PerceptionError
+
+    _check_input_file(path, "image", PerceptionError, MAX_IMAGE_BYTES)
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise PerceptionError(f"image {path}: not an image OpenCV can read")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def cmd_colors(args) -> int:
+    """Suggest the rod's HSV thresholds from an image: the region grown from a rod pixel."""
+    import cv2
+
+    from drake_rodservo.core.perception import rod_colors
+
+    if args.overlay is not None:
+        check_output_file(args.overlay, "--overlay", inputs=[args.image], image=True)
+    rgb = _read_image(args.image)
+    colors = rod_colors(rgb, args.at)
+    if args.overlay is not None:
+        shown = rgb.copy()
+        shown[colors.region > 0] = (255, 0, 255)
+        cv2.circle(shown, tuple(int(round(x)) for x in args.at), 6, (0, 255, 0), 2)
+        _write_image(args.overlay, shown)
+    area = int(np.count_nonzero(colors.region))
+    print(f"# rod colour at {args.at}: HSV {list(colors.seed_hsv)}, grown over {area} px; "
+          "paste into a scenario:")  # fmt: skip
+    print(_colors_yaml(colors))
+    return 0
+
+
+def _colors_yaml(colors) -> str:
+    """The perception keys of learned colours, as one line of scenario YAML."""
+    return (f"perception: {{rod_hsv_lower: {list(colors.lower)}, rod_hsv_upper: "
+            f"{list(colors.upper)}, closing_kernel: {colors.closing_kernel}}}")  # fmt: skip
 
 
 MAX_IMAGE_BYTES = 200_000_000
@@ -550,6 +610,12 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--hsv-lower", nargs=3, type=int, metavar=("H", "S", "V"), default=None,
                     help="lower HSV bound of the rod colour (OpenCV units)")  # fmt: skip
     ex.add_argument("--hsv-upper", nargs=3, type=int, metavar=("H", "S", "V"), default=None)
+    ex.add_argument("--color", choices=["fixed", "auto"], default="fixed",
+                    help="auto: learn the rod's HSV thresholds from the image at --start "
+                    "(a pixel on the rod); fixed: the scenario's or --hsv-lower/upper")  # fmt: skip
+    ex.add_argument("--length", type=_number("positive", 1.0, 1e5), default=None,
+                    help="the rod's length in the image (px), if known: the coverage is "
+                    "measured against it")  # fmt: skip
     ex.add_argument("--out", type=Path, required=True, help="output JSON file")
     ex.add_argument("--overlay", type=Path, default=None, help="save a drawing of what was found")
     ex.add_argument(
@@ -560,6 +626,14 @@ def build_parser() -> argparse.ArgumentParser:
         "placed along its curve and completed with its features",
     )
     ex.set_defaults(func=cmd_extract)
+
+    co = sub.add_parser("colors", help="suggest the rod's HSV thresholds from an image")
+    co.add_argument("image", type=Path, help="image file (PNG, JPEG, ...)")
+    co.add_argument("--at", nargs=2, type=_number("any", 0.0, 1e5), metavar=("U", "V"),
+                    required=True, help="a pixel on the rod")  # fmt: skip
+    co.add_argument("--overlay", type=Path, default=None,
+                    help="save the image with the region found drawn over it")  # fmt: skip
+    co.set_defaults(func=cmd_colors)
 
     bm = sub.add_parser(
         "benchmark", help="the servo on seeded random reachable tasks (small, large, yaw)"

@@ -160,6 +160,9 @@ class PerceptionConfig:
     """Upper HSV bound of the marker's colour."""
     opening_kernel: int = 3
     """Side (px) of the morphological opening that removes specks from the mask (1: none)."""
+    closing_kernel: int = 1
+    """Side (px) of a morphological closing before the opening (1: none): fills a
+    highlight's streak outside the thresholds (``rodservo colors`` suggests one)."""
     max_gap: float = 2.9
     """Skeleton pixels within this distance (px) are neighbours (bridges one-pixel gaps)."""
     roi_margin: int = 12

@@ -58,6 +58,9 @@ class PerceptionParams:
     """Standard deviation (px) of the predicted curve used as the prior of a partial view."""
     point_std_px: float = 0.5
     """Standard deviation (px) of a visible centerline point."""
+    closing_kernel: int = 1
+    """Side (px) of a morphological closing before the opening (1: none): fills a
+    highlight's streak that falls outside the thresholds (``rod_colors`` suggests 5)."""
 
     def __post_init__(self):
         if self.max_gap < 1.5:
@@ -86,6 +89,9 @@ class Centerline:
     pieces: int = 1  # visible pieces of the rod
     guided: bool = False  # a partial view placed along the guide (the previous shape)
     weights: np.ndarray | None = None  # (N,) fit weight per point: 1 seen, less if bridged
+    coverage_known: bool = True  # the rod's length was known (a guide or a given length),
+    # so visible_fraction measures the rod; else it is of the curve found, not of the rod
+    length_px: float = 0.0  # length (px) of the rod seen (its visible pieces)
 
     @property
     def partial(self) -> bool:
@@ -136,23 +142,51 @@ def find_marker(
     rgb: np.ndarray, coarse_hsv: np.ndarray, params: PerceptionParams
 ) -> tuple[np.ndarray | None, float]:
     """Centroid (u, v) of the red fiducial marker (None if there is none) and its radius
-    (px, from its area; 0 if none).
+    (px, from its area; 0 if none): the largest of ``marker_candidates``."""
+    candidates = marker_candidates(rgb, coarse_hsv, params)
+    return candidates[0] if candidates else (None, 0.0)
 
-    Found on the 1/4-scale image, then refined at full scale in a window around it.
-    """
+
+MARKER_MIN_RADIUS = 2.0  # px: smaller marker-coloured specks are no marker
+MARKER_MAX_RADIUS_FRACTION = 0.05  # of the image's smaller side
+MARKER_MIN_FILL = 0.45  # area over bounding-box area: a disc or square fills 0.79 or 1
+MARKER_MAX_ASPECT = 2.5  # bounding-box sides: a cable of the marker's colour is longer
+
+
+def marker_candidates(
+    rgb: np.ndarray, coarse_hsv: np.ndarray, params: PerceptionParams
+) -> list[tuple[np.ndarray, float]]:
+    """Blobs of the marker's colour that look like a marker: compact (they fill their
+    bounding box, which is not elongated) and of a marker's size; as (centroid, radius),
+    largest first. Found on the 1/4-scale image, then measured at full scale in a window
+    around each. Anything else of the marker's colour (a red cable, an orange one) is not
+    a marker."""
     mask = _in_range(coarse_hsv, params.marker_hsv_lower, params.marker_hsv_upper)
-    moments = cv2.moments(mask, binaryImage=True)
-    if moments["m00"] < 1:
-        return None, 0.0
-    u, v = COARSE * np.array([moments["m10"], moments["m01"]]) / moments["m00"]
-    h = 6 * COARSE + params.roi_margin
-    u0, v0 = max(int(u) - h, 0), max(int(v) - h, 0)
-    window = rgb[v0 : int(v) + h, u0 : int(u) + h]
-    fine = cv2.moments(
-        _in_range(_hsv(window), params.marker_hsv_lower, params.marker_hsv_upper), True
-    )
-    centroid = np.array([u0 + fine["m10"] / fine["m00"], v0 + fine["m01"] / fine["m00"]])
-    return centroid, float(np.sqrt(fine["m00"] / np.pi))
+    count, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    max_radius = MARKER_MAX_RADIUS_FRACTION * min(rgb.shape[:2])
+    found = []
+    for x, y, w, h, _ in stats[1:count]:
+        if max(w, h) * COARSE > 2 * max_radius + 2 * COARSE:
+            continue  # far too large at the coarse scale already
+        m = COARSE + params.roi_margin
+        u0, v0 = max(COARSE * x - m, 0), max(COARSE * y - m, 0)
+        window = rgb[v0 : COARSE * (y + h) + m, u0 : COARSE * (x + w) + m]
+        fine = _in_range(_hsv(window), params.marker_hsv_lower, params.marker_hsv_upper)
+        n, _, fstats, fcentroids = cv2.connectedComponentsWithStats(fine, connectivity=8)
+        if n < 2:
+            continue
+        i = 1 + int(np.argmax(fstats[1:, cv2.CC_STAT_AREA]))
+        fx, fy, fw, fh, area = fstats[i]
+        radius = float(np.sqrt(area / np.pi))
+        fill = area / float(fw * fh)
+        aspect = max(fw, fh) / max(min(fw, fh), 1)
+        if (
+            MARKER_MIN_RADIUS <= radius <= max_radius
+            and fill >= MARKER_MIN_FILL
+            and (aspect <= MARKER_MAX_ASPECT)
+        ):
+            found.append((np.array([u0, v0], dtype=float) + fcentroids[i], radius))
+    return sorted(found, key=lambda c: -c[1])
 
 
 @dataclass(frozen=True)
@@ -182,6 +216,9 @@ def rod_mask(rgb: np.ndarray, coarse_hsv: np.ndarray, params: PerceptionParams) 
     v0, v1 = max(COARSE * rows.min() - m, 0), min(COARSE * rows.max() + m, rgb.shape[0])
     u0, u1 = max(COARSE * cols.min() - m, 0), min(COARSE * cols.max() + m, rgb.shape[1])
     mask = _in_range(_hsv(rgb[v0:v1, u0:u1]), params.rod_hsv_lower, params.rod_hsv_upper)
+    if params.closing_kernel > 1:  # fill a highlight's streak before specks are removed
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (params.closing_kernel,) * 2)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
     k = params.opening_kernel
     if k > 1:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
@@ -317,14 +354,20 @@ def extract_centerline(
     """
     rgb = as_rgb(image)
     coarse_hsv = _hsv(rgb[::COARSE, ::COARSE])
-    marker, marker_radius = find_marker(rgb, coarse_hsv, params)
+    rm = rod_mask(rgb, coarse_hsv, params)
+    mask, offset = rm.mask, rm.offset
+    pixels, tree, graph = _skeleton_graph(mask, params.max_gap)
+    marker, marker_radius = None, 0.0  # with a start pixel the marker is never looked for
+    if start is None:
+        candidates = marker_candidates(rgb, coarse_hsv, params)
+        if candidates:  # the one nearest the rod (a marker sits beside the held end)
+            marker, marker_radius = min(
+                candidates, key=lambda c: tree.query(c[0] - offset)[0] / max(c[1], 1.0)
+            )
     anchor = np.asarray(start, dtype=float) if start is not None else marker
     if anchor is None and guide is not None:
         anchor = np.asarray(guide, dtype=float)[0]  # the marker is hidden: the predicted end
-    rm = rod_mask(rgb, coarse_hsv, params)
-    mask, offset = rm.mask, rm.offset
     local_anchor = None if anchor is None else anchor - offset
-    pixels, tree, graph = _skeleton_graph(mask, params.max_gap)
     guide = None if guide is None else np.asarray(guide, dtype=float)
     if guide is not None and length is None:
         length = float(_arc(guide)[-1])
@@ -364,16 +407,19 @@ def extract_centerline(
     if params.smoothing > 0:
         path = smooth_path(path, params.smoothing)
     arc = _arc(path)
+    known = length is not None  # given, or the guide's
     if params.sampling == "uniform":
         rho = np.linspace(0.0, 1.0, params.num_points)
         points = np.c_[
             np.interp(rho * arc[-1], arc, path[:, 0]), np.interp(rho * arc[-1], arc, path[:, 1])
         ]
-        return Centerline(points, rho, marker, path, rm.dropped_px)
+        return Centerline(points, rho, marker, path, rm.dropped_px, coverage_known=known,
+                          length_px=float(arc[-1]))  # fmt: skip
     idx = farthest_point_sampling(path, params.num_points)
     if idx[-1] != len(path) - 1 or len(np.unique(idx)) < params.num_points:
         raise PerceptionError("farthest point sampling did not reach both rod ends")
-    return Centerline(path[idx], arc[idx] / arc[-1], marker, path, rm.dropped_px)
+    return Centerline(path[idx], arc[idx] / arc[-1], marker, path, rm.dropped_px,
+                      coverage_known=known, length_px=float(arc[-1]))  # fmt: skip
 
 
 def _partial_centerline(pieces, rm: RodMask, held, anchor, guide, length, params) -> Centerline:
@@ -389,6 +435,7 @@ def _partial_centerline(pieces, rm: RodMask, held, anchor, guide, length, params
             path = refine_ends(path, rm.mask, rm.offset, (rod_start, rod_end), width)
         return smooth_path(path, params.smoothing) if params.smoothing > 0 else path
 
+    known = length is not None  # given, or the guide's
     if guide is not None:
         placed, left = _place_along_guide(pieces, guide, length, finish)
     else:
@@ -427,7 +474,7 @@ def _partial_centerline(pieces, rm: RodMask, held, anchor, guide, length, params
     seen_pieces = sum(w == 1.0 for _, _, w in placed)
     return Centerline(
         points[order], rho[order], marker, np.vstack([p for _, p, _ in placed]),
-        rm.dropped_px, visible, seen_pieces, guide is not None, weights[order],
+        rm.dropped_px, visible, seen_pieces, guide is not None, weights[order], known, seen,
     )  # fmt: skip
 
 
@@ -623,3 +670,80 @@ def smooth_path(path: np.ndarray, sigma: float) -> np.ndarray:
     s = np.linspace(0.0, arc[-1], max(int(np.ceil(arc[-1])) + 1, 2))
     dense = np.c_[np.interp(s, arc, path[:, 0]), np.interp(s, arc, path[:, 1])]
     return gaussian_filter1d(dense, sigma, axis=0, mode="nearest")
+
+
+@dataclass(frozen=True)
+class RodColors:
+    """HSV thresholds found from an image (``rod_colors``), and the region they came from."""
+
+    lower: tuple[int, int, int]  # OpenCV HSV units: H 0-180, S and V 0-255
+    upper: tuple[int, int, int]
+    region: np.ndarray  # uint8 mask (255) of the pixels grown from the seed
+    seed_hsv: tuple[int, int, int]  # median HSV around the seed
+    closing_kernel: int = 5  # the closing suggested with them (fills highlight streaks)
+
+
+COLOR_TOLERANCE = (10, 70, 120)  # H, S, V: how far from the seed's colour the region grows
+# (value widely: shading, uneven light and a braid's twists change it, not the hue)
+GREY_TOLERANCE = (180, 70, 45)  # a grey or dark rod: any hue, by saturation and value
+COLOR_MARGIN = (4, 25, 20)  # widening of the region's 2-98 % range on each side
+GREY_SATURATION = 60  # saturation or value below: a grey or dark rod, told by S and V
+HIGHLIGHT_SATURATION = 130  # a coloured rod's mask admits pixels this pale (highlights)
+
+
+def _seed_colour(hsv: np.ndarray, u: int, v: int, half: int = 4) -> tuple[int, int, int]:
+    """The median colour of the pixels around (u, v) that are not the background (the
+    median of the image's border): a seed on a streak or an edge still gets the rod's."""
+    border = np.concatenate([hsv[0], hsv[-1], hsv[:, 0], hsv[:, -1]]).astype(int)
+    background = np.median(border, axis=0)
+    patch = hsv[max(v - half, 0) : v + half + 1, max(u - half, 0) : u + half + 1]
+    patch = patch.reshape(-1, 3).astype(int)
+    differs = np.abs(patch[:, 1:] - background[1:]).max(axis=1) > 40  # by S or V
+    chosen = patch[differs] if differs.sum() >= 5 else patch
+    return tuple(int(x) for x in np.median(chosen, axis=0))
+
+
+def rod_colors(image: np.ndarray, seed, tolerance=COLOR_TOLERANCE) -> RodColors:
+    """The rod's HSV thresholds learned from the image: the region of similar colour grown
+    from `seed` (a pixel on the rod, (u, v)), then the 2-98 % range of its hue, saturation
+    and value, widened by COLOR_MARGIN (any hue for a grey or black rod, whose hue is
+    noise; for a coloured rod, down to HIGHLIGHT_SATURATION and up to full value, so that
+    its highlights belong to it).
+    Raises PerceptionError when the seed is off the image, the region is tiny (the seed is
+    not on a rod) or fills much of the image (the seed is on the background)."""
+    rgb = as_rgb(image)
+    h, w = rgb.shape[:2]
+    u, v = (int(round(x)) for x in np.asarray(seed, dtype=float))
+    if not (0 <= u < w and 0 <= v < h):
+        raise PerceptionError(f"color seed ({u}, {v}) is outside the {w} x {h} image")
+    hsv = _hsv(rgb)
+    seed_hsv = _seed_colour(hsv, u, v)
+    grey = min(seed_hsv[1], seed_hsv[2]) < GREY_SATURATION  # hue is noise: by S and V only
+    tolerance = GREY_TOLERANCE if grey else tolerance
+    filled = hsv.copy()
+    filled[v, u] = seed_hsv
+    mask = np.zeros((h + 2, w + 2), np.uint8)
+    flags = 8 | cv2.FLOODFILL_FIXED_RANGE | cv2.FLOODFILL_MASK_ONLY | (255 << 8)
+    cv2.floodFill(filled, mask, (u, v), 0, tuple(tolerance), tuple(tolerance), flags)
+    region = mask[1:-1, 1:-1]
+    count = int(np.count_nonzero(region))
+    if count < 30:
+        raise PerceptionError(
+            f"color seed ({u}, {v}): only {count} pixels of its colour around it: is it on the "
+            f"rod? (HSV there: {seed_hsv})"
+        )
+    if count > MAX_MASK_FRACTION * h * w:
+        raise PerceptionError(
+            f"color seed ({u}, {v}): its colour covers {100 * count / (h * w):.0f} % of the "
+            "image: it looks like the background, not the rod"
+        )
+    pixels = hsv[region > 0].astype(int)
+    lo, hi = np.percentile(pixels, 2, axis=0), np.percentile(pixels, 98, axis=0)
+    lower = [max(int(lo[i]) - COLOR_MARGIN[i], 0) for i in range(3)]
+    upper = [min(int(hi[i]) + COLOR_MARGIN[i], 255) for i in range(3)]
+    upper[0] = min(upper[0], 180)
+    if grey:
+        lower[0], upper[0] = 0, 180
+    else:  # a coloured rod: its highlights are bright and paler (less saturated)
+        lower[1], upper[2] = min(lower[1], HIGHLIGHT_SATURATION), 255
+    return RodColors(tuple(lower), tuple(upper), region, seed_hsv)

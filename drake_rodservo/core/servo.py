@@ -104,10 +104,15 @@ def observe(
     except (PerceptionError, FeatureError) as e:
         return Observation.invalid(basis.size, perception.num_points, str(e))
     rho = np.linspace(0.0, 1.0, perception.num_points)
+    seen = (
+        f"{100 * c.visible_fraction:.0f} % of the rod in view"
+        if c.coverage_known
+        else f"{c.length_px:.0f} px of rod seen (its length is unknown: coverage unknown)"
+    )
     note = (
-        f"{100 * c.visible_fraction:.0f} % of the rod in view in {c.pieces} piece(s), "
+        f"{seen} in {c.pieces} piece(s), "
         + ("completed with the prior" if c.guided else
-           "no previous shape: gaps bridged by smooth continuation from the marker end")
+           "no previous shape: gaps bridged by smooth continuation from the held end")
     )  # fmt: skip
     return Observation(
         True, f.features, reconstruct(f.features, rho, basis), rho, float(f.residual), note,
