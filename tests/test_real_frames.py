@@ -126,3 +126,71 @@ def test_the_cli_learns_colours_and_says_when_coverage_is_unknown(tmp_path, caps
     assert main(["extract", str(image), "--color", "auto", "--start", *start, "--length",
                  str(2 * length), "--out", str(out)]) == 0  # fmt: skip
     assert json.loads(out.read_text())["visible_fraction"] == pytest.approx(0.5, abs=0.02)
+
+
+def _moving_frames(count: int = 8):
+    for k in range(count):
+        bend = 90 - 3 * k
+        curve = lambda t, b=bend: np.c_[520 - 400 * t, 240 + b * np.sin(2 * np.pi * 0.8 * t)]  # noqa: E731
+        rgb, pts, _ = draw_rod(curve=curve, thickness=7, rng=np.random.default_rng(k))
+        yield rgb, pts
+
+
+@pytest.mark.parametrize("container", ["video", "folder"])
+def test_a_video_or_a_folder_of_frames_is_extracted_frame_by_frame(tmp_path, container):
+    import json
+
+    from drake_rodservo.app.cli import main
+
+    stream = tmp_path / ("rod.avi" if container == "video" else "frames")
+    truths = []
+    if container == "video":
+        writer = cv2.VideoWriter(str(stream), cv2.VideoWriter_fourcc(*"MJPG"), 30, (640, 480))
+    else:
+        stream.mkdir()
+    for k, (rgb, pts) in enumerate(_moving_frames()):
+        truths.append(pts)
+        if k == 3:
+            rgb = np.full_like(rgb, 230)  # a frame without the rod: reported, skipped
+        if container == "video":
+            writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        else:
+            cv2.imwrite(str(stream / f"f{k:03d}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if container == "video":
+        writer.release()
+    out, overlay = tmp_path / "features.jsonl", tmp_path / "overlay.avi"
+    assert main(["extract", str(stream), "--out", str(out), "--overlay", str(overlay)]) == 0
+    records = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [r["frame"] for r in records] == list(range(8))
+    assert [r["valid"] for r in records] == [k != 3 for k in range(8)]
+    assert "no rod" in records[3]["message"]
+    for r, truth in zip(records, truths, strict=True):
+        if r["valid"]:
+            d = distance_to_polyline(np.array(r["centerline"]), truth)
+            assert np.sqrt(np.mean(d**2)) < 1.5
+    assert cv2.VideoCapture(str(overlay)).get(cv2.CAP_PROP_FRAME_COUNT) == 8
+
+
+def test_a_stream_that_is_no_video_is_named(tmp_path, capsys):
+    from drake_rodservo.app.cli import main
+
+    fake = tmp_path / "fake.mp4"
+    fake.write_text("not a video")
+    assert main(["extract", str(fake), "--out", str(tmp_path / "x.jsonl")]) == 2
+    assert "fake.mp4" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["extract", str(tmp_path / "empty"), "--out", str(tmp_path / "x.jsonl")]) == 2
+    assert "without image files" in capsys.readouterr().err
+
+
+def test_frames_of_changing_size_are_named(tmp_path, capsys):
+    from drake_rodservo.app.cli import main
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    (big, _), (small, _) = list(_moving_frames(2))
+    cv2.imwrite(str(folder / "a.png"), big)
+    cv2.imwrite(str(folder / "b.png"), cv2.resize(small, (320, 240)))
+    assert main(["extract", str(folder), "--out", str(tmp_path / "x.jsonl")]) == 2
+    assert "changing size" in capsys.readouterr().err
+    assert not (tmp_path / "x.jsonl").exists()  # nothing half written

@@ -117,29 +117,6 @@ def cmd_scene_demo(args) -> int:
     return 0
 
 
-def draw_overlay(rgb: np.ndarray, obs, curve: np.ndarray) -> np.ndarray:
-    """The image with the skeleton path (yellow), the points seen (green), the first point
-    (magenta ring), the marker (cyan cross) and the fitted curve B s over the whole rod
-    (red: of a partial view, the completed curve, hidden part included)."""
-    import cv2
-
-    c = obs.extraction
-    out = np.ascontiguousarray(rgb.copy())
-    cv2.polylines(out, [np.round(c.path).astype(np.int32)], False, (255, 220, 0), 1)
-    cv2.polylines(out, [np.round(curve).astype(np.int32)], False, (255, 0, 0), 1)
-    for u, v in np.round(c.points if obs.seen is None else obs.seen).astype(int):
-        cv2.circle(out, (int(u), int(v)), 2, (0, 200, 0), -1)
-    u0, v0 = np.round(curve[0]).astype(int)
-    cv2.circle(out, (int(u0), int(v0)), 6, (255, 0, 255), 2)
-    if c.marker is not None:
-        mu, mv = np.round(c.marker).astype(int)
-        cv2.drawMarker(out, (int(mu), int(mv)), (0, 255, 255), cv2.MARKER_CROSS, 12, 2)
-    if c.partial:
-        note = f"{100 * obs.visible_fraction:.0f} % visible" + ("" if obs.guided else ", unguided")
-        cv2.putText(out, note, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 0, 0), 1)
-    return out
-
-
 def _hsv_triple(values, flag: str):
     if values is None:
         return None
@@ -151,6 +128,7 @@ def _hsv_triple(values, flag: str):
 
 def cmd_extract(args) -> int:
     """The servo's own perception and features (the scenario's settings) on an image file."""
+    from drake_rodservo.app import video
     from drake_rodservo.config.build import feature_basis, perception_params, validate
     from drake_rodservo.core.features import reconstruct
     from drake_rodservo.core.perception import PerceptionError, rod_colors
@@ -158,9 +136,19 @@ def cmd_extract(args) -> int:
 
     inputs = [args.image, args.scenario, args.prior]
     check_output_file(args.out, "--out", inputs=inputs)
+    stream = video.is_stream(args.image)
     if args.overlay is not None:
-        check_output_file(args.overlay, "--overlay", inputs=[*inputs, args.out], image=True)
-    rgb = _read_image(args.image)
+        check_output_file(args.overlay, "--overlay", inputs=[*inputs, args.out],
+                          image=not stream)  # fmt: skip
+        if stream and args.overlay.suffix.lower() not in video.VIDEO_SUFFIXES:
+            raise OutputError(f"--overlay {args.overlay}: a video's overlay is a video; use "
+                              f"one of {', '.join(video.VIDEO_SUFFIXES)}")  # fmt: skip
+    if stream:
+        if not args.image.exists():
+            raise PerceptionError(f"video {args.image}: no such file")
+        rgb = next(video.frames(args.image))[1]
+    else:
+        rgb = _read_image(args.image)
     s = load_scenario(args.scenario)
     if args.basis is not None:
         s.features.basis = args.basis
@@ -185,6 +173,13 @@ def cmd_extract(args) -> int:
     validate(s)  # the overrides are scenario values: same checks, same messages
     params = perception_params(s.perception)
     basis = feature_basis(s.features)
+    if stream:
+        counts = video.extract_stream(args.image, params, basis, args.out, args.overlay,
+                                      args.start, args.length)  # fmt: skip
+        skipped = counts["frames"] - counts["valid"]
+        print(f"wrote {args.out}: {counts['frames']} frames, {counts['valid']} with the rod"
+              + (f", {skipped} without (reported, skipped)" if skipped else ""))  # fmt: skip
+        return 0
     prior = None if args.prior is None else _prior_features(args.prior, basis)
     obs = observe(rgb, params, basis, prior, length_px=args.length, start=args.start)
     if not obs.valid:
@@ -216,7 +211,7 @@ def cmd_extract(args) -> int:
     write_text(args.out, json.dumps(record, indent=2))
     if args.overlay is not None:
         curve = reconstruct(obs.features, np.linspace(0.0, 1.0, 4 * len(obs.rho)), basis)
-        _write_image(args.overlay, draw_overlay(rgb, obs, curve))
+        _write_image(args.overlay, video.draw_overlay(rgb, obs, curve))
     dropped = f", {c.dropped_px} rod-coloured px dropped" if c.dropped_px else ""
     partial = f"; {obs.message}" if c.partial else ""
     if coverage is None:
@@ -592,8 +587,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="settling time at the goal (s), at most 60")  # fmt: skip
     sh.set_defaults(func=cmd_shape)
 
-    ex = sub.add_parser("extract", help="centerline and features of a rod in any image file")
-    ex.add_argument("image", type=Path, help="image file (PNG, JPEG, ...)")
+    ex = sub.add_parser("extract", help="centerline and features of a rod in an image or a video")
+    ex.add_argument("image", type=Path,
+                    help="image file (PNG, JPEG, ...), or a video (AVI, MP4, ...) or a folder "
+                    "of frames: then --out gets one JSON line a frame")  # fmt: skip
     ex.add_argument("--points", type=_positive_int, default=None,
                     help="number of centerline points N (default: the scenario's)")  # fmt: skip
     ex.add_argument("--basis", default=None,

@@ -1,0 +1,145 @@
+"""Perception on a camera's stream: a video file or a folder of frames, frame by frame.
+
+``extract_stream`` runs ``core.servo.observe`` on every frame with the previous valid
+frame's features as the prior (as the servo does), writes one JSON line per frame (its
+features, centerline, or why the frame holds no rod) and, optionally, an overlay video.
+Frames without a rod are reported and skipped, never a stop; a file that is no video, a
+stream without a frame, or frames of changing size get a clear message.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from drake_rodservo.app.outputs import atomic_path
+from drake_rodservo.core.features import reconstruct
+from drake_rodservo.core.perception import PerceptionError
+from drake_rodservo.core.servo import observe
+
+VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
+FRAME_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+
+
+def is_stream(path: Path) -> bool:
+    """A folder of frames or a video file (by its suffix)."""
+    path = Path(path)
+    return path.is_dir() or path.suffix.lower() in VIDEO_SUFFIXES
+
+
+def frames(path: Path) -> Iterator[tuple[int, np.ndarray]]:
+    """(index, RGB frame) of a video file or of the image files of a folder (by name)."""
+    path = Path(path)
+    if path.is_dir():
+        files = sorted(p for p in path.iterdir() if p.suffix.lower() in FRAME_SUFFIXES)
+        if not files:
+            raise PerceptionError(f"video {path}: a folder without image files")
+        for k, file in enumerate(files):
+            bgr = cv2.imread(str(file), cv2.IMREAD_COLOR)
+            if bgr is None:
+                raise PerceptionError(f"video {path}: frame {file.name} is not an image")
+            yield k, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        return
+    capture = cv2.VideoCapture(str(path))
+    try:
+        if not capture.isOpened():
+            raise PerceptionError(f"video {path}: not a video OpenCV can read")
+        k = 0
+        while True:
+            ok, bgr = capture.read()
+            if not ok:
+                break
+            yield k, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            k += 1
+        if k == 0:
+            raise PerceptionError(f"video {path}: holds no frame OpenCV can read")
+    finally:
+        capture.release()
+
+
+def extract_stream(  # noqa: C901 (one loop over frames, its checks inline)
+    path: Path,
+    params,
+    basis,
+    out: Path,
+    overlay: Path | None = None,
+    start=None,
+    length_px: float | None = None,
+    fps: float = 30.0,
+) -> dict:
+    """Perception on every frame of a stream (see the module docstring); returns counts."""
+    from tqdm import tqdm
+
+    prior, size, writer, counts = None, None, None, {"frames": 0, "valid": 0}
+    bar = tqdm(desc="frames", unit="frame", disable=not sys.stderr.isatty(), file=sys.stderr)
+    with atomic_path(out) as tmp, open(tmp, "w") as lines:
+        try:
+            for k, rgb in frames(path):
+                if size is None:
+                    size = rgb.shape[:2]
+                    if overlay is not None:
+                        writer = _writer(overlay, fps, size)
+                elif rgb.shape[:2] != size:
+                    raise PerceptionError(
+                        f"video {path}: frame {k} is {rgb.shape[1]} x {rgb.shape[0]}, the first "
+                        f"{size[1]} x {size[0]}: frames of changing size"
+                    )
+                held = start if prior is None else None  # then the previous shape's end
+                obs = observe(rgb, params, basis, prior, length_px, start=held)
+                record = {"frame": k, "valid": obs.valid, "message": obs.message}
+                if obs.valid:
+                    prior = obs.features
+                    counts["valid"] += 1
+                    record.update(features=obs.features.tolist(),
+                                  centerline=obs.centerline.tolist(),
+                                  visible_fraction=obs.visible_fraction
+                                  if obs.extraction.coverage_known else None)  # fmt: skip
+                lines.write(json.dumps(record) + "\n")
+                counts["frames"] += 1
+                if writer is not None:
+                    shown = rgb
+                    if obs.valid:
+                        curve = reconstruct(obs.features, np.linspace(0, 1, 200), basis)
+                        shown = draw_overlay(rgb, obs, curve)
+                    writer.write(cv2.cvtColor(shown, cv2.COLOR_RGB2BGR))
+                bar.update(1)
+        finally:
+            bar.close()
+            if writer is not None:
+                writer.release()
+    return counts
+
+
+def draw_overlay(rgb: np.ndarray, obs, curve: np.ndarray) -> np.ndarray:
+    """The image with the skeleton path (yellow), the points seen (green), the first point
+    (magenta ring), the marker (cyan cross) and the fitted curve B s over the whole rod
+    (red: of a partial view, the completed curve, hidden part included)."""
+    c = obs.extraction
+    out = np.ascontiguousarray(rgb.copy())
+    cv2.polylines(out, [np.round(c.path).astype(np.int32)], False, (255, 220, 0), 1)
+    cv2.polylines(out, [np.round(curve).astype(np.int32)], False, (255, 0, 0), 1)
+    for u, v in np.round(c.points if obs.seen is None else obs.seen).astype(int):
+        cv2.circle(out, (int(u), int(v)), 2, (0, 200, 0), -1)
+    u0, v0 = np.round(curve[0]).astype(int)
+    cv2.circle(out, (int(u0), int(v0)), 6, (255, 0, 255), 2)
+    if c.marker is not None:
+        mu, mv = np.round(c.marker).astype(int)
+        cv2.drawMarker(out, (int(mu), int(mv)), (0, 255, 255), cv2.MARKER_CROSS, 12, 2)
+    if c.partial:
+        seen = f"{100 * obs.visible_fraction:.0f} % visible" if c.coverage_known else "in pieces"
+        note = seen + ("" if obs.guided else ", unguided")
+        cv2.putText(out, note, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 0, 0), 1)
+    return out
+
+
+def _writer(path: Path, fps: float, size) -> cv2.VideoWriter:
+    codec = "MJPG" if Path(path).suffix.lower() == ".avi" else "mp4v"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), fps, (size[1], size[0]))
+    if not writer.isOpened():
+        raise PerceptionError(f"--overlay {path}: OpenCV cannot write this video format")
+    return writer
