@@ -194,3 +194,32 @@ def test_frames_of_changing_size_are_named(tmp_path, capsys):
     assert main(["extract", str(folder), "--out", str(tmp_path / "x.jsonl")]) == 2
     assert "changing size" in capsys.readouterr().err
     assert not (tmp_path / "x.jsonl").exists()  # nothing half written
+
+
+@pytest.mark.slow
+def test_the_frames_of_a_servo_run_give_the_features_the_servo_computed(tmp_path):
+    """`run --save-frames`, then `extract` on the folder: each frame's features within
+    0.5 px (the pixel error of the curves) of those the servo computed from it."""
+    import json
+
+    from drake_rodservo.app.cli import main
+    from drake_rodservo.config.build import feature_basis
+    from drake_rodservo.core.control import pixel_error
+
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text("camera: {width: 320, height: 240, render_robot: false}\n"
+                        "perception: {opening_kernel: 1}\nbabbling: {steps: 6}\n"
+                        "controller: {max_steps: 30, hold_steps: 0}\n")  # fmt: skip
+    out = tmp_path / "run"
+    assert main(["run", str(scenario), "--out", str(out), "--save-frames"]) == 0
+    history = np.load(out / "history.npz")
+    frames = sorted((out / "frames").glob("*.png"))
+    assert len(frames) == len(history["features"])
+    assert main(["extract", str(out / "frames"), "--scenario", str(scenario),
+                 "--out", str(tmp_path / "f.jsonl")]) == 0  # fmt: skip
+    records = [json.loads(x) for x in (tmp_path / "f.jsonl").read_text().splitlines()]
+    basis = feature_basis(load_scenario(scenario).features)
+    errors = [pixel_error(basis, np.array(r["features"]), s)
+              for r, s, ok in zip(records, history["features"], history["valid"], strict=True)
+              if ok and r["valid"]]  # fmt: skip
+    assert len(errors) >= len(frames) - 1 and max(errors) < 0.5

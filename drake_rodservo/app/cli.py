@@ -356,7 +356,8 @@ class _Progress:
         self.bar.close()
 
 
-def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=None) -> int:
+def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=None,
+                  save_frames: bool = False) -> int:  # fmt: skip
     from drake_rodservo.app.report import save_result
     from drake_rodservo.run.servo import run_servo
     from drake_rodservo.run.target import record_target
@@ -379,7 +380,8 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
     target = record_target(s)
     progress = _Progress(s)
     try:
-        result = run_servo(s, target, meshcat=meshcat, on_step=progress)
+        result = run_servo(s, target, meshcat=meshcat, on_step=progress,
+                           frames_dir=out / "frames" if save_frames else None)  # fmt: skip
     finally:
         progress.close()
     metrics = save_result(s, target, result, out)
@@ -397,7 +399,7 @@ def cmd_run(args) -> int:
         s.estimator.kind = args.estimator
     if args.gain is not None:
         s.gain.criterion = args.gain
-    return _run_scenario(s, args.out, args.meshcat, args.force, args.scenario)
+    return _run_scenario(s, args.out, args.meshcat, args.force, args.scenario, args.save_frames)
 
 
 def cmd_demo(args) -> int:
@@ -569,6 +571,9 @@ def build_parser() -> argparse.ArgumentParser:
     rn.add_argument("--gain", choices=["fix", "ise", "iae", "jeu"], default=None,
                     help="override gain.criterion")  # fmt: skip
     _add_out(rn, "out/run")
+    rn.add_argument("--save-frames", action="store_true",
+                    help="save every camera frame the servo saw in OUT/frames/ (PNG): "
+                    "`rodservo extract OUT/frames` reruns the perception on them")  # fmt: skip
     rn.add_argument("--meshcat", action="store_true",
                     help="show the run in Meshcat (localhost); Enter ends")  # fmt: skip
     rn.set_defaults(func=cmd_run)

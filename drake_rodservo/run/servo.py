@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import yaml
@@ -18,6 +19,7 @@ from pydrake.systems.analysis import InitializeParams, Simulator
 from threadpoolctl import threadpool_limits
 
 from drake_rodservo.app import signals
+from drake_rodservo.app.outputs import write_image
 from drake_rodservo.config.build import feature_basis, motion_units, servo_params
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core.servo import initial_state, step
@@ -26,6 +28,7 @@ from drake_rodservo.run.metrics import run_metrics
 from drake_rodservo.run.target import Target, record_target  # noqa: F401 (re-export)
 from drake_rodservo.sim.closed_loop import ClosedLoop, build_closed_loop
 from drake_rodservo.sim.motion import SimulationError, advance_to
+from drake_rodservo.sim.scene import rgb_frame
 
 
 @dataclass
@@ -37,10 +40,12 @@ class ServoResult:
     exit_code: int | None = None  # of the signal that interrupted the run (130, 143, 129)
 
 
-def run_servo(s: Scenario, target: Target, meshcat=None, on_step=None) -> ServoResult:
+def run_servo(s: Scenario, target: Target, meshcat=None, on_step=None,
+              frames_dir: Path | None = None) -> ServoResult:  # fmt: skip
     """Servo from robot.start to target.features through the camera; log every frame.
 
-    `on_step(frame, {"pixel_error": px})` is called after each frame. BLAS runs
+    `on_step(frame, {"pixel_error": px})` is called after each frame; with `frames_dir`,
+    every camera frame the servo saw is saved there (frame_00000.png, ...). BLAS runs
     single-threaded meanwhile: the loop's matrices are tiny, and idle OpenBLAS threads
     spinning on the second core slowed the CPU renderer from 13 to 20 ms a frame.
     """
@@ -48,7 +53,7 @@ def run_servo(s: Scenario, target: Target, meshcat=None, on_step=None) -> ServoR
         loop = build_closed_loop(s, meshcat=meshcat)
         context = loop.diagram.CreateDefaultContext()
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
-        return _finish(s, target, loop, context, on_step=on_step)
+        return _finish(s, target, loop, context, on_step=on_step, frames_dir=frames_dir)
 
 
 def start_simulator(loop: ClosedLoop, context, resume: bool = False) -> Simulator:
@@ -62,12 +67,23 @@ def start_simulator(loop: ClosedLoop, context, resume: bool = False) -> Simulato
 
 
 def _finish(s, target, loop, context, before: History | None = None, on_step=None,
-            share=None) -> ServoResult:  # fmt: skip
+            share=None, frames_dir: Path | None = None) -> ServoResult:  # fmt: skip
     """Run frames to an end rule; the history (after `before`, the frames already run
     elsewhere) from the loggers; metrics. With `share`, keep the state after babbling."""
     simulator = start_simulator(loop, context, resume=before is not None)
     supervisor = loop.supervisor
     reason, message, exit_code = None, "", None
+
+    def save_frame():  # frame k at k T, as the extractor saw it (the logger's cached image)
+        if frames_dir is not None:
+            k = supervisor.frames(context)
+            if abs(context.get_time() - k * loop.period) < 1e-9:
+                image = loop.diagram.GetOutputPort("color_image").Eval(context)
+                write_image(Path(frames_dir) / f"frame_{k:05d}.png", rgb_frame(image))
+
+    if frames_dir is not None:
+        Path(frames_dir).mkdir(parents=True, exist_ok=True)
+    save_frame()
     wall0 = time.perf_counter()
     try:
         while reason is None:
@@ -79,6 +95,8 @@ def _finish(s, target, loop, context, before: History | None = None, on_step=Non
                 share.keep(loop, context)
             reason = supervisor.end_reason(context)
             message = supervisor.end_message(context)
+            if reason is None:
+                save_frame()
     except KeyboardInterrupt as e:  # Ctrl-C, SIGTERM, SIGHUP (app.signals)
         reason, exit_code = "interrupted", signals.exit_code(e)
         message = f"interrupted ({signals.describe(e)}) after {supervisor.frames(context)} frames"
