@@ -48,6 +48,7 @@ def build(s, target_features):
         connect(extractor, name, supervisor, name)
         connect(extractor, name, estimator, name)
     connect(extractor, "visible_fraction", estimator, "visible_fraction")
+    connect(extractor, "seen", supervisor, "seen")
     connect(s_star, "y0", supervisor, "target")
     connect(supervisor, "directive", estimator, "directive")
     for system in (supervisor, adapter, controller):

@@ -11,6 +11,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
+from drake_rodservo.core.control import ERROR_POINTS
 from drake_rodservo.sim.closed_loop import ServoSystems, connect_servo
 from drake_rodservo.sim.systems import (
     GainAdapter,
@@ -18,6 +19,12 @@ from drake_rodservo.sim.systems import (
     ServoSupervisor,
     ShapeController,
 )
+
+
+def seen_for(visible: float) -> np.ndarray:
+    """A partial view's seen mask: the first `visible` of the curve seen, the rest hidden."""
+    grid = np.linspace(0.0, 1.0, ERROR_POINTS)
+    return (grid <= visible + 1e-12).astype(float) if visible < 1.0 else np.ones(ERROR_POINTS)
 
 
 class FeatureStream(LeafSystem):
@@ -37,6 +44,9 @@ class FeatureStream(LeafSystem):
         self.DeclareVectorOutputPort("valid", 1, lambda c, o: o.SetAtIndex(0, self._seen(c)[1]))
         self.DeclareVectorOutputPort(
             "visible_fraction", 1, lambda c, o: o.SetAtIndex(0, self._seen(c)[2])
+        )
+        self.DeclareVectorOutputPort(
+            "seen", ERROR_POINTS, lambda c, o: o.SetFromVector(seen_for(self._seen(c)[2]))
         )
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
 

@@ -156,3 +156,21 @@ def test_constrained_command_is_eq_30_inside_and_slides_along_the_workspace_edge
     Gb, hb = box_constraints([0.33, 0.33])
     dr = constrained_command(J, e, 1.0, np.vstack([Gb, Gw]), np.r_[hb, hw])
     assert dr[1] <= 1e-9 and dr[0] > 0.1  # slides along the edge toward +x
+
+
+def test_the_weighted_error_keeps_what_was_seen_and_damps_the_completion(scenario, rng):
+    from drake_rodservo.config.build import feature_basis
+    from drake_rodservo.core.control import ERROR_POINTS, pixel_error, weighted_error
+
+    basis = feature_basis(scenario.features)
+    e = rng.normal(0, 5, basis.size)
+    np.testing.assert_array_equal(weighted_error(basis, e, np.ones(ERROR_POINTS)), e)
+    seen = np.linspace(0, 1, ERROR_POINTS) <= 0.6  # the last 40 % completed, not seen
+    w = np.where(seen, 1.0, 0.1)
+    ew = weighted_error(basis, e, w)
+    zero = np.zeros(basis.size)
+    assert pixel_error(basis, ew, zero) < pixel_error(basis, e, zero)
+    B = basis.matrix(np.linspace(0, 1, ERROR_POINTS))
+    seen_part = lambda x: (B @ x.reshape(-1, 2))[seen]  # noqa: E731
+    # on the seen part the weighted error stays close to the error
+    assert np.linalg.norm(seen_part(ew) - seen_part(e)) < 0.35 * np.linalg.norm(seen_part(e))

@@ -86,7 +86,7 @@ def test_odd_inputs_and_outputs_say_what_they_are(tmp_path, capsys):
     (tmp_path / "loop2").symlink_to(tmp_path / "loop1")
     (tmp_path / "dangling").symlink_to(tmp_path / "nowhere" / "x")
     cases = {
-        ("extract", str(tmp_path), "--out", str(tmp_path / "x.json")): "is a folder",
+        ("extract", str(tmp_path), "--out", str(tmp_path / "x.json")): "a folder without image",
         ("extract", "/dev/zero", "--out", str(tmp_path / "x.json")): "not a regular file",
         ("extract", "/dev/null", "--out", str(tmp_path / "x.json")): "not a regular file",
         ("run", "--out", str(tmp_path / "loop1")): "cannot be resolved",

@@ -9,7 +9,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from fake_camera import servo_diagram
+from fake_camera import seen_for, servo_diagram
 from fake_robot import LinearRod, SnappingRod
 from pydrake.systems.analysis import Simulator
 
@@ -25,7 +25,7 @@ def _pure(params, k_config, rod, target, frames, spoil=None):
         s_k, visible = rod.features(state.command), 1.0
         if spoil is not None:
             s_k, visible = spoil(k, s_k)
-        state, out = servo.step(params, state, s_k, target, visible)
+        state, out = servo.step(params, state, s_k, target, visible, seen_for(visible))
         outs.append((out, rules.holding(end)))  # holding since an earlier frame
         if not out.babbling:
             end = rules.update(end, out.pixel_error, out.valid, False, out.probing)
@@ -84,6 +84,7 @@ def test_babbling_blind_nan_and_partial_frames(params, scenario):
         return s, (0.5 if k % 11 == 3 else 0.1 if k % 13 == 4 else 1.0)
 
     target = LinearRod(params, np.random.default_rng(7)).features(params.r0 + [0.01, 0.004])
+    params = dataclasses.replace(params, hidden_weight=0.1)  # partial views weighted
     outs, _ = _compare(params, scenario.controller,
                        lambda: LinearRod(params, np.random.default_rng(7)), target, 200,
                        spoil)  # fmt: skip

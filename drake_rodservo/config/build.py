@@ -112,6 +112,7 @@ RANGES = {
     "controller.diverged_ratio": (1.01, 100.0),
     "controller.diverged_px": (0.0, 1e4),
     "controller.lost_rod_frames": (1, 10000),
+    "controller.hidden_weight": (0.0, 1.0),
     "recovery.max_attempts": (0, 20),
     "recovery.error_ratio": (1.01, 100.0),
     "recovery.error_px": (0.0, 1e4),
@@ -437,4 +438,5 @@ def servo_params(s: Scenario) -> ServoParams:
         probe_radius=s.recovery.probe_radius,
         floor_px=s.controller.tolerance_px,
         min_visible_fraction=s.estimator.min_visible_fraction,
+        hidden_weight=s.controller.hidden_weight,
     )

@@ -323,6 +323,9 @@ class ControllerConfig:
     """... and by at least this many pixels."""
     lost_rod_frames: int = 30
     """Lost when this many consecutive frames hold no usable rod."""
+    hidden_weight: float = 1.0
+    """Weight, in the control error, of the part of a partial view that was completed from
+    the prediction rather than seen (1: the whole completed curve, as a full view)."""
 
 
 @dataclass

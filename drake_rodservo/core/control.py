@@ -64,6 +64,22 @@ def pixel_error(basis, s: np.ndarray, s_target: np.ndarray, num_points: int = 50
     return float(np.sqrt(np.mean(np.sum(diff**2, axis=1))))
 
 
+ERROR_POINTS = 50  # the uniform rho at which pixel errors and seen-weights are taken
+
+
+def weighted_error(basis, e: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
+    """The feature error e with the curve's points weighted: pinv(B) diag(w) B e, B at
+    ERROR_POINTS uniform rho. With all weights 1 it is e; with the hidden part of a partial
+    view weighted down, the error steers by what was seen, not by the completion."""
+    if weights is None or np.all(np.asarray(weights) == 1.0):
+        return np.asarray(e, dtype=float)
+    B = _uniform_matrix(basis, ERROR_POINTS)
+    E = np.asarray(e, dtype=float).reshape(-1, 2)
+    control = np.linalg.lstsq(B, np.asarray(weights, dtype=float)[:, None] * (B @ E),
+                              rcond=None)[0]  # fmt: skip
+    return control.reshape(-1)
+
+
 def box_constraints(bound) -> tuple[np.ndarray, np.ndarray]:
     """|dr_i| <= bound_i as rows G dr <= h."""
     bound = np.asarray(bound, dtype=float)

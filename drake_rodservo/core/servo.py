@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_rodservo.core import supervisor
-from drake_rodservo.core.control import ControlParams, frame_command
+from drake_rodservo.core.control import ERROR_POINTS, ControlParams, frame_command
 from drake_rodservo.core.estimators import estimate_frame, latch_motion
 from drake_rodservo.core.features import FeatureBasis, FeatureError, fit, fit_partial, reconstruct
 from drake_rodservo.core.gains import GainAdapter
@@ -58,6 +58,18 @@ class Observation:
     seen: np.ndarray | None = None  # (M, 2) the visible points of a partial view
     guided: bool = False  # a partial view completed with the prior (else: gaps bridged)
     extraction: Centerline | None = None  # what perception found (path, marker), to draw
+
+    def seen_mask(self) -> np.ndarray:
+        """(ERROR_POINTS,) 1 where the curve at uniform rho was seen, 0 where completed."""
+        grid = np.linspace(0.0, 1.0, ERROR_POINTS)
+        c = self.extraction
+        if not self.valid or c is None or not c.partial or c.weights is None:
+            return np.ones(ERROR_POINTS)
+        seen_rho = c.rho[c.weights > BRIDGED]
+        if len(seen_rho) == 0:
+            return np.zeros(ERROR_POINTS)
+        near = np.abs(grid[:, None] - seen_rho[None, :]).min(axis=1)
+        return (near <= 1.0 / (ERROR_POINTS - 1)).astype(float)
 
     @staticmethod
     def invalid(p: int, num_points: int, message: str) -> Observation:
@@ -163,6 +175,7 @@ class ServoParams:
     floor_px: float = 0.0  # no stall recovery below this error (the servo's tolerance)
     min_visible_fraction: float = 0.0  # below: no estimator update (a partial view)
     probe_radius: float = 0.0  # metres; 0: no probe (a stall recovers by babbling)
+    hidden_weight: float = 1.0  # the control error's weight of a partial view's hidden part
 
     def __post_init__(self):
         if self.law not in ("clip", "qp"):
@@ -184,7 +197,7 @@ class ServoParams:
             max_recoveries=self.max_recoveries, recovery_ratio=self.recovery_ratio,
             recovery_px=self.recovery_px, covariance_inflation=self.covariance_inflation,
             stall_steps=self.stall_steps, floor_px=self.floor_px,
-            probe_radius=self.probe_radius,
+            probe_radius=self.probe_radius, hidden_weight=self.hidden_weight,
         )  # fmt: skip
 
     def control(self) -> ControlParams:
@@ -252,13 +265,15 @@ def step(
     s_k: np.ndarray | None,
     s_target: np.ndarray,
     visible: float = 1.0,
+    seen: np.ndarray | None = None,
 ) -> tuple[ServoState, StepOut]:
     """One frame of the servo (see the module docstring for the order of its pieces).
 
     `visible`: the fraction of the rod the frame showed (Observation.visible_fraction);
-    below params.min_visible_fraction the estimator skips the update."""
+    below params.min_visible_fraction the estimator skips the update. `seen`: where the
+    curve was seen (Observation.seen_mask), for the control error of a partial view."""
     sp, layout = params.supervisor(), supervisor.SupervisorLayout(params.p, params.q)
-    a = supervisor.assess(sp, layout, state.supervisor, s_k, s_target)  # 1.
+    a = supervisor.assess(sp, layout, state.supervisor, s_k, s_target, seen)  # 1.
     s_k = np.asarray(s_k, dtype=float) if a.valid else None
     est = estimate_frame(params.estimator, state.estimator, state.s_prev,
                          state.dr_since_prev, s_k, visible, params.min_visible_fraction,

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_rodservo.core.control import HOLD, SCRIPTED, SERVO, pixel_error
+from drake_rodservo.core.control import HOLD, SCRIPTED, SERVO, pixel_error, weighted_error
 
 STALL_IMPROVEMENT = 0.03  # an improvement by less than this fraction is no progress
 PROBE_IMPROVEMENT = 0.25  # a probe ends when the error fell by this fraction of the best
@@ -60,6 +60,7 @@ class SupervisorParams:
     stall_steps: int = 0
     floor_px: float = 0.0
     probe_radius: float = 0.0
+    hidden_weight: float = 1.0  # the control error's weight of a partial view's hidden part
 
     @property
     def p(self) -> int:
@@ -135,14 +136,27 @@ def usable(s_k) -> bool:
 
 
 def assess(
-    params: SupervisorParams, layout: SupervisorLayout, x: np.ndarray, s_k, s_target
+    params: SupervisorParams,
+    layout: SupervisorLayout,
+    x: np.ndarray,
+    s_k,
+    s_target,
+    seen=None,
 ) -> Assessment:
-    """The frame's error and the supervisor's decisions that do not need this frame's J."""
+    """The frame's error and the supervisor's decisions that do not need this frame's J.
+
+    `seen` (ERROR_POINTS,): 1 where a partial view's curve was seen, 0 where it was
+    completed from the prior (None: all seen); the control error weighs the completed part
+    by params.hidden_weight (core.control.weighted_error). The pixel error, which the end
+    rules and the recovery read, stays that of the whole curve."""
     valid = usable(s_k)
     s_ref = np.asarray(s_k, dtype=float) if valid else layout.get(x, "s_ref")
     has_ref = bool(np.all(np.isfinite(s_ref)))
     err_px = pixel_error(params.basis, s_ref, s_target) if has_ref else np.inf
     e = (s_ref - s_target) if has_ref else np.zeros(layout.p)  # eq. (26)
+    if valid and seen is not None and params.hidden_weight != 1.0:
+        w = np.where(np.asarray(seen) > 0.5, 1.0, params.hidden_weight)
+        e = weighted_error(params.basis, e, w)
     kind, best_px = int(layout.get(x, "kind")), layout.get(x, "best_px")
     mark_px, since_mark = layout.get(x, "mark_px"), int(layout.get(x, "since_mark"))
     found = valid and kind == PROBE and err_px < (1 - PROBE_IMPROVEMENT) * best_px

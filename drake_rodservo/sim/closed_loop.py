@@ -123,6 +123,7 @@ def connect_servo(builder: DiagramBuilder, systems: ServoSystems) -> None:
         builder.Connect(x.GetOutputPort(name), sup.GetInputPort(name))
         builder.Connect(x.GetOutputPort(name), est.GetInputPort(name))
     builder.Connect(x.GetOutputPort("visible_fraction"), est.GetInputPort("visible_fraction"))
+    builder.Connect(x.GetOutputPort("seen"), sup.GetInputPort("seen"))
     builder.Connect(est.GetOutputPort("prediction"), x.GetInputPort("prior"))
     builder.Connect(sup.GetOutputPort("directive"), est.GetInputPort("directive"))
     for system in (sup, gain, ctl):

@@ -29,7 +29,7 @@ from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, Valu
 from pydrake.systems.sensors import ImageRgba8U
 
 from drake_rodservo.core import gains, supervisor
-from drake_rodservo.core.control import SERVO, ControlParams, frame_command
+from drake_rodservo.core.control import ERROR_POINTS, SERVO, ControlParams, frame_command
 from drake_rodservo.core.end_rules import EndRules
 from drake_rodservo.core.estimators import estimate_frame, latch_motion
 from drake_rodservo.core.features import FeatureBasis
@@ -71,8 +71,9 @@ class FeatureExtractor(LeafSystem):
     observation output is this frame's (computed from the image); the update latches it
     in the Context (``last_observation``) for readers after the frame. Vector outputs:
     ``features`` (p), ``valid`` (1: 1.0 when the frame gave features), ``visible_fraction``
-    (1: of the rod's length in view), ``centerline`` (2 N px, first point at the held end)
-    and ``rho`` (N).
+    (1: of the rod's length in view), ``centerline`` (2 N px, first point at the held end),
+    ``rho`` (N) and ``seen`` (ERROR_POINTS: 1 where the curve at uniform rho was seen, 0
+    where a partial view was completed from the prior).
 
     .. pydrake_system::
 
@@ -88,6 +89,7 @@ class FeatureExtractor(LeafSystem):
         - visible_fraction
         - centerline
         - rho
+        - seen
         - last_observation
     """
 
@@ -123,6 +125,7 @@ class FeatureExtractor(LeafSystem):
             ("visible_fraction", 1, lambda o: [o.visible_fraction]),
             ("centerline", 2 * n, lambda o: o.centerline.reshape(-1)),
             ("rho", n, lambda o: o.rho),
+            ("seen", ERROR_POINTS, lambda o: o.seen_mask()),
         ):
             self.DeclareVectorOutputPort(
                 name, size, self._vector_of(field), prerequisites_of_calc=seen
@@ -481,6 +484,7 @@ class ServoSupervisor(LeafSystem):
         - jacobian
         - command
         - command_clipped (optional)
+        - seen (optional)
         output_ports:
         - error
         - pixel_error
@@ -505,13 +509,15 @@ class ServoSupervisor(LeafSystem):
         self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q))
         self.command_port = _vector_input(self, "command", r0)
         self.clipped_port = _vector_input(self, "command_clipped", [0.0])
+        self.seen_port = _vector_input(self, "seen", np.ones(ERROR_POINTS))
         self._x = self.DeclareDiscreteState(
             self._layout.initial(params, np.asarray(r0, dtype=float))
         )
         self._end = self.DeclareDiscreteState(self._rules.initial())
         self._frames = self.DeclareDiscreteState([0.0, np.nan])  # count, last pixel error
         frame = {port.ticket() for port in (self.features_port, self.valid_port,
-                                            self.target_port)} | {self.xd_ticket()}  # fmt: skip
+                                            self.target_port, self.seen_port)} | {
+            self.xd_ticket()}  # fmt: skip
         self._assessment = _cache(self, "assessment", self._calc_assessment, frame)
         self._plan = _cache(
             self,
@@ -555,7 +561,8 @@ class ServoSupervisor(LeafSystem):
     def _calc_assessment(self, context):
         x = context.get_discrete_state(self._x).get_value()
         return supervisor.assess(self._params, self._layout, x, self._frame_features(context),
-                                 self.target_port.Eval(context))  # fmt: skip
+                                 self.target_port.Eval(context),
+                                 _value(self.seen_port, context))  # fmt: skip
 
     def _calc_plan(self, context):
         a = self._assessment.Eval(context)
