@@ -8,5 +8,5 @@ camera: {render_robot: false}
 perception: {sampling: fps, smoothing: 0.0, refine_ends: false}
 features: {basis: nurbs, order: 8}
 estimator: {ukf_W: 20.7, lkf_R: 20.7, rls_max_covariance: 0.0}
-controller: {law: clip}
+controller: {law: clip, hidden_weight: 1.0}
 recovery: {max_attempts: 0}

@@ -323,9 +323,11 @@ class ControllerConfig:
     """... and by at least this many pixels."""
     lost_rod_frames: int = 30
     """Lost when this many consecutive frames hold no usable rod."""
-    hidden_weight: float = 1.0
+    hidden_weight: float = 0.1
     """Weight, in the control error, of the part of a partial view that was completed from
-    the prediction rather than seen (1: the whole completed curve, as a full view)."""
+    the prediction rather than seen (1: the whole completed curve, as a full view; the
+    paper's method sees the whole rod). 0.1 turned the yaw class's one failure, a held end
+    hidden by the wrist, into a convergence with UKF, LKF and RLS (docs/RESULTS.md)."""
 
 
 @dataclass
