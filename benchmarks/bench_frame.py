@@ -1,0 +1,105 @@
+"""What a camera frame costs beside the physics: the default loop against the scene alone.
+
+One call prints the real-time factor of the default closed loop (``run_servo`` on the
+default task), that of the scene without a camera on the same motion budget (the plant and
+the differential IK only), their ratio (issue 19's figure: 1 would mean the frame costs
+nothing beyond the physics), and a per-frame profile of the loop: the render (the camera
+image, noise and copies included), the perception (``core.servo.observe``), the servo's
+four numeric systems, and the rest (plant, IK, loggers, the Simulator). The parts are timed
+by wrapping the systems' own calculations; each wrap costs about a microsecond.
+
+    .venv/bin/python benchmarks/bench_frame.py
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+
+from drake_rodservo.config.build import load_scenario
+from drake_rodservo.sim import systems
+from drake_rodservo.sim.motion import SceneRun
+from drake_rodservo.sim.scene import build_scene
+
+SECONDS = defaultdict(float)
+
+
+def _timed(cls, name: str, part: str):
+    original = getattr(cls, name)
+
+    def wrapper(self, *args):
+        t0 = time.perf_counter()
+        try:
+            return original(self, *args)
+        finally:
+            SECONDS[part] += time.perf_counter() - t0
+
+    setattr(cls, name, wrapper)
+
+
+def _instrument() -> None:
+    """Perception inside the extractor's calculation; the image's evaluation (the render)
+    is what remains of it."""
+    original_observe = systems.observe
+
+    def observe(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return original_observe(*args, **kwargs)
+        finally:
+            SECONDS["perception"] += time.perf_counter() - t0
+
+    systems.observe = observe
+    _timed(systems.FeatureExtractor, "_calc_observation", "extractor")
+    for cls, names in ((systems.JacobianEstimator, ("_calc_estimate", "_update")),
+                       (systems.ServoSupervisor, ("_calc_assessment", "_calc_plan", "_update")),
+                       (systems.GainAdapter, ("_calc_gain", "_update")),
+                       (systems.ShapeController, ("_calc_frame", "_update"))):  # fmt: skip
+        for name in names:
+            _timed(cls, name, "servo")
+
+
+def scene_rtf(seconds: float) -> float:
+    """The scene without a camera, the grip holding still then moving slowly."""
+    s = load_scenario()
+    run = SceneRun.start(build_scene(s, with_camera=False))
+    t0 = time.perf_counter()
+    run.move_to(run.command + [0.02, 0.0], speed=0.01)
+    run.advance(max(seconds - run.time, 0.0))
+    return run.time / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    from drake_rodservo.run.servo import run_servo
+    from drake_rodservo.run.target import record_target
+
+    s = load_scenario()
+    target = record_target(s)
+    _instrument()
+    result = run_servo(s, target)
+    frames, wall = len(result.history), result.metrics["wall_time_s"]
+    sim = result.metrics["sim_time_s"]
+    loop_rtf = sim / wall
+    plant_rtf = scene_rtf(min(sim, 6.0))
+    render = SECONDS["extractor"] - SECONDS["perception"]
+    parts = {"render (image, noise, copies)": render, "perception (observe)": SECONDS[
+        "perception"], "servo systems (4)": SECONDS["servo"]}  # fmt: skip
+    rest = wall - sum(parts.values())
+    per_frame_plant = wall / frames - sum(parts.values()) / frames
+    print(f"default loop, {frames} frames ({result.end_reason}): {loop_rtf:.2f}x real time")
+    print(f"scene without a camera (plant + IK): {plant_rtf:.2f}x real time")
+    print(f"ratio loop / scene: {loop_rtf / plant_rtf:.3f} (issue 19: bar 0.28, goal 0.5)")
+    print("per frame (ms):")
+    for name, value in parts.items():
+        print(f"  {name:32s} {1e3 * value / frames:6.2f}")
+    print(f"  {'rest (plant, IK, loggers, ...)':32s} {1e3 * rest / frames:6.2f}")
+    period = 1.0 / s.camera.rate_hz
+    print(f"  {'the plant alone would take':32s} {1e3 * period / plant_rtf:6.2f}")
+    print(
+        f"  frame work / plant: {(sum(parts.values()) / frames) / (period / plant_rtf):.2f}"
+        f" (issue 19: bar 2.5, goal 1); rest per frame {1e3 * per_frame_plant:.2f} ms"
+    )
+
+
+if __name__ == "__main__":
+    main()
