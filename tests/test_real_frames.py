@@ -223,3 +223,23 @@ def test_the_frames_of_a_servo_run_give_the_features_the_servo_computed(tmp_path
               for r, s, ok in zip(records, history["features"], history["valid"], strict=True)
               if ok and r["valid"]]  # fmt: skip
     assert len(errors) >= len(frames) - 1 and max(errors) < 0.5
+
+
+@pytest.mark.parametrize(("color", "hue"), [((200, 30, 120), 164), ((200, 90, 20), 12)])
+def test_reddish_rods_are_learned_across_the_hue_circle(color, hue):
+    rgb, truth, _ = draw_rod(thickness=7, noise=4.0, color=color, marker=False, rng=RNG)
+    colors = rod_colors(rgb, truth[len(truth) // 3])
+    assert colors.lower[0] <= hue <= colors.upper[0] and colors.lower[0] < colors.upper[0]
+    params = dataclasses.replace(
+        perception_params(load_scenario().perception),
+        rod_hsv_lower=colors.lower,
+        rod_hsv_upper=colors.upper,
+    )
+    c = extract_centerline(rgb, params, start=truth[0])
+    assert np.sqrt(np.mean(distance_to_polyline(c.points, truth) ** 2)) < 1.5
+
+
+def test_a_red_rod_whose_hues_straddle_zero_is_refused_by_name():
+    rgb, truth, _ = draw_rod(thickness=7, noise=4.0, color=(230, 20, 5), marker=False, rng=RNG)
+    with pytest.raises(PerceptionError, match="run across 0 / 180"):
+        rod_colors(rgb, truth[len(truth) // 3])

@@ -717,6 +717,12 @@ def rod_colors(image: np.ndarray, seed, tolerance=COLOR_TOLERANCE) -> RodColors:
     if not (0 <= u < w and 0 <= v < h):
         raise PerceptionError(f"color seed ({u}, {v}) is outside the {w} x {h} image")
     hsv = _hsv(rgb)
+    # Hue is a circle (0 = 180, red): grow and measure it turned by half a turn when the
+    # seed is reddish, so that a red rod's hues do not split across 0 / 180.
+    turn = 90 if min(_seed_colour(hsv, u, v)[0], 180 - _seed_colour(hsv, u, v)[0]) < 30 else 0
+    if turn:
+        hsv = hsv.copy()
+        hsv[..., 0] = (hsv[..., 0].astype(int) + turn) % 180
     seed_hsv = _seed_colour(hsv, u, v)
     grey = min(seed_hsv[1], seed_hsv[2]) < GREY_SATURATION  # hue is noise: by S and V only
     tolerance = GREY_TOLERANCE if grey else tolerance
@@ -742,6 +748,16 @@ def rod_colors(image: np.ndarray, seed, tolerance=COLOR_TOLERANCE) -> RodColors:
     lower = [max(int(lo[i]) - COLOR_MARGIN[i], 0) for i in range(3)]
     upper = [min(int(hi[i]) + COLOR_MARGIN[i], 255) for i in range(3)]
     upper[0] = min(upper[0], 180)
+    if turn and not grey:  # back to OpenCV's hue; one box cannot hold a range across 0
+        lower[0], upper[0] = lower[0] - turn, upper[0] - turn
+        if lower[0] < 0 <= upper[0]:
+            raise PerceptionError(
+                f"color seed ({u}, {v}): the rod's hues run across 0 / 180 (red: "
+                f"{lower[0] % 180} to {upper[0]}), which one HSV range cannot hold; give "
+                "--hsv-lower and --hsv-upper by hand for one side of it"
+            )
+        lower[0], upper[0] = lower[0] % 180, upper[0] % 180
+        seed_hsv = ((seed_hsv[0] - turn) % 180, seed_hsv[1], seed_hsv[2])
     if grey:
         lower[0], upper[0] = 0, 180
     else:  # a coloured rod: its highlights are bright and paler (less saturated)
