@@ -30,6 +30,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from drake_rodservo import __version__
+from drake_rodservo.app.outputs import write_text
 from drake_rodservo.app.signals import worker_init
 
 
@@ -59,16 +60,6 @@ def task_key(task) -> str:
     the SHA-256 of the task and CODE_VERSION."""
     text = json.dumps({"task": task, "code": CODE_VERSION}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write text to path through a temporary file and a rename: never half a file."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def read_cached(path: Path) -> tuple[dict | None, float | None]:
@@ -233,8 +224,8 @@ def map_tasks(
                 i, path = futures[future]
                 results[i], times[i] = future.result()
                 if path is not None:
-                    write_atomic(path.with_suffix(".seconds"), f"{times[i]:.3f}")
-                    write_atomic(path, json.dumps(results[i]))
+                    write_text(path.with_suffix(".seconds"), f"{times[i]:.3f}")
+                    write_text(path, json.dumps(results[i]))
                 done += 1
                 bar.update(1)
                 if bar.disable:

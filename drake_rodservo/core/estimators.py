@@ -297,6 +297,15 @@ def estimate_frame(
     return FrameEstimate(x, estimator.jacobian(x), updated, t2_prior, t2_post)
 
 
+def predicted_features(estimator, state, s_prev, dr_since_prev) -> np.ndarray | None:
+    """The features the next frame should show: the last valid frame's moved by the motion
+    commanded since, through the current estimate (s_prev + J dr); None before any (the
+    prior of a partial view, core.servo.observe)."""
+    if s_prev is None:
+        return None
+    return np.asarray(s_prev) + estimator.jacobian(state) @ np.asarray(dr_since_prev)
+
+
 def latch_motion(s_prev, dr_since_prev, s_k, dr) -> tuple[np.ndarray | None, np.ndarray]:
     """What the estimator keeps for the next frame: the last valid features, and the motion
     commanded since they were seen (dr_k on a valid frame; accumulated on a frame without)."""

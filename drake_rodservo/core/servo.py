@@ -89,8 +89,8 @@ def observe(
 ) -> Observation:
     """Perception (Section IV-A) and features (Section III-A) of one RGB(A) frame.
 
-    `prior`: the features this frame is expected to show (``prediction``: the last valid
-    frame's moved by J dr), or None. A fully visible rod is fitted as in the paper (eq. 7)
+    `prior`: the features this frame is expected to show (``predicted_features``: the last
+    valid frame's moved by J dr), or None. A fully visible rod is fitted as in the paper (eq. 7)
     whatever the prior; a partial view (see core.perception.extract_centerline) is placed
     along the prior's curve and fitted to the visible points with the prior
     (core.features.fit_partial), so the hidden part is completed by the prediction.
@@ -142,14 +142,6 @@ def curve_length(features: np.ndarray, basis: FeatureBasis) -> float:
 
 
 BRIDGED = 0.5  # points of a lower fit weight were bridged, not seen
-
-
-def prediction(params: ServoParams, state: ServoState) -> np.ndarray | None:
-    """The features the next frame should show: the last valid frame's moved by the motion
-    commanded since, through the current estimate (s_prev + J dr); None before any."""
-    if state.s_prev is None:
-        return None
-    return state.s_prev + params.estimator.jacobian(state.estimator) @ state.dr_since_prev
 
 
 @dataclass(frozen=True, kw_only=True)

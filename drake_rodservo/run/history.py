@@ -99,11 +99,6 @@ class History:
         names = [f.name for f in dataclasses.fields(cls) if f.name != "T1"]
         return cls(**{n: np.concatenate([getattr(h, n) for h in parts]) for n in names})
 
-    @classmethod
-    def from_rows(cls, rows: list[dict]) -> History:
-        names = [f.name for f in dataclasses.fields(cls) if f.name != "T1"]
-        return cls(**{n: np.array([row[n] for row in rows]) for n in names})
-
     def __len__(self) -> int:
         return len(self.time)
 

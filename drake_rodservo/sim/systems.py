@@ -31,7 +31,7 @@ from pydrake.systems.sensors import ImageRgba8U
 from drake_rodservo.core import gains, supervisor
 from drake_rodservo.core.control import ERROR_POINTS, SERVO, ControlParams, frame_command
 from drake_rodservo.core.end_rules import EndRules
-from drake_rodservo.core.estimators import estimate_frame, latch_motion
+from drake_rodservo.core.estimators import estimate_frame, latch_motion, predicted_features
 from drake_rodservo.core.features import FeatureBasis
 from drake_rodservo.core.perception import PerceptionParams
 from drake_rodservo.core.servo import Observation, curve_length, observe
@@ -286,13 +286,10 @@ class JacobianEstimator(LeafSystem):
         output.SetFromVector([float(e.updated), e.prediction_error, e.posterior_error])
 
     def _calc_prediction(self, context, output):
-        s_prev = self._last_valid(context)
-        if s_prev is None:
-            output.SetFromVector(np.full(self._est.p, np.nan))
-            return
-        x = context.get_discrete_state(self._x).get_value()
-        dr_since = context.get_discrete_state(self._dr_since).get_value()
-        output.SetFromVector(s_prev + self._est.jacobian(x) @ dr_since)
+        s = predicted_features(self._est, context.get_discrete_state(self._x).get_value(),
+                               self._last_valid(context),
+                               context.get_discrete_state(self._dr_since).get_value())  # fmt: skip
+        output.SetFromVector(np.full(self._est.p, np.nan) if s is None else s)
 
     def _update(self, context, state):
         estimate = self._estimate.Eval(context)
