@@ -41,11 +41,6 @@ def _write_image(path: Path, rgb: np.ndarray) -> None:
     write_image(path, rgb)
 
 
-def rgb_of(image) -> np.ndarray:
-    """The RGB channels (H, W, 3, uint8) of a Drake ImageRgba8U."""
-    return np.array(image.data, copy=True)[:, :, :3]
-
-
 def shape_record(run) -> dict:
     """JSON-ready description of the rod's current true shape (world frame, metres)."""
     s = run.scene.scenario
@@ -67,7 +62,7 @@ def cmd_shape(args) -> int:
     """Move the gripper to a grip pose, check it got there, write the rod's shape."""
     from drake_rodservo.run.target import check_reached
     from drake_rodservo.sim.motion import SceneRun
-    from drake_rodservo.sim.scene import build_scene
+    from drake_rodservo.sim.scene import build_scene, rgb_frame
 
     check_output_file(args.out, "--out", inputs=[args.scenario])
     if args.image is not None:
@@ -88,7 +83,7 @@ def cmd_shape(args) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_text(args.out, json.dumps(record, indent=2))
     if args.image is not None:
-        _write_image(args.image, rgb_of(run.output("color_image")))
+        _write_image(args.image, rgb_frame(run.output("color_image")))
     print(f"wrote {args.out}")
     return 0
 
@@ -98,7 +93,7 @@ def cmd_scene_demo(args) -> int:
     from drake_rodservo.app.plots import plot_world_shapes
     from drake_rodservo.config.build import start_command
     from drake_rodservo.sim.motion import SceneRun
-    from drake_rodservo.sim.scene import build_scene
+    from drake_rodservo.sim.scene import build_scene, rgb_frame
 
     s = load_scenario(args.scenario)
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
@@ -106,12 +101,12 @@ def cmd_scene_demo(args) -> int:
     r0 = start_command(s)
     path = [r0 + d for d in ([0.0, -0.06], [-0.08, -0.06], [-0.08, 0.0], [0.0, 0.0])]
     shapes = [np.asarray(run.output("true_centerline")).reshape(-1, 2)]
-    _write_image(out / "frame_00.png", rgb_of(run.output("color_image")))
+    _write_image(out / "frame_00.png", rgb_frame(run.output("color_image")))
     for i, r in enumerate(path, start=1):
         run.move_to(np.r_[r, r0[2:]], speed=0.05)
         run.settle(0.3)
         shapes.append(np.asarray(run.output("true_centerline")).reshape(-1, 2))
-        _write_image(out / f"frame_{i:02d}.png", rgb_of(run.output("color_image")))
+        _write_image(out / f"frame_{i:02d}.png", rgb_frame(run.output("color_image")))
     plot_world_shapes(shapes, out / "shapes.png", s)
     print(f"scene demo: {len(shapes)} frames and shapes.png in {out}")
     return 0

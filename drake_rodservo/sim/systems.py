@@ -57,6 +57,23 @@ def _vector_input(system: LeafSystem, name: str, default) -> object:
     return system.DeclareVectorInputPort(name, BasicVector(np.asarray(default, dtype=float)))
 
 
+def _vector_of(source, field):
+    """The calc of a vector output: field(source.Eval(context)) (a port or a cache entry)."""
+
+    def calc(context, output):
+        output.SetFromVector(field(source.Eval(context)))
+
+    return calc
+
+
+def _frame_features(features_port, valid_port, context) -> np.ndarray | None:
+    """This frame's features, or None when the frame gave no usable rod (not valid, or
+    not finite)."""
+    s_k = features_port.Eval(context)
+    usable = valid_port.Eval(context)[0] > 0.5 and np.all(np.isfinite(s_k))
+    return np.array(s_k) if usable else None
+
+
 def _value(port, context) -> np.ndarray:
     """An optional input's value: its model value (``Allocate()``) when not connected."""
     if port.HasValue(context):
@@ -128,7 +145,7 @@ class FeatureExtractor(LeafSystem):
             ("seen", ERROR_POINTS, lambda o: o.seen_mask()),
         ):
             self.DeclareVectorOutputPort(
-                name, size, self._vector_of(field), prerequisites_of_calc=seen
+                name, size, _vector_of(self.observation_port, field), prerequisites_of_calc=seen
             )
         self.DeclareStateOutputPort("last_observation", self._latched)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._latch)
@@ -149,12 +166,6 @@ class FeatureExtractor(LeafSystem):
         length = curve_length(target, self._basis) if np.all(np.isfinite(target)) else None
         prior = prior if np.all(np.isfinite(prior)) else None
         output.set_value(observe(image.data, self._perception, self._basis, prior, length))
-
-    def _vector_of(self, field):
-        def calc(context, output):
-            output.SetFromVector(field(self.observation_port.Eval(context)))
-
-        return calc
 
     def _latch(self, context, state):
         obs = self.observation_port.Eval(context)
@@ -256,9 +267,7 @@ class JacobianEstimator(LeafSystem):
                 np.array(context.get_discrete_state(self._dr_since).get_value()))  # fmt: skip
 
     def _frame_features(self, context) -> np.ndarray | None:
-        s_k = self.features_port.Eval(context)
-        valid = self.valid_port.Eval(context)[0] > 0.5 and np.all(np.isfinite(s_k))
-        return np.array(s_k) if valid else None
+        return _frame_features(self.features_port, self.valid_port, context)
 
     def _last_valid(self, context) -> np.ndarray | None:
         s = context.get_discrete_state(self._s_prev).get_value()
@@ -531,7 +540,7 @@ class ServoSupervisor(LeafSystem):
             ("active", 1, lambda m: [float(m[1].mode == SERVO)], planned),
         ):
             entry = self._assessment if ticket is seen else self._plan
-            self.DeclareVectorOutputPort(name, size, self._vector_of(entry, calc),
+            self.DeclareVectorOutputPort(name, size, _vector_of(entry, calc),
                                          prerequisites_of_calc=ticket)  # fmt: skip
         self.DeclareVectorOutputPort("status", 5, self._calc_status,
                                      prerequisites_of_calc=planned)  # fmt: skip
@@ -544,16 +553,8 @@ class ServoSupervisor(LeafSystem):
         params = servo_params(s)
         return cls(params.supervisor(), s.controller, params.r0)
 
-    @staticmethod
-    def _vector_of(entry, field):
-        def calc(context, output):
-            output.SetFromVector(field(entry.Eval(context)))
-
-        return calc
-
     def _frame_features(self, context):
-        s_k = self.features_port.Eval(context)
-        return np.array(s_k) if self.valid_port.Eval(context)[0] > 0.5 else None
+        return _frame_features(self.features_port, self.valid_port, context)
 
     def _calc_assessment(self, context):
         x = context.get_discrete_state(self._x).get_value()
