@@ -58,11 +58,11 @@ features:
   frequency_scale: 1.0
 estimator: {kind: ukf, initial_covariance: 1.0, min_motion: 0.02, min_visible_fraction: 0.6,
   deadzone: 0.0, ukf_a: 1.0,
-  ukf_U: 0.0001, ukf_dU: 0.0001, ukf_W: 0.03, lkf_Q: 0.0001, lkf_R: 0.03, rls_forgetting: 0.95,
+  ukf_U: 0.0001, ukf_dU: 0.0001, ukf_W: 0.0714, lkf_Q: 0.0001, lkf_R: 0.0714, rls_forgetting: 0.95,
   rls_max_covariance: 10.0, initial_jacobian: zeros, initial_jacobian_scale: 1.0,
   seed: 0}
 babbling: {steps: 48, amplitude: 0.002, yaw_amplitude_deg: 1.0}
-gain: {criterion: fix, lambda0: 2.8, d: 0.001, eps: 0.01, w1: 0.5, w2: 0.5}
+gain: {criterion: trust, scaling: bound, lambda0: 1.0, d: 1.0, eps: 0.01, w1: 0.5, w2: 0.5}
 controller: {v_max: 0.01, v_max_yaw: 0.1, motion_unit: 0.001, yaw_unit: 0.01, tolerance_px: 2.0,
   settle_steps: 15, stall_window: 240, stall_improvement: 0.03, max_steps: 2400, law: qp,
   hold_steps: 60, stop_on_clip: true, diverged_ratio: 1.5, diverged_px: 10.0, lost_rod_frames: 30,

@@ -16,6 +16,8 @@ from drake_rodservo.core.control import (
 from drake_rodservo.core.gains import (
     GainAdapter,
     GainError,
+    bound_gain,
+    bound_rate,
     iae_gradient,
     ise_gradient,
     jeu_gradient,
@@ -174,3 +176,61 @@ def test_the_weighted_error_keeps_what_was_seen_and_damps_the_completion(scenari
     seen_part = lambda x: (B @ x.reshape(-1, 2))[seen]  # noqa: E731
     # on the seen part the weighted error stays close to the error
     assert np.linalg.norm(seen_part(ew) - seen_part(e)) < 0.35 * np.linalg.norm(seen_part(e))
+
+
+# --- scaling "bound" and the trust criterion ------------------------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31), st.floats(0.05, 5.0))
+def test_bound_gain_is_the_smallest_lambda_whose_step_fits(seed, b):
+    J, e, _ = _random_case(seed)
+    lam = bound_gain(J, e, [b, b], eps=1e-3)
+    assert np.all(np.abs(damped_command(J, e, lam)) <= b * (1 + 1e-9))
+    if lam > 1e-3:  # a smaller lambda would not fit: the bound binds
+        assert np.max(np.abs(damped_command(J, e, lam * 0.999))) > b
+
+
+def test_bound_gain_and_rate_are_free_of_the_motion_unit():
+    """Scaling the unit by u scales J by u and b by 1/u: the motion in metres is the same."""
+    J, e, _ = _random_case(3)
+    b, u = 0.3, 0.1
+    lam, lam_u = bound_gain(J, e, [b, b], 1e-9), bound_gain(u * J, e, [b / u, b / u], 1e-9)
+    assert lam_u == pytest.approx(u**2 * lam, rel=1e-6)
+    dr_m = damped_command(J, e, lam)
+    assert u * damped_command(u * J, e, lam_u) == pytest.approx(dr_m, rel=1e-5)
+    assert bound_rate(u * J, [b / u]) == pytest.approx(u**4 * bound_rate(J, [b]))
+
+
+def test_scaling_bound_sets_lambda0_and_d_when_the_law_takes_over():
+    J, e, _ = _random_case(5)
+    bound = (0.2, 0.2)
+    adapter = _adapter("ise", scaling="bound", bound=bound, lambda0=1.5, d=0.5)
+    x = adapter.initial_state()
+    x = adapter.frame(x, J, e, active=False)  # babbling: nothing set
+    assert x[1] == 0.0
+    x = adapter.frame(x, J, e, active=True)
+    lam_b = bound_gain(J, e, bound, adapter.eps)
+    d = 0.5 * bound_rate(J, bound)
+    assert x[1] == pytest.approx(d)
+    assert x[0] == pytest.approx(adapter.step(1.5 * lam_b, J, e, d))  # eq. (33) from 1.5 lambda_b
+    assert x[0] < 1.5 * lam_b  # ISE lowers lambda
+    lam = x[0]
+    x = adapter.frame(x, J, 0.1 * e, active=True)  # still active: eq. (33) only
+    assert x[0] == pytest.approx(adapter.step(lam, J, 0.1 * e, d))
+
+
+def test_trust_keeps_every_step_inside_the_bound_and_tends_to_gauss_newton():
+    J, e, _ = _random_case(8)
+    bound = (0.2, 0.2)
+    adapter = _adapter("trust", scaling="bound", bound=bound, lambda0=1.0)
+    x = adapter.initial_state()
+    for scale in (10.0, 1.0, 1e-4):
+        x = adapter.frame(x, J, scale * e, active=True)
+        dr = damped_command(J, scale * e, x[0])
+        assert np.all(np.abs(dr) <= 0.2 * (1 + 1e-9))
+    assert x[0] == adapter.eps  # a small error: the undamped step fits
+    with pytest.raises(GainError, match="scaling"):
+        _adapter("trust")
+    with pytest.raises(GainError, match="bound"):
+        _adapter("ise", scaling="bound")

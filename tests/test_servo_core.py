@@ -8,7 +8,8 @@ from fake_robot import LinearRod, SnappingRod
 
 from drake_rodservo.config.build import servo_params
 from drake_rodservo.core import servo, supervisor
-from drake_rodservo.core.control import bound_command, damped_command
+from drake_rodservo.core.control import damped_command
+from drake_rodservo.core.gains import bound_gain
 
 
 @pytest.fixture
@@ -33,10 +34,14 @@ def test_babbling_comes_first_closes_its_loop_and_then_eq_30_takes_over(params, 
     assert all(o.babbling for o in outs[:nb]) and not outs[nb].babbling
     np.testing.assert_allclose([o.dr for o in outs[:nb]], params.babbling)
     np.testing.assert_allclose(outs[nb - 1].command, params.r0, atol=1e-12)  # closed loop
-    # Frame nb: lambda by eq. (33) from the updated J, then dr by eq. (30), bounded.
+    # Frame nb: lambda from the updated J (the default "trust": the smallest lambda whose
+    # step fits the bound), then dr by eq. (30), inside the bound, not clipped.
     J, e = outs[nb].jacobian, outs[nb].error
-    lam = params.adapter.step(outs[nb - 1].gain, J, e)
-    expected, _ = bound_command(damped_command(J, e, lam), params.bound)
+    assert params.adapter.criterion == "trust"
+    lam = max(params.adapter.eps, bound_gain(J, e, params.bound, params.adapter.eps))
+    assert outs[nb].gain == pytest.approx(lam)
+    expected = damped_command(J, e, outs[nb].gain)
+    assert np.all(np.abs(expected) <= params.bound * (1 + 1e-9)) and not outs[nb].saturated
     np.testing.assert_allclose(outs[nb].dr, expected)
     np.testing.assert_allclose(outs[nb].command, params.r0 + params.motion_units * expected)
 

@@ -198,6 +198,10 @@ def run_task(job: dict) -> dict:
         "min_visible_fraction": m["min_visible_fraction"],
         "partial_view_fraction": m["partial_view_fraction"],
         "lost_frames": m["lost_frames"],
+        "approach_steps": m["approach_steps"],
+        "approach_saturated_fraction": m["approach_saturated_fraction"],
+        "approach_gain_first": m["approach_gain_first"],
+        "approach_gain_last": m["approach_gain_last"],
         "wall_time_s": time.perf_counter() - t0,
     }
 
@@ -235,6 +239,10 @@ def summarize(results: list[dict]) -> dict:
             "median_final_error_px": _median([r.get("final_error_px") for r in rows]),
             "median_true_shape_error_mm": _median([r.get("true_shape_error_mm") for r in rows]),
             "median_holding_error_max_px": _median([r.get("holding_error_max_px") for r in ok]),
+            # the share of approach steps (before the tolerance) the bound clipped
+            "median_approach_saturated_fraction": _median(
+                [r.get("approach_saturated_fraction") for r in rows]
+            ),
             "median_wall_time_s": _median([r.get("wall_time_s") for r in rows]),
         }
     return summary

@@ -28,6 +28,7 @@ from drake_rodservo.app.outputs import (
 )
 from drake_rodservo.config.build import load_scenario
 from drake_rodservo.config.scenario import ScenarioError
+from drake_rodservo.core.gains import CRITERIA
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
@@ -563,7 +564,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="scenario YAML (default: the package's default)")  # fmt: skip
     rn.add_argument("--estimator", choices=["ukf", "lkf", "rls"], default=None,
                     help="override estimator.kind")  # fmt: skip
-    rn.add_argument("--gain", choices=["fix", "ise", "iae", "jeu"], default=None,
+    rn.add_argument("--gain", choices=list(CRITERIA), default=None,
                     help="override gain.criterion")  # fmt: skip
     _add_out(rn, "out/run")
     rn.add_argument("--save-frames", action="store_true",

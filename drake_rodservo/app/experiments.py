@@ -452,15 +452,25 @@ GAIN_SETTINGS = (
 )
 
 
+IVE_D_FACTOR = 0.1  # d of the paper's criteria in the unit-free scaling (gain.scaling bound)
+
+
 def gain_scenario(st: Scenario, label: str) -> Scenario:
-    """Section IV-E's setting on task st: the LKF, v_max = 0.02 m/s, lambda0 = 7.2 (times
-    the ratio st.gain.lambda0 / 2.8, so a perturbed lambda stays perturbed), d = 0.001,
-    and the criterion and weights of GAIN_SETTINGS' `label`."""
+    """Section IV-E's setting on task st: the LKF, v_max = 0.02 m/s, and the criterion and
+    weights of GAIN_SETTINGS' `label`. With st's gain scaling "fixed" (the paper regime) the
+    paper's numbers: lambda0 = 7.2 (times the ratio st.gain.lambda0 / 2.8, so a perturbed
+    lambda stays perturbed), d = 0.001. With scaling "bound" (the default regime; core.gains)
+    the paper's intent in any units: lambda0 = st.gain.lambda0 (about 1) x the lambda at
+    which the first step just fits the bound, so that no step is clipped at lambda0, and
+    d = IVE_D_FACTOR x rho / b^2; FIX keeps that lambda0."""
     _, criterion, w1, w2 = next(g for g in GAIN_SETTINGS if g[0] == label)
     sg = copy.deepcopy(st)
     sg.estimator.kind = "lkf"
     sg.controller.v_max = 0.02
-    sg.gain.lambda0, sg.gain.d = 7.2 * st.gain.lambda0 / 2.8, 0.001
+    if st.gain.scaling == "fixed":
+        sg.gain.lambda0, sg.gain.d = 7.2 * st.gain.lambda0 / 2.8, 0.001
+    else:
+        sg.gain.d = IVE_D_FACTOR
     sg.gain.criterion, sg.gain.w1, sg.gain.w2 = criterion, w1, w2
     sg.task.name = label
     return sg

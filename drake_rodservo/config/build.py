@@ -14,7 +14,6 @@ import numpy as np
 
 from drake_rodservo.config.scenario import (
     FeatureConfig,
-    GainConfig,
     PerceptionConfig,
     RodConfig,
     Scenario,
@@ -24,7 +23,7 @@ from drake_rodservo.config.scenario import (
 from drake_rodservo.core.babbling import babbling_increments
 from drake_rodservo.core.estimators import make_estimator as _make_estimator
 from drake_rodservo.core.features import FeatureBasis
-from drake_rodservo.core.gains import GainAdapter
+from drake_rodservo.core.gains import CRITERIA, SCALINGS, GainAdapter
 from drake_rodservo.core.perception import PerceptionParams
 from drake_rodservo.core.rod_statics import RodGeometry
 from drake_rodservo.core.servo import ServoParams
@@ -126,7 +125,8 @@ CHOICES = {
     "features.basis": ("bspline", "polynomial", "bezier", "nurbs", "sinusoidal"),
     "estimator.kind": ("ukf", "lkf", "rls"),
     "estimator.initial_jacobian": ("zeros", "random"),
-    "gain.criterion": ("fix", "ise", "iae", "jeu"),
+    "gain.criterion": CRITERIA,
+    "gain.scaling": SCALINGS,
     "controller.law": ("qp", "clip"),
     "robot.num_commands": (2, 3),
 }
@@ -210,9 +210,10 @@ def validate(s: Scenario) -> Scenario:
     )
     _check_via(s.features, "features", feature_basis)
     _check_conditioning(s)
-    _check_via(s.gain, "gain", gain_adapter)
+    _check_via(s, "gain", gain_adapter)
     _check(abs(s.gain.w1 + s.gain.w2 - 1) < 1e-9, "gain.w1", "w1 + w2 must be 1", s.gain.w1)
-    _check(s.gain.eps <= s.gain.lambda0, "gain.eps", "must be <= gain.lambda0", s.gain.eps)
+    _check(s.gain.scaling == "bound" or s.gain.eps <= s.gain.lambda0, "gain.eps",
+           "must be <= gain.lambda0", s.gain.eps)  # fmt: skip
     k = s.controller
     _check(k.settle_steps <= k.max_steps, "controller.settle_steps",
            "must be <= controller.max_steps", k.settle_steps)  # fmt: skip
@@ -323,10 +324,13 @@ def perception_params(c: PerceptionConfig) -> PerceptionParams:
     )
 
 
-def gain_adapter(c: GainConfig) -> GainAdapter:
-    """The gain adapter of a scenario section."""
+def gain_adapter(s: Scenario) -> GainAdapter:
+    """The gain adapter of a scenario (its gain section; the controller's bound, for the
+    scaling "bound")."""
+    c = s.gain
     return GainAdapter(criterion=c.criterion, lambda0=c.lambda0, d=c.d, eps=c.eps, w1=c.w1,
-                       w2=c.w2)  # fmt: skip
+                       w2=c.w2, scaling=c.scaling,
+                       bound=tuple(float(b) for b in command_bound(s)))  # fmt: skip
 
 
 def estimator_of(s: Scenario):
@@ -421,7 +425,7 @@ def servo_params(s: Scenario) -> ServoParams:
     return ServoParams(
         basis=feature_basis(s.features),
         estimator=estimator_of(s),
-        adapter=gain_adapter(s.gain),
+        adapter=gain_adapter(s),
         bound=command_bound(s),
         babbling=babbling_motions(s),
         motion_units=motion_units(s),

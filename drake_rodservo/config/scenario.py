@@ -232,13 +232,14 @@ class EstimatorConfig:
     """Process noise U of eq. (19)."""
     ukf_dU: float = 1e-4
     """Stabilising term dU added to U (eq. 19): the UKF equals a linear KF with Q = U + dU."""
-    ukf_W: float = 0.03
+    ukf_W: float = 0.0714
     """Measurement noise variance (px^2) of ds, set by ``rodservo noise`` (the procedure is
-    in app.experiments.feature_noise): 0.029 for the default B-spline n = 8 features, 11.8
-    for the paper's NURBS n = 8 (examples/scenarios/paper.yaml)."""
+    in app.experiments.feature_noise): 0.0714 for the default B-spline n = 8 features with
+    the arm drawn (measured 2026-12-15), 20.7 for the paper's NURBS n = 8
+    (models/paper.scenarios.yaml)."""
     lkf_Q: float = 1e-4
     """Process noise Q of the linear KF."""
-    lkf_R: float = 0.03
+    lkf_R: float = 0.0714
     """As ukf_W."""
     rls_forgetting: float = 0.95
     """Forgetting factor of RLS, in (0, 1]."""
@@ -269,12 +270,21 @@ class BabblingConfig:
 class GainConfig:
     """The gain lambda of eq. (30): fixed (fix) or adapted by eq. (33) (ise, iae, jeu)."""
 
-    criterion: str = "fix"
-    """fix (lambda stays lambda0), ise, iae or jeu (eq. 40, 43, 35 in eq. 33)."""
-    lambda0: float = 2.8
-    """lambda at the first frame (the paper: 7.2 adapted, 2.8 fixed)."""
-    d: float = 0.001
-    """Learning rate d of eq. (33)."""
+    criterion: str = "trust"
+    """fix (lambda stays lambda0), ise, iae or jeu (eq. 40, 43, 35 in eq. 33), or trust
+    (this project's, with scaling bound: each frame lambda0 times the smallest lambda whose
+    step fits the bound)."""
+    lambda0: float = 1.0
+    """lambda at the first frame (the paper: 7.2 adapted, 2.8 fixed); with scaling bound, a
+    multiple of the lambda at which the first step of eq. (30) just fits the bound."""
+    d: float = 1.0
+    """Learning rate d of eq. (33); with scaling bound, a multiple of rho / b^2 (rho: the
+    mean eigenvalue of J^T J, b: the bound), the rate at which ISE's lambda follows the
+    bound down in a linear model."""
+    scaling: str = "bound"
+    """fixed (lambda0 and d are the values) or bound (they are multiples of values read from
+    J and e when the law takes over: lambda0 prevents saturation, d lets lambda track the
+    bound; core.gains). The paper's numbers hold only in its units; the rule is unit-free."""
     eps: float = 0.01
     """lambda never drops below eps > 0 (eq. 33)."""
     w1: float = 0.5

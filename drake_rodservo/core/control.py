@@ -212,12 +212,13 @@ def _constraints(params: ControlParams, command) -> tuple[np.ndarray, np.ndarray
 
 
 def _control_law(params: ControlParams, J, e, lam, command) -> tuple[np.ndarray, bool]:
-    """dr of the control law and whether a constraint bounded it."""
+    """dr of the control law and whether a constraint bounded it (eq. 30's step violated
+    it; a step that fits, even one that touches the bound, is not bounded)."""
     if params.law == "clip":
         return bound_command(damped_command(J, e, lam), params.bound)  # eq. (30), clipped
     G, h = _constraints(params, command)
     dr = constrained_command(J, e, lam, G, h)  # eq. (28) under the constraints
-    return dr, bool(np.any(G @ dr >= h - 1e-9))
+    return dr, bool(np.any(G @ damped_command(J, e, lam) > h + 1e-9))
 
 
 def _project(params: ControlParams, command, dr) -> np.ndarray:

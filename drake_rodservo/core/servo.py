@@ -209,7 +209,7 @@ class ServoState:
     estimator: np.ndarray  # the estimator's flat state (J and its covariance)
     s_prev: np.ndarray | None  # features of the last valid frame (the estimator's)
     dr_since_prev: np.ndarray  # motion (controller units) commanded since s_prev was seen
-    gain: float  # lambda_k-1 (the gain adapter's)
+    gain: np.ndarray  # the gain adapter's state [lambda_k-1, d, active] (core.gains)
     command: np.ndarray  # r_k-1 (metres, radians; the controller's)
     supervisor: np.ndarray  # the supervisor's flat state (core.supervisor.SupervisorLayout)
 
@@ -245,7 +245,7 @@ def initial_state(params: ServoParams) -> ServoState:
         estimator=params.estimator.initial_state(params.J0),
         s_prev=None,
         dr_since_prev=np.zeros(params.q),
-        gain=params.adapter.lambda0,
+        gain=params.adapter.initial_state(),
         command=r0,
         supervisor=layout.initial(params.supervisor(), r0),
     )
@@ -272,12 +272,13 @@ def step(
                          skip=a.found, inflation=a.inflation)  # fmt: skip # 2.
     sup, plan = supervisor.plan(sp, layout, state.supervisor, a, est.jacobian,
                                 state.command, s_k)  # fmt: skip # 3.
-    lam = params.adapter.frame(state.gain, est.jacobian, a.error,
-                               active=plan.mode == supervisor.SERVO)  # fmt: skip # 4.
+    gain = params.adapter.frame(state.gain, est.jacobian, a.error,
+                                active=plan.mode == supervisor.SERVO)  # fmt: skip # 4.
+    lam = float(gain[0])
     cmd = frame_command(params.control(), state.command, est.jacobian, a.error, lam,
                         plan.mode, plan.scripted)  # fmt: skip # 5.
     s_prev, dr_since = latch_motion(state.s_prev, state.dr_since_prev, s_k, cmd.dr)
-    new_state = ServoState(est.state, s_prev, dr_since, lam, cmd.command, sup)
+    new_state = ServoState(est.state, s_prev, dr_since, gain, cmd.command, sup)
     out = StepOut(
         dr=cmd.dr,
         command=cmd.command,

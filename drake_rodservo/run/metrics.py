@@ -49,6 +49,10 @@ def run_metrics(
     settling = None
     if len(err_px) and err_px[-1] < tol:
         settling = int(above[-1] + 1) if len(above) else 0
+    reached = np.nonzero(err_px < tol)[0]
+    approach = int(reached[0]) if len(reached) else len(err_px)  # servo steps before tol
+    approach_saturated = h.saturated[servo][:approach]
+    approach_gain = h.gain[servo][:approach]
     hold = h.pixel_error[h.holding]
     h.T1 = t1_open_loop(h.features, h.dr, h.jacobian, h.rho, h.centerline, basis)
     true_final = h.true_centerline[-1].reshape(-1, 2)
@@ -72,6 +76,11 @@ def run_metrics(
         if len(dr_m) > 1
         else 0.0,
         "final_gain": float(h.gain[-1]),
+        # the approach: the servo steps before the error first fell below the tolerance
+        "approach_steps": approach,
+        "approach_saturated_fraction": float(np.mean(approach_saturated)) if approach else 0.0,
+        "approach_gain_first": float(approach_gain[0]) if approach else None,
+        "approach_gain_last": float(approach_gain[-1]) if approach else None,
         "holding_steps": int(len(hold)),
         "holding_error_max_px": float(hold.max()) if len(hold) else None,
         "holding_error_mean_px": float(hold.mean()) if len(hold) else None,

@@ -89,7 +89,7 @@ class ServoSystems:
         """Put a core.servo.ServoState (the pure loop's) into the systems' Contexts."""
         self.estimator.set_state(root_context, state.estimator, state.s_prev,
                                  state.dr_since_prev)  # fmt: skip
-        self.adapter.set_gain(root_context, state.gain)
+        self.adapter.set_state(root_context, state.gain)
         self.controller.set_command(root_context, state.command)
         self.supervisor.set_state(root_context, state.supervisor, frames=frames,
                                   last_pixel_error=last_pixel_error)  # fmt: skip
@@ -97,7 +97,7 @@ class ServoSystems:
     def get_state(self, root_context) -> ServoState:
         """The systems' state as a core.servo.ServoState."""
         x, s_prev, dr_since = self.estimator.get_state(root_context)
-        return ServoState(x, s_prev, dr_since, self.adapter.get_gain(root_context),
+        return ServoState(x, s_prev, dr_since, self.adapter.get_state(root_context),
                           self.controller.get_command(root_context),
                           self.supervisor.get_state(root_context))  # fmt: skip
 

@@ -318,7 +318,8 @@ class JacobianEstimator(LeafSystem):
 class GainAdapter(LeafSystem):
     """J_k, e_k -> the gain lambda_k: eq. (33) with the ISE, IAE or JEU gradient (eq. 40,
     43, 35), or a fixed lambda (FIX). It adapts only while ``active`` (default 1: the
-    supervisor says the control law runs on a valid frame). Discrete state: lambda_k-1.
+    supervisor says the control law runs on a valid frame). Discrete state: [lambda_k-1, d,
+    active_k-1] (core.gains.GainAdapter.frame; d and the flag serve the scaling "bound").
 
     .. pydrake_system::
 
@@ -340,14 +341,14 @@ class GainAdapter(LeafSystem):
         self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q))
         self.error_port = _vector_input(self, "error", np.zeros(p))
         self.active_port = _vector_input(self, "active", [1.0])
-        self._lam = self.DeclareDiscreteState([adapter.lambda0])
+        self._lam = self.DeclareDiscreteState(adapter.initial_state())
         self._gain = _cache(
             self, "gain", self._calc_gain,
             {self.jacobian_port.ticket(), self.error_port.ticket(), self.active_port.ticket(),
              self.xd_ticket()},
         )  # fmt: skip
         self.DeclareVectorOutputPort(
-            "gain", 1, lambda c, o: o.SetAtIndex(0, self._gain.Eval(c)),
+            "gain", 1, lambda c, o: o.SetAtIndex(0, self._gain.Eval(c)[0]),
             prerequisites_of_calc={self._gain.ticket()},
         )  # fmt: skip
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
@@ -356,25 +357,30 @@ class GainAdapter(LeafSystem):
     def from_scenario(cls, s) -> GainAdapter:
         from drake_rodservo.config.build import feature_basis, gain_adapter
 
-        return cls(gain_adapter(s.gain), feature_basis(s.features).size,
+        return cls(gain_adapter(s), feature_basis(s.features).size,
                    s.robot.num_commands, 1 / s.camera.rate_hz)  # fmt: skip
 
-    def set_gain(self, root_context, lam: float) -> None:
-        """Set lambda_k-1 (the state)."""
-        self.GetMyMutableContextFromRoot(root_context).SetDiscreteState(int(self._lam), [lam])
+    def set_state(self, root_context, x) -> None:
+        """Set the state [lambda_k-1, d, active_k-1]."""
+        self.GetMyMutableContextFromRoot(root_context).SetDiscreteState(
+            int(self._lam), np.asarray(x, dtype=float))  # fmt: skip
+
+    def get_state(self, root_context) -> np.ndarray:
+        return np.array(self.GetMyContextFromRoot(root_context).get_discrete_state(
+            self._lam).get_value())  # fmt: skip
 
     def get_gain(self, root_context) -> float:
-        return float(self.GetMyContextFromRoot(root_context).get_discrete_state(
-            self._lam).get_value()[0])  # fmt: skip
+        """lambda_k-1."""
+        return float(self.get_state(root_context)[0])
 
-    def _calc_gain(self, context) -> float:
+    def _calc_gain(self, context) -> np.ndarray:
         J = self.jacobian_port.Eval(context).reshape(self._p, self._q)
         active = _value(self.active_port, context)[0] > 0.5
-        lam_prev = float(context.get_discrete_state(self._lam).get_value()[0])
-        return self._adapter.frame(lam_prev, J, self.error_port.Eval(context), active)  # (33)
+        x = np.array(context.get_discrete_state(self._lam).get_value())
+        return self._adapter.frame(x, J, self.error_port.Eval(context), active)  # (33)
 
     def _update(self, context, state):
-        state.get_mutable_vector(self._lam).SetAtIndex(0, self._gain.Eval(context))
+        state.get_mutable_vector(self._lam).SetFromVector(self._gain.Eval(context))
 
 
 class ShapeController(LeafSystem):
