@@ -3,14 +3,24 @@ and a report that gives every claim of Section IV a status."""
 
 import math
 
+import numpy as np
 import pytest
 
 from drake_rodservo.app.reproduce import plan_units, reproduce
-from drake_rodservo.app.reproduction_report import REFUTED, REPRODUCED, UNCLEAR, claims
+from drake_rodservo.app.reproduction_report import (
+    EQ,
+    EQUIVALENT,
+    NOT_APPLICABLE,
+    REFUTED,
+    REPRODUCED,
+    UNCLEAR,
+    _order,
+    claims,
+)
 
 pytestmark = pytest.mark.slow
 
-CLAIMS_PER_REGIME = 4 + 4 + 2 + 6  # IV-C, IV-D, faults, IV-E
+CLAIMS_PER_REGIME = 7 + 4 + 2 + 6  # IV-C (T1, T2, T2 posterior vs LKF and RLS; std), ...
 CLAIMS_IV_B = 6
 
 
@@ -39,7 +49,11 @@ def test_every_claim_gets_a_status_and_the_report_is_written(tiny):
     data, out = tiny
     rows = claims(data)
     assert len(rows) == CLAIMS_IV_B + 2 * CLAIMS_PER_REGIME
-    assert all(r["status"] in (REPRODUCED, REFUTED, UNCLEAR) and r["evidence"] for r in rows)
+    statuses = (REPRODUCED, REFUTED, UNCLEAR, EQUIVALENT, NOT_APPLICABLE)
+    assert all(r["status"] in statuses and r["evidence"] for r in rows)
+    fault1 = {r["regime"]: r for r in rows if r["claim"].startswith("fault 1")}
+    assert fault1["default"]["status"] == NOT_APPLICABLE  # the default regime recovers
+    assert fault1["paper"]["status"] != NOT_APPLICABLE
     report = (out / "REPRODUCTION.md").read_text()
     assert report.count("| **") == len(rows)
     assert "2 cores" in report or "cores" in report
@@ -67,3 +81,13 @@ def test_a_resumed_reproduction_says_how_many_runs_came_from_the_cache(tmp_path)
         "Resumed: 1 of the 1 runs came from the cache"
         in (tmp_path / "b" / "REPRODUCTION.md").read_text()
     )
+
+
+def test_a_tiny_significant_difference_is_equivalent_a_large_one_is_an_order():
+    rng = np.random.default_rng(0)
+    b = rng.uniform(19, 21, 10)
+    tiny_gap = b - 1e-4 * b  # lower in all 10 pairs (p = 0.002) by 0.01 %
+    assert _order(tiny_gap, b)[0] == EQ
+    assert _order(b - 0.05 * b, b) == (1, pytest.approx(0.002, abs=1e-3))
+    assert _order(b + 0.05 * b, b)[0] == -1
+    assert _order(b + rng.normal(0, 2, 10), b)[0] == 0  # noise: not distinguishable

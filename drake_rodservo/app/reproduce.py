@@ -292,6 +292,9 @@ def reproduce(plan: str, only, out: Path, workers=None, dask=None, cache: Path |
         # the sum of the units' times in their workers: about the time with one worker
         "unit_time_s": sum(x for x in seconds if x is not None),
         "unit_times_s": seconds,
+        # what the report needs to know of each regime's scenario
+        "recovery_attempts": {r: regime_scenario(r).recovery.max_attempts for r in REGIMES},
+        "gain_scaling": {r: regime_scenario(r).gain.scaling for r in REGIMES},
     }
     out.mkdir(parents=True, exist_ok=True)
     data = {"meta": meta, "units": units, "results": results}

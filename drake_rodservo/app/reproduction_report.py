@@ -1,9 +1,12 @@
 """REPRODUCTION.md from a reproduction's results: every claim of Section IV with a status.
 
 A claim that one configuration beats another is tested on the paired runs (same task,
-same perturbation) with the Wilcoxon signed-rank test: ``reproduced`` when the claimed
-order holds with p < 0.05, ``refuted`` when the opposite order does, ``not
-distinguishable`` otherwise (at this sample size). A run that did not converge counts with
+same perturbation): ``equivalent`` when the paired differences' quartiles (25, 50 and 75 %)
+all lie within a margin of 2 % of the other side's median (differences too small to matter,
+however significant); else with the Wilcoxon signed-rank test: ``reproduced`` when the
+claimed order holds with p < 0.05, ``refuted`` when the opposite order does, ``not
+distinguishable`` otherwise (at this sample size). ``not applicable``: the regime does not
+test the paper's claim (the row says why). A run that did not converge counts with
 one step more than the longest run as its settling step. Claims about one configuration use its
 distribution (success rates with 95 % Wilson intervals).
 """
@@ -19,7 +22,10 @@ from scipy.stats import wilcoxon
 from drake_rodservo.app.benchmark import wilson_interval
 
 REPRODUCED, REFUTED, UNCLEAR = "reproduced", "refuted", "not distinguishable"
+EQUIVALENT, NOT_APPLICABLE = "equivalent", "not applicable"
 ALPHA = 0.05
+EQUIVALENCE_MARGIN = 0.02  # relative to the other side's median: below it, "equivalent"
+EQ = 2  # _order's verdict for "equivalent"
 
 
 def _group(data: dict) -> dict:
@@ -56,9 +62,15 @@ def _settling(runs, cap: int | None = None) -> np.ndarray:
 
 
 def _order(a: np.ndarray, b: np.ndarray) -> tuple[int, float]:
-    """+1 if a < b (paired, p < ALPHA), -1 if a > b, 0 if not distinguishable; and p."""
+    """EQ if the paired differences' quartiles lie within EQUIVALENCE_MARGIN of b's median;
+    else +1 if a < b (paired, p < ALPHA), -1 if a > b, 0 if not distinguishable; and p."""
     diff = np.asarray(a, float) - np.asarray(b, float)
-    if len(diff) < 2 or np.allclose(diff, 0):
+    if len(diff) < 2:
+        return 0, 1.0
+    margin = EQUIVALENCE_MARGIN * abs(float(np.median(np.asarray(b, float))))
+    if np.all(np.abs(np.percentile(diff, [25, 50, 75])) <= margin):
+        return EQ, 1.0
+    if np.allclose(diff, 0):
         return 0, 1.0
     p = float(wilcoxon(diff, zero_method="zsplit").pvalue)
     if p >= ALPHA:
@@ -72,12 +84,17 @@ def _best(values: dict, name: str, others) -> tuple[str, str]:
     for other in others:
         v, p = _order(values[name], values[other])
         verdicts.append(v)
-        parts.append(f"vs {other}: p = {p:.2g}")
+        parts.append(f"vs {other}: " + ("equivalent" if v == EQ else f"p = {p:.2g}"))
     if all(v == 1 for v in verdicts):
         return REPRODUCED, "; ".join(parts)
     if any(v == -1 for v in verdicts):
         return REFUTED, "; ".join(parts)
+    if all(v == EQ for v in verdicts):
+        return EQUIVALENT, "; ".join(parts)
     return UNCLEAR, "; ".join(parts)
+
+
+VERDICT = {1: REPRODUCED, -1: REFUTED, 0: UNCLEAR, EQ: EQUIVALENT}
 
 
 def _med(x) -> str:
@@ -192,18 +209,21 @@ def claims(data: dict) -> list[dict]:
                 ("T2_posterior_mean_second_half_px", "T2 (a posteriori)"),
             ):
                 vals = {e: np.array([r[metric] for r in rows]) for e, rows in c.items()}
-                status, tests = _best(vals, "UKF", ["LKF", "RLS"])
-                add(
-                    "IV-C",
-                    f"UKF estimates J more accurately than LKF and RLS ({label})",
-                    regime,
-                    status,
-                    ", ".join(f"{e} {_med(v)}" for e, v in vals.items()) + f" px; {tests}",
-                    "the paper's UKF equals a linear KF with process noise U + dU (tested): "
-                    "a difference comes from the noise settings only"
-                    if status != REPRODUCED
-                    else "",
-                )
+                for other in ("LKF", "RLS"):
+                    status, tests = _best(vals, "UKF", [other])
+                    why = ""
+                    if other == "LKF" and status != REPRODUCED:
+                        why = ("the paper's UKF equals a linear KF with process noise U + dU "
+                               "(tested): equivalent by construction, a difference comes from "
+                               "the noise settings only")  # fmt: skip
+                    add(
+                        "IV-C",
+                        f"UKF estimates J more accurately than {other} ({label})",
+                        regime,
+                        status,
+                        f"UKF {_med(vals['UKF'])}, {other} {_med(vals[other])} px; {tests}",
+                        why,
+                    )
             vals = {
                 e: np.array([r["T2_prior_std_second_half_px"] for r in rows])
                 for e, rows in c.items()
@@ -259,16 +279,20 @@ def claims(data: dict) -> list[dict]:
         f = {k: g["faults"].get((regime, k), []) for k in ("fault1", "fault1_uncertain", "fault2")}
         if all(f.values()):
             fails = [r["end_reason"] != "converged" for r in f["fault1"]]
+            recovers = regime_recovers(data, regime)
             add(
                 "IV-D",
                 "fault 1: without babbling a wrong J0 drives the rod the wrong way",
                 regime,
-                REPRODUCED if np.mean(fails) >= 0.5 else REFUTED,
+                NOT_APPLICABLE if recovers else REPRODUCED if np.mean(fails) >= 0.5 else REFUTED,
                 "confident random J0: "
                 + _ends(f["fault1"])
                 + "; uncertain random J0: "
                 + _ends(f["fault1_uncertain"]),
-                "an uncertain J0 is corrected by the servo's own motions",
+                "this regime recovers from divergence by babbling again (recovery."
+                "max_attempts > 0): it tests this project's recovery, not the paper's method"
+                if recovers
+                else "an uncertain J0 is corrected by the servo's own motions",
             )
             ok = [r["end_reason"] == "converged" for r in f["fault2"]]
             add(
@@ -313,7 +337,7 @@ def claims(data: dict) -> list[dict]:
                 "IV-E",
                 "JEU-2's motions are smoother than JEU-3's",
                 regime,
-                {1: REPRODUCED, -1: REFUTED, 0: UNCLEAR}[v],
+                VERDICT[v],
                 f"p = {p:.2g}",
             )
             sat = {k: np.array([r["saturated_fraction"] for r in v]) for k, v in gg.items()}
@@ -322,12 +346,23 @@ def claims(data: dict) -> list[dict]:
                 "IV-E",
                 "JEU-3's motions are larger, close to saturation",
                 regime,
-                {1: REPRODUCED, -1: REFUTED, 0: UNCLEAR}[v],
+                VERDICT[v],
                 "fraction of steps at the bound: "
                 + ", ".join(f"{k} {_med(x)}" for k, x in sat.items())
                 + f"; JEU-3 vs JEU-2 p = {p:.2g}",
             )
     return out
+
+
+def regime_recovers(data: dict, regime: str) -> bool:
+    """Whether the regime's servo recovers from divergence (recovery.max_attempts > 0): as
+    the results' meta records it, else as the regime's scenario is now."""
+    recorded = data.get("meta", {}).get("recovery_attempts", {})
+    if regime in recorded:
+        return recorded[regime] > 0
+    from drake_rodservo.app.reproduce import regime_scenario
+
+    return regime_scenario(regime).recovery.max_attempts > 0
 
 
 def _ends(runs) -> str:
