@@ -39,3 +39,30 @@ def test_tasks_are_valid_scenarios():
         s = experiments.for_task(Scenario(), task)  # validates: start inside the rod's reach
         assert s.task.name == task.name
         assert workspace_guard(s).allows(np.array(task.target[:2]))
+
+
+def test_gain_map_plot_marks_each_cell(tmp_path):
+    from drake_rodservo.app.plots import plot_gain_map
+
+    rows = [{"criterion": "FIX", "lambda0_factor": f, "d_factor": 0.0, "settling_step": 170,
+             "end_reason": "converged", "approach_saturated_fraction": 0.0}
+            for f in (0.5, 1.0)]  # fmt: skip
+    rows += [{"criterion": c, "lambda0_factor": f, "d_factor": d, "end_reason": end,
+              "settling_step": None if end != "converged" else 100,
+              "approach_saturated_fraction": 0.5}
+             for c in ("ISE", "JEU-1") for f in (0.5, 1.0)
+             for d, end in ((0.1, "converged"), (1.0, "max_steps"))]  # fmt: skip
+    path = plot_gain_map(rows, tmp_path / "map.png")
+    assert path.stat().st_size > 1000
+
+
+def test_gain_scenario_is_the_papers_in_its_units_and_unit_free_in_the_default():
+    from drake_rodservo.app.experiments import IVE_D_FACTOR, gain_scenario
+    from drake_rodservo.app.reproduce import regime_scenario
+
+    paper = gain_scenario(regime_scenario("paper"), "ISE")
+    assert (paper.gain.scaling, paper.gain.lambda0, paper.gain.d) == ("fixed", 7.2, 0.001)
+    default = gain_scenario(regime_scenario("default"), "JEU-3")
+    assert default.gain.scaling == "bound" and default.gain.d == IVE_D_FACTOR
+    assert (default.gain.criterion, default.gain.w1) == ("jeu", 0.9)
+    assert default.estimator.kind == paper.estimator.kind == "lkf"

@@ -20,7 +20,9 @@ from drake_rodservo.app.reproduction_report import (
 
 pytestmark = pytest.mark.slow
 
-CLAIMS_PER_REGIME = 7 + 4 + 2 + 6  # IV-C (T1, T2, T2 posterior vs LKF and RLS; std), ...
+CLAIMS_PER_REGIME = (
+    7 + 4 + 2 + 8
+)  # IV-C (T1, T2, T2 posterior vs LKF and RLS; std), IV-D, faults, IV-E
 CLAIMS_IV_B = 6
 
 

@@ -483,6 +483,7 @@ def cmd_experiment(args) -> int:
         "occlusion": lambda: experiments.occlusion_tasks(
             s, out / "occlusion", fraction=args.fraction
         ),
+        "gain-map": lambda: experiments.gain_map(s, out / "gain_map"),
     }
     for name in EXPERIMENTS if args.name == "all" else [args.name]:
         t0 = time.perf_counter()
@@ -658,9 +659,10 @@ def build_parser() -> argparse.ArgumentParser:
     ns.set_defaults(func=cmd_noise)
 
     xp = sub.add_parser("experiment", help="run a Section IV experiment (single runs)")
-    xp.add_argument("name", choices=[*EXPERIMENTS, "occlusion", "all"],
+    xp.add_argument("name", choices=[*EXPERIMENTS, "occlusion", "gain-map", "all"],
                     help="all: the Section IV ones; occlusion: the six IV-D tasks with the arm "
-                         "rendered and an occluder mid-span (beyond the paper)")  # fmt: skip
+                         "rendered and an occluder mid-span; gain-map: ISE, IAE, JEU over "
+                         "lambda0 x d (both beyond the paper)")  # fmt: skip
     xp.add_argument("--scenario", type=Path, default=None)
     _add_out(xp, "out/experiments")
     xp.add_argument("--frames", type=_positive_int, default=2000,

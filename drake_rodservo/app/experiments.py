@@ -39,7 +39,7 @@ from drake_rodservo.core import servo
 from drake_rodservo.core.features import BASES, FeatureBasis, fit_batch
 from drake_rodservo.core.perception import PerceptionError, extract_centerline
 from drake_rodservo.run.metrics import t1_open_loop
-from drake_rodservo.run.servo import run_servo
+from drake_rodservo.run.servo import run_servo, run_servos
 from drake_rodservo.run.target import record_target
 from drake_rodservo.sim.motion import SceneRun
 from drake_rodservo.sim.scene import build_scene, rgb_frame
@@ -452,7 +452,8 @@ GAIN_SETTINGS = (
 )
 
 
-IVE_D_FACTOR = 0.1  # d of the paper's criteria in the unit-free scaling (gain.scaling bound)
+IVE_D_FACTOR = 0.3  # d of the paper's criteria in the unit-free scaling: where they separate most
+# with no step clipped (task 2, a perturbation not evaluated; `rodservo experiment gain-map`)
 
 
 def gain_scenario(st: Scenario, label: str) -> Scenario:
@@ -476,9 +477,15 @@ def gain_scenario(st: Scenario, label: str) -> Scenario:
     return sg
 
 
+def _gain_setting_text(s: Scenario) -> str:
+    if s.gain.scaling == "fixed":
+        return "lambda0 = 7.2, d = 0.001"
+    return f"lambda0 = lambda_b (first step fits the bound), d = {IVE_D_FACTOR:g} rho / b^2"
+
+
 def gain_comparison(s: Scenario, out: Path, task: Task = TASKS[1]) -> str:
-    """FIX (lambda = 7.2) against ISE, IAE, JEU-1..3 (lambda0 = 7.2, d = 0.001), with the
-    LKF and v_max = 0.02 m/s (Section IV-E, Fig. 18 and 19)."""
+    """FIX against ISE, IAE, JEU-1..3 in gain_scenario's setting, with the LKF and
+    v_max = 0.02 m/s (Section IV-E, Fig. 18 and 19)."""
     st = for_task(s, task)
     target = record_target(st)
     rows, histories = [], {}
@@ -493,5 +500,64 @@ def gain_comparison(s: Scenario, out: Path, task: Task = TASKS[1]) -> str:
         rows,
         ["gain", *METRIC_COLUMNS],
         out / "gain_comparison.md",
-        "Gain criteria with the LKF, lambda0 = 7.2, d = 0.001 (IV-E)",
+        f"Gain criteria with the LKF, {_gain_setting_text(s)} (IV-E)",
     )
+
+
+GAIN_MAP_LAMBDA0 = (0.5, 1.0, 2.0)  # lambda0 / lambda_b
+GAIN_MAP_D = (0.03, 0.1, 0.3, 1.0, 3.0)  # d / (rho / b^2)
+GAIN_MAP_CRITERIA = ("ISE", "IAE", "JEU-1", "JEU-3")
+GAIN_MAP_METRICS = ("end_reason", "settling_step", "approach_steps",
+                    "approach_saturated_fraction", "approach_gain_first", "approach_gain_last",
+                    "final_gain", "smoothness_m")  # fmt: skip
+
+
+def _gain_map_row(job: dict) -> list[dict]:
+    """The runs of one lambda0 factor of the gain map (one babbling shared by all)."""
+    from drake_rodservo.config.build import load_scenario
+
+    st = load_scenario(text=job["scenario"])
+    target = record_target(gain_scenario(st, "FIX"))
+    configs = [("FIX", 0.0)] + [(c, d) for c in GAIN_MAP_CRITERIA for d in GAIN_MAP_D]
+    scenarios = []
+    for label, d in configs:
+        sg = gain_scenario(st, label)
+        sg.gain.lambda0, sg.gain.d = job["lambda0"], d
+        scenarios.append(sg)
+    rows = []
+    for (label, d), result in zip(configs, run_servos(scenarios, target), strict=True):
+        m = result.metrics
+        row = {"criterion": label, "lambda0_factor": job["lambda0"], "d_factor": d}
+        rows.append({**row, **{k: m[k] for k in GAIN_MAP_METRICS}})
+    return rows
+
+
+def gain_map(s: Scenario, out: Path, task: Task = TASKS[1], workers: int | None = None) -> str:
+    """Where the gain criteria separate: settling step and clipped approach steps of ISE,
+    IAE, JEU-1 and JEU-3 over lambda0 / lambda_b x d / (rho / b^2) (scaling "bound", the
+    IV-E setting otherwise), beside FIX at each lambda0 (this project's, not the paper's)."""
+    from drake_rodservo.app.executor import map_tasks
+
+    st = for_task(s, task)
+    st.gain.scaling = "bound"
+    text = dump_scenario(st)
+    jobs = [{"scenario": text, "lambda0": f} for f in GAIN_MAP_LAMBDA0]
+    rows = [r for part in map_tasks(_gain_map_row, jobs, workers=workers, desc="gain map")
+            for r in part]  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "gain_map.json", json.dumps(rows, indent=2))
+    plots.plot_gain_map(rows, out / "gain_map.png")
+    lines = [
+        "| criterion | lambda0 / lambda_b | d / (rho/b^2) | end | settling step | "
+        "approach clipped | lambda first -> last |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        g0, g1 = r["approach_gain_first"], r["approach_gain_last"]
+        lam = f"{g0:.3g} -> {g1:.3g}" if g0 is not None and g1 is not None else "-"
+        lines.append(f"| {r['criterion']} | {r['lambda0_factor']:g} | {r['d_factor']:g} | "
+                     f"{r['end_reason']} | {r['settling_step']} | "
+                     f"{r['approach_saturated_fraction']:.2f} | {lam} |")  # fmt: skip
+    text = "\n".join(lines) + "\n"
+    write_text(out / "gain_map.md", text)
+    return text

@@ -228,6 +228,37 @@ def plot_gain_comparison(histories: dict, path, motion_unit: float) -> Path:
     return _save(fig, path)
 
 
+def plot_gain_map(rows: list[dict], path) -> Path:
+    """The gain map: per criterion, settling step over lambda0 / lambda_b (rows) x d /
+    (rho / b^2) (columns); each cell names the share of approach steps the bound clipped,
+    x marks a run that did not converge; FIX's settling step in each row's label."""
+    criteria = [c for c in dict.fromkeys(r["criterion"] for r in rows) if c != "FIX"]
+    lam0 = sorted({r["lambda0_factor"] for r in rows})
+    ds = sorted({r["d_factor"] for r in rows if r["criterion"] != "FIX"})
+    fix = {r["lambda0_factor"]: r["settling_step"] for r in rows if r["criterion"] == "FIX"}
+    steps = [r["settling_step"] for r in rows if r["settling_step"] is not None]
+    vmax = max(steps, default=1)
+    fig, axes = plt.subplots(1, len(criteria), figsize=(3.6 * len(criteria), 3.4), squeeze=False)
+    for ax, c in zip(axes[0], criteria, strict=True):
+        grid = np.full((len(lam0), len(ds)), np.nan)
+        for r in rows:
+            if r["criterion"] == c:
+                i, j = lam0.index(r["lambda0_factor"]), ds.index(r["d_factor"])
+                grid[i, j] = r["settling_step"] if r["settling_step"] is not None else np.nan
+                label = f"{100 * r['approach_saturated_fraction']:.0f}%"
+                if r["end_reason"] != "converged":
+                    label = "x " + r["end_reason"][:8]
+                ax.text(j, i, label, ha="center", va="center", fontsize=7)
+        im = ax.imshow(grid, origin="lower", cmap="viridis_r", vmin=0, vmax=vmax, aspect="auto")
+        ax.set_xticks(range(len(ds)), [f"{d:g}" for d in ds])
+        ax.set_yticks(range(len(lam0)), [f"{f:g} (FIX {fix.get(f)})" for f in lam0])
+        ax.set_xlabel("d / (rho / b^2)")
+        ax.set_title(c)
+    axes[0][0].set_ylabel("lambda0 / lambda_b")
+    fig.colorbar(im, ax=axes[0].tolist(), label="settling step (x: not converged)")
+    return _save(fig, path)
+
+
 def plot_benchmark(results: list[dict], summary: dict, path) -> Path:
     """Success rate (95 % interval) per class, and the spread of steps, final pixel error
     and true shape error over the tasks of each class."""

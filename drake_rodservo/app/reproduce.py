@@ -159,8 +159,12 @@ def _servo_metrics(m: dict) -> dict:
         "recoveries",
         "T2_prior_mean_px",
         "T2_posterior_mean_px",
+        "approach_steps",
+        "approach_saturated_fraction",
+        "approach_gain_first",
+        "approach_gain_last",
     )
-    out = {k: m[k] for k in keys}
+    out = {k: m.get(k) for k in keys}
     out["true_shape_error_mm"] = m["true_shape_error_m"] * 1e3
     return out
 

@@ -340,6 +340,42 @@ def claims(data: dict) -> list[dict]:
                 VERDICT[v],
                 f"p = {p:.2g}",
             )
+            approach = {
+                k: np.array([r.get("approach_saturated_fraction", np.nan) for r in v], float)
+                for k, v in gg.items()
+            }
+            if np.isfinite(approach["FIX"]).any():
+                fix_clipped = float(np.nanmedian(approach["FIX"]))
+                add(
+                    "IV-E",
+                    "lambda0 prevents control saturation (at most 20 % of FIX's approach "
+                    "steps clipped)",
+                    regime,
+                    REPRODUCED if fix_clipped <= 0.2 else REFUTED,
+                    "approach steps (before the tolerance) the bound clipped: "
+                    + ", ".join(f"{k} {_med(x)}" for k, x in approach.items()),
+                    "lambda0 is the paper's number in millimetre units; the bound needs "
+                    "lambda of order ||J^T e|| / (v_max T)"
+                    if fix_clipped > 0.2
+                    else "",
+                )
+                moved = {}
+                for k in ("ISE", "IAE"):
+                    pairs = [(r.get("approach_gain_first"), r.get("approach_gain_last"))
+                             for r in gg[k]]  # fmt: skip
+                    pairs = [(a, b) for a, b in pairs if a is not None and b is not None]
+                    moved[k] = (sum(b < a for a, b in pairs), len(pairs),
+                                _med([b / a for a, b in pairs]))  # fmt: skip
+                add(
+                    "IV-E",
+                    "ISE and IAE lower lambda while the error falls (eq. 40, 43 are >= 0)",
+                    regime,
+                    REPRODUCED if all(n and lo == n for lo, n, _ in moved.values()) else REFUTED,
+                    "; ".join(
+                        f"{k}: lower in {lo} of {n} runs, lambda_last / lambda_first {ratio}"
+                        for k, (lo, n, ratio) in moved.items()
+                    ),  # fmt: skip
+                )
             sat = {k: np.array([r["saturated_fraction"] for r in v]) for k, v in gg.items()}
             v, p = _order(-sat["JEU-3"], -sat["JEU-2"])
             add(
