@@ -92,6 +92,7 @@ def test_odd_inputs_and_outputs_say_what_they_are(tmp_path, capsys):
         ("run", "--out", str(tmp_path / "loop1")): "cannot be resolved",
         ("run", "--out", str(tmp_path / "dangling")): "dangling symbolic link",
         ("reproduce", "--dask", "garbage", "--out", str(tmp_path / "r")): "--dask garbage",
+        ("benchmark", "--dask", "garbage", "--out", str(tmp_path / "b")): "--dask garbage",
         ("benchmark", "--class", "small", "small", "--out", str(tmp_path / "b")): "more than once",
     }
     for argv, says in cases.items():

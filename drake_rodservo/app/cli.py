@@ -408,13 +408,15 @@ def cmd_demo(args) -> int:
 def cmd_benchmark(args) -> int:
     """Seeded random reachable tasks per class, in parallel; summary.json, table, plots."""
     from drake_rodservo.app.benchmark import benchmark, table
+    from drake_rodservo.app.executor import check_dask
 
+    check_dask(args.dask)
     s = load_scenario(args.scenario)
     if args.estimator is not None:
         s.estimator.kind = args.estimator
     _unique(args.classes, "--class")
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
-    summary = benchmark(s, args.classes, args.tasks, args.seed, out, args.workers)
+    summary = benchmark(s, args.classes, args.tasks, args.seed, out, args.workers, args.dask)
     print(table(summary))
     if summary["cached_runs"]:
         total = len(args.classes) * args.tasks
@@ -484,6 +486,9 @@ def cmd_experiment(args) -> int:
             s, out / "occlusion", fraction=args.fraction
         ),
         "gain-map": lambda: experiments.gain_map(s, out / "gain_map"),
+        "paper-sensitivity": lambda: experiments.paper_sensitivity(out / "paper_sensitivity")[
+            "table"
+        ],
     }
     for name in EXPERIMENTS if args.name == "all" else [args.name]:
         t0 = time.perf_counter()
@@ -645,6 +650,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"tasks per class (at most {MAX_TASKS})")  # fmt: skip
     bm.add_argument("--seed", type=_whole(0, 2**32 - 1), default=0)
     bm.add_argument("--workers", type=_whole(1, 256), default=None, help="default: one per core")
+    bm.add_argument("--dask", default=None,
+                    help="Dask: 'local' (LocalCluster, 127.0.0.1) or tcp://host:port")  # fmt: skip
     _add_out(bm, "out/benchmark")
     bm.set_defaults(func=cmd_benchmark)
 
@@ -659,10 +666,12 @@ def build_parser() -> argparse.ArgumentParser:
     ns.set_defaults(func=cmd_noise)
 
     xp = sub.add_parser("experiment", help="run a Section IV experiment (single runs)")
-    xp.add_argument("name", choices=[*EXPERIMENTS, "occlusion", "gain-map", "all"],
+    xp.add_argument("name", choices=[*EXPERIMENTS, "occlusion", "gain-map", "paper-sensitivity",
+                                     "all"],
                     help="all: the Section IV ones; occlusion: the six IV-D tasks with the arm "
                          "rendered and an occluder mid-span; gain-map: ISE, IAE, JEU over "
-                         "lambda0 x d (both beyond the paper)")  # fmt: skip
+                         "lambda0 x d; paper-sensitivity: the sweep that sets the fair paper "
+                         "regime (all three beyond the paper)")  # fmt: skip
     xp.add_argument("--scenario", type=Path, default=None)
     _add_out(xp, "out/experiments")
     xp.add_argument("--frames", type=_positive_int, default=2000,

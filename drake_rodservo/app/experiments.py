@@ -561,3 +561,87 @@ def gain_map(s: Scenario, out: Path, task: Task = TASKS[1], workers: int | None 
     text = "\n".join(lines) + "\n"
     write_text(out / "gain_map.md", text)
     return text
+
+
+# The paper leaves these open; the sweep sets each in the paper's favour (one at a time from
+# the literal regime, models/paper.scenarios.yaml) on calibration tasks that are none of the
+# evaluated six: benchmark small tasks of seed SENSITIVITY_SEED.
+SENSITIVITY = {
+    "perception.num_points": (50, 100, 200),
+    "camera.resolution": ((640, 480), (1280, 960)),
+    "babbling.amplitude": (0.002, 0.005, 0.01),
+    "estimator.ukf_U": (1e-4, 1e-3, 1e-2),  # and ukf_dU, the same
+}
+SENSITIVITY_SEED = 5
+
+
+def with_choice(s: Scenario, key: str, value) -> Scenario:
+    """s with one of SENSITIVITY's choices set (and the measurement noise W re-measured
+    when the choice changes the features: points or resolution)."""
+    s = copy.deepcopy(s)
+    if key == "perception.num_points":
+        s.perception.num_points = int(value)
+    elif key == "camera.resolution":
+        s.camera.width, s.camera.height = (int(v) for v in value)
+    elif key == "babbling.amplitude":
+        s.babbling.amplitude = float(value)
+    elif key == "estimator.ukf_U":
+        s.estimator.ukf_U = s.estimator.ukf_dU = float(value)
+    else:
+        raise ValueError(f"key: no sensitivity choice {key!r}")
+    if key in ("perception.num_points", "camera.resolution"):
+        quiet = copy.deepcopy(s)
+        quiet.camera.noise_std = 0.0
+        w = feature_noise(quiet)["W_px2"]
+        s.estimator.ukf_W = s.estimator.lkf_R = float(f"{w:.3g}")
+    return s
+
+
+def _sensitivity_run(job: dict) -> dict:
+    from drake_rodservo.app.benchmark import task_scenario
+    from drake_rodservo.app.reproduce import perturbed, regime_scenario
+
+    task = job["task"]
+    st = task_scenario(regime_scenario("paper"), task)
+    st = perturbed(st, ("sensitivity", task["index"]), 0)
+    st = with_choice(st, job["key"], job["value"])
+    try:
+        m = run_servo(st, record_target(st)).metrics
+    except Exception as e:  # a task that cannot run is recorded, the sweep goes on
+        return {**job, "end_reason": type(e).__name__, "reached_tolerance": False}
+    return {**job, "W": st.estimator.ukf_W, **{k: m[k] for k in (
+        "end_reason", "reached_tolerance", "final_error_px", "settling_step")}}  # fmt: skip
+
+
+def paper_sensitivity(out: Path, tasks: int = 3, workers: int | None = None) -> dict:
+    """The sensitivity sweep that sets the fair paper regime: each open choice varied alone
+    from the literal regime (UKF, the reproduction's perturbation) on `tasks` calibration
+    tasks; per choice the value with the most runs that reached the tolerance (ties: the
+    lower median final error). Writes sensitivity.json and .md; returns the choices."""
+    from drake_rodservo.app.benchmark import sample_tasks
+    from drake_rodservo.app.executor import map_tasks
+    from drake_rodservo.app.reproduce import regime_scenario
+
+    calibration = sample_tasks(regime_scenario("paper"), "small", tasks, SENSITIVITY_SEED)
+    jobs = [{"key": k, "value": v, "task": t} for k, values in SENSITIVITY.items()
+            for v in values for t in calibration]  # fmt: skip
+    rows = map_tasks(_sensitivity_run, jobs, workers=workers, desc="paper sensitivity")
+    chosen, lines = {}, ["| choice | value | reached tolerance | converged and held | "
+                         "median final px | W px^2 |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for key, values in SENSITIVITY.items():
+        score = {}
+        for v in values:
+            runs = [r for r in rows if r["key"] == key and r["value"] == v]
+            reached = sum(bool(r["reached_tolerance"]) for r in runs)
+            held = sum(r["end_reason"] == "converged" for r in runs)
+            final = [r["final_error_px"] for r in runs if r.get("final_error_px") is not None]
+            med = float(np.median(final)) if final else float("inf")
+            score[json.dumps(v)] = (reached, -med)
+            lines.append(f"| {key} | {v} | {reached}/{len(runs)} | {held}/{len(runs)} | "
+                         f"{med:.2f} | {runs[0].get('W', '-')} |")  # fmt: skip
+        chosen[key] = json.loads(max(score, key=score.get))
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "sensitivity.json", json.dumps({"rows": rows, "chosen": chosen}, indent=2))
+    text = "\n".join(lines) + "\n\nchosen: " + json.dumps(chosen) + "\n"
+    write_text(out / "sensitivity.md", text)
+    return {"chosen": chosen, "table": text}

@@ -49,6 +49,9 @@ def run_metrics(
     settling = None
     if len(err_px) and err_px[-1] < tol:
         settling = int(above[-1] + 1) if len(above) else 0
+    below = np.r_[err_px < tol, False].astype(int)  # runs of frames below the tolerance
+    run_lengths = np.diff(np.nonzero(np.diff(np.r_[0, below]))[0])[::2] if below.any() else []
+    reached_tolerance = bool(len(run_lengths) and max(run_lengths) >= s.controller.settle_steps)
     reached = np.nonzero(err_px < tol)[0]
     approach = int(reached[0]) if len(reached) else len(err_px)  # servo steps before tol
     approach_saturated = h.saturated[servo][:approach]
@@ -76,6 +79,9 @@ def run_metrics(
         if len(dr_m) > 1
         else 0.0,
         "final_gain": float(h.gain[-1]),
+        # below the tolerance for settle_steps frames (the paper's "reached"; converged
+        # also needs hold_steps more)
+        "reached_tolerance": reached_tolerance,
         # the approach: the servo steps before the error first fell below the tolerance
         "approach_steps": approach,
         "approach_saturated_fraction": float(np.mean(approach_saturated)) if approach else 0.0,
