@@ -567,7 +567,7 @@ def gain_map(s: Scenario, out: Path, task: Task = TASKS[1], workers: int | None 
 # the literal regime, models/paper.scenarios.yaml) on calibration tasks that are none of the
 # evaluated six: benchmark small tasks of seed SENSITIVITY_SEED.
 SENSITIVITY = {
-    "perception.num_points": (50, 100, 200),
+    "perception.num_points": (50, 100, 150),  # the 640 x 480 skeleton has about 166 pixels
     "camera.resolution": ((640, 480), (1280, 960)),
     "babbling.amplitude": (0.002, 0.005, 0.01),
     "estimator.ukf_U": (1e-4, 1e-3, 1e-2),  # and ukf_dU, the same
@@ -604,11 +604,12 @@ def _sensitivity_run(job: dict) -> dict:
     task = job["task"]
     st = task_scenario(regime_scenario("paper"), task)
     st = perturbed(st, ("sensitivity", task["index"]), 0)
-    st = with_choice(st, job["key"], job["value"])
     try:
+        st = with_choice(st, job["key"], job["value"])
         m = run_servo(st, record_target(st)).metrics
     except Exception as e:  # a task that cannot run is recorded, the sweep goes on
-        return {**job, "end_reason": type(e).__name__, "reached_tolerance": False}
+        return {**job, "end_reason": type(e).__name__, "message": str(e)[:200],
+                "reached_tolerance": False}  # fmt: skip
     return {**job, "W": st.estimator.ukf_W, **{k: m[k] for k in (
         "end_reason", "reached_tolerance", "final_error_px", "settling_step")}}  # fmt: skip
 

@@ -163,6 +163,11 @@ def _servo_metrics(m: dict) -> dict:
         "approach_saturated_fraction",
         "approach_gain_first",
         "approach_gain_last",
+        "reached_tolerance",
+        "final_error_features",
+        "theorem1_radius",
+        "gain_rate_small_error",
+        "gain_rate_large_error",
     )
     out = {k: m.get(k) for k in keys}
     out["true_shape_error_mm"] = m["true_shape_error_m"] * 1e3
@@ -221,7 +226,7 @@ def _features(unit: dict) -> dict:
     """IV-B: reconstruction error (all points, and held out: fit on the even-indexed points,
     measure at the odd ones), and fit time, of every basis and order."""
     from drake_rodservo.app.experiments import FEATURE_VARIANTS, observe_centerlines
-    from drake_rodservo.core.features import FeatureBasis, fit_batch
+    from drake_rodservo.core.features import FeatureBasis, fit_batch, fit_batch_normal_equations
 
     s = regime_scenario("paper", unit["tiny"])  # the paper's perception (FPS sampling)
     points, rhos = observe_centerlines(s, unit["frames"])
@@ -232,6 +237,11 @@ def _features(unit: dict) -> dict:
             t0 = time.perf_counter()
             _, residuals = fit_batch(points, rhos, basis)
             elapsed = (time.perf_counter() - t0) / len(points)
+            try:
+                _, literal = fit_batch_normal_equations(points, rhos, basis)
+                literal_error = float(np.mean(literal))
+            except np.linalg.LinAlgError:  # (B^T B) singular in floating point
+                literal_error = None
             s_even, _ = fit_batch(points[:, ::2], rhos[:, ::2], basis)
             held = []
             for k in range(len(points)):
@@ -247,6 +257,7 @@ def _features(unit: dict) -> dict:
                         float(np.percentile(residuals, 75)),
                     ],
                     "held_out_error_px": float(np.median(held)),
+                    "literal_eq7_error_px": literal_error,  # (B^T B)^-1 B^T c, explicitly
                     "fit_time_us": elapsed * 1e6,
                 }
             )

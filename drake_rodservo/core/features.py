@@ -240,6 +240,18 @@ def fit_batch(points: np.ndarray, rho: np.ndarray, basis: FeatureBasis):
     return control.reshape(control.shape[0], -1), residuals
 
 
+def fit_batch_normal_equations(points: np.ndarray, rho: np.ndarray, basis: FeatureBasis):
+    """Eq. (7) taken literally, s = (B^T B)^-1 B^T c, through the explicit inverse (for the
+    comparison with fit_batch's QR; its error grows with cond(B)^2): -> s (K, p),
+    residuals (K,)."""
+    points, rho = _check_centerline(points, rho, basis)
+    b = basis.matrix(rho)
+    bt = np.swapaxes(b, -1, -2)
+    control = np.linalg.inv(bt @ b) @ bt @ points  # eq. (7)
+    residuals = np.mean(np.linalg.norm(points - b @ control, axis=-1), axis=-1)
+    return control.reshape(control.shape[0], -1), residuals
+
+
 def reconstruct(features: np.ndarray, rho: np.ndarray, basis: FeatureBasis) -> np.ndarray:
     """Centerline points B s, shape (N, 2), of features s at arc lengths rho."""
     features = np.asarray(features, dtype=float)

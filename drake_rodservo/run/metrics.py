@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from drake_rodservo.config.build import command_bound
 from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.features import FeatureBasis
 from drake_rodservo.run.history import History
@@ -23,6 +24,19 @@ def t1_open_loop(s, dr, J, rho, centerline, basis: FeatureBasis) -> np.ndarray:
         c_hat = basis.matrix(rho[k]) @ s_hat.reshape(-1, 2)
         t1[k] = np.linalg.norm(c_hat.reshape(-1) - centerline[k])
     return t1
+
+
+def theorem1_radius(J: np.ndarray, lam: float, bound) -> float:
+    """The radius of eq. (39)'s convergence set Omega with eps_J = 0 (its largest):
+    sqrt(eps_r^2 beta(J^T J) / (2 beta(L) + 1)), L = J Phi^-1 J^T, Phi = lambda I + J^T J,
+    eps_r = ||bound|| (the largest ||dr||); in the features' units (px)."""
+    J = np.asarray(J, dtype=float)
+    JtJ = J.T @ J
+    L = J @ np.linalg.solve(lam * np.eye(J.shape[1]) + JtJ, J.T)
+    eps_r2 = float(np.sum(np.asarray(bound, dtype=float) ** 2))
+    return float(
+        np.sqrt(eps_r2 * np.linalg.eigvalsh(JtJ)[-1] / (2 * np.linalg.eigvalsh(L)[-1] + 1))
+    )
 
 
 def _nanmean(x: np.ndarray) -> float | None:
@@ -57,6 +71,12 @@ def run_metrics(
     approach_saturated = h.saturated[servo][:approach]
     approach_gain = h.gain[servo][:approach]
     hold = h.pixel_error[h.holding]
+    q = h.dr.shape[1]
+    omega = theorem1_radius(h.jacobian[-1].reshape(-1, q), float(h.gain[-1]), command_bound(s))
+    # lambda's change per servo step where ||e|| <= 1 and where it is larger (IAE vs ISE)
+    e_norm = np.linalg.norm(h.error, axis=1)[servo]
+    dlam = np.abs(np.diff(np.r_[h.gain[servo][:1], h.gain[servo]]))
+    small = e_norm <= 1.0
     h.T1 = t1_open_loop(h.features, h.dr, h.jacobian, h.rho, h.centerline, basis)
     true_final = h.true_centerline[-1].reshape(-1, 2)
     sim_time = float(h.time[-1]) if len(h) else 0.0
@@ -82,6 +102,10 @@ def run_metrics(
         # below the tolerance for settle_steps frames (the paper's "reached"; converged
         # also needs hold_steps more)
         "reached_tolerance": reached_tolerance,
+        # Theorem 1: eq. (39)'s radius (eps_J = 0) at the last frame against ||e||
+        "theorem1_radius": omega,
+        "gain_rate_small_error": float(np.mean(dlam[small])) if small.any() else None,
+        "gain_rate_large_error": float(np.mean(dlam[~small])) if (~small).any() else None,
         # the approach: the servo steps before the error first fell below the tolerance
         "approach_steps": approach,
         "approach_saturated_fraction": float(np.mean(approach_saturated)) if approach else 0.0,
