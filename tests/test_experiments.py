@@ -66,3 +66,23 @@ def test_gain_scenario_is_the_papers_in_its_units_and_unit_free_in_the_default()
     assert default.gain.scaling == "bound" and default.gain.d == IVE_D_FACTOR
     assert (default.gain.criterion, default.gain.w1) == ("jeu", 0.9)
     assert default.estimator.kind == paper.estimator.kind == "lkf"
+
+
+def test_settle_index_finds_where_a_profile_reaches_its_level():
+    from drake_rodservo.app.experiments import settle_index
+
+    x = np.r_[np.linspace(20, 1, 40), np.ones(160)]
+    k = settle_index(x)
+    assert 30 <= k <= 40  # the running mean of 10 is within 1.2 of 1 from about step 38
+    assert settle_index(np.ones(100)) == 0
+    assert settle_index(np.ones(5)) == 5  # too short to tell
+
+
+def test_theorem1_radius_matches_eq_39_by_hand():
+    from drake_rodservo.run.metrics import theorem1_radius
+
+    J = np.array([[2.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+    lam, bound = 1.0, [0.5, 0.5]
+    # beta(J^T J) = 4; L = J Phi^-1 J^T has eigenvalues 4/5 and 1/2: beta(L) = 0.8
+    expected = np.sqrt(0.5 * 4.0 / (2 * 0.8 + 1))
+    assert theorem1_radius(J, lam, bound) == pytest.approx(expected)

@@ -153,3 +153,20 @@ def test_bad_inputs_are_named():
         FeatureBasis("bspline", 3, degree=3)
     with pytest.raises(FeatureError, match="features"):
         reconstruct(np.zeros(5), RHO, basis)
+
+
+def test_eq7_literal_equals_qr_when_well_conditioned_and_degrades_when_not():
+    from drake_rodservo.core.features import fit_batch_normal_equations
+
+    rng = np.random.default_rng(0)
+    rho = np.tile(np.linspace(0, 1, 50), (4, 1))
+    t = rho[..., None]
+    points = np.concatenate([300 * t, 80 * np.sin(3 * t)], axis=-1) + rng.normal(0, 0.3, (4, 50, 2))
+    good = FeatureBasis("bspline", 8, degree=3)
+    _, qr = fit_batch(points, rho, good)
+    _, literal = fit_batch_normal_equations(points, rho, good)
+    np.testing.assert_allclose(literal, qr, rtol=1e-6)
+    bad = FeatureBasis("polynomial", 12)
+    _, qr = fit_batch(points, rho, bad)
+    _, literal = fit_batch_normal_equations(points, rho, bad)
+    assert np.all(literal >= qr * (1 - 1e-9))  # QR is the least-squares optimum

@@ -20,10 +20,10 @@ from drake_rodservo.app.reproduction_report import (
 
 pytestmark = pytest.mark.slow
 
-CLAIMS_PER_REGIME = (
-    7 + 4 + 2 + 8
-)  # IV-C (T1, T2, T2 posterior vs LKF and RLS; std), IV-D, faults, IV-E
-CLAIMS_IV_B = 6
+# IV-C: T1, T2, T2 posterior, each vs LKF and vs RLS; the std; the time course. IV-D: four
+# and Theorem 1. Faults: two. IV-E: ten.
+CLAIMS_PER_REGIME = 8 + 5 + 2 + 10
+CLAIMS_IV_B = 8
 
 
 def _comparable(value):
@@ -50,16 +50,25 @@ def tiny(tmp_path_factory):
 def test_every_claim_gets_a_status_and_the_report_is_written(tiny):
     data, out = tiny
     rows = claims(data)
-    assert len(rows) == CLAIMS_IV_B + 2 * CLAIMS_PER_REGIME
+    assert len(rows) == CLAIMS_IV_B + 3 * CLAIMS_PER_REGIME  # paper, fair, default
     statuses = (REPRODUCED, REFUTED, UNCLEAR, EQUIVALENT, NOT_APPLICABLE)
     assert all(r["status"] in statuses and r["evidence"] for r in rows)
     fault1 = {r["regime"]: r for r in rows if r["claim"].startswith("fault 1")}
     assert fault1["default"]["status"] == NOT_APPLICABLE  # the default regime recovers
     assert fault1["paper"]["status"] != NOT_APPLICABLE
+    assert "Eq. (7) as printed" in (out / "REPRODUCTION.md").read_text()
+    assert "Fig. 18" in (out / "REPRODUCTION.md").read_text()
     report = (out / "REPRODUCTION.md").read_text()
     assert report.count("| **") == len(rows)
     assert "2 cores" in report or "cores" in report
-    for name in ("fig30_features", "fig15_jacobian", "fig17_tasks", "fig22_faults", "fig19_gains"):
+    for name in (
+        "fig30_features",
+        "fig15_jacobian",
+        "fig16_shapes",
+        "fig17_tasks",
+        "fig22_faults",
+        "fig19_gains",
+    ):
         assert (out / "figures" / f"{name}.png").stat().st_size > 1000
 
 

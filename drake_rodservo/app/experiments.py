@@ -245,18 +245,35 @@ def jacobian_circle_curves(s: Scenario, steps: int = 600, radius: float = 0.04) 
     return curves
 
 
+def settle_index(x: np.ndarray, window: int = 10, factor: float = 1.2) -> int:
+    """The first step from which the running mean of x (over `window` steps) stays within
+    `factor` times x's second-half mean: when a profile has "converged" (len(x) if never)."""
+    x = np.asarray(x, dtype=float)
+    x = np.where(np.isfinite(x), x, np.nanmax(x) if np.isfinite(x).any() else 0.0)
+    if len(x) < 2 * window:
+        return len(x)
+    level = factor * x[len(x) // 2 :].mean()
+    running = np.convolve(x, np.ones(window) / window, mode="valid")
+    above = np.nonzero(running > level)[0]
+    return int(above[-1] + 1) if len(above) else 0
+
+
 def _circle_rows(curves: dict) -> list[dict]:
-    """Per estimator: means over the circle's second half of T1 and both forms of T2, and
-    the standard deviation of the a priori T2 there (its fluctuation)."""
+    """Per estimator: means over the circle's second half of T1 and both forms of T2, the
+    standard deviation of the a priori T2 there (its fluctuation), and the step from which
+    T1 and T2 stay near that level (settle_index: how fast they converge)."""
     rows = []
     for name, (t1, prior, post) in curves.items():
         half = len(t1) // 2
         rows.append({
             "estimator": name,
+            "steps": len(t1),
             "T1_mean_second_half_px": float(t1[half:].mean()),
             "T2_prior_mean_second_half_px": float(np.nanmean(prior[half:])),
             "T2_posterior_mean_second_half_px": float(np.nanmean(post[half:])),
             "T2_prior_std_second_half_px": float(np.nanstd(prior[half:])),
+            "T1_settle_step": settle_index(t1),
+            "T2_prior_settle_step": settle_index(prior),
         })  # fmt: skip
     return rows
 
@@ -579,6 +596,10 @@ def with_choice(s: Scenario, key: str, value) -> Scenario:
     """s with one of SENSITIVITY's choices set (and the measurement noise W re-measured
     when the choice changes the features: points or resolution)."""
     s = copy.deepcopy(s)
+    if key == "combined":  # every choice of `value` ({key: value}) at once
+        for k, v in value.items():
+            s = with_choice(s, k, v)
+        return s
     if key == "perception.num_points":
         s.perception.num_points = int(value)
     elif key == "camera.resolution":
@@ -590,11 +611,20 @@ def with_choice(s: Scenario, key: str, value) -> Scenario:
     else:
         raise ValueError(f"key: no sensitivity choice {key!r}")
     if key in ("perception.num_points", "camera.resolution"):
-        quiet = copy.deepcopy(s)
-        quiet.camera.noise_std = 0.0
-        w = feature_noise(quiet)["W_px2"]
-        s.estimator.ukf_W = s.estimator.lkf_R = float(f"{w:.3g}")
+        s.estimator.ukf_W = s.estimator.lkf_R = measured_noise(s)
     return s
+
+
+def measured_noise(s: Scenario) -> float:
+    """W of `rodservo noise` for s's perception and camera: the calibration pull from the
+    regime's own start (none of the evaluated runs), without the camera noise."""
+    from drake_rodservo.app.reproduce import regime_scenario
+
+    quiet = copy.deepcopy(s)
+    quiet.camera.noise_std = 0.0
+    quiet.robot.start = list(regime_scenario("paper").robot.start)
+    quiet.robot.num_commands = 2
+    return float(f"{feature_noise(quiet)['W_px2']:.3g}")
 
 
 def _sensitivity_run(job: dict) -> dict:
@@ -614,7 +644,22 @@ def _sensitivity_run(job: dict) -> dict:
         "end_reason", "reached_tolerance", "final_error_px", "settling_step")}}  # fmt: skip
 
 
-def paper_sensitivity(out: Path, tasks: int = 3, workers: int | None = None) -> dict:
+def _choose(rows: list[dict]) -> dict:
+    """Per choice, the value with the most runs that reached the tolerance (ties: the lower
+    median final error)."""
+    chosen = {}
+    for key, values in SENSITIVITY.items():
+        score = {}
+        for v in values:
+            runs = [r for r in rows if r["key"] == key and r["value"] == v]
+            final = [r["final_error_px"] for r in runs if r.get("final_error_px") is not None]
+            med = float(np.median(final)) if final else float("inf")
+            score[json.dumps(v)] = (sum(bool(r["reached_tolerance"]) for r in runs), -med)
+        chosen[key] = json.loads(max(score, key=score.get))
+    return chosen
+
+
+def paper_sensitivity(out: Path, tasks: int = 5, workers: int | None = None) -> dict:
     """The sensitivity sweep that sets the fair paper regime: each open choice varied alone
     from the literal regime (UKF, the reproduction's perturbation) on `tasks` calibration
     tasks; per choice the value with the most runs that reached the tolerance (ties: the
@@ -627,20 +672,21 @@ def paper_sensitivity(out: Path, tasks: int = 3, workers: int | None = None) -> 
     jobs = [{"key": k, "value": v, "task": t} for k, values in SENSITIVITY.items()
             for v in values for t in calibration]  # fmt: skip
     rows = map_tasks(_sensitivity_run, jobs, workers=workers, desc="paper sensitivity")
-    chosen, lines = {}, ["| choice | value | reached tolerance | converged and held | "
-                         "median final px | W px^2 |", "|---|---|---|---|---|---|"]  # fmt: skip
-    for key, values in SENSITIVITY.items():
-        score = {}
+    chosen = _choose(rows)
+    combined = [{"key": "combined", "value": chosen, "task": t} for t in calibration]
+    rows += map_tasks(_sensitivity_run, combined, workers=workers, desc="the combination")
+    lines = ["| choice | value | reached tolerance | converged and held | median final px | "
+             "W px^2 |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for key, values in [*SENSITIVITY.items(), ("combined", [chosen])]:
         for v in values:
             runs = [r for r in rows if r["key"] == key and r["value"] == v]
             reached = sum(bool(r["reached_tolerance"]) for r in runs)
             held = sum(r["end_reason"] == "converged" for r in runs)
             final = [r["final_error_px"] for r in runs if r.get("final_error_px") is not None]
             med = float(np.median(final)) if final else float("inf")
-            score[json.dumps(v)] = (reached, -med)
+            ws = sorted({r["W"] for r in runs if r.get("W") is not None})
             lines.append(f"| {key} | {v} | {reached}/{len(runs)} | {held}/{len(runs)} | "
-                         f"{med:.2f} | {runs[0].get('W', '-')} |")  # fmt: skip
-        chosen[key] = json.loads(max(score, key=score.get))
+                         f"{med:.2f} | {', '.join(map(str, ws)) or '-'} |")  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     write_text(out / "sensitivity.json", json.dumps({"rows": rows, "chosen": chosen}, indent=2))
     text = "\n".join(lines) + "\n\nchosen: " + json.dumps(chosen) + "\n"

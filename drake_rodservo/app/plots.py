@@ -363,8 +363,11 @@ def plot_reproduction(groups: dict, folder) -> dict:
     ):
         if exp not in groups:
             continue
-        fig, axes = plt.subplots(len(metrics), 2, figsize=(10, 3.2 * len(metrics)), squeeze=False)
-        for j, regime in enumerate(("paper", "default")):
+        regimes = list(dict.fromkeys(k[0] for k in groups[exp]))
+        fig, axes = plt.subplots(len(metrics), len(regimes),
+                                 figsize=(5 * len(regimes), 3.2 * len(metrics)),
+                                 squeeze=False)  # fmt: skip
+        for j, regime in enumerate(regimes):
             for i, (metric, label, log) in enumerate(metrics):
                 samples = {
                     k[1].upper() if exp != "gains" else k[1]: [r.get(metric) for r in v]
@@ -381,7 +384,41 @@ def plot_reproduction(groups: dict, folder) -> dict:
         }[name]
         fig.suptitle(caption)
         figures[caption] = _save(fig, folder / f"{name}.png")
+    if groups.get("shapes"):
+        figures["Fig. 16, IV-D shapes"] = plot_task_shapes(groups["shapes"],
+                                                          folder / "fig16_shapes.png")  # fmt: skip
     return figures
+
+
+def plot_task_shapes(shapes: dict, path) -> Path:
+    """Fig. 16: per regime (rows) and IV-D task (columns), the initial (black), transition
+    (green), final (blue dashed) and target (red) centerlines of each estimator's rep-0 run,
+    in image pixels; estimators overlaid (one line style each)."""
+    regimes = list(dict.fromkeys(r for r, _ in shapes))
+    tasks = list(dict.fromkeys(t for _, t in shapes))
+    fig, axes = plt.subplots(len(regimes), len(tasks), figsize=(2.6 * len(tasks),
+                             2.4 * len(regimes)), squeeze=False)  # fmt: skip
+    styles = {"ukf": "-", "lkf": "--", "rls": ":"}
+    for i, regime in enumerate(regimes):
+        for j, task in enumerate(tasks):
+            ax = axes[i, j]
+            for est, sh in shapes.get((regime, task), {}).items():
+                if not sh:
+                    continue
+                ls = styles.get(est, "-")
+                ax.plot(*np.array(sh["initial"]).T, "k", ls=ls, lw=0.8)
+                for line in sh["transitions"]:
+                    ax.plot(*np.array(line).T, "g", ls=ls, lw=0.6)
+                ax.plot(*np.array(sh["final"]).T, "b", ls=ls, lw=0.8)
+                ax.plot(*np.array(sh["target"]).T, "r", lw=1.4, alpha=0.6)
+            ax.invert_yaxis()
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(f"{regime}: {task}", fontsize=7)
+    fig.suptitle("Fig. 16: initial (black), transitions (green), final (blue), target (red); "
+                 "UKF solid, LKF dashed, RLS dotted", fontsize=8)  # fmt: skip
+    return _save(fig, path)
 
 
 def plot_partial_view(target_image, target_centerline, history, path) -> Path:

@@ -35,7 +35,7 @@ from drake_rodservo.config.build import load_scenario, validate
 from drake_rodservo.config.scenario import MODELS_DIR, Scenario
 
 EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
-REGIMES = ("paper", "default")
+REGIMES = ("paper", "fair", "default")
 ESTIMATORS = ("rls", "lkf", "ukf")
 PLANS = {
     "full": {"reps": 10, "feature_frames": 10000, "circle_steps": 600},
@@ -57,8 +57,12 @@ MAX_STEPS = 900  # servo steps (30 s): converging runs take 100-500; a run still
 
 def regime_scenario(regime: str, tiny: bool = False) -> Scenario:
     """The scenario of a regime (with the tiny plan's short-run settings on top)."""
-    if regime == "paper":
+    if regime in ("paper", "fair"):
         data = yaml.safe_load((MODELS_DIR / "paper.scenarios.yaml").read_text())
+        if regime == "fair":  # the open choices set by the sensitivity sweep
+            fair = yaml.safe_load((MODELS_DIR / "paper_fair.scenarios.yaml").read_text())
+            for section, values in fair.items():
+                data.setdefault(section, {}).update(values)
     elif regime == "default":
         data = {"camera": {"render_robot": False}}  # the paper's un-occluded view
     else:
@@ -174,6 +178,25 @@ def _servo_metrics(m: dict) -> dict:
     return out
 
 
+def _shapes(history, target, transitions: int = 3) -> dict:
+    """Fig. 16's centerlines (image px, rounded to 0.1): the first servo frame, a few
+    transitions, the last frame and the target."""
+    servo = np.nonzero(history.servo & history.valid)[0]
+    if len(servo) == 0:
+        return {}
+    picks = np.linspace(servo[0], servo[-1], transitions + 2).round().astype(int)
+
+    def line(k):
+        return np.round(history.centerline[k].reshape(-1, 2), 1).tolist()
+
+    return {
+        "initial": line(picks[0]),
+        "transitions": [line(k) for k in picks[1:-1]],
+        "final": line(picks[-1]),
+        "target": np.round(np.asarray(target.centerline), 1).tolist(),
+    }
+
+
 def run_unit(unit: dict) -> dict:
     """One run of the reproduction (in a worker process); its result depends on unit only."""
     from drake_rodservo.app import experiments as ex
@@ -195,11 +218,15 @@ def run_unit(unit: dict) -> dict:
             configs.append(copy.deepcopy(st))
             configs[-1].estimator.kind = kind
         results = run_servos(configs, target)  # one babbling for all (same results)
-        return {
+        out = {
             "runs": {
                 k: _servo_metrics(r.metrics) for k, r in zip(unit["configs"], results, strict=True)
             }
         }
+        if unit["rep"] == 0:  # the shapes of Fig. 16, once per task
+            out["shapes"] = {k: _shapes(r.history, target)
+                             for k, r in zip(unit["configs"], results, strict=True)}  # fmt: skip
+        return out
     if unit["exp"] == "faults":
         st = perturbed(ex.for_task(s, ex.TASKS[0]), ("faults", unit["regime"]), unit["rep"])
         st.estimator.seed = unit["rep"]  # the random J0 of fault 1
@@ -308,6 +335,7 @@ def reproduce(plan: str, only, out: Path, workers=None, dask=None, cache: Path |
         "unit_time_s": sum(x for x in seconds if x is not None),
         "unit_times_s": seconds,
         # what the report needs to know of each regime's scenario
+        "regimes": list(REGIMES),
         "recovery_attempts": {r: regime_scenario(r).recovery.max_attempts for r in REGIMES},
         "gain_scaling": {r: regime_scenario(r).gain.scaling for r in REGIMES},
     }

@@ -45,6 +45,8 @@ def _group(data: dict) -> dict:
         else:  # tasks, faults, gains: one run per configuration
             for config, metrics in result["runs"].items():
                 groups[exp][(unit["regime"], config)].append(metrics)
+            if result.get("shapes"):
+                groups["shapes"][(unit["regime"], unit["task"])] = result["shapes"]
     return groups
 
 
@@ -103,6 +105,10 @@ def _med(x) -> str:
         return "-"
     q1, m, q3 = np.percentile(x, [25, 50, 75])
     return f"{m:.3g} [{q1:.3g}, {q3:.3g}]"
+
+
+def _px(x) -> str:
+    return "singular" if x is None else f"{x:.3g}"
 
 
 def _rate(runs) -> tuple[float, str]:
@@ -194,13 +200,38 @@ def claims(data: dict) -> list[dict]:
         )
         add(
             "IV-B",
+            "NURBS (n = 8) adequately approximates the centerline (mean error below 1 px)",
+            "-",
+            REPRODUCED if at8["nurbs"] < 1.0 else REFUTED,
+            f"NURBS n = 8: {at8['nurbs']:.3g} px over {g['features']['all']['frames']} "
+            "centerlines of the paper's perception",
+        )
+        lit = {b: (by[(b, 12)].get("literal_eq7_error_px"), by[(b, 12)]["mean_error_px"])
+               for b in bases}  # fmt: skip
+        if "literal_eq7_error_px" in by[(bases[0], 12)]:
+            worst = max(lit, key=lambda b: (lit[b][0] or np.inf) / lit[b][1])
+            lw, qr = lit[worst]
+            add(
+                "IV-B",
+                "eq. (7) as printed, (B^T B)^-1 B^T c, fits as well as a QR solve",
+                "-",
+                EQUIVALENT if lw is not None and lw <= qr * (1 + EQUIVALENCE_MARGIN) else REFUTED,
+                "n = 12, literal against QR: "
+                + ", ".join(f"{b} {_px(v[0])} / {v[1]:.3g} px" for b, v in lit.items()),
+                "the explicit inverse squares B's condition number: the Bernstein-type and "
+                "sinusoidal bases lose digits at high n (the report's 'overfitting' of the "
+                "paper reproduces as this ill-conditioning; every basis and n: the table "
+                "below)",
+            )
+        add(
+            "IV-B",
             "NURBS still fits far faster than the 30 Hz loop needs",
             "-",
             REPRODUCED if t8["nurbs"] < 33e3 else REFUTED,
             f"{t8['nurbs']:.1f} us per fit",
         )
 
-    for regime in ("paper", "default"):
+    for regime in data.get("meta", {}).get("regimes", ("paper", "default")):
         c = {e: g["circle"].get((regime, e), []) for e in ("UKF", "LKF", "RLS")}
         if all(c.values()):
             for metric, label in (
@@ -224,6 +255,25 @@ def claims(data: dict) -> list[dict]:
                         f"UKF {_med(vals['UKF'])}, {other} {_med(vals[other])} px; {tests}",
                         why,
                     )
+            if "T2_prior_settle_step" in c["UKF"][0]:
+                steps = c["UKF"][0]["steps"]
+                settle = {e: np.array([r["T2_prior_settle_step"] for r in rows], float)
+                          for e, rows in c.items()}  # fmt: skip
+                t1s = {e: np.array([r["T1_settle_step"] for r in rows], float)
+                       for e, rows in c.items()}  # fmt: skip
+                fast = all(np.median(v) <= 0.1 * steps for v in settle.values())
+                add(
+                    "IV-C",
+                    "T1 and T2 converge rapidly along the circle",
+                    regime,
+                    REPRODUCED if fast and np.median(t1s["UKF"]) <= 0.1 * steps else REFUTED,
+                    f"step (of {steps}) from which the running mean stays within 1.2x its "
+                    "second-half level: T2 "
+                    + ", ".join(f"{e} {_med(v)}" for e, v in settle.items())
+                    + "; T1 "
+                    + ", ".join(f"{e} {_med(v)}" for e, v in t1s.items()),
+                    "rapidly = within the first tenth of the circle (the paper gives no number)",
+                )
             vals = {
                 e: np.array([r["T2_prior_std_second_half_px"] for r in rows])
                 for e, rows in c.items()
@@ -268,6 +318,26 @@ def claims(data: dict) -> list[dict]:
                 ["lkf", "ukf"],
             )
             add("IV-D", "RLS performs worst (settles slowest)", regime, status, tests)
+            inside = [(r["final_error_features"], r["theorem1_radius"]) for r in allruns
+                      if r.get("theorem1_radius") is not None]  # fmt: skip
+            if inside:
+                held = [r for r in allruns if r.get("theorem1_radius") is not None
+                        and r["end_reason"] == "converged"]  # fmt: skip
+                n_in = sum(e <= w for e, w in inside)
+                add(
+                    "IV-D",
+                    "Theorem 1: ||e_k|| ends in the bounded set Omega of eq. (39)",
+                    regime,
+                    REPRODUCED if n_in >= 0.95 * len(inside) else REFUTED,
+                    f"{n_in} of {len(inside)} runs end with ||e|| <= Omega's radius "
+                    f"(eps_J = 0: the largest Omega); radius {_med([w for _, w in inside])}"
+                    f", final ||e|| {_med([e for e, _ in inside])} px; converged runs: "
+                    f"{sum(r['final_error_features'] <= r['theorem1_radius'] for r in held)}"
+                    f" of {len(held)}",
+                    "Omega is the set where the Lyapunov difference may be positive: a run "
+                    "outside it at the end has not converged (stalled on a fold, or eps_J "
+                    "is not small)",
+                )
             stretched = sum(r["end_reason"] == "workspace" for r in allruns)
             add(
                 "IV-D",
@@ -376,6 +446,35 @@ def claims(data: dict) -> list[dict]:
                         for k, (lo, n, ratio) in moved.items()
                     ),  # fmt: skip
                 )
+            small = {k: [r.get("gain_rate_small_error") for r in gg[k]] for k in ("IAE", "ISE")}
+            pairs = [(a, b) for a, b in zip(small["IAE"], small["ISE"], strict=True)
+                     if a is not None and b is not None]  # fmt: skip
+            if pairs:
+                v, p = _order(-np.array([a for a, _ in pairs]), -np.array([b for _, b in pairs]))
+                status, text = VERDICT[v], f"p = {p:.2g}"
+            else:
+                status, text = UNCLEAR, "no run came below ||e|| = 1 (px)"
+            add(
+                "IV-E",
+                "below ||e|| = 1, IAE adapts lambda faster than ISE",
+                regime,
+                status,
+                f"mean |lambda_k - lambda_k-1| while ||e|| <= 1: IAE "
+                f"{_med([a for a, _ in pairs])}, ISE {_med([b for _, b in pairs])} "
+                f"({len(pairs)} pairs); {text}",
+            )
+            v, p = _order(vals["JEU-1"], vals["IAE"])
+            final = {k: [r["final_gain"] for r in gg[k]] for k in ("JEU-1", "IAE")}
+            add(
+                "IV-E",
+                "JEU-1 is similar to IAE",
+                regime,
+                REPRODUCED if v == EQ else REFUTED if v in (1, -1) else UNCLEAR,
+                f"settling step JEU-1 {_med(vals['JEU-1'])}, IAE {_med(vals['IAE'])} "
+                f"({'equivalent' if v == EQ else f'p = {p:.2g}'}); final lambda JEU-1 "
+                f"{_med(final['JEU-1'])}, IAE {_med(final['IAE'])}",
+                "similar = settling steps equivalent within the 2 % margin",
+            )
             sat = {k: np.array([r["saturated_fraction"] for r in v]) for k, v in gg.items()}
             v, p = _order(-sat["JEU-3"], -sat["JEU-2"])
             add(
@@ -420,6 +519,59 @@ def _resumed(m: dict) -> list[str]:
     ]
 
 
+def _regimes_text(m: dict) -> str:
+    names = {"paper": "`paper` (models/paper.scenarios.yaml, literal)",
+             "fair": "`fair` (the paper's with its open choices set in its favour, "
+                     "models/paper_fair.scenarios.yaml)",
+             "default": "`default`"}  # fmt: skip
+    return ", ".join(names.get(r, f"`{r}`") for r in m.get("regimes", ("paper", "default")))
+
+
+def _fig18_table(data: dict) -> list[str]:
+    """Fig. 18 as a table: the gain comparison's metrics per regime and criterion."""
+    g = _group(data)
+    if "gains" not in g:
+        return []
+    lines = ["", "## Fig. 18: the gain comparison (IV-E), per criterion", "",
+             "Median [quartiles] over the repetitions. Approach: the servo steps before the "
+             "error first fell below the tolerance.", "",
+             "| regime | criterion | converged | settling step | approach clipped | "
+             "lambda first -> last of the approach | final lambda | mean abs(dr_k - dr_k-1) "
+             "mm |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for (regime, label), runs in g["gains"].items():
+        ok = sum(r["end_reason"] == "converged" for r in runs)
+        first = _med([r.get("approach_gain_first") for r in runs])
+        last = _med([r.get("approach_gain_last") for r in runs])
+        lines.append(
+            f"| {regime} | {label} | {ok}/{len(runs)} | "
+            f"{_med([r['settling_step'] for r in runs])} | "
+            f"{_med([r.get('approach_saturated_fraction') for r in runs])} | {first} -> {last} | "
+            f"{_med([r['final_gain'] for r in runs])} | "
+            f"{_med([r['smoothness_m'] * 1e3 for r in runs])} |"
+        )
+    return lines
+
+
+def _eq7_table(data: dict) -> list[str]:
+    """Eq. (7) literal against the QR fit, every basis and order (mean error, px)."""
+    g = _group(data)
+    if "features" not in g or "literal_eq7_error_px" not in g["features"]["all"]["rows"][0]:
+        return []
+    rows = g["features"]["all"]["rows"]
+    orders = sorted({r["order"] for r in rows})
+    lines = ["", "## Eq. (7) as printed against a QR solve", "",
+             "Mean reconstruction error (px), literal (B^T B)^-1 B^T c / QR, per basis and "
+             "order n, on the IV-B centerlines:", "",
+             "| basis | " + " | ".join(f"n = {n}" for n in orders) + " |",
+             "|---|" + "---|" * len(orders)]  # fmt: skip
+    for basis in dict.fromkeys(r["basis"] for r in rows):
+        cells = {r["order"]: r for r in rows if r["basis"] == basis}
+        lines.append(f"| {basis} | " + " | ".join(
+            f"{_px(cells[n]['literal_eq7_error_px'])} / {cells[n]['mean_error_px']:.3g}"
+            for n in orders) + " |")  # fmt: skip
+    return lines
+
+
 def write_report(data: dict, out: Path) -> Path:
     """REPRODUCTION.md (and its figures) in out/."""
     from drake_rodservo.app import plots
@@ -432,7 +584,7 @@ def write_report(data: dict, out: Path) -> Path:
         f"Written by `{m['command']}` on {m['date']}; machine: {m['machine']}; workers: "
         f"{m['workers']}; {m['runs']} runs in {m['wall_time_s'] / 60:.1f} min (the runs' own "
         f"times sum to {m.get('unit_time_s', float('nan')) / 60:.1f} min). Plan "
-        f"`{m['plan']}`. Regimes: `paper` (models/paper.scenarios.yaml) and `default`. "
+        f"`{m['plan']}`. Regimes: {_regimes_text(m)}. "
         "Every number below is computed from `reproduction_results.json` beside this file.",
         "",
         *_resumed(m),
@@ -446,6 +598,8 @@ def write_report(data: dict, out: Path) -> Path:
             f"| {c['section']} | {c['claim']} | {c['regime']} | **{c['status']}** | "
             f"{c['evidence']} | {c['why']} |"
         )
+    lines += _eq7_table(data)
+    lines += _fig18_table(data)
     lines += ["", "## Figures", ""]
     lines += [f"![{name}](figures/{path.name})" for name, path in figures.items()]
     text = "\n".join(lines) + "\n"
