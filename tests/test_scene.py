@@ -170,3 +170,47 @@ def test_cropped_render_is_the_full_render_but_for_a_few_edge_pixels(scenario):
         seen = [observe(rgb_frame(im.astype(np.uint8)), params, basis)
                 for im in (full, crop)]  # fmt: skip
         assert pixel_error(basis, seen[0].features, seen[1].features) < 0.02
+
+
+@pytest.mark.parametrize("occluded", [False, True], ids=["arm", "arm_and_occluder"])
+def test_cropped_render_with_the_arm_is_the_full_render_in_the_window(scenario, occluded):
+    """The default (arm drawn; and with an occluder over the rod): the window holds the
+    rod, clamp and marker and is the full render's but for a few edge pixels (at most
+    0.1 %); outside it the table's colour (the arm is not drawn there); the features the
+    perception finds differ by less than 0.02 px."""
+    from drake_rodservo.config.build import feature_basis, perception_params
+    from drake_rodservo.config.scenario import OccluderConfig
+    from drake_rodservo.core.control import pixel_error
+    from drake_rodservo.core.servo import observe
+    from drake_rodservo.sim.cropped_camera import CroppedColorCamera
+    from drake_rodservo.sim.scene import rgb_frame
+
+    params, basis = perception_params(scenario.perception), feature_basis(scenario.features)
+    scenario.camera.render_robot = True
+    if occluded:
+        scenario.occluders = [OccluderConfig(center=[0.40, -0.125, 0.2], size=[0.03, 0.06, 0.01])]
+    runs = {}
+    for crop in (True, False):
+        scenario.camera.crop_render = crop
+        runs[crop] = SceneRun.start(build_scene(scenario))
+    cropped = [s for s in runs[True].scene.diagram.GetSystems()
+               if isinstance(s, CroppedColorCamera)]  # fmt: skip
+    assert len(cropped) == 1 and cropped[0].background is not None
+    for step in (0, 1):
+        if step:
+            for run in runs.values():
+                run.move_to(start_command(scenario) + [-0.05, 0.03], speed=0.05)
+        full = np.array(runs[False].output("color_image").data).astype(int)
+        crop = np.array(runs[True].output("color_image").data).astype(int)
+        query = cropped[0].get_input_port().Eval(cropped[0].GetMyContextFromRoot(
+            runs[True].context))  # fmt: skip
+        x0, y0, w, h = cropped[0].window(query)
+        assert w * h < 0.6 * full.shape[0] * full.shape[1]  # it saves pixels
+        inside = (slice(y0, y0 + h), slice(x0, x0 + w))
+        differ = (np.abs(full[inside] - crop[inside]).sum(axis=2) > 0).sum()
+        assert differ <= 1e-3 * w * h, differ
+        seen = [observe(rgb_frame(im.astype(np.uint8)), params, basis) for im in (full, crop)]
+        assert seen[0].valid and seen[1].valid
+        assert pixel_error(basis, seen[0].features, seen[1].features) < 0.02
+        if occluded and step == 0:
+            assert seen[0].extraction.pieces == seen[1].extraction.pieces == 2  # cut in two

@@ -13,6 +13,12 @@ window is one colour, the background; if not, or if a geometry is no box or cyli
 camera renders full frames. The window's pixels are the full render's but for edge pixels
 of a different rasterisation (measured: 2 to 4 of about 74 000 pixels, by up to 12 grey
 levels; tests bound it).
+
+With the arm (or an occluder) drawn the table is geometry and the outside is never one
+colour: ``fill="dominant"`` then takes the window from the rod, the clamp and the marker
+only, renders it with everything in it (the arm's links over the rod, an occluder), and
+fills the outside with the table's colour. The perception sees the same rod; outside the
+window the arm is not drawn (the saved frames show it cut at the window's edge).
 """
 
 from __future__ import annotations
@@ -66,16 +72,28 @@ def pixel_window(u: np.ndarray, v: np.ndarray, info: CameraInfo) -> tuple[int, i
 class CroppedColorCamera(LeafSystem):
     """Input ``query_object``; output ``color_image`` (ImageRgba8U, the camera's size)."""
 
-    def __init__(self, scene_graph, core: RenderCameraCore, X_WC: RigidTransform):
-        """`core`: the full camera's (renderer, intrinsics, clipping, sensor pose)."""
+    def __init__(self, scene_graph, core: RenderCameraCore, X_WC: RigidTransform,
+                 window_ids=None, fill: str = "uniform"):  # fmt: skip
+        """`core`: the full camera's (renderer, intrinsics, clipping, sensor pose).
+        `window_ids`: the geometries whose boxes set the window (default: every perceptible
+        one). `fill`: "uniform" crops only if everything outside the window is one colour
+        (then the image is the full render's); "dominant" fills the outside with the most
+        frequent colour outside the window at calibration (the table) and always crops:
+        the window is the full render's, outside it geometry such as the arm is not drawn
+        (for the perception, whose rod, clamp and marker the window holds)."""
         super().__init__()
-        self.core, self.info, self.X_WC = core, core.intrinsics(), X_WC
+        if fill not in ("uniform", "dominant"):
+            raise ValueError(f"fill: uniform or dominant, got {fill!r}")
+        self.core, self.info, self.X_WC, self.fill = core, core.intrinsics(), X_WC, fill
         self.X_CW = X_WC.inverse().GetAsMatrix34()  # (3, 4), for window()
         self.world = scene_graph.world_frame_id()
         inspector = scene_graph.model_inspector()
         self.ids, corners = [], []
+        chosen = None if window_ids is None else set(window_ids)
         for gid in inspector.GetAllGeometryIds():
-            if inspector.GetPerceptionProperties(gid) is not None:
+            if inspector.GetPerceptionProperties(gid) is not None and (
+                chosen is None or gid in chosen
+            ):
                 self.ids.append(gid)
                 corners.append(_corners(inspector.GetShape(gid)))
         if any(c is None for c in corners):  # a mesh, say: full frames
@@ -138,6 +156,12 @@ class CroppedColorCamera(LeafSystem):
         outside = np.ones(full.shape[:2], dtype=bool)
         outside[y0 : y0 + h, x0 : x0 + w] = False
         pixels = full[outside]  # (N, 4); one colour? (np.unique would sort them: 0.2 s)
-        if np.all(pixels == pixels[0]):
+        if self.fill == "dominant" and len(pixels):
+            packed = pixels.view(np.uint32).reshape(-1)
+            values, counts = np.unique(packed[:: max(1, len(packed) // 20000)],
+                                       return_counts=True)  # fmt: skip
+            colour = np.array([values[np.argmax(counts)]], np.uint32).view(np.uint8)
+            self.background = np.broadcast_to(colour, full.shape).copy()
+        elif len(pixels) and np.all(pixels == pixels[0]):
             self.background = np.broadcast_to(pixels[0], full.shape).copy()
         return self.background is not None

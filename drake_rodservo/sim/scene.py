@@ -358,6 +358,12 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
             cropped = builder.AddSystem(
                 CroppedColorCamera(scene_graph, _camera_core(s), X_W_camera(s))
             )
+        elif s.camera.crop_render:  # the arm or an occluder drawn, the table as geometry
+            cropped = builder.AddSystem(CroppedColorCamera(
+                scene_graph, _camera_core(s), X_W_camera(s),
+                window_ids=_perceived_geometry(plant, scene_graph, ur5), fill="dominant",
+            ))  # fmt: skip
+        if cropped is not None:
             cropped.set_name("cropped_camera")
             builder.Connect(scene_graph.get_query_output_port(), cropped.get_input_port())
             color = cropped.GetOutputPort("color_image")
@@ -424,6 +430,23 @@ def _add_occluders(plant: MultibodyPlant, s: Scenario) -> None:
         plant.RegisterVisualGeometry(
             plant.world_body(), X_WB, Box(*box.size), f"occluder_{i}", np.array(box.color)
         )
+
+
+def _perceived_geometry(plant, scene_graph, ur5) -> list:
+    """The geometries the perception looks for, whose boxes set a cropped render's window:
+    the rod, the clamp and the marker (not the arm's links, the table or an occluder)."""
+    inspector = scene_graph.model_inspector()
+    skip = set()
+    for model in (ur5, plant.GetModelInstanceByName("table")):
+        for body_index in plant.GetBodyIndices(model):
+            for gid in plant.GetVisualGeometriesForBody(plant.get_body(body_index)):
+                if not inspector.GetName(gid).endswith("fiducial_marker"):
+                    skip.add(gid)
+    for gid in plant.GetVisualGeometriesForBody(plant.world_body()):
+        if "occluder_" in inspector.GetName(gid):
+            skip.add(gid)
+    return [gid for gid in inspector.GetAllGeometryIds()
+            if gid not in skip and inspector.GetPerceptionProperties(gid) is not None]  # fmt: skip
 
 
 def _hide_arm_from_camera(plant, scene_graph, ur5) -> None:
