@@ -20,9 +20,9 @@ from drake_rodservo.app.reproduction_report import (
 
 pytestmark = pytest.mark.slow
 
-# IV-C: T1, T2, T2 posterior, each vs LKF and vs RLS; the std; the time course. IV-D: four
-# and Theorem 1. Faults: two. IV-E: ten.
-CLAIMS_PER_REGIME = 8 + 5 + 2 + 10
+# IV-C: T1, T2, T2 posterior, each vs LKF and vs RLS; the std; the time course. IV-D: four,
+# reached (the paper's rule) and Theorem 1. Faults: two. IV-E: ten.
+CLAIMS_PER_REGIME = 8 + 6 + 2 + 10
 CLAIMS_IV_B = 8
 
 

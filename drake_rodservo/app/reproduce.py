@@ -45,7 +45,7 @@ PLANS = {
 }
 TINY = """
 camera: {width: 320, height: 240}
-perception: {opening_kernel: 1}
+perception: {opening_kernel: 1, num_points: 40}
 babbling: {steps: 2}
 controller: {max_steps: 3, hold_steps: 0, settle_steps: 1}
 """
@@ -198,7 +198,24 @@ def _shapes(history, target, transitions: int = 3) -> dict:
 
 
 def run_unit(unit: dict) -> dict:
-    """One run of the reproduction (in a worker process); its result depends on unit only."""
+    """One run of the reproduction (in a worker process); its result depends on unit only.
+    A unit whose target or scene cannot be had (a refusal of the perception or the
+    features, a failed simulation, an unreachable grip) is recorded with its error and no
+    runs; the reproduction goes on and the report counts it."""
+    from drake_rodservo.core.features import FeatureError
+    from drake_rodservo.core.perception import PerceptionError
+    from drake_rodservo.run.target import GripNotReachedError
+    from drake_rodservo.sim.motion import SimulationError, UnreachableGripError
+
+    try:
+        return _run_unit(unit)
+    except (PerceptionError, FeatureError, SimulationError, GripNotReachedError,
+            UnreachableGripError) as e:  # fmt: skip
+        empty = {"estimators": []} if unit["exp"] == "circle" else {"runs": {}}
+        return {**empty, "error": f"{type(e).__name__}: {str(e)[:300]}"}
+
+
+def _run_unit(unit: dict) -> dict:
     from drake_rodservo.app import experiments as ex
     from drake_rodservo.run.servo import run_servo, run_servos
     from drake_rodservo.run.target import record_target

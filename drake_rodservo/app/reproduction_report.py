@@ -301,6 +301,21 @@ def claims(data: dict) -> list[dict]:
                 + ", ".join(f"{e.upper()} {_rate(runs)[1]}" for e, runs in t.items())
                 + f"; all {text}",
             )
+            if "reached_tolerance" in allruns[0]:
+                reached = {e: [r for r in runs if r.get("reached_tolerance")]
+                           for e, runs in t.items()}  # fmt: skip
+                n_reached = sum(len(v) for v in reached.values())
+                lo, hi = wilson_interval(n_reached, len(allruns))
+                add(
+                    "IV-D",
+                    "the servo reaches each target shape (below 2 px for 15 steps, not held)",
+                    regime,
+                    REPRODUCED if n_reached >= 0.9 * len(allruns) else REFUTED,
+                    "reached: "
+                    + ", ".join(f"{e.upper()} {len(v)}/{len(t[e])}" for e, v in reached.items())
+                    + f"; all {n_reached}/{len(allruns)} ({lo:.2f}-{hi:.2f})",  # fmt: skip
+                    "the paper's own rule (it reports reaching, not holding)",
+                )
             vals = {e: _settling(runs, cap) for e, runs in t.items()}
             status, tests = _best(vals, "ukf", ["lkf", "rls"])
             add(
@@ -507,6 +522,19 @@ def _ends(runs) -> str:
     return ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) + f" of {len(runs)}"
 
 
+def _failed_units(data: dict) -> list[str]:
+    """The header's note on units that could not run (none: no lines)."""
+    failed = [(u, r["error"]) for u, r in zip(data["units"], data["results"], strict=True)
+              if isinstance(r, dict) and r.get("error")]  # fmt: skip
+    if not failed:
+        return []
+    lines = [f"{len(failed)} of {len(data['units'])} units could not run (their runs are "
+             "missing from the claims below):"]  # fmt: skip
+    lines += [f"- {u['exp']} {u.get('regime', '')} {u.get('task', '')} rep {u.get('rep', '-')}: "
+              f"{err}" for u, err in failed[:20]]  # fmt: skip
+    return [*lines, ""]
+
+
 def _resumed(m: dict) -> list[str]:
     """The header's note on runs that came from the cache (none: no lines)."""
     if not m.get("cached_runs"):
@@ -588,6 +616,7 @@ def write_report(data: dict, out: Path) -> Path:
         "Every number below is computed from `reproduction_results.json` beside this file.",
         "",
         *_resumed(m),
+        *_failed_units(data),
         __doc__.split("\n\n", 1)[1].strip(),
         "",
         "| section | claim | regime | status | evidence | why it differs |",
