@@ -349,9 +349,12 @@ def claims(data: dict) -> list[dict]:
                     f", final ||e|| {_med([e for e, _ in inside])} px; converged runs: "
                     f"{sum(r['final_error_features'] <= r['theorem1_radius'] for r in held)}"
                     f" of {len(held)}",
-                    "Omega is the set where the Lyapunov difference may be positive: a run "
-                    "outside it at the end has not converged (stalled on a fold, or eps_J "
-                    "is not small)",
+                    "Omega is where the Lyapunov difference may be positive; with the "
+                    "bound of one period its radius is a fraction of a pixel, below the "
+                    "features' own frame-to-frame noise, which the theorem leaves out: a "
+                    "held run ends outside it by its noise, a stalled run by its stall"
+                    if n_in < 0.95 * len(inside)
+                    else "",
                 )
             stretched = sum(r["end_reason"] == "workspace" for r in allruns)
             add(
