@@ -8,7 +8,10 @@ image, noise and copies included), the perception (``core.servo.observe``), the 
 four numeric systems, and the rest (plant, IK, loggers, the Simulator). The parts are timed
 by wrapping the systems' own calculations; each wrap costs about a microsecond.
 
-    .venv/bin/python benchmarks/bench_frame.py
+    .venv/bin/python benchmarks/bench_frame.py [--full-render]
+
+``--full-render`` renders every frame whole (camera.crop_render false), the figure before
+the cropped render with the arm drawn.
 """
 
 from __future__ import annotations
@@ -70,10 +73,17 @@ def scene_rtf(seconds: float) -> float:
 
 
 def main() -> None:
+    import argparse
+
     from drake_rodservo.run.servo import run_servo
     from drake_rodservo.run.target import record_target
 
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--full-render", action="store_true",
+                        help="render every frame whole (camera.crop_render false)")  # fmt: skip
+    args = parser.parse_args()
     s = load_scenario()
+    s.camera.crop_render = not args.full_render
     target = record_target(s)
     _instrument()
     result = run_servo(s, target)
@@ -86,7 +96,9 @@ def main() -> None:
         "perception"], "servo systems (4)": SECONDS["servo"]}  # fmt: skip
     rest = wall - sum(parts.values())
     per_frame_plant = wall / frames - sum(parts.values()) / frames
-    print(f"default loop, {frames} frames ({result.end_reason}): {loop_rtf:.2f}x real time")
+    how = "full render" if args.full_render else "cropped render"
+    print(f"default loop ({how}), {frames} frames ({result.end_reason}): {loop_rtf:.2f}x "
+          "real time")  # fmt: skip
     print(f"scene without a camera (plant + IK): {plant_rtf:.2f}x real time")
     print(f"ratio loop / scene: {loop_rtf / plant_rtf:.3f} (issue 19: bar 0.28, goal 0.5)")
     print("per frame (ms):")

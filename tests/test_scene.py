@@ -133,6 +133,30 @@ def test_table_as_background_gives_the_same_image(scenario):
     assert np.abs(images[0] - images[1]).max() <= 1
 
 
+def _full_and_cropped(scenario, move):
+    """Scenes with and without the cropped render, at the start and after `move` (m): per
+    pose the full image, the cropped one and the cropped camera's window."""
+    from drake_rodservo.sim.cropped_camera import CroppedColorCamera
+
+    runs = {}
+    for crop in (True, False):
+        scenario.camera.crop_render = crop
+        runs[crop] = SceneRun.start(build_scene(scenario))
+    (cropped,) = [s for s in runs[True].scene.diagram.GetSystems()
+                  if isinstance(s, CroppedColorCamera)]  # fmt: skip
+    assert cropped.background is not None  # it crops
+    frames = []
+    for step in (0, 1):
+        if step:
+            for run in runs.values():
+                run.move_to(start_command(scenario) + move, speed=0.05)
+        full = np.array(runs[False].output("color_image").data).astype(int)
+        crop = np.array(runs[True].output("color_image").data).astype(int)
+        query = cropped.get_input_port().Eval(cropped.GetMyContextFromRoot(runs[True].context))
+        frames.append((full, crop, cropped.window(query)))
+    return frames
+
+
 def test_cropped_render_is_the_full_render_but_for_a_few_edge_pixels(scenario):
     """At the start and after a 6 cm move: the window holds every pixel that is not the
     background, inside it at most 0.1 % of the pixels differ (edge pixels: 4 of 73 700 by
@@ -140,28 +164,11 @@ def test_cropped_render_is_the_full_render_but_for_a_few_edge_pixels(scenario):
     from drake_rodservo.config.build import feature_basis, perception_params
     from drake_rodservo.core.control import pixel_error
     from drake_rodservo.core.servo import observe
-    from drake_rodservo.sim.cropped_camera import CroppedColorCamera
     from drake_rodservo.sim.scene import rgb_frame
 
     params, basis = perception_params(scenario.perception), feature_basis(scenario.features)
-
     scenario.camera.render_robot = False
-    runs = {}
-    for crop in (True, False):
-        scenario.camera.crop_render = crop
-        runs[crop] = SceneRun.start(build_scene(scenario))
-    cropped = [s for s in runs[True].scene.diagram.GetSystems()
-               if isinstance(s, CroppedColorCamera)]  # fmt: skip
-    assert len(cropped) == 1 and cropped[0].background is not None  # it crops
-    for step in (0, 1):
-        if step:
-            for run in runs.values():
-                run.move_to(start_command(scenario) + [-0.06, 0.0], speed=0.05)
-        full = np.array(runs[False].output("color_image").data).astype(int)
-        crop = np.array(runs[True].output("color_image").data).astype(int)
-        query = cropped[0].get_input_port().Eval(cropped[0].GetMyContextFromRoot(
-            runs[True].context))  # fmt: skip
-        x0, y0, w, h = cropped[0].window(query)
+    for full, crop, (x0, y0, w, h) in _full_and_cropped(scenario, [-0.06, 0.0]):
         assert w * h < 0.5 * full.shape[0] * full.shape[1]  # it saves pixels
         outside = np.ones(full.shape[:2], dtype=bool)
         outside[y0 : y0 + h, x0 : x0 + w] = False
@@ -182,29 +189,13 @@ def test_cropped_render_with_the_arm_is_the_full_render_in_the_window(scenario, 
     from drake_rodservo.config.scenario import OccluderConfig
     from drake_rodservo.core.control import pixel_error
     from drake_rodservo.core.servo import observe
-    from drake_rodservo.sim.cropped_camera import CroppedColorCamera
     from drake_rodservo.sim.scene import rgb_frame
 
     params, basis = perception_params(scenario.perception), feature_basis(scenario.features)
     scenario.camera.render_robot = True
     if occluded:
         scenario.occluders = [OccluderConfig(center=[0.40, -0.125, 0.2], size=[0.03, 0.06, 0.01])]
-    runs = {}
-    for crop in (True, False):
-        scenario.camera.crop_render = crop
-        runs[crop] = SceneRun.start(build_scene(scenario))
-    cropped = [s for s in runs[True].scene.diagram.GetSystems()
-               if isinstance(s, CroppedColorCamera)]  # fmt: skip
-    assert len(cropped) == 1 and cropped[0].background is not None
-    for step in (0, 1):
-        if step:
-            for run in runs.values():
-                run.move_to(start_command(scenario) + [-0.05, 0.03], speed=0.05)
-        full = np.array(runs[False].output("color_image").data).astype(int)
-        crop = np.array(runs[True].output("color_image").data).astype(int)
-        query = cropped[0].get_input_port().Eval(cropped[0].GetMyContextFromRoot(
-            runs[True].context))  # fmt: skip
-        x0, y0, w, h = cropped[0].window(query)
+    for step, (full, crop, (x0, y0, w, h)) in enumerate(_full_and_cropped(scenario, [-0.05, 0.03])):
         assert w * h < 0.6 * full.shape[0] * full.shape[1]  # it saves pixels
         inside = (slice(y0, y0 + h), slice(x0, x0 + w))
         differ = (np.abs(full[inside] - crop[inside]).sum(axis=2) > 0).sum()
