@@ -216,8 +216,11 @@ def test_scaling_bound_sets_lambda0_and_d_when_the_law_takes_over():
     assert x[0] == pytest.approx(adapter.step(1.5 * lam_b, J, e, d))  # eq. (33) from 1.5 lambda_b
     assert x[0] < 1.5 * lam_b  # ISE lowers lambda
     lam = x[0]
-    x = adapter.frame(x, J, 0.1 * e, active=True)  # still active: eq. (33) only
-    assert x[0] == pytest.approx(adapter.step(lam, J, 0.1 * e, d))
+    x = adapter.frame(x, J, 10 * e, active=True)  # still active: eq. (33) only, no lift
+    assert x[0] == pytest.approx(adapter.step(lam, J, 10 * e, d))
+    assert x[0] < bound_gain(J, 10 * e, bound, adapter.eps)  # (a lift would exceed this)
+    x = adapter.frame(adapter.frame(x, J, e, active=False), J, 10 * e, active=True)
+    assert x[0] >= 1.5 * bound_gain(J, 10 * e, bound, adapter.eps) * 0.99  # re-entry lifts
 
 
 def test_trust_keeps_every_step_inside_the_bound_and_tends_to_gauss_newton():
@@ -230,7 +233,15 @@ def test_trust_keeps_every_step_inside_the_bound_and_tends_to_gauss_newton():
         dr = damped_command(J, scale * e, x[0])
         assert np.all(np.abs(dr) <= 0.2 * (1 + 1e-9))
     assert x[0] == adapter.eps  # a small error: the undamped step fits
+    twice = _adapter("trust", scaling="bound", bound=bound, lambda0=2.0)
+    x = twice.frame(twice.initial_state(), J, 10 * e, active=True)
+    assert x[0] == pytest.approx(2.0 * bound_gain(J, 10 * e, bound, twice.eps))
     with pytest.raises(GainError, match="scaling"):
         _adapter("trust")
     with pytest.raises(GainError, match="bound"):
         _adapter("ise", scaling="bound")
+
+
+def test_bound_rate_is_the_mean_eigenvalue_over_the_bound_squared():
+    J = np.array([[2.0, 0.0], [0.0, 1.0], [0.0, 0.0]])  # J^T J = diag(4, 1)
+    assert bound_rate(J, [0.5, 0.8]) == pytest.approx(2.5 / 0.25)
