@@ -32,6 +32,7 @@ def test_jacobian_circle_small(tmp_path):
     for r in rows:  # both forms of T2; after the update the prediction fits better
         assert np.isfinite(r["T1_mean_second_half_px"])
         assert r["T2_posterior_mean_second_half_px"] <= r["T2_prior_mean_second_half_px"]
+    assert (tmp_path / "fig14_model_shapes.png").stat().st_size > 1000
 
 
 def test_tasks_are_valid_scenarios():

@@ -186,7 +186,9 @@ def feature_comparison(s: Scenario, out: Path, frames: int = 2000, orders=range(
     )
 
 
-def jacobian_circle_curves(s: Scenario, steps: int = 600, radius: float = 0.04) -> dict:
+def jacobian_circle_curves(
+    s: Scenario, steps: int = 600, radius: float = 0.04, shapes: dict | None = None
+) -> dict:
     """T1, a priori T2 and a posteriori T2 (eq. 24) per step along the circle of Section
     IV-C, for UKF, LKF and RLS: {name: (t1, t2_prior, t2_posterior)}.
 
@@ -242,7 +244,23 @@ def jacobian_circle_curves(s: Scenario, steps: int = 600, radius: float = 0.04) 
             np.array([o.prediction_error for o in tail]),
             np.array([o.posterior_error for o in tail]),
         )
+        if shapes is not None:  # Fig. 14: measured against the estimated model's shape
+            shapes[kind.upper()] = _model_shapes(obs_tail, tail, basis)
     return curves
+
+
+def _model_shapes(observations, log, basis, count: int = 4) -> list:
+    """(measured centerline, B(rho_k) s^_k) at `count` steps spread along the circle, s^_k
+    integrated open loop from the circle's first frame as T1's (run.metrics.t1_open_loop)."""
+    picks = set(np.linspace(len(observations) // count, len(observations) - 1, count).astype(int))
+    q = len(log[0].dr)
+    s_hat, out = observations[0].features.copy(), []
+    for k in range(1, len(observations)):
+        s_hat = s_hat + log[k].jacobian.reshape(-1, q) @ log[k - 1].dr
+        if k in picks:
+            model = basis.matrix(observations[k].rho) @ s_hat.reshape(-1, 2)
+            out.append((observations[k].centerline.reshape(-1, 2), model))
+    return out
 
 
 def settle_index(x: np.ndarray, window: int = 10, factor: float = 1.2) -> int:
@@ -285,9 +303,11 @@ def jacobian_circle_rows(s: Scenario, steps: int = 600, radius: float = 0.04) ->
 
 def jacobian_circle(s: Scenario, out: Path, steps: int = 600, radius: float = 0.04) -> str:
     """Section IV-C, one run: the table of jacobian_circle_rows and the plot of its curves."""
-    curves = jacobian_circle_curves(s, steps, radius)
+    shapes = {}
+    curves = jacobian_circle_curves(s, steps, radius, shapes)
     rows = _circle_rows(curves)
     out.mkdir(parents=True, exist_ok=True)
+    plots.plot_model_shapes(shapes, out / "fig14_model_shapes.png")
     plots.plot_estimator_metrics(
         {name: (c[0], c[1]) for name, c in curves.items()},
         out / "jacobian_circle.png",

@@ -228,6 +228,24 @@ def plot_gain_comparison(histories: dict, path, motion_unit: float) -> Path:
     return _save(fig, path)
 
 
+def plot_model_shapes(shapes: dict, path) -> Path:
+    """Fig. 14: per estimator, the measured centerline (green dashed) and the shape of the
+    estimated model B(rho_k) s^_k (red dashed, s^ integrated with J from the circle's
+    start, as T1) at steps along the circle."""
+    fig, axes = plt.subplots(1, len(shapes), figsize=(4.2 * len(shapes), 3.4), squeeze=False)
+    for ax, (name, pairs) in zip(axes[0], shapes.items(), strict=True):
+        for measured, model in pairs:
+            ax.plot(*np.asarray(measured).T, "g--", lw=1.2)
+            ax.plot(*np.asarray(model).T, "r--", lw=1.0)
+        ax.invert_yaxis()
+        ax.set_aspect("equal")
+        ax.set_title(f"{name}: measured (green), model (red)", fontsize=9)
+        ax.set_xlabel("u [px]")
+    axes[0][0].set_ylabel("v [px]")
+    fig.suptitle("Fig. 14: the measured shape and the estimated model's along the circle")
+    return _save(fig, path)
+
+
 def plot_gain_map(rows: list[dict], path) -> Path:
     """The gain map: per criterion, settling step over lambda0 / lambda_b (rows) x d /
     (rho / b^2) (columns); each cell names the share of approach steps the bound clipped,
