@@ -102,3 +102,17 @@ def test_a_tiny_significant_difference_is_equivalent_a_large_one_is_an_order():
     assert _order(b - 0.05 * b, b) == (1, pytest.approx(0.002, abs=1e-3))
     assert _order(b + 0.05 * b, b)[0] == -1
     assert _order(b + rng.normal(0, 2, 10), b)[0] == 0  # noise: not distinguishable
+
+
+def test_a_ranking_of_runs_that_never_settled_is_not_made():
+    from drake_rodservo.app.reproduction_report import _settle_rank
+
+    stalled = [{"end_reason": "stalled"}] * 10
+    runs = {"ISE": stalled, "FIX": stalled}
+    capped = {"ISE": np.full(10, 1500.0), "FIX": np.full(10, 1500.0)}
+    status, text = _settle_rank(capped, "ISE", ["FIX"], runs)
+    assert status == UNCLEAR and "nothing to rank" in text
+    runs = {"ISE": [{"end_reason": "converged"}] * 10, "FIX": runs["FIX"]}
+    status, _ = _settle_rank({"ISE": np.arange(100.0, 110.0), "FIX": capped["FIX"]}, "ISE",
+                             ["FIX"], runs)  # fmt: skip
+    assert status == REPRODUCED

@@ -263,10 +263,13 @@ def _model_shapes(observations, log, basis, count: int = 4) -> list:
     return out
 
 
-def settle_index(x: np.ndarray, window: int = 10, factor: float = 1.2) -> int:
-    """The first step from which the running mean of x (over `window` steps) stays within
-    `factor` times x's second-half mean: when a profile has "converged" (len(x) if never)."""
+def settle_index(x: np.ndarray, window: int | None = None, factor: float = 1.2) -> int:
+    """The first step from which the running mean of x (over `window` steps, default a
+    tenth of the profile: a noisy flat profile's running mean then stays near its level)
+    stays within `factor` times x's second-half mean: when a profile has "converged"
+    (len(x) if never)."""
     x = np.asarray(x, dtype=float)
+    window = window or max(10, len(x) // 10)
     x = np.where(np.isfinite(x), x, np.nanmax(x) if np.isfinite(x).any() else 0.0)
     if len(x) < 2 * window:
         return len(x)

@@ -97,6 +97,17 @@ def _best(values: dict, name: str, others) -> tuple[str, str]:
 
 
 VERDICT = {1: REPRODUCED, -1: REFUTED, 0: UNCLEAR, EQ: EQUIVALENT}
+MIN_CONVERGED = 3  # a ranking by settling step needs at least this many converged runs
+
+
+def _settle_rank(values: dict, name: str, others, runs: dict) -> tuple[str, str]:
+    """_best on settling steps, unless fewer than MIN_CONVERGED of the compared runs
+    converged: then the steps are the non-converged cap, a tie by construction."""
+    ok = sum(r["end_reason"] == "converged" for k in (name, *others) for r in runs[k])
+    if ok < MIN_CONVERGED:
+        return UNCLEAR, (f"only {ok} of the compared runs converged: the settling steps are "
+                         "the cap of runs that never settled, nothing to rank")  # fmt: skip
+    return _best(values, name, others)
 
 
 def _med(x) -> str:
@@ -317,7 +328,7 @@ def claims(data: dict) -> list[dict]:
                     "the paper's own rule (it reports reaching, not holding)",
                 )
             vals = {e: _settling(runs, cap) for e, runs in t.items()}
-            status, tests = _best(vals, "ukf", ["lkf", "rls"])
+            status, tests = _settle_rank(vals, "ukf", ["lkf", "rls"], t)
             add(
                 "IV-D",
                 "UKF performs best (settles fastest)",
@@ -327,10 +338,11 @@ def claims(data: dict) -> list[dict]:
                 + ", ".join(f"{e.upper()} {_med(v)}" for e, v in vals.items())
                 + f"; {tests}",
             )
-            status, tests = _best(
+            status, tests = _settle_rank(
                 {"rls": -vals["rls"], "ukf": -vals["ukf"], "lkf": -vals["lkf"]},
                 "rls",
                 ["lkf", "ukf"],
+                t,
             )
             add("IV-D", "RLS performs worst (settles slowest)", regime, status, tests)
             inside = [(r["final_error_features"], r["theorem1_radius"]) for r in allruns
@@ -339,6 +351,8 @@ def claims(data: dict) -> list[dict]:
                 held = [r for r in allruns if r.get("theorem1_radius") is not None
                         and r["end_reason"] == "converged"]  # fmt: skip
                 n_in = sum(e <= w for e, w in inside)
+                outside_held = sum(r["final_error_features"] > r["theorem1_radius"]
+                                   for r in held)  # fmt: skip
                 add(
                     "IV-D",
                     "Theorem 1: ||e_k|| ends in the bounded set Omega of eq. (39)",
@@ -349,10 +363,10 @@ def claims(data: dict) -> list[dict]:
                     f", final ||e|| {_med([e for e, _ in inside])} px; converged runs: "
                     f"{sum(r['final_error_features'] <= r['theorem1_radius'] for r in held)}"
                     f" of {len(held)}",
-                    "Omega is where the Lyapunov difference may be positive; with the "
-                    "bound of one period its radius is a fraction of a pixel, below the "
-                    "features' own frame-to-frame noise, which the theorem leaves out: a "
-                    "held run ends outside it by its noise, a stalled run by its stall"
+                    f"of the {len(inside) - n_in} runs outside Omega, {outside_held} "
+                    "converged and held (their features' frame-to-frame noise, which the "
+                    "theorem leaves out, exceeds the radius) and the others did not converge "
+                    "(stalled, drifted or ran out of steps)"
                     if n_in < 0.95 * len(inside)
                     else "",
                 )
@@ -394,7 +408,7 @@ def claims(data: dict) -> list[dict]:
         if len(gg) == 6:
             vals = {k: _settling(v, cap) for k, v in gg.items()}
             others = [k for k in gg if k != "ISE"]
-            status, tests = _best(vals, "ISE", others)
+            status, tests = _settle_rank(vals, "ISE", others, gg)
             add(
                 "IV-E",
                 "ISE converges fastest",
@@ -404,10 +418,10 @@ def claims(data: dict) -> list[dict]:
                 + ", ".join(f"{k} {_med(v)}" for k, v in vals.items())
                 + f"; {tests}",
             )
-            status, tests = _best(vals, "JEU-3", [k for k in others if k != "JEU-3"])
+            status, tests = _settle_rank(vals, "JEU-3", [k for k in others if k != "JEU-3"], gg)
             add("IV-E", "JEU-3 is second fastest (faster than all but ISE)", regime, status, tests)
             neg = {k: -v for k, v in vals.items()}
-            status, tests = _best(neg, "JEU-2", [k for k in gg if k != "JEU-2"])
+            status, tests = _settle_rank(neg, "JEU-2", [k for k in gg if k != "JEU-2"], gg)
             add("IV-E", "JEU-2 converges slowest", regime, status, tests)
             smooth = {k: np.array([r["smoothness_m"] for r in v]) for k, v in gg.items()}
             status, tests = _best({k: -v for k, v in smooth.items()}, "ISE", others)
@@ -482,6 +496,9 @@ def claims(data: dict) -> list[dict]:
                 f"({len(pairs)} pairs); {text}",
             )
             v, p = _order(vals["JEU-1"], vals["IAE"])
+            if sum(r["end_reason"] == "converged" for k in ("JEU-1", "IAE")
+                   for r in gg[k]) < MIN_CONVERGED:  # fmt: skip
+                v, p = 0, 1.0  # nothing settled: no comparison by settling
             final = {k: [r["final_gain"] for r in gg[k]] for k in ("JEU-1", "IAE")}
             add(
                 "IV-E",
