@@ -684,7 +684,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser(
         "reproduce", help="every experiment of Section IV, repeated, with statistics"
     )
-    rp.add_argument("--quick", action="store_true", help="3 repetitions instead of 10")
+    rp.add_argument(
+        "--quick", action="store_true", help="2 repetitions instead of 10 (about 10 minutes)"
+    )
     rp.add_argument("--only", nargs="+", choices=EXPERIMENTS, default=None)
     rp.add_argument("--workers", type=_positive_int, default=None, help="default: one per core")
     rp.add_argument("--dask", default=None,

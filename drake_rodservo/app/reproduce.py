@@ -1,13 +1,15 @@
 """``rodservo reproduce``: every experiment of Section IV, repeated, as distributions.
 
-Each configuration runs ``reps`` times (10 in the full plan, 3 in ``--quick``) under seeded
+Each configuration runs ``reps`` times (10 in the full plan, 2 in ``--quick``) under seeded
 perturbations: the start grip pose jittered within 3 mm, lambda (lambda0) by up to +-1 %,
 and the camera's pixel noise (1 grey level) seeded per repetition; a run ends as
 max_steps after 900 servo steps (converging runs take 100-500). The perturbation of a
-repetition is the same for every estimator and gain criterion (paired comparisons). Both
+repetition is the same for every estimator and gain criterion (paired comparisons). Three
 regimes run side by side: ``paper`` (models/paper.scenarios.yaml: FPS sampling, NURBS
-n = 8, the clipped law of eq. 30, no recovery) and ``default`` (the well-conditioned
-default scenario); both without the arm rendered, as the paper assumes a full view.
+n = 8, the clipped law of eq. 30, no recovery), ``fair`` (the same with the choices the
+paper leaves open set in its favour by a stated sweep, models/paper_fair.scenarios.yaml)
+and ``default`` (the well-conditioned default scenario); all without the arm rendered, as
+the paper assumes a full view.
 The estimators' measurement noise of each regime is set by
 ``rodservo noise`` on a calibration motion from the default start (a straight 2 cm pull),
 which is none of the evaluated runs; RLS has no noise setting (forgetting 0.95).
@@ -39,7 +41,9 @@ REGIMES = ("paper", "fair", "default")
 ESTIMATORS = ("rls", "lkf", "ukf")
 PLANS = {
     "full": {"reps": 10, "feature_frames": 10000, "circle_steps": 600},
-    "quick": {"reps": 3, "feature_frames": 600, "circle_steps": 300},
+    # quick: a look at every claim in about 10 minutes (with 2 or 3 pairs no Wilcoxon p
+    # reaches 0.05: the statuses that need one come from the full plan)
+    "quick": {"reps": 2, "feature_frames": 600, "circle_steps": 300},
     # a few short runs, for the test of the executors and the report
     "tiny": {"reps": 1, "feature_frames": 6, "circle_steps": 8},
 }
