@@ -636,6 +636,7 @@ def write_report(data: dict, out: Path) -> Path:
         "Every number below is computed from `reproduction_results.json` beside this file.",
         "",
         *_resumed(m),
+        *([f"Note: {m['circle_rerun']}.", ""] if m.get("circle_rerun") else []),
         *_failed_units(data),
         __doc__.split("\n\n", 1)[1].strip(),
         "",
