@@ -217,8 +217,10 @@ def _control_law(params: ControlParams, J, e, lam, command) -> tuple[np.ndarray,
     if params.law == "clip":
         return bound_command(damped_command(J, e, lam), params.bound)  # eq. (30), clipped
     G, h = _constraints(params, command)
-    dr = constrained_command(J, e, lam, G, h)  # eq. (28) under the constraints
-    return dr, bool(np.any(G @ damped_command(J, e, lam) > h + 1e-9))
+    dr_free = damped_command(J, e, lam)  # eq. (30)
+    if np.all(G @ dr_free <= h + 1e-9):  # constrained_command's own test: it would return it
+        return dr_free, False
+    return constrained_command(J, e, lam, G, h), True  # eq. (28) under the constraints
 
 
 def _project(params: ControlParams, command, dr) -> np.ndarray:

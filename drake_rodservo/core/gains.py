@@ -123,7 +123,7 @@ def bound_rate(J, bound) -> float:
 class GainAdapter:
     """lambda_k = max(eps, lambda_k-1 - d grad H) (eq. 33); settings: the scenario's ``gain``."""
 
-    criterion: str = "fix"  # fix, ise, iae or jeu
+    criterion: str = "fix"  # fix, ise, iae, jeu or trust
     lambda0: float = 2.8  # lambda at the first frame (scaling "bound": a multiple of lambda_b)
     d: float = 0.001  # learning rate of eq. (33) (scaling "bound": a multiple of rho / b^2)
     eps: float = 0.01  # lambda's lower bound
@@ -191,6 +191,6 @@ class GainAdapter:
                 lam = max(lam, self.lambda0 * bound_gain(J, e_prev, self.bound, self.eps))
                 d = self.d * bound_rate(J, self.bound)
             lam = self.step(lam, J, e_prev, d)
-        except (GainError, np.linalg.LinAlgError, ValueError):
+        except (ValueError, np.linalg.LinAlgError):  # GainError is a ValueError
             pass
         return np.array([lam, d, 1.0])
