@@ -667,18 +667,26 @@ def _sensitivity_run(job: dict) -> dict:
         "end_reason", "reached_tolerance", "final_error_px", "settling_step")}}  # fmt: skip
 
 
+def _choice_score(rows: list[dict], key: str, value) -> dict:
+    """The runs of one choice's value: their count, how many reached the tolerance and
+    converged and held, the median final error (inf without one), the W used."""
+    same = json.dumps(value)  # a tuple and the list it becomes in a cached JSON row
+    runs = [r for r in rows if r["key"] == key and json.dumps(r["value"]) == same]
+    final = [r["final_error_px"] for r in runs if r.get("final_error_px") is not None]
+    return {"runs": len(runs), "reached": sum(bool(r["reached_tolerance"]) for r in runs),
+            "held": sum(r["end_reason"] == "converged" for r in runs),
+            "median": float(np.median(final)) if final else float("inf"),
+            "W": sorted({r["W"] for r in runs if r.get("W") is not None})}  # fmt: skip
+
+
 def _choose(rows: list[dict]) -> dict:
     """Per choice, the value with the most runs that reached the tolerance (ties: the lower
     median final error)."""
     chosen = {}
     for key, values in SENSITIVITY.items():
-        score = {}
-        for v in values:
-            runs = [r for r in rows if r["key"] == key and r["value"] == v]
-            final = [r["final_error_px"] for r in runs if r.get("final_error_px") is not None]
-            med = float(np.median(final)) if final else float("inf")
-            score[json.dumps(v)] = (sum(bool(r["reached_tolerance"]) for r in runs), -med)
-        chosen[key] = json.loads(max(score, key=score.get))
+        scores = [_choice_score(rows, key, v) for v in values]
+        best = max(range(len(values)), key=lambda i: (scores[i]["reached"], -scores[i]["median"]))
+        chosen[key] = values[best]
     return chosen
 
 
@@ -702,14 +710,9 @@ def paper_sensitivity(out: Path, tasks: int = 5, workers: int | None = None) -> 
              "W px^2 |", "|---|---|---|---|---|---|"]  # fmt: skip
     for key, values in [*SENSITIVITY.items(), ("combined", [chosen])]:
         for v in values:
-            runs = [r for r in rows if r["key"] == key and r["value"] == v]
-            reached = sum(bool(r["reached_tolerance"]) for r in runs)
-            held = sum(r["end_reason"] == "converged" for r in runs)
-            final = [r["final_error_px"] for r in runs if r.get("final_error_px") is not None]
-            med = float(np.median(final)) if final else float("inf")
-            ws = sorted({r["W"] for r in runs if r.get("W") is not None})
-            lines.append(f"| {key} | {v} | {reached}/{len(runs)} | {held}/{len(runs)} | "
-                         f"{med:.2f} | {', '.join(map(str, ws)) or '-'} |")  # fmt: skip
+            c = _choice_score(rows, key, v)
+            lines.append(f"| {key} | {v} | {c['reached']}/{c['runs']} | {c['held']}/{c['runs']} | "
+                         f"{c['median']:.2f} | {', '.join(map(str, c['W'])) or '-'} |")  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     write_text(out / "sensitivity.json", json.dumps({"rows": rows, "chosen": chosen}, indent=2))
     text = "\n".join(lines) + "\n\nchosen: " + json.dumps(chosen) + "\n"
