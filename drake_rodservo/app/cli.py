@@ -356,7 +356,7 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
                   save_frames: bool = False) -> int:  # fmt: skip
     from drake_rodservo.app.report import save_result
     from drake_rodservo.run.servo import run_servo
-    from drake_rodservo.run.target import record_target
+    from drake_rodservo.run.target import record_target, with_learned_colors
 
     if scenario_path is not None and same_file(out, scenario_path):
         raise OutputError(f"--out {out}: is the scenario file")
@@ -372,6 +372,12 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
 
         meshcat = Meshcat(MeshcatParams(host="localhost"))
         print(f"meshcat: {meshcat.web_url()}")
+    if s.perception.color == "auto":
+        s = with_learned_colors(s)
+        c = s.perception
+        print(f"rod colour learned from the first frame: perception: {{rod_hsv_lower: "
+              f"{c.rod_hsv_lower}, rod_hsv_upper: {c.rod_hsv_upper}, closing_kernel: "
+              f"{c.closing_kernel}}}", file=sys.stderr)  # fmt: skip
     print("recording the target ...", file=sys.stderr, flush=True)
     target = record_target(s)
     progress = _Progress(s)

@@ -122,6 +122,7 @@ RANGES = {
 CHOICES = {
     "camera.renderer": ("vtk", "gl"),
     "perception.sampling": ("uniform", "fps"),
+    "perception.color": ("fixed", "auto"),
     "features.basis": ("bspline", "polynomial", "bezier", "nurbs", "sinusoidal"),
     "estimator.kind": ("ukf", "lkf", "rls"),
     "estimator.initial_jacobian": ("zeros", "random"),
@@ -201,6 +202,11 @@ def validate(s: Scenario) -> Scenario:
         _check(all(lo <= hi for lo, hi in zip(lower, upper, strict=True)),
                f"perception.{name}_upper", f"must be >= perception.{name}_lower in every "
                "channel", upper)  # fmt: skip
+    at = c.color_at
+    w, h = s.camera.width, s.camera.height
+    _check(len(at) == 0 or (len(at) == 2 and _in(at[0], 0, w - 1) and _in(at[1], 0, h - 1)),
+           "perception.color_at", f"must be empty or a pixel (u, v) in the {w} x {h} image",
+           at)  # fmt: skip
     _check_via(s.perception, "perception", perception_params)
     _check(
         s.features.order + 1 < s.perception.num_points,

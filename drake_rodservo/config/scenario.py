@@ -157,6 +157,15 @@ class PerceptionConfig:
     """Lower HSV bound of the rod colour."""
     rod_hsv_upper: list[int] = field(default_factory=lambda: [130, 255, 255])
     """Upper HSV bound of the rod colour."""
+    color: str = "fixed"
+    """fixed: the rod_hsv thresholds as given; auto: learned from the first camera frame
+    (the rod at robot.start, before any motion) at and around the held end (color_at, or
+    next to the marker), as ``rodservo colors`` does; rod_hsv_lower/upper and
+    closing_kernel are then replaced by the learned values (a run's scenario.yaml shows
+    them)."""
+    color_at: list[float] = field(default_factory=list)
+    """With color auto: a pixel (u, v) on the rod in the first frame, near its held end;
+    empty: the nearest coloured pixel next to the marker."""
     marker_hsv_lower: list[int] = field(default_factory=lambda: [0, 150, 100])
     """Lower HSV bound of the gripper's red fiducial marker (it tells the held end)."""
     marker_hsv_upper: list[int] = field(default_factory=lambda: [10, 255, 255])

@@ -763,3 +763,55 @@ def rod_colors(image: np.ndarray, seed, tolerance=COLOR_TOLERANCE) -> RodColors:
     else:  # a coloured rod: its highlights are bright and paler (less saturated)
         lower[1], upper[2] = min(lower[1], HIGHLIGHT_SATURATION), 255
     return RodColors(tuple(lower), tuple(upper), region, seed_hsv)
+
+
+SEED_SEARCH_RADII = (1.5, 8.0)  # where a rod's held end lies from the marker (x its radius)
+
+
+def held_end_seed(image: np.ndarray, params: PerceptionParams) -> np.ndarray:
+    """A pixel (u, v) on the rod next to the marker, to learn the rod's colour from: the
+    nearest pixel, between 1.5 and 8 marker radii from its centre, of a saturated, bright
+    colour that is neither the marker's (nor its fringe) nor the background's (after a
+    3 x 3 erosion, so a pixel with such neighbours: not an edge's blend), then one marker
+    radius farther along its blob (off the rod's very end). A grey or black rod, beside a
+    grey gripper, cannot be told this way: give the pixel (``perception.color_at``).
+    Raises PerceptionError when there is no marker or no such pixel."""
+    rgb = as_rgb(image)
+    candidates = marker_candidates(rgb, _hsv(rgb[::COARSE, ::COARSE]), params)
+    if not candidates:
+        raise PerceptionError(
+            "color auto: no marker in view to find the rod's held end next to; give a pixel "
+            "on the rod (perception.color_at, or --start)"
+        )
+    (mu, mv), radius = candidates[0]
+    near, far = (f * radius for f in SEED_SEARCH_RADII)
+    h, w = rgb.shape[:2]
+    u0, u1 = max(int(mu - far), 0), min(int(mu + far) + 1, w)
+    v0, v1 = max(int(mv - far), 0), min(int(mv + far) + 1, h)
+    hsv = _hsv(rgb)
+    border = np.concatenate([hsv[0], hsv[-1], hsv[:, 0], hsv[:, -1]]).astype(int)
+    background = np.median(border, axis=0)
+    window = hsv[v0:v1, u0:u1].astype(int)
+    coloured = (window[..., 1] >= GREY_SATURATION) & (window[..., 2] >= GREY_SATURATION)
+    coloured &= np.abs(window[..., 1:] - background[1:]).max(axis=-1) > 40
+    marker = _in_range(hsv[v0:v1, u0:u1], params.marker_hsv_lower, params.marker_hsv_upper)
+    halo = 2 * int(np.ceil(radius / 2)) + 1  # a blurred or compressed marker's fringe
+    marker = cv2.dilate(marker, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (halo, halo)))
+    coloured &= marker == 0
+    coloured = cv2.erode(coloured.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    rows, cols = np.nonzero(coloured)
+    distance = np.hypot(cols + u0 - mu, rows + v0 - mv)
+    inside = (distance >= near) & (distance <= far)
+    if not inside.any():
+        raise PerceptionError(
+            f"color auto: no coloured pixel within {far:.0f} px of the marker at "
+            f"({mu:.0f}, {mv:.0f}) (a grey or dark rod?): give a pixel on the rod "
+            "(perception.color_at, or --start)"
+        )
+    # One marker radius farther along from the nearest such pixel, in its own blob: the
+    # rod's end itself borders the gripper, whose colour would mix into the seed's patch.
+    _, labels = cv2.connectedComponents(coloured.astype(np.uint8), connectivity=8)
+    nearest = np.flatnonzero(inside)[np.argmin(distance[inside])]
+    blob = labels[rows, cols] == labels[rows[nearest], cols[nearest]]
+    i = np.flatnonzero(blob)[np.argmin(np.abs(distance[blob] - distance[nearest] - radius))]
+    return np.array([cols[i] + u0, rows[i] + v0], dtype=float)

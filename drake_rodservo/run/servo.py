@@ -25,7 +25,11 @@ from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core.servo import initial_state, step
 from drake_rodservo.run.history import History
 from drake_rodservo.run.metrics import run_metrics
-from drake_rodservo.run.target import Target, record_target  # noqa: F401 (re-export)
+from drake_rodservo.run.target import (  # noqa: F401 (record_target: re-export)
+    Target,
+    record_target,
+    with_learned_colors,
+)
 from drake_rodservo.sim.closed_loop import ClosedLoop, build_closed_loop
 from drake_rodservo.sim.motion import SimulationError, advance_to
 from drake_rodservo.sim.scene import rgb_frame
@@ -49,6 +53,7 @@ def run_servo(s: Scenario, target: Target, meshcat=None, on_step=None,
     single-threaded meanwhile: the loop's matrices are tiny, and idle OpenBLAS threads
     spinning on the second core slowed the CPU renderer from 13 to 20 ms a frame.
     """
+    s = with_learned_colors(s)
     with threadpool_limits(limits=1, user_api="blas"):
         loop = build_closed_loop(s, meshcat=meshcat)
         context = loop.diagram.CreateDefaultContext()
@@ -139,6 +144,7 @@ def run_servos(scenarios: list[Scenario], target: Target, shared: list | None = 
     differ) or a replayed motion that differs runs on its own. `shared` (if given) collects
     the scenarios that shared. Wall times (real_time_factor) of the later runs leave out
     the shared babbling."""
+    scenarios = [with_learned_colors(s) for s in scenarios]
     with threadpool_limits(limits=1, user_api="blas"):
         first = scenarios[0]
         share = _Shared(len(servo_params(first).babbling))

@@ -9,8 +9,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from drake_rodservo.config.build import feature_basis, perception_params
-from drake_rodservo.config.scenario import Scenario
-from drake_rodservo.core.perception import PerceptionError
+from drake_rodservo.config.scenario import Scenario, dump_scenario
+from drake_rodservo.core.perception import PerceptionError, held_end_seed, rod_colors
 from drake_rodservo.core.rod_statics import wrap_angle
 from drake_rodservo.core.servo import observe
 from drake_rodservo.sim.motion import SceneRun
@@ -49,6 +49,38 @@ def check_reached(goal, reached) -> None:
         )
 
 
+_LEARNED: dict[str, tuple] = {}  # scenario text -> learned (lower, upper, closing_kernel)
+
+
+def with_learned_colors(s: Scenario) -> Scenario:
+    """The scenario with ``perception.color: auto`` resolved: the rod's HSV thresholds (and
+    closing kernel) learned from the first camera frame, the rod at robot.start before any
+    motion, at perception.color_at or next to the marker (``core.perception.rod_colors``);
+    `s` itself when its colours are fixed. The same scenario learns the same values (the
+    frame is rendered deterministically), once per process. Raises PerceptionError naming
+    the key when the frame gives no rod colour there."""
+    c = s.perception
+    if c.color != "auto":
+        return s
+    key = dump_scenario(s)
+    if key not in _LEARNED:
+        with threadpool_limits(limits=1, user_api="blas"):
+            image = np.array(rgb_frame(SceneRun.start(build_scene(s)).output("color_image")))
+        params = perception_params(c)
+        try:
+            seed = c.color_at if c.color_at else held_end_seed(image[:, :, :3], params)
+            colors = rod_colors(image[:, :, :3], seed)
+        except PerceptionError as e:
+            where = f"at perception.color_at {c.color_at}" if c.color_at else "at the marker"
+            raise PerceptionError(f"perception.color auto ({where}, first frame): {e}") from e
+        _LEARNED[key] = (list(colors.lower), list(colors.upper), colors.closing_kernel)
+    learned = copy.deepcopy(s)
+    lower, upper, kernel = _LEARNED[key]
+    learned.perception.rod_hsv_lower, learned.perception.rod_hsv_upper = list(lower), list(upper)
+    learned.perception.closing_kernel = kernel
+    return learned
+
+
 def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1.0) -> Target:
     """Drive from robot.start to a grip pose (default: task.target) and record s* there.
 
@@ -59,6 +91,7 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
     GripNotReachedError when the gripper did not get there (1 mm, 1 degree) and
     PerceptionError when the target image holds no usable rod.
     """
+    s = with_learned_colors(s)
     x, y, yaw_deg = s.task.target if grip is None else grip
     recorder = copy.deepcopy(s)
     recorder.robot.num_commands = 3
