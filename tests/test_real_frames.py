@@ -211,18 +211,20 @@ def test_the_frames_of_a_servo_run_give_the_features_the_servo_computed(tmp_path
                         "perception: {opening_kernel: 1}\nbabbling: {steps: 6}\n"
                         "controller: {max_steps: 30, hold_steps: 0}\n")  # fmt: skip
     out = tmp_path / "run"
-    assert main(["run", str(scenario), "--out", str(out), "--save-frames"]) == 0
+    assert main(["run", str(scenario), "--out", str(out), "--save-frames", "--save-video"]) == 0
     history = np.load(out / "history.npz")
     frames = sorted((out / "frames").glob("*.png"))
     assert len(frames) == len(history["features"])
-    assert main(["extract", str(out / "frames"), "--scenario", str(scenario),
-                 "--out", str(tmp_path / "f.jsonl")]) == 0  # fmt: skip
-    records = [json.loads(x) for x in (tmp_path / "f.jsonl").read_text().splitlines()]
     basis = feature_basis(load_scenario(scenario).features)
-    errors = [pixel_error(basis, np.array(r["features"]), s)
-              for r, s, ok in zip(records, history["features"], history["valid"], strict=True)
-              if ok and r["valid"]]  # fmt: skip
-    assert len(errors) >= len(frames) - 1 and max(errors) < 0.5
+    for stream in (out / "frames", out / "camera.mkv"):  # PNG frames, and the FFV1 video
+        assert main(["extract", str(stream), "--scenario", str(scenario),
+                     "--out", str(tmp_path / f"{stream.name}.jsonl")]) == 0  # fmt: skip
+        lines = (tmp_path / f"{stream.name}.jsonl").read_text().splitlines()
+        records = [json.loads(x) for x in lines]
+        errors = [pixel_error(basis, np.array(r["features"]), s)
+                  for r, s, ok in zip(records, history["features"], history["valid"],
+                                      strict=True) if ok and r["valid"]]  # fmt: skip
+        assert len(errors) >= len(frames) - 1 and max(errors) < 0.5, stream
 
 
 @pytest.mark.parametrize(("color", "hue"), [((200, 30, 120), 164), ((200, 90, 20), 12)])

@@ -353,8 +353,9 @@ class _Progress:
 
 
 def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=None,
-                  save_frames: bool = False) -> int:  # fmt: skip
+                  save_frames: bool = False, save_video: bool = False) -> int:  # fmt: skip
     from drake_rodservo.app.report import save_result
+    from drake_rodservo.app.video import VideoSink
     from drake_rodservo.run.servo import run_servo
     from drake_rodservo.run.target import record_target, with_learned_colors
 
@@ -381,11 +382,17 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
     print("recording the target ...", file=sys.stderr, flush=True)
     target = record_target(s)
     progress = _Progress(s)
+    video = VideoSink(out / "camera.mkv", s.camera.rate_hz) if save_video else None
     try:
         result = run_servo(s, target, meshcat=meshcat, on_step=progress,
-                           frames_dir=out / "frames" if save_frames else None)  # fmt: skip
+                           frames_dir=out / "frames" if save_frames else None,
+                           on_frame=video)  # fmt: skip
+        if video is not None:
+            video.close()  # an interrupted run keeps the frames it saw
     finally:
         progress.close()
+        if video is not None:
+            video.discard()  # after an error: no half-written file left
     metrics = save_result(s, target, result, out)
     print(_summary(metrics, out))
     if result.end_reason == "interrupted":
@@ -401,7 +408,8 @@ def cmd_run(args) -> int:
         s.estimator.kind = args.estimator
     if args.gain is not None:
         s.gain.criterion = args.gain
-    return _run_scenario(s, args.out, args.meshcat, args.force, args.scenario, args.save_frames)
+    return _run_scenario(s, args.out, args.meshcat, args.force, args.scenario, args.save_frames,
+                         args.save_video)  # fmt: skip
 
 
 def cmd_demo(args) -> int:
@@ -582,6 +590,9 @@ def build_parser() -> argparse.ArgumentParser:
     rn.add_argument("--save-frames", action="store_true",
                     help="save every camera frame the servo saw in OUT/frames/ (PNG): "
                     "`rodservo extract OUT/frames` reruns the perception on them")  # fmt: skip
+    rn.add_argument("--save-video", action="store_true",
+                    help="save every camera frame the servo saw as OUT/camera.mkv (FFV1, "
+                    "lossless): `rodservo extract OUT/camera.mkv` sees the same frames")  # fmt: skip
     rn.add_argument("--meshcat", action="store_true",
                     help="show the run in Meshcat (localhost); Enter ends")  # fmt: skip
     rn.set_defaults(func=cmd_run)

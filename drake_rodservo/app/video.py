@@ -143,3 +143,40 @@ def _writer(path: Path, fps: float, size) -> cv2.VideoWriter:
     if not writer.isOpened():
         raise PerceptionError(f"--overlay {path}: OpenCV cannot write this video format")
     return writer
+
+
+class VideoSink:
+    """Frames written to a video file as they come (``run --save-video``): FFV1, lossless,
+    in a .mkv or .avi (so ``extract`` on it sees the servo's very frames), mp4v in a .mp4
+    (lossy). Written beside the file and renamed to it by ``close``; ``discard`` removes it."""
+
+    CODECS = {".mkv": "FFV1", ".avi": "FFV1", ".mp4": "mp4v"}
+
+    def __init__(self, path: Path, fps: float):
+        self.path, self.fps = Path(path), fps
+        if self.path.suffix.lower() not in self.CODECS:
+            raise PerceptionError(f"video {path}: give a .mkv, .avi (lossless) or .mp4 file")
+        self.tmp = self.path.with_name(f".{self.path.stem}.tmp{self.path.suffix}")
+        self.writer, self.frames = None, 0
+
+    def __call__(self, k: int, rgb: np.ndarray) -> None:
+        if self.writer is None:
+            codec = cv2.VideoWriter_fourcc(*self.CODECS[self.path.suffix.lower()])
+            h, w = rgb.shape[:2]
+            self.writer = cv2.VideoWriter(str(self.tmp), codec, self.fps, (w, h))
+            if not self.writer.isOpened():
+                raise PerceptionError(f"video {self.path}: OpenCV cannot write it")
+        self.writer.write(cv2.cvtColor(np.ascontiguousarray(rgb[..., :3]), cv2.COLOR_RGB2BGR))
+        self.frames += 1
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.release()
+            self.tmp.replace(self.path)
+            self.writer = None
+
+    def discard(self) -> None:
+        if self.writer is not None:
+            self.writer.release()
+            self.writer = None
+        self.tmp.unlink(missing_ok=True)

@@ -45,11 +45,12 @@ class ServoResult:
 
 
 def run_servo(s: Scenario, target: Target, meshcat=None, on_step=None,
-              frames_dir: Path | None = None) -> ServoResult:  # fmt: skip
+              frames_dir: Path | None = None, on_frame=None) -> ServoResult:  # fmt: skip
     """Servo from robot.start to target.features through the camera; log every frame.
 
-    `on_step(frame, {"pixel_error": px})` is called after each frame; with `frames_dir`,
-    every camera frame the servo saw is saved there (frame_00000.png, ...). BLAS runs
+    `on_step(frame, {"pixel_error": px})` is called after each frame; `on_frame(k, rgb)`
+    with every camera frame the servo saw (frame k, an RGB uint8 array) as the extractor
+    saw it; with `frames_dir`, those frames are saved there (frame_00000.png, ...). BLAS runs
     single-threaded meanwhile: the loop's matrices are tiny, and idle OpenBLAS threads
     spinning on the second core slowed the CPU renderer from 13 to 20 ms a frame.
     """
@@ -58,7 +59,16 @@ def run_servo(s: Scenario, target: Target, meshcat=None, on_step=None,
         loop = build_closed_loop(s, meshcat=meshcat)
         context = loop.diagram.CreateDefaultContext()
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
-        return _finish(s, target, loop, context, on_step=on_step, frames_dir=frames_dir)
+        if frames_dir is not None:
+            Path(frames_dir).mkdir(parents=True, exist_ok=True)
+            save = on_frame
+
+            def on_frame(k, rgb):
+                write_image(Path(frames_dir) / f"frame_{k:05d}.png", rgb)
+                if save is not None:
+                    save(k, rgb)
+
+        return _finish(s, target, loop, context, on_step=on_step, on_frame=on_frame)
 
 
 def start_simulator(loop: ClosedLoop, context, resume: bool = False) -> Simulator:
@@ -72,7 +82,7 @@ def start_simulator(loop: ClosedLoop, context, resume: bool = False) -> Simulato
 
 
 def _finish(s, target, loop, context, before: History | None = None, on_step=None,
-            share=None, frames_dir: Path | None = None) -> ServoResult:  # fmt: skip
+            share=None, on_frame=None) -> ServoResult:  # fmt: skip
     """Run frames to an end rule; the history (after `before`, the frames already run
     elsewhere) from the loggers; metrics. With `share`, keep the state after babbling."""
     simulator = start_simulator(loop, context, resume=before is not None)
@@ -80,14 +90,12 @@ def _finish(s, target, loop, context, before: History | None = None, on_step=Non
     reason, message, exit_code = None, "", None
 
     def save_frame():  # frame k at k T, as the extractor saw it (the logger's cached image)
-        if frames_dir is not None:
+        if on_frame is not None:
             k = supervisor.frames(context)
             if abs(context.get_time() - k * loop.period) < 1e-9:
                 image = loop.diagram.GetOutputPort("color_image").Eval(context)
-                write_image(Path(frames_dir) / f"frame_{k:05d}.png", rgb_frame(image))
+                on_frame(k, np.asarray(rgb_frame(image)))
 
-    if frames_dir is not None:
-        Path(frames_dir).mkdir(parents=True, exist_ok=True)
     save_frame()
     wall0 = time.perf_counter()
     try:
