@@ -592,7 +592,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "`rodservo extract OUT/frames` reruns the perception on them")  # fmt: skip
     rn.add_argument("--save-video", action="store_true",
                     help="save every camera frame the servo saw as OUT/camera.mkv (FFV1, "
-                    "lossless): `rodservo extract OUT/camera.mkv` sees the same frames")  # fmt: skip
+                    "lossless): `rodservo extract OUT/camera.mkv` sees the same")  # fmt: skip
     rn.add_argument("--meshcat", action="store_true",
                     help="show the run in Meshcat (localhost); Enter ends")  # fmt: skip
     rn.set_defaults(func=cmd_run)
