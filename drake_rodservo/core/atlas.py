@@ -1,0 +1,282 @@
+"""An atlas of the rod's shapes, explored from images: reachability and global guidance.
+
+No pydrake and no model of the rod: an atlas is what a robot sees while it drives the grip
+along a continuous path over its workspace (``rodservo explore``): at each stop the
+commanded pose r (x, y in metres, yaw in radians) and the image features s. The rod's
+shape at a pose depends on the path that led there (snap-through with hysteresis), so:
+
+- a **jump** of the features between two consecutive stops, far larger than the atlas'
+  own steps, is a fold crossed: the path's entries after it are on another **branch**;
+- two entries are **neighbours** when their poses are one lattice step apart and their
+  shapes are close (no fold between them): moving between neighbours keeps the rod on its
+  branch, so a path through neighbours is one the rod follows continuously; a jump the
+  exploration made is kept as a one-way edge (the fold is crossed in the direction it was);
+- the **verdict** on a target s*: the nearest entry (pixel distance of the curves B s)
+  among the poses the servo can command (its yaw fixed when it commands x, y only);
+  reachable when within ``REACH_FACTOR`` times the atlas' spacing in pixels (the median
+  distance between neighbours), else unreachable;
+- **guidance**: the shortest path through the graph from the entry the robot is at (its
+  pose and first image) to the target's nearest entry, and the finite-difference
+  Jacobian there (least squares over its neighbours, pixels per motion unit).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import json
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+JUMP_FACTOR = 4.0  # a step of the features this many times the median step is a fold
+JUMP_FLOOR_PX = 3.0  # ... and at least this large (px)
+REACH_FACTOR = 1.5  # a target within this many spacings (px) of an entry is reachable
+NEIGHBOUR_STEPS = 1.5  # poses within this many lattice steps are neighbours
+FORMAT = "drake_rodservo atlas 1"
+
+
+class AtlasError(ValueError):
+    """An atlas file that cannot be used: foreign, truncated, or made for another scene."""
+
+
+def sector_lattice(clamp, tangent: float, radii: tuple[float, float], half_angle: float,
+                   spacing: float, yaws=(0.0,)) -> np.ndarray:  # fmt: skip
+    """Poses (K, 3) on a serpentine path over an annulus sector about the clamp: rings of
+    radius radii[0] .. radii[1] every `spacing`, each crossed along its arc (angles
+    tangent +- half_angle, every `spacing` of arc), alternately one way and back, so that
+    consecutive poses are at most about one spacing apart; one sweep per yaw in `yaws`,
+    each next one back along the last (the tool turns in place where a sweep ended)."""
+    clamp = np.asarray(clamp, dtype=float)
+    rings, base = np.arange(radii[0], radii[1] + 1e-9, spacing), []
+    for i, r in enumerate(rings):
+        count = max(int(np.ceil(2 * half_angle * r / spacing)), 1) + 1
+        angles = np.linspace(tangent - half_angle, tangent + half_angle, count)
+        angles = angles[::-1] if i % 2 else angles
+        base.append(np.c_[clamp[0] + r * np.cos(angles), clamp[1] + r * np.sin(angles)])
+    base = np.vstack(base)
+    sweeps = [np.c_[base if i % 2 == 0 else base[::-1], np.full(len(base), yaw)]
+              for i, yaw in enumerate(yaws)]  # fmt: skip
+    return np.vstack(sweeps)
+
+
+def curves(features: np.ndarray, basis_matrix: np.ndarray) -> np.ndarray:
+    """Each feature vector's curve B s at the points of basis_matrix (N, n + 1), flattened
+    and scaled so that the Euclidean distance of two rows is their RMS pixel distance."""
+    F = np.asarray(features, dtype=float)
+    pts = np.einsum("ij,kjd->kid", basis_matrix, F.reshape(len(F), -1, 2))
+    return pts.reshape(len(F), -1) / np.sqrt(basis_matrix.shape[0])
+
+
+@dataclass
+class Atlas:
+    """Explored entries in path order and what was derived from them (see module doc)."""
+
+    poses: np.ndarray  # (K, 3) commanded x, y (m), yaw (rad), in path order
+    features: np.ndarray  # (K, p), NaN where the frame held no usable rod
+    curves: np.ndarray  # (K, M) of curves(): RMS pixel distances between rows
+    spacing: float  # lattice step (m)
+    yaw_spacing: float  # lattice step of yaw (rad); 0 with one yaw
+    motion_units: np.ndarray  # (q,) metres (radians) per controller unit
+    header: dict = field(default_factory=dict)
+    branch: np.ndarray = field(init=False)  # (K,) branch id along the path
+    jumps: np.ndarray = field(init=False)  # (K,) the feature step into each entry (px)
+    spacing_px: float = field(init=False)  # median pixel distance between neighbours
+
+    def __post_init__(self):
+        self.valid = np.all(np.isfinite(self.features), axis=1)
+        if not self.valid.any():
+            raise AtlasError("the atlas holds no entry with a usable rod")
+        self._mark_branches()
+        self._link()
+
+    # -- folds along the path, and the graph ----------------------------------------
+    def _mark_branches(self) -> None:
+        ok = np.flatnonzero(self.valid)
+        steps = np.linalg.norm(np.diff(self.curves[ok], axis=0), axis=1)
+        self.jump_px = max(JUMP_FACTOR * float(np.median(steps)), JUMP_FLOOR_PX)
+        self.jumps = np.zeros(len(self.poses))
+        self.jumps[ok[1:]] = steps
+        self.branch = np.full(len(self.poses), -1)
+        self.branch[ok] = np.cumsum(np.r_[0, steps > self.jump_px])
+
+    def _pose_steps(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        d = np.hypot(*(b[..., :2] - a[..., :2]).T) / self.spacing
+        if self.yaw_spacing > 0:
+            d = np.hypot(d, (b[..., 2] - a[..., 2]) / self.yaw_spacing)
+        return d
+
+    def _link(self) -> None:
+        ok = np.flatnonzero(self.valid)
+        self.neighbours = [[] for _ in self.poses]  # both ways: no fold between them
+        self.folds = [[] for _ in self.poses]  # one way: a fold the path crossed
+        close = []
+        for i in ok:
+            steps = self._pose_steps(self.poses[i], self.poses[ok])
+            px = np.linalg.norm(self.curves[ok] - self.curves[i], axis=1)
+            near = (ok != i) & (steps <= NEIGHBOUR_STEPS) & (px <= self.jump_px)
+            self.neighbours[i] = [(int(j), float(st)) for j, st in zip(ok[near], steps[near],
+                                                                     strict=True)]  # fmt: skip
+            close.extend(px[near])
+        for a, b in zip(ok[:-1], ok[1:], strict=True):
+            if self.jumps[b] > self.jump_px:
+                self.folds[a].append(
+                    (int(b), float(self._pose_steps(self.poses[a], self.poses[b])))
+                )
+        self.spacing_px = float(np.median(close)) if close else self.jump_px
+
+    # -- questions ------------------------------------------------------------------
+    def commandable(self, yaw: float | None) -> np.ndarray:
+        """Valid entries the servo can command: all, or those at `yaw` (an x, y servo)."""
+        if yaw is None:
+            return np.flatnonzero(self.valid)
+        tol = 0.25 * self.yaw_spacing if self.yaw_spacing > 0 else np.radians(0.5)
+        return np.flatnonzero(self.valid & (np.abs(self.poses[:, 2] - yaw) <= tol))
+
+    @property
+    def threshold_px(self) -> float:
+        """The verdict's threshold: REACH_FACTOR x the spacing in pixels."""
+        return REACH_FACTOR * self.spacing_px
+
+    def verdict(self, target_curve: np.ndarray, yaw: float | None = None) -> Verdict:
+        """Is a target (its curve, as a row of ``curves``) among the shapes explored?"""
+        candidates = self.commandable(yaw)
+        if len(candidates) == 0:
+            raise AtlasError("the atlas holds no entry at the servo's yaw: explored with "
+                             "other tool yaws")  # fmt: skip
+        d = np.linalg.norm(self.curves[candidates] - target_curve, axis=1)
+        i = int(candidates[np.argmin(d)])
+        return Verdict(float(d.min()) <= self.threshold_px, float(d.min()), i,
+                       self.threshold_px)  # fmt: skip
+
+    def locate(self, pose: np.ndarray, curve: np.ndarray, allowed=None) -> int:
+        """The entry the robot is at: of the entries nearest its pose (within a step of the
+        nearest; among `allowed` if given), the one whose shape is nearest the one seen
+        (the branch it is on)."""
+        steps = self._pose_steps(np.asarray(pose, dtype=float), self.poses)
+        ok = self.valid.copy()
+        if allowed is not None:
+            ok &= np.isin(np.arange(len(ok)), list(allowed))
+        if not ok.any():
+            raise AtlasError("the atlas holds no entry the servo can command")
+        near = np.flatnonzero(ok & (steps <= steps[ok].min() + 1.0))
+        return int(near[np.argmin(np.linalg.norm(self.curves[near] - curve, axis=1))])
+
+    def route(self, start: int, goal: int, allowed=None) -> list[int]:
+        """Entries (start .. goal) along the shortest path through neighbours (and the
+        folds the exploration crossed, one way), through `allowed` entries only if given;
+        raises AtlasError when the goal cannot be reached from the start."""
+        dist, prev, heap = {start: 0.0}, {}, [(0.0, start)]
+        while heap:
+            d, i = heapq.heappop(heap)
+            if i == goal:
+                break
+            if d > dist.get(i, np.inf):
+                continue
+            for j, cost in self.neighbours[i] + self.folds[i]:
+                if allowed is not None and j not in allowed:
+                    continue
+                if d + cost < dist.get(j, np.inf):
+                    dist[j], prev[j] = d + cost, i
+                    heapq.heappush(heap, (d + cost, j))
+        if goal not in dist:
+            raise AtlasError(f"atlas entry {goal} cannot be reached from entry {start} "
+                             "through the explored shapes")  # fmt: skip
+        path = [goal]
+        while path[-1] != start:
+            path.append(prev[path[-1]])
+        return path[::-1]
+
+    def jacobian(self, i: int, q: int) -> np.ndarray:
+        """Finite-difference J (p, q) at entry i, pixels per motion unit: least squares
+        ds = J dr over its neighbours (no fold between: the same branch; q = 2: x, y, the
+        neighbours at its yaw; q = 3 adds yaw)."""
+        nb = [j for j, _ in self.neighbours[i]
+              if q == 3 or abs(self.poses[j, 2] - self.poses[i, 2]) < 1e-9]  # fmt: skip
+        dr = (self.poses[nb, :q] - self.poses[i, :q]) / self.motion_units[:q]
+        ds = self.features[nb] - self.features[i]
+        if len(nb) < q or np.linalg.matrix_rank(dr) < q:
+            raise AtlasError(f"atlas entry {i}: too few neighbours ({len(nb)}) for a "
+                             f"{q}-column Jacobian")  # fmt: skip
+        return np.linalg.lstsq(dr, ds, rcond=None)[0].T
+
+    # -- file ------------------------------------------------------------------------
+    def save(self, path: Path) -> None:
+        """NPZ of the entries with the JSON header inside (one file, written whole)."""
+        header = {**self.header, "format": FORMAT, "spacing": self.spacing,
+                  "yaw_spacing": self.yaw_spacing, "entries": int(len(self.poses)),
+                  "valid": int(self.valid.sum()), "branches": int(self.branch.max() + 1),
+                  "spacing_px": self.spacing_px, "threshold_px": self.threshold_px}  # fmt: skip
+        np.savez(path, poses=self.poses, features=self.features, curves=self.curves,
+                 motion_units=self.motion_units, header=json.dumps(header))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Verdict:
+    reachable: bool
+    distance_px: float  # to the nearest entry the servo can command
+    entry: int
+    threshold_px: float
+
+
+def load_atlas(path: Path) -> Atlas:
+    """An atlas file; AtlasError names a missing, foreign or truncated one."""
+    path = Path(path)
+    if not path.is_file():
+        raise AtlasError(f"atlas {path}: no such file")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            header = json.loads(str(data["header"]))
+            arrays = {k: np.array(data[k]) for k in ("poses", "features", "curves",
+                                                     "motion_units")}  # fmt: skip
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        raise AtlasError(f"atlas {path}: not an atlas file, or truncated ({e})") from e
+    if header.get("format") != FORMAT:
+        raise AtlasError(f"atlas {path}: format {header.get('format')!r}, expected {FORMAT!r}")
+    k = len(arrays["poses"])
+    if len(arrays["features"]) != k or len(arrays["curves"]) != k:
+        raise AtlasError(f"atlas {path}: its arrays disagree in length (truncated?)")
+    return Atlas(arrays["poses"], arrays["features"], arrays["curves"], header["spacing"],
+                 header["yaw_spacing"], arrays["motion_units"], header)  # fmt: skip
+
+
+def section_hashes(sections: dict[str, str]) -> dict[str, str]:
+    """A short hash of each scenario section's text (what an atlas depends on)."""
+    return {k: hashlib.sha256(v.encode()).hexdigest()[:16] for k, v in sections.items()}
+
+
+def check_made_for(atlas: Atlas, hashes: dict[str, str], path) -> None:
+    """Raise AtlasError naming the sections in which the atlas' scenario differs."""
+    made = atlas.header.get("hashes", {})
+    differ = [k for k in hashes if made.get(k) != hashes[k]]
+    if differ:
+        raise AtlasError(f"atlas {path}: made for another scenario: its {', '.join(differ)} "
+                         "differ (explore this scenario again)")  # fmt: skip
+
+
+def explore(poses, see, spacing: float, yaw_spacing: float, motion_units, basis_matrix,
+            header: dict | None = None, seen=None, on_entry=None) -> Atlas:  # fmt: skip
+    """Drive through `poses` in order and keep what is seen: `see(pose)` moves the grip
+    there and returns the features (None: no usable rod in that frame). `seen`: the
+    features of the first poses, already explored (a resumed exploration: `see` is then
+    first called at the next pose, having driven the path up to it). `on_entry(k,
+    features)` after each new entry (to save progress)."""
+    poses = np.asarray(poses, dtype=float)
+    features = list(seen or [])
+    p = None
+    for k in range(len(features), len(poses)):
+        s = see(poses[k])
+        features.append(None if s is None else np.asarray(s, dtype=float))
+        if on_entry is not None:
+            on_entry(k, features[-1])
+    p = next((len(f) for f in features if f is not None), None)
+    if p is None:
+        raise AtlasError("no frame of the exploration held a usable rod")
+    F = np.array([np.full(p, np.nan) if f is None else f for f in features])
+    C = np.full((len(F), basis_matrix.shape[0] * 2), np.nan)
+    ok = np.all(np.isfinite(F), axis=1)
+    C[ok] = curves(F[ok], basis_matrix)
+    return Atlas(poses, F, C, spacing, yaw_spacing, np.asarray(motion_units, float),
+                 dict(header or {}))  # fmt: skip

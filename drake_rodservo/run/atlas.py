@@ -1,0 +1,243 @@
+"""The atlas in the scene: ``rodservo explore``, the verdict before servoing, guided runs.
+
+``explore_scenario`` drives the grip of the simulated robot along ``core.atlas``'s
+serpentine lattice over the workspace the rod allows and keeps, at each stop, the pose it
+commanded and the features the camera gave (the servo's own perception): no physics model
+is read. ``judge`` gives the verdict on a target; ``guided_servo`` drives along the
+atlas to the target's nearest entry, starts the estimator from the atlas' Jacobian there
+(no babbling; the supervisor's recovery babbles if that J disagrees), then servos.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+from threadpoolctl import threadpool_limits
+
+from drake_rodservo.app.outputs import atomic_path
+from drake_rodservo.config.build import (
+    feature_basis,
+    motion_units,
+    perception_params,
+    validate,
+    workspace_guard,
+)
+from drake_rodservo.config.scenario import Scenario, dump_scenario
+from drake_rodservo.core.atlas import (
+    Atlas,
+    AtlasError,
+    check_made_for,
+    curves,
+    explore,
+    load_atlas,
+    section_hashes,
+    sector_lattice,
+)
+from drake_rodservo.core.control import ERROR_POINTS
+
+ATLAS_SECTIONS = ("rod", "camera", "perception", "features", "plant", "occluders", "robot")
+ROBOT_FREE = ("start", "num_commands")  # robot keys an atlas does not depend on
+HALF_ANGLE = 0.9  # rad about the clamp's tangent (the benchmark's starts: 0.7, moves beyond)
+INNER_MARGIN, OUTER_MARGIN = 0.04, 0.01  # m inside the workspace (as the benchmark's tasks)
+
+
+def scene_hashes(s: Scenario) -> dict[str, str]:
+    """A hash per section the rod's shapes in the image depend on (robot: but its start)."""
+    data = yaml.safe_load(dump_scenario(s))
+    for key in ROBOT_FREE:
+        data.get("robot", {}).pop(key, None)
+    return section_hashes({k: json.dumps(data.get(k), sort_keys=True) for k in ATLAS_SECTIONS})
+
+
+def basis_matrix(s: Scenario) -> np.ndarray:
+    return feature_basis(s.features).matrix(np.linspace(0.0, 1.0, ERROR_POINTS))
+
+
+def lattice(s: Scenario, spacing: float, yaw_offsets_deg=(0.0,)) -> np.ndarray:
+    """The exploration's poses: the annulus sector the rod allows (with the benchmark's
+    margins), HALF_ANGLE about the clamp's tangent, at the start's yaw plus each offset."""
+    guard = workspace_guard(s)
+    radii = (guard.min_distance + INNER_MARGIN, guard.max_distance - OUTER_MARGIN)
+    yaws = np.radians(s.robot.start[2] + np.asarray(yaw_offsets_deg, dtype=float))
+    return sector_lattice(guard.clamp_xy, math.radians(s.rod.clamp_angle_deg), radii,
+                          HALF_ANGLE, spacing, yaws)  # fmt: skip
+
+
+def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_deg=(0.0,),
+                     speed: float = 0.05, settle: float = 0.3, progress=None) -> Atlas:  # fmt: skip
+    """Explore the scenario's workspace and write the atlas to `out` (see the module
+    docstring). Progress is kept in `out`'s ``.partial.npz`` sibling every stop; a later
+    call with the same arguments resumes from it (driving the path up to where it
+    stopped, without frames), so an interrupted exploration loses at most one stop."""
+    from drake_rodservo.core.servo import observe
+    from drake_rodservo.sim.motion import SceneRun, UnreachableGripError
+    from drake_rodservo.sim.scene import build_scene, rgb_frame
+
+    out = Path(out)
+    poses = lattice(s, spacing, yaw_offsets_deg)
+    params, basis = perception_params(s.perception), feature_basis(s.features)
+    explorer = copy.deepcopy(s)
+    explorer.robot.num_commands = 3  # the tool's yaw is commanded too
+    partial = out.with_name(f".{out.stem}.partial.npz")
+    key = json.dumps({"hashes": scene_hashes(s), "poses": poses.round(9).tolist(),
+                      "speed": speed, "settle": settle})  # fmt: skip
+    seen = _resume(partial, key)
+    t0, sim = time.perf_counter(), {"time": 0.0, "frames": 0, "unreached": 0}
+    with threadpool_limits(limits=1, user_api="blas"):
+        run = SceneRun.start(build_scene(explorer))
+        for pose in poses[: len(seen)]:  # back to where an interrupted exploration stopped
+            try:
+                run.move_to(pose, speed=speed)
+            except UnreachableGripError:
+                pass
+
+        def see(pose):
+            try:
+                run.move_to(pose, speed=speed)
+            except UnreachableGripError:
+                sim["unreached"] += 1
+                return None
+            run.settle(settle)
+            image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
+            sim["frames"] += 1
+            obs = observe(image, params, basis)
+            return obs.features if obs.valid and obs.visible_fraction >= 1.0 else None
+
+        def keep(k, features):
+            seen.append(features)
+            _save_partial(partial, key, seen)
+            if progress is not None:
+                progress(k, len(poses))
+
+        header = {"hashes": scene_hashes(s), "speed": speed, "settle": settle,
+                  "yaw_offsets_deg": list(map(float, yaw_offsets_deg))}  # fmt: skip
+        resumed = len(seen)
+        yaw_step = (
+            float(np.radians(np.diff(yaw_offsets_deg)[0])) if len(yaw_offsets_deg) > 1 else 0.0
+        )
+        atlas = explore(poses, see, spacing, yaw_step, motion_units(explorer), basis_matrix(s),
+                        header, seen=list(seen), on_entry=keep)  # fmt: skip
+    path_m = float(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1).sum())
+    turn = float(np.abs(np.diff(poses[:, 2])).sum())
+    atlas.header.update(
+        wall_time_s=time.perf_counter() - t0, simulated_time_s=run.time,
+        resumed_entries=resumed, frames=sim["frames"], unreached=sim["unreached"],
+        path_length_m=path_m,
+        # a real robot at the same speed and settling (the tool turns at 0.5 rad/s)
+        real_robot_time_s=path_m / speed + turn / 0.5 + len(poses) * settle,
+    )  # fmt: skip
+    with atomic_path(out) as tmp:
+        atlas.save(tmp)
+    partial.unlink(missing_ok=True)
+    return atlas
+
+
+def _resume(partial: Path, key: str) -> list:
+    if not partial.is_file():
+        return []
+    try:
+        with np.load(partial, allow_pickle=False) as data:
+            if str(data["key"]) != key:
+                return []  # another exploration's progress: start again
+            F, valid = np.array(data["features"]), np.array(data["valid"])
+    except Exception:  # a progress file cut by the interruption itself: start again
+        return []
+    return [f if ok else None for f, ok in zip(F, valid, strict=True)]
+
+
+def _save_partial(partial: Path, key: str, seen: list) -> None:
+    p = next((len(f) for f in seen if f is not None), 0)
+    F = np.array([np.zeros(p) if f is None else f for f in seen]).reshape(len(seen), p)
+    with atomic_path(partial) as tmp:
+        np.savez(tmp, key=key, features=F, valid=np.array([f is not None for f in seen]))
+
+
+def open_atlas(s: Scenario, path: Path) -> Atlas:
+    """The atlas at `path`, checked to be made for this scenario's scene."""
+    atlas = load_atlas(path)
+    check_made_for(atlas, scene_hashes(s), path)
+    return atlas
+
+
+def servo_yaw(s: Scenario) -> float | None:
+    """The yaw an x, y servo keeps (None: the servo commands yaw too)."""
+    return math.radians(s.robot.start[2]) if s.robot.num_commands == 2 else None
+
+
+def judge(s: Scenario, atlas: Atlas, target_features: np.ndarray):
+    """The atlas' verdict on a target (core.atlas.Verdict)."""
+    target = curves(np.asarray(target_features)[None], basis_matrix(s))[0]
+    return atlas.verdict(target, yaw=servo_yaw(s))
+
+
+class UnreachableTargetError(ValueError):
+    """The atlas' verdict: the target is not among the shapes the servo can reach."""
+
+    def __init__(self, verdict):
+        self.verdict = verdict
+        super().__init__(
+            f"unreachable: the target is {verdict.distance_px:.1f} px from the nearest shape "
+            f"the atlas explored (entry {verdict.entry}); reachable means within "
+            f"{verdict.threshold_px:.1f} px (1.5 x the atlas' spacing in pixels)"
+        )
+
+
+def guided_servo(s: Scenario, target, atlas: Atlas):
+    """Verdict, then (reachable) guidance along the atlas and the servo from there;
+    raises UnreachableTargetError before any motion otherwise. The result's metrics add the
+    guidance (stops, simulated time, wall time) and the verdict."""
+    from drake_rodservo.core.servo import observe
+    from drake_rodservo.run.servo import _finish, with_learned_colors
+    from drake_rodservo.sim.closed_loop import build_closed_loop
+    from drake_rodservo.sim.motion import SceneRun
+    from drake_rodservo.sim.scene import build_scene, rgb_frame
+
+    s = with_learned_colors(s)
+    verdict = judge(s, atlas, target.features)
+    if not verdict.reachable:
+        raise UnreachableTargetError(verdict)
+    t0 = time.perf_counter()
+    q = s.robot.num_commands
+    B = basis_matrix(s)
+    with threadpool_limits(limits=1, user_api="blas"):
+        run = SceneRun.start(build_scene(s))
+        image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
+        obs = observe(image, perception_params(s.perception), feature_basis(s.features))
+        if not obs.valid:
+            raise AtlasError(f"guidance: the first frame holds no usable rod: {obs.message}")
+        start_pose = np.array([*s.robot.start[:2], math.radians(s.robot.start[2])])
+        allowed = set(atlas.commandable(servo_yaw(s)).tolist())
+        start = atlas.locate(start_pose, curves(obs.features[None], B)[0], allowed)
+        route = atlas.route(start, verdict.entry, allowed)
+        for k in route:
+            run.move_to(atlas.poses[k][:q], speed=0.05)
+        run.settle(0.5)
+        guided = copy.deepcopy(s)
+        x, y, yaw = atlas.poses[verdict.entry]
+        guided.robot.start = [float(x), float(y), math.degrees(yaw)]
+        guided.babbling.steps = 0  # the atlas' J instead (a recovery babbles if it is wrong)
+        validate(guided)
+        loop = build_closed_loop(guided)
+        context = loop.diagram.CreateDefaultContext()
+        scene = loop.scene.diagram.GetMyMutableContextFromRoot(context)
+        kept, to = run.scene.diagram.GetMyContextFromRoot(run.context).get_state(), (
+            scene.get_mutable_state())  # fmt: skip
+        to.get_mutable_discrete_state().SetFrom(kept.get_discrete_state())
+        to.get_mutable_abstract_state().SetFrom(kept.get_abstract_state())
+        to.get_mutable_continuous_state().SetFrom(kept.get_continuous_state())
+        estimator = loop.estimator.estimator
+        loop.estimator.set_state(context, estimator.initial_state(atlas.jacobian(verdict.entry, q)))
+        loop.diagram.GetInputPort("target").FixValue(context, target.features)
+        guidance_wall = time.perf_counter() - t0
+        result = _finish(guided, target, loop, context)
+    result.metrics.update(
+        atlas_distance_px=verdict.distance_px, atlas_threshold_px=verdict.threshold_px,
+        guidance_stops=len(route), guidance_time_s=run.time, guidance_wall_s=guidance_wall,
+    )  # fmt: skip
+    return result

@@ -1,0 +1,150 @@
+"""The atlas core (no pydrake) on a fake rod with two branches: folds found along the
+exploration path, the verdict, guidance onto the right branch, the finite-difference J."""
+
+import numpy as np
+import pytest
+
+from drake_rodservo.core.atlas import (
+    AtlasError,
+    check_made_for,
+    curves,
+    explore,
+    load_atlas,
+    sector_lattice,
+)
+from drake_rodservo.core.features import FeatureBasis
+
+BASIS = FeatureBasis("bspline", 8)
+B = BASIS.matrix(np.linspace(0, 1, 50))
+UNITS = np.array([1e-3, 1e-3, 1e-2])
+CLAMP, TANGENT = np.array([0.55, -0.30]), np.pi / 2
+
+
+class TwoBranchRod:
+    """Features linear in the pose (pixels per motion unit A), plus a fold: the rod snaps
+    to its second branch (its shapes moved by 40 px) once x passes 0.58 and back only
+    below 0.52 (hysteresis); between them both branches exist."""
+
+    def __init__(self, seed=0):
+        rng = np.random.default_rng(seed)
+        self.A = rng.normal(0.0, 0.3, (BASIS.size, 3)) * [1.0, 1.0, 3.0]
+        self.s0 = rng.normal(300.0, 50.0, BASIS.size)
+        self.offset = np.tile([40.0, 0.0], BASIS.size // 2)
+        self.snapped = False
+
+    def on(self, pose, snapped: bool) -> np.ndarray:
+        r = (np.asarray(pose) - [0.55, 0.0, 0.0]) / UNITS
+        return self.s0 + self.A @ r + (self.offset if snapped else 0.0)
+
+    def see(self, pose) -> np.ndarray:
+        x = pose[0]
+        self.snapped = bool(x > 0.58 or (self.snapped and x > 0.52))
+        return self.on(pose, self.snapped)
+
+
+def _atlas(rod=None, yaws=(0.0,), spacing=0.02):
+    rod = rod or TwoBranchRod()
+    poses = sector_lattice(CLAMP, TANGENT, (0.20, 0.36), 0.5, spacing, yaws)
+    yaw_step = float(np.diff(yaws)[0]) if len(yaws) > 1 else 0.0
+    return explore(poses, rod.see, spacing, yaw_step, UNITS, B), rod
+
+
+def test_the_serpentine_lattice_is_one_continuous_path():
+    poses = sector_lattice(CLAMP, TANGENT, (0.16, 0.45), 0.7, 0.03, np.radians([0, 15]))
+    steps = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1)
+    assert steps.max() <= 0.0301  # never more than a spacing between stops
+    radii = np.hypot(*(poses[:, :2] - CLAMP).T)
+    assert radii.min() >= 0.16 - 1e-9 and radii.max() <= 0.45 + 1e-9
+    assert set(np.round(np.degrees(poses[:, 2]))) == {0.0, 15.0}
+
+
+def test_the_folds_crossed_along_the_path_split_it_into_branches():
+    atlas, rod = _atlas()
+    assert atlas.branch.max() >= 1  # the path crossed the fold
+    jumps = np.flatnonzero(atlas.jumps > atlas.jump_px)
+    assert len(jumps) == atlas.branch.max()
+    # every jump is where the fake snapped (x past 0.58) or snapped back (below 0.52)
+    for k in jumps:
+        before, after = atlas.poses[k - 1, 0], atlas.poses[k, 0]
+        assert (before <= 0.58 < after) or (before >= 0.52 > after), (before, after)
+    # an entry's neighbours are on its physical branch: their shapes within the jump
+    i = int(np.flatnonzero(atlas.valid)[0])
+    assert all(np.linalg.norm(atlas.curves[j] - atlas.curves[i]) <= atlas.jump_px
+               for j, _ in atlas.neighbours[i])  # fmt: skip
+
+
+def test_a_target_on_either_branch_is_reachable_and_a_foreign_one_is_refused():
+    atlas, rod = _atlas()
+    pose = np.array([0.56, 0.0, 0.0])  # inside the hysteresis band: both branches exist
+    pose[1] = CLAMP[1] + np.sqrt(0.28**2 - (pose[0] - CLAMP[0]) ** 2)
+    for snapped in (False, True):
+        target = curves(rod.on(pose, snapped)[None], B)[0]
+        v = atlas.verdict(target, yaw=0.0)
+        assert v.reachable and v.distance_px < atlas.threshold_px
+        entry = atlas.features[v.entry]
+        # the nearest entry is on the target's branch (the other is 40 px away)
+        assert np.linalg.norm(curves(entry[None], B)[0] - target) < 10.0
+    foreign = curves((rod.on(pose, False) + np.tile([0.0, 25.0], BASIS.size // 2))[None], B)[0]
+    v = atlas.verdict(foreign, yaw=0.0)
+    assert not v.reachable and v.distance_px > atlas.threshold_px
+    assert atlas.threshold_px < 25.0  # calibrated on the spacing, far below a fold
+
+
+def test_guidance_along_the_atlas_lands_on_the_targets_branch():
+    atlas, rod = _atlas()
+    pose = np.array([0.56, CLAMP[1] + np.sqrt(0.28**2 - 0.01**2), 0.0])
+    target = curves(rod.on(pose, True)[None], B)[0]  # on the snapped branch
+    goal = atlas.verdict(target, yaw=0.0).entry
+    assert 0.52 < atlas.poses[goal, 0] < 0.58  # in the band where both branches exist
+    start_pose = atlas.poses[np.argmin(atlas.poses[:, 0])]  # x < 0.52: unsnapped
+    robot = TwoBranchRod()
+    start = atlas.locate(start_pose, curves(robot.see(start_pose)[None], B)[0])
+    assert not robot.snapped
+    route = atlas.route(start, goal)
+    for k in route:
+        seen = robot.see(atlas.poses[k])
+    assert robot.snapped  # driven along the atlas, the rod is on the target's branch
+    assert np.allclose(seen, atlas.features[goal])
+    straight = TwoBranchRod()  # straight to the goal pose instead: the other branch
+    straight.see(start_pose)
+    assert not np.allclose(straight.see(atlas.poses[goal]), atlas.features[goal])
+
+
+def test_the_atlas_jacobian_is_the_fakes():
+    atlas, rod = _atlas(yaws=np.radians([-10.0, 0.0, 10.0]))
+    checked = 0
+    for i in np.flatnonzero(atlas.valid)[::25]:
+        if len(atlas.neighbours[i]) >= 4:
+            assert np.allclose(atlas.jacobian(int(i), 3), rod.A, atol=1e-6)
+            assert np.allclose(atlas.jacobian(int(i), 2), rod.A[:, :2], atol=1e-6)
+            checked += 1
+    assert checked >= 5
+
+
+def test_an_x_y_servo_is_judged_only_on_its_own_yaw():
+    atlas, rod = _atlas(yaws=np.radians([0.0, 20.0]))
+    turned = atlas.poses[np.flatnonzero(np.isclose(atlas.poses[:, 2], np.radians(20)))[40]]
+    target = curves(atlas.features[atlas.locate(turned, curves(rod.on(turned, rod.snapped)[None],
+                                                                B)[0])][None], B)[0]  # fmt: skip
+    assert atlas.verdict(target).reachable  # with the tool turned (q = 3)
+    assert not atlas.verdict(target, yaw=0.0).reachable  # an x, y servo cannot turn it
+
+
+def test_an_atlas_file_round_trips_and_bad_files_are_named(tmp_path):
+    atlas, _ = _atlas()
+    atlas.header["hashes"] = {"rod": "aa", "camera": "bb"}
+    path = tmp_path / "a.npz"
+    atlas.save(path)
+    again = load_atlas(path)
+    assert np.array_equal(again.branch, atlas.branch) and again.spacing_px == atlas.spacing_px
+    check_made_for(again, {"rod": "aa", "camera": "bb"}, path)
+    with pytest.raises(AtlasError, match="its camera differ"):
+        check_made_for(again, {"rod": "aa", "camera": "cc"}, path)
+    with pytest.raises(AtlasError, match="no such file"):
+        load_atlas(tmp_path / "none.npz")
+    path.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(AtlasError, match="truncated"):
+        load_atlas(path)
+    (tmp_path / "x.npz").write_text("hello")
+    with pytest.raises(AtlasError, match="not an atlas"):
+        load_atlas(tmp_path / "x.npz")
