@@ -40,7 +40,13 @@ CLASSES = {
     "small": dict(move=(0.02, 0.08), yaw_deg=(0.0, 0.0)),
     "large": dict(move=(0.08, 0.16), yaw_deg=(0.0, 0.0)),
     "yaw": dict(move=(0.02, 0.08), yaw_deg=(5.0, 30.0)),
+    # far moves, across folds: the straight path between start and target stays inside
+    "far": dict(move=(0.16, 0.30), yaw_deg=(0.0, 0.0), straight_inside=True),
+    # the tool turned for an x, y servo (q = 2): a shape it cannot reach (fault case 2);
+    # a success is a refusal before servoing (with an atlas), never a convergence
+    "unreachable": dict(move=(0.02, 0.08), yaw_deg=(20.0, 40.0), servo_yaw=False),
 }
+REFUSE = ("unreachable",)  # classes whose success is the refusal
 VIEW_MARGIN_PX = 20.0
 
 
@@ -137,6 +143,10 @@ def sample_tasks(s: Scenario, cls: str, count: int, seed: int) -> list[dict]:
         target = (float(target_xy[0]), float(target_xy[1]), float(start_yaw + turn))
         if not (_inside(s, start_xy) and _inside(s, target_xy)):
             continue
+        if spec.get("straight_inside") and not all(
+            _inside(s, start_xy + f * (target_xy - start_xy)) for f in np.linspace(0, 1, 11)
+        ):
+            continue
         if not (rod_in_view(s, start) and rod_in_view(s, target)):
             continue
         if not (seen(start) and seen(target)):
@@ -150,7 +160,7 @@ def task_scenario(base: Scenario, task: dict) -> Scenario:
     s.robot.start = list(task["start"])
     s.task.target = list(task["target"])
     s.task.name = f"{task['class']}_{task['index']:03d}"
-    if task["class"] == "yaw":
+    if CLASSES[task["class"]]["yaw_deg"][1] > 0 and CLASSES[task["class"]].get("servo_yaw", True):
         s.robot.num_commands = 3
     return validate(s)
 
@@ -170,7 +180,17 @@ def run_task(job: dict) -> dict:
     result = {**job["task"], "estimator": s.estimator.kind, "converged": False}
     try:
         target = record_target(s)
-        run = run_servo(s, target)
+        if job.get("atlas") is not None:
+            from drake_rodservo.run.atlas import UnreachableTargetError, guided_servo
+
+            try:
+                run = guided_servo(s, target, _atlas(s, job["atlas"]))
+            except UnreachableTargetError as e:
+                return {**result, "end_reason": "unreachable", "message": str(e),
+                        "atlas_distance_px": e.verdict.distance_px,
+                        "wall_time_s": time.perf_counter() - t0}  # fmt: skip
+        else:
+            run = run_servo(s, target)
     except GripNotReachedError as e:
         return {**result, "end_reason": "unreached", "message": str(e)}
     except PerceptionError as e:  # the sampler saw the whole rod there: should not happen
@@ -203,7 +223,20 @@ def run_task(job: dict) -> dict:
         "approach_gain_first": m["approach_gain_first"],
         "approach_gain_last": m["approach_gain_last"],
         "wall_time_s": time.perf_counter() - t0,
+        **{k: m[k] for k in ("atlas_distance_px", "guidance_stops", "guidance_time_s") if k in m},
     }
+
+
+_ATLASES: dict = {}
+
+
+def _atlas(s: Scenario, path: str):
+    """The atlas file (checked against the task's scene), read once per worker."""
+    from drake_rodservo.run.atlas import open_atlas
+
+    if path not in _ATLASES:
+        _ATLASES[path] = open_atlas(s, Path(path))
+    return _ATLASES[path]
 
 
 def wilson_interval(successes: int, n: int) -> tuple[float, float]:
@@ -225,14 +258,18 @@ def summarize(results: list[dict]) -> dict:
     for cls in dict.fromkeys(r["class"] for r in results):
         rows = [r for r in results if r["class"] == cls]
         ok = [r for r in rows if r["converged"]]
-        low, high = wilson_interval(len(ok), len(rows))
+        refused = [r for r in rows if r["end_reason"] == "unreachable"]
+        success = refused if cls in REFUSE else ok
+        low, high = wilson_interval(len(success), len(rows))
         reasons = {}
         for r in rows:
             reasons[r["end_reason"]] = reasons.get(r["end_reason"], 0) + 1
         summary[cls] = {
             "tasks": len(rows),
             "converged": len(ok),
-            "success_rate": len(ok) / len(rows),
+            "refused": len(refused),  # before servoing, by the atlas' verdict
+            "success": "refused" if cls in REFUSE else "converged",
+            "success_rate": len(success) / len(rows),
             "success_rate_ci95": [low, high],
             "end_reasons": reasons,
             "median_servo_steps": _median([r.get("servo_steps") for r in ok]),
@@ -256,17 +293,27 @@ def benchmark(
     out: Path,
     workers: int | None = None,
     dask: str | None = None,
+    atlas: Path | None = None,
 ) -> dict:
-    """Sample, run (in parallel), summarise; write summary.json, tasks.json, a table, plots."""
+    """Sample, run (in parallel), summarise; write summary.json, tasks.json, a table, plots.
+    With `atlas` (a file ``rodservo explore`` wrote for this scenario) every task is first
+    judged by it and, if reachable, guided (``run.atlas.guided_servo``)."""
     from drake_rodservo.app import plots
     from drake_rodservo.app.executor import map_tasks
 
     text = dump_scenario(base)
+    if atlas is not None:
+        from drake_rodservo.run.atlas import open_atlas
+
+        open_atlas(base, atlas)  # refused here, before any task, if foreign
     jobs = [
-        {"scenario": text, "task": task}
+        {"scenario": text, "task": task, "atlas": None if atlas is None else str(atlas)}
         for cls in classes
         for task in sample_tasks(base, cls, count, seed)
     ]
+    if atlas is None:  # the jobs (and their cache keys) of the runs without an atlas as before
+        for job in jobs:
+            job.pop("atlas")
     t0 = time.perf_counter()
     stats: dict = {}
     results = map_tasks(run_task, jobs, workers=workers, dask=dask, cache=out / "cache",
@@ -277,6 +324,7 @@ def benchmark(
         "features": base.features.basis,
         "law": base.controller.law,
         "seed": seed,
+        "atlas": None if atlas is None else str(atlas),
         "wall_time_s": wall,
         "cached_runs": stats["cached"],  # results an earlier call computed (the wall time's not)
         "classes": summarize(results),
@@ -299,24 +347,30 @@ def table(summary: dict) -> str:
     lines = [
         f"{summary['estimator'].upper()}, {summary['features']} features, law "
         f"{summary['law']}, seed {summary['seed']}, {summary['wall_time_s'] / 60:.1f} min"
+        + (f", atlas {summary['atlas']}" if summary.get("atlas") else "")
         + (
             f" ({summary['cached_runs']} results from the cache of an earlier call)"
             if summary.get("cached_runs")
             else ""
         ),
         "",
-        "| class | converged | success rate (95 % CI) | median steps | median final px "
+        "| class | converged | refused | success rate (95 % CI) | median steps | median final px "
         "| median shape error mm | median holding px | median wall s | other ends |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for cls, c in summary["classes"].items():
         lo, hi = c["success_rate_ci95"]
-        others = ", ".join(f"{k} {v}" for k, v in c["end_reasons"].items() if k != "converged")
+        others = ", ".join(f"{k} {v}" for k, v in c["end_reasons"].items()
+                           if k not in ("converged", "unreachable"))  # fmt: skip
         lines.append(
-            f"| {cls} | {c['converged']}/{c['tasks']} | {c['success_rate']:.2f} "
+            f"| {cls} | {c['converged']}/{c['tasks']} | {c.get('refused', 0)}/{c['tasks']} | "
+            f"{c['success_rate']:.2f} "
             f"({lo:.2f}-{hi:.2f}) | {fmt(c['median_servo_steps'], '.0f')} | "
             f"{fmt(c['median_final_error_px'])} | {fmt(c['median_true_shape_error_mm'])} | "
             f"{fmt(c['median_holding_error_max_px'])} | {fmt(c['median_wall_time_s'], '.0f')} | "
             f"{others or '-'} |"
         )
+    lines.append("")
+    lines.append("Success: converged and held; in the unreachable class, refused before "
+                 "servoing (by an atlas' verdict).")  # fmt: skip
     return "\n".join(lines) + "\n"

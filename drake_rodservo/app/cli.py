@@ -353,7 +353,8 @@ class _Progress:
 
 
 def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=None,
-                  save_frames: bool = False, save_video: bool = False) -> int:  # fmt: skip
+                  save_frames: bool = False, save_video: bool = False,
+                  atlas_path: Path | None = None) -> int:  # fmt: skip
     from drake_rodservo.app.report import save_result
     from drake_rodservo.app.video import VideoSink
     from drake_rodservo.run.servo import run_servo
@@ -379,14 +380,26 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
         print(f"rod colour learned from the first frame: perception: {{rod_hsv_lower: "
               f"{c.rod_hsv_lower}, rod_hsv_upper: {c.rod_hsv_upper}, closing_kernel: "
               f"{c.closing_kernel}}}", file=sys.stderr)  # fmt: skip
+    atlas = None
+    if atlas_path is not None:
+        from drake_rodservo.run.atlas import guided_servo, judge, open_atlas
+
+        atlas = open_atlas(s, atlas_path)
     print("recording the target ...", file=sys.stderr, flush=True)
     target = record_target(s)
+    if atlas is not None:
+        verdict = judge(s, atlas, target.features)
+        print(f"atlas: the target is {verdict.distance_px:.1f} px from its nearest entry "
+              f"(reachable within {verdict.threshold_px:.1f} px)", file=sys.stderr)  # fmt: skip
     progress = _Progress(s)
     video = VideoSink(out / "camera.mkv", s.camera.rate_hz) if save_video else None
     try:
-        result = run_servo(s, target, meshcat=meshcat, on_step=progress,
-                           frames_dir=out / "frames" if save_frames else None,
-                           on_frame=video)  # fmt: skip
+        if atlas is not None:  # refused (UnreachableTargetError) before any motion
+            result = guided_servo(s, target, atlas)
+        else:
+            result = run_servo(s, target, meshcat=meshcat, on_step=progress,
+                               frames_dir=out / "frames" if save_frames else None,
+                               on_frame=video)  # fmt: skip
         if video is not None:
             video.close()  # an interrupted run keeps the frames it saw
     finally:
@@ -409,7 +422,7 @@ def cmd_run(args) -> int:
     if args.gain is not None:
         s.gain.criterion = args.gain
     return _run_scenario(s, args.out, args.meshcat, args.force, args.scenario, args.save_frames,
-                         args.save_video)  # fmt: skip
+                         args.save_video, args.atlas)  # fmt: skip
 
 
 def cmd_demo(args) -> int:
@@ -430,13 +443,43 @@ def cmd_benchmark(args) -> int:
         s.estimator.kind = args.estimator
     _unique(args.classes, "--class")
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
-    summary = benchmark(s, args.classes, args.tasks, args.seed, out, args.workers, args.dask)
+    summary = benchmark(s, args.classes, args.tasks, args.seed, out, args.workers, args.dask,
+                        args.atlas)  # fmt: skip
     print(table(summary))
     if summary["cached_runs"]:
         total = len(args.classes) * args.tasks
         print(f"{summary['cached_runs']} of {total} results came from the cache of an earlier "
               f"call ({out / 'cache'}); the wall time is this call's")  # fmt: skip
     print(f"results in {out}/ (summary.json, tasks.json, benchmark.md, benchmark.png)")
+    return 0
+
+
+def cmd_explore(args) -> int:
+    """Explore the workspace from images (run.atlas.explore_scenario); write the atlas."""
+    from tqdm import tqdm
+
+    from drake_rodservo.run.atlas import explore_scenario, lattice
+
+    if args.out.suffix != ".npz":
+        raise OutputError(f"--out {args.out}: an atlas is an .npz file")
+    if args.out.exists() and not args.force:
+        raise OutputError(f"--out {args.out}: exists (--force replaces it)")
+    _unique(args.yaw, "--yaw")
+    s = load_scenario(args.scenario)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    total = len(lattice(s, args.spacing, args.yaw))
+    bar = tqdm(total=total, unit="stop", disable=not sys.stderr.isatty(), file=sys.stderr)
+    try:
+        atlas = explore_scenario(s, args.out, args.spacing, args.yaw,
+                                 progress=lambda k, n: bar.update(1))  # fmt: skip
+    finally:
+        bar.close()
+    h = atlas.header
+    print(f"atlas {args.out}: {h['entries']} stops, {h['valid']} with the whole rod in view, "
+          f"{h['branches']} branch(es) along the path; spacing {h['spacing_px']:.1f} px, "
+          f"a target within {h['threshold_px']:.1f} px is reachable\n"
+          f"  {h['wall_time_s']:.0f} s wall for {h['simulated_time_s']:.0f} s simulated; a real "
+          f"robot at the same speed: about {h['real_robot_time_s'] / 60:.1f} min")  # fmt: skip
     return 0
 
 
@@ -593,6 +636,9 @@ def build_parser() -> argparse.ArgumentParser:
     rn.add_argument("--save-video", action="store_true",
                     help="save every camera frame the servo saw as OUT/camera.mkv (FFV1, "
                     "lossless): `rodservo extract OUT/camera.mkv` sees the same")  # fmt: skip
+    rn.add_argument("--atlas", type=Path, default=None,
+                    help="an atlas (`rodservo explore`): refuse an unreachable target before "
+                    "any motion, else drive along the atlas and servo from there")  # fmt: skip
     rn.add_argument("--meshcat", action="store_true",
                     help="show the run in Meshcat (localhost); Enter ends")  # fmt: skip
     rn.set_defaults(func=cmd_run)
@@ -656,12 +702,30 @@ def build_parser() -> argparse.ArgumentParser:
                     help="save the image with the region found drawn over it")  # fmt: skip
     co.set_defaults(func=cmd_colors)
 
+    xp = sub.add_parser("explore", help="drive the grip over the workspace and keep the "
+                        "shapes seen: an atlas for --atlas")  # fmt: skip
+    xp.add_argument("--scenario", type=Path, default=None, help="scenario YAML")
+    xp.add_argument("--out", type=Path, default=Path("out/atlas.npz"),
+                    help="atlas file (.npz); an interrupted call resumes")  # fmt: skip
+    xp.add_argument("--spacing", type=_number("positive", 0.005, 0.2), default=0.03,
+                    help="lattice step (m), in [0.005, 0.2]")  # fmt: skip
+    xp.add_argument("--yaw", type=_number("any", -90.0, 90.0), nargs="+", default=[0.0],
+                    help="tool yaws explored, in degrees from the start's (for q = 3, e.g. "
+                    "-30 -15 0 15 30)")  # fmt: skip
+    xp.add_argument("--force", action="store_true", help="replace an existing atlas")
+    xp.set_defaults(func=cmd_explore)
+
     bm = sub.add_parser(
         "benchmark", help="the servo on seeded random reachable tasks (small, large, yaw)"
     )
     bm.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: default)")
     bm.add_argument("--class", dest="classes", nargs="+", default=["small", "large", "yaw"],
-                    choices=["small", "large", "yaw"], help="task classes")  # fmt: skip
+                    choices=["small", "large", "yaw", "far", "unreachable"],
+                    help="task classes (far: 16-30 cm moves; unreachable: the tool turned "
+                    "20-40 deg for the x, y servo, a success is a refusal)")  # fmt: skip
+    bm.add_argument("--atlas", type=Path, default=None,
+                    help="an atlas (`rodservo explore`): judge each target before servoing, "
+                    "guide the reachable ones")  # fmt: skip
     bm.add_argument("--estimator", choices=["ukf", "lkf", "rls"], default=None)
     bm.add_argument("--tasks", type=_whole(1, MAX_TASKS), default=30,
                     help=f"tasks per class (at most {MAX_TASKS})")  # fmt: skip
@@ -722,13 +786,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _bad_input_errors() -> tuple[type[Exception], ...]:
     from drake_rodservo.app.executor import ExecutorError
+    from drake_rodservo.core.atlas import AtlasError
     from drake_rodservo.core.features import FeatureError
     from drake_rodservo.core.perception import PerceptionError
+    from drake_rodservo.run.atlas import UnreachableTargetError
     from drake_rodservo.run.target import GripNotReachedError
     from drake_rodservo.sim.motion import SimulationError, UnreachableGripError
 
     return (ScenarioError, OutputError, PerceptionError, FeatureError, UnreachableGripError,
-            GripNotReachedError, SimulationError, ExecutorError)  # fmt: skip
+            GripNotReachedError, SimulationError, ExecutorError, AtlasError,
+            UnreachableTargetError)  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -209,6 +209,7 @@ class Atlas:
                   "yaw_spacing": self.yaw_spacing, "entries": int(len(self.poses)),
                   "valid": int(self.valid.sum()), "branches": int(self.branch.max() + 1),
                   "spacing_px": self.spacing_px, "threshold_px": self.threshold_px}  # fmt: skip
+        self.header = header
         np.savez(path, poses=self.poses, features=self.features, curves=self.curves,
                  motion_units=self.motion_units, header=json.dumps(header))  # fmt: skip
 

@@ -231,8 +231,8 @@ def guided_servo(s: Scenario, target, atlas: Atlas):
         to.get_mutable_discrete_state().SetFrom(kept.get_discrete_state())
         to.get_mutable_abstract_state().SetFrom(kept.get_abstract_state())
         to.get_mutable_continuous_state().SetFrom(kept.get_continuous_state())
-        estimator = loop.estimator.estimator
-        loop.estimator.set_state(context, estimator.initial_state(atlas.jacobian(verdict.entry, q)))
+        system = loop.systems.estimator
+        system.set_state(context, system.estimator.initial_state(atlas.jacobian(verdict.entry, q)))
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
         guidance_wall = time.perf_counter() - t0
         result = _finish(guided, target, loop, context)
