@@ -80,14 +80,14 @@ def test_a_target_on_either_branch_is_reachable_and_a_foreign_one_is_refused():
     for snapped in (False, True):
         target = curves(rod.on(pose, snapped)[None], B)[0]
         v = atlas.verdict(target, yaw=0.0)
-        assert v.reachable and v.distance_px < atlas.threshold_px
+        assert v.reachable and v.distance_px < atlas.threshold_px(2)
         entry = atlas.features[v.entry]
         # the nearest entry is on the target's branch (the other is 40 px away)
         assert np.linalg.norm(curves(entry[None], B)[0] - target) < 10.0
     foreign = curves((rod.on(pose, False) + np.tile([0.0, 25.0], BASIS.size // 2))[None], B)[0]
     v = atlas.verdict(foreign, yaw=0.0)
-    assert not v.reachable and v.distance_px > atlas.threshold_px
-    assert atlas.threshold_px < 25.0  # calibrated on the spacing, far below a fold
+    assert not v.reachable and v.distance_px > atlas.threshold_px(2)
+    assert atlas.threshold_px(2) < 25.0  # calibrated on the atlas, far below a fold
 
 
 def test_guidance_along_the_atlas_lands_on_the_targets_branch():
@@ -111,9 +111,11 @@ def test_guidance_along_the_atlas_lands_on_the_targets_branch():
 
 
 def test_the_atlas_jacobian_is_the_fakes():
-    atlas, rod = _atlas(yaws=np.radians([-10.0, 0.0, 10.0]))
+    atlas, rod = _atlas(yaws=np.radians([-4.0, 0.0, 4.0]))  # yaw steps far below the fold
     checked = 0
-    for i in np.flatnonzero(atlas.valid)[::25]:
+    x = atlas.poses[:, 0]
+    one_branch = (x < 0.49) | (x > 0.61)  # away from the band where both branches exist
+    for i in np.flatnonzero(atlas.valid & one_branch)[::10]:
         if len(atlas.neighbours[i]) >= 4:
             assert np.allclose(atlas.jacobian(int(i), 3), rod.A, atol=1e-6)
             assert np.allclose(atlas.jacobian(int(i), 2), rod.A[:, :2], atol=1e-6)

@@ -476,8 +476,9 @@ def cmd_explore(args) -> int:
         bar.close()
     h = atlas.header
     print(f"atlas {args.out}: {h['entries']} stops, {h['valid']} with the whole rod in view, "
-          f"{h['branches']} branch(es) along the path; spacing {h['spacing_px']:.1f} px, "
-          f"a target within {h['threshold_px']:.1f} px is reachable\n"
+          f"{h['branches']} branch(es) along the path; spacing {h['spacing_px']:.1f} px; a "
+          f"target within {atlas.threshold_px(2):.1f} px of the shapes it spans is reachable "
+          "(x, y servo)\n"
           f"  {h['wall_time_s']:.0f} s wall for {h['simulated_time_s']:.0f} s simulated; a real "
           f"robot at the same speed: about {h['real_robot_time_s'] / 60:.1f} min")  # fmt: skip
     return 0

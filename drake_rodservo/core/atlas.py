@@ -11,10 +11,12 @@ shape at a pose depends on the path that led there (snap-through with hysteresis
   shapes are close (no fold between them): moving between neighbours keeps the rod on its
   branch, so a path through neighbours is one the rod follows continuously; a jump the
   exploration made is kept as a one-way edge (the fold is crossed in the direction it was);
-- the **verdict** on a target s*: the nearest entry (pixel distance of the curves B s)
-  among the poses the servo can command (its yaw fixed when it commands x, y only);
-  reachable when within ``REACH_FACTOR`` times the atlas' spacing in pixels (the median
-  distance between neighbours), else unreachable;
+- the **verdict** on a target s*: among the poses the servo can command (its yaw fixed
+  when it commands x, y only), the entries nearest it (pixel distance of the curves B s);
+  at each, the plane of shapes its neighbours span (a finite-difference Jacobian in the
+  image); the target's distance from the nearest such plane against a threshold
+  calibrated on the atlas itself (``threshold_px``: entries predicted from their
+  neighbours, themselves left out); reachable within it, else unreachable;
 - **guidance**: the shortest path through the graph from the entry the robot is at (its
   pose and first image) to the target's nearest entry, and the finite-difference
   Jacobian there (least squares over its neighbours, pixels per motion unit).
@@ -33,8 +35,11 @@ import numpy as np
 
 JUMP_FACTOR = 4.0  # a step of the features this many times the median step is a fold
 JUMP_FLOOR_PX = 3.0  # ... and at least this large (px)
-REACH_FACTOR = 1.5  # a target within this many spacings (px) of an entry is reachable
+REACH_FACTOR = 2.0  # x the residual expected of a reachable target (see threshold_px)
+THRESHOLD_FLOOR_PX = 1.0  # never below (the features' own noise is about 0.3 px)
 NEIGHBOUR_STEPS = 1.5  # poses within this many lattice steps are neighbours
+FIT_STEPS = 2.5  # a local plane is fitted on the entries this near with no fold between
+# (two rings: in a band of hysteresis the rings alternate branches)
 FORMAT = "drake_rodservo atlas 1"
 
 
@@ -86,6 +91,7 @@ class Atlas:
     spacing_px: float = field(init=False)  # median pixel distance between neighbours
 
     def __post_init__(self):
+        self._thresholds = {}
         self.valid = np.all(np.isfinite(self.features), axis=1)
         if not self.valid.any():
             raise AtlasError("the atlas holds no entry with a usable rod")
@@ -94,13 +100,39 @@ class Atlas:
 
     # -- folds along the path, and the graph ----------------------------------------
     def _mark_branches(self) -> None:
+        """Folds along the path: a step of the features JUMP_FACTOR x the median step. A
+        turn of the tool in place (one yaw layer to the next) is never a fold; the yaw
+        steps' own jump (for neighbours across layers) is JUMP_FACTOR x their median
+        shape change at the same x, y."""
         ok = np.flatnonzero(self.valid)
         steps = np.linalg.norm(np.diff(self.curves[ok], axis=0), axis=1)
-        self.jump_px = max(JUMP_FACTOR * float(np.median(steps)), JUMP_FLOOR_PX)
+        turns = np.abs(np.diff(self.poses[ok, 2])) > 1e-9
+        moves = steps[~turns] if (~turns).any() else steps
+        self.jump_px = max(JUMP_FACTOR * float(np.median(moves)), JUMP_FLOOR_PX)
+        self.yaw_jump_px = self.jump_px
+        if self.yaw_spacing > 0:
+            P = self.poses[ok]
+            same_xy = np.hypot(*(P[:, None, :2] - P[None, :, :2]).transpose(2, 0, 1)) < 1e-6
+            layer = np.abs(np.abs(P[:, None, 2] - P[None, :, 2]) - self.yaw_spacing) < 1e-6
+            a, b = np.nonzero(same_xy & layer)
+            if len(a):
+                d = np.linalg.norm(self.curves[ok[a]] - self.curves[ok[b]], axis=1)
+                self.yaw_jump_px = max(JUMP_FACTOR * float(np.median(d)), JUMP_FLOOR_PX)
         self.jumps = np.zeros(len(self.poses))
         self.jumps[ok[1:]] = steps
+        fold = (steps > self.jump_px) & ~turns
+        self.fold_into = np.zeros(len(self.poses), bool)
+        self.fold_into[ok[1:]] = fold
         self.branch = np.full(len(self.poses), -1)
-        self.branch[ok] = np.cumsum(np.r_[0, steps > self.jump_px])
+        self.branch[ok] = np.cumsum(np.r_[0, fold])
+
+    def _close(self, i: int, js: np.ndarray) -> np.ndarray:
+        """Entries js whose shapes are within a jump of i's (no fold between): the x, y
+        jump, plus the yaw jump where the yaw differs."""
+        px = np.linalg.norm(self.curves[js] - self.curves[i], axis=1)
+        turned = np.abs(self.poses[js, 2] - self.poses[i, 2]) > 1e-9
+        xy = np.hypot(*(self.poses[js, :2] - self.poses[i, :2]).T) > 1e-6
+        return px <= self.jump_px * xy + self.yaw_jump_px * turned + 1e-9
 
     def _pose_steps(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         d = np.hypot(*(b[..., :2] - a[..., :2]).T) / self.spacing
@@ -116,12 +148,12 @@ class Atlas:
         for i in ok:
             steps = self._pose_steps(self.poses[i], self.poses[ok])
             px = np.linalg.norm(self.curves[ok] - self.curves[i], axis=1)
-            near = (ok != i) & (steps <= NEIGHBOUR_STEPS) & (px <= self.jump_px)
+            near = (ok != i) & (steps <= NEIGHBOUR_STEPS) & self._close(i, ok)
             self.neighbours[i] = [(int(j), float(st)) for j, st in zip(ok[near], steps[near],
                                                                      strict=True)]  # fmt: skip
-            close.extend(px[near])
+            close.extend(px[near & (np.abs(self.poses[ok, 2] - self.poses[i, 2]) < 1e-9)])
         for a, b in zip(ok[:-1], ok[1:], strict=True):
-            if self.jumps[b] > self.jump_px:
+            if self.fold_into[b]:
                 self.folds[a].append(
                     (int(b), float(self._pose_steps(self.poses[a], self.poses[b])))
                 )
@@ -135,21 +167,85 @@ class Atlas:
         tol = 0.25 * self.yaw_spacing if self.yaw_spacing > 0 else np.radians(0.5)
         return np.flatnonzero(self.valid & (np.abs(self.poses[:, 2] - yaw) <= tol))
 
-    @property
-    def threshold_px(self) -> float:
-        """The verdict's threshold: REACH_FACTOR x the spacing in pixels."""
-        return REACH_FACTOR * self.spacing_px
+    def _local_fit(self, i: int, q: int, curve: np.ndarray, exclude: int | None = None):
+        """Distance (px) of a curve from the plane of shapes tangent at entry i: the least-
+        squares residual of c - c_i = J_c dr, J_c fitted on the entries within FIT_STEPS
+        lattice steps whose shapes are within a jump of i's (q columns: x, y at i's yaw,
+        or x, y and yaw), dr kept within FIT_STEPS; None with too few of them."""
+        ok = self.valid.copy()
+        if exclude is not None:
+            ok[exclude] = False
+        if q == 2:
+            ok &= np.abs(self.poses[:, 2] - self.poses[i, 2]) < 1e-9
+        ok &= self._pose_steps(self.poses[i], self.poses) <= FIT_STEPS
+        ok[i] = False
+        nb = np.flatnonzero(ok)
+        nb = nb[self._close(i, nb)]
+        if len(nb) < q + 1:
+            return None
+        dr = (self.poses[nb, :q] - self.poses[i, :q]) / self._step_units(q)
+        if np.linalg.matrix_rank(dr) < q:
+            return None
+        Jc = np.linalg.lstsq(dr, self.curves[nb] - self.curves[i], rcond=None)[0].T
+        step = np.linalg.lstsq(Jc, curve - self.curves[i], rcond=None)[0]
+        size = np.linalg.norm(step)
+        if size > FIT_STEPS:  # beyond the neighbourhood the plane was fitted on
+            step *= FIT_STEPS / size
+        return float(np.linalg.norm(curve - self.curves[i] - Jc @ step))
+
+    def _step_units(self, q: int) -> np.ndarray:
+        return np.array([self.spacing, self.spacing, self.yaw_spacing or 1.0])[:q]
+
+    def model_distance(self, curve: np.ndarray, candidates: np.ndarray, q: int,
+                       nearest: int = 6) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """The `nearest` candidates nearest the curve (nearest first) and the curve's
+        local-fit residual at each (inf where none could be fitted): how far the shape is
+        from those the atlas spans there."""
+        d = np.linalg.norm(self.curves[candidates] - curve, axis=1)
+        entries = candidates[np.argsort(d)[:nearest]]
+        residuals = [self._local_fit(int(i), q, curve) for i in entries]
+        return entries, np.array([np.inf if r is None else r for r in residuals])
+
+    def threshold_px(self, q: int) -> float:
+        """The verdict's threshold for a q-command servo, calibrated on the atlas itself:
+        each entry is predicted from each neighbour's plane with that entry left out
+        (shapes the robot did reach, one lattice step away); a linear model's residual
+        grows with the step squared and a target lies within about half a step of its
+        nearest entry, so: REACH_FACTOR x a quarter of those residuals' 95th percentile,
+        at least THRESHOLD_FLOOR_PX."""
+        if q not in self._thresholds:
+            residuals = []
+            for j in np.flatnonzero(self.valid):
+                for i, _ in self.neighbours[j]:
+                    if q == 2 and abs(self.poses[i, 2] - self.poses[j, 2]) > 1e-9:
+                        continue
+                    r = self._local_fit(i, q, self.curves[j], exclude=int(j))
+                    if r is not None:
+                        residuals.append(r)
+            if not residuals:
+                raise AtlasError("the atlas is too sparse to calibrate its threshold")
+            expected = float(np.percentile(residuals, 95)) / 4.0  # at half a step
+            self._thresholds[q] = max(REACH_FACTOR * expected, THRESHOLD_FLOOR_PX)
+        return self._thresholds[q]
 
     def verdict(self, target_curve: np.ndarray, yaw: float | None = None) -> Verdict:
-        """Is a target (its curve, as a row of ``curves``) among the shapes explored?"""
+        """Is a target (its curve, as a row of ``curves``) among the shapes explored? Its
+        distance from the shapes the atlas spans near it (``model_distance``) against
+        ``threshold_px``, its entry the nearest within it; `yaw`: the servo keeps the tool
+        at it (q = 2), else q = 3."""
         candidates = self.commandable(yaw)
         if len(candidates) == 0:
             raise AtlasError("the atlas holds no entry at the servo's yaw: explored with "
                              "other tool yaws")  # fmt: skip
-        d = np.linalg.norm(self.curves[candidates] - target_curve, axis=1)
-        i = int(candidates[np.argmin(d)])
-        return Verdict(float(d.min()) <= self.threshold_px, float(d.min()), i,
-                       self.threshold_px)  # fmt: skip
+        q = 2 if yaw is not None or self.yaw_spacing == 0 else 3
+        entries, residuals = self.model_distance(target_curve, candidates, q)
+        threshold = self.threshold_px(q)
+        within = np.flatnonzero(residuals <= threshold)  # nearest first
+        best = int(within[0]) if len(within) else int(np.argmin(residuals))
+        distance = float(residuals.min())
+        if not np.isfinite(distance):  # no plane anywhere near: the raw distance
+            distance = float(np.linalg.norm(self.curves[entries[0]] - target_curve))
+        return Verdict(len(within) > 0, distance, int(entries[best]), threshold)
 
     def locate(self, pose: np.ndarray, curve: np.ndarray, allowed=None) -> int:
         """The entry the robot is at: of the entries nearest its pose (within a step of the
@@ -208,7 +304,7 @@ class Atlas:
         header = {**self.header, "format": FORMAT, "spacing": self.spacing,
                   "yaw_spacing": self.yaw_spacing, "entries": int(len(self.poses)),
                   "valid": int(self.valid.sum()), "branches": int(self.branch.max() + 1),
-                  "spacing_px": self.spacing_px, "threshold_px": self.threshold_px}  # fmt: skip
+                  "spacing_px": self.spacing_px}  # fmt: skip
         self.header = header
         np.savez(path, poses=self.poses, features=self.features, curves=self.curves,
                  motion_units=self.motion_units, header=json.dumps(header))  # fmt: skip

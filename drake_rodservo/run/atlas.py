@@ -182,9 +182,9 @@ class UnreachableTargetError(ValueError):
     def __init__(self, verdict):
         self.verdict = verdict
         super().__init__(
-            f"unreachable: the target is {verdict.distance_px:.1f} px from the nearest shape "
-            f"the atlas explored (entry {verdict.entry}); reachable means within "
-            f"{verdict.threshold_px:.1f} px (1.5 x the atlas' spacing in pixels)"
+            f"unreachable: the target is {verdict.distance_px:.1f} px from the shapes the atlas "
+            f"spans near it (at entry {verdict.entry}); reachable means within "
+            f"{verdict.threshold_px:.1f} px (calibrated on the atlas' own entries)"
         )
 
 
