@@ -193,7 +193,7 @@ def guided_servo(s: Scenario, target, atlas: Atlas):
     raises UnreachableTargetError before any motion otherwise. The result's metrics add the
     guidance (stops, simulated time, wall time) and the verdict."""
     from drake_rodservo.core.servo import observe
-    from drake_rodservo.run.servo import _finish, with_learned_colors
+    from drake_rodservo.run.servo import _finish, copy_scene_state, with_learned_colors
     from drake_rodservo.sim.closed_loop import build_closed_loop
     from drake_rodservo.sim.motion import SceneRun
     from drake_rodservo.sim.scene import build_scene, rgb_frame
@@ -225,12 +225,7 @@ def guided_servo(s: Scenario, target, atlas: Atlas):
         validate(guided)
         loop = build_closed_loop(guided)
         context = loop.diagram.CreateDefaultContext()
-        scene = loop.scene.diagram.GetMyMutableContextFromRoot(context)
-        kept, to = run.scene.diagram.GetMyContextFromRoot(run.context).get_state(), (
-            scene.get_mutable_state())  # fmt: skip
-        to.get_mutable_discrete_state().SetFrom(kept.get_discrete_state())
-        to.get_mutable_abstract_state().SetFrom(kept.get_abstract_state())
-        to.get_mutable_continuous_state().SetFrom(kept.get_continuous_state())
+        copy_scene_state(run.scene, run.context, loop, context)
         system = loop.systems.estimator
         system.set_state(context, system.estimator.initial_state(atlas.jacobian(verdict.entry, q)))
         loop.diagram.GetInputPort("target").FixValue(context, target.features)

@@ -182,6 +182,16 @@ def _babbles_alike(a: Scenario, b: Scenario) -> bool:
     return rest(a) == rest(b)
 
 
+def copy_scene_state(scene, root_context, loop: ClosedLoop, context) -> None:
+    """Put a scene's state (robot, rod, IK; from the Context `root_context` holds it in)
+    into a closed loop's scene, built for the same scene."""
+    kept = scene.diagram.GetMyContextFromRoot(root_context).get_state()
+    to = loop.scene.diagram.GetMyMutableContextFromRoot(context).get_mutable_state()
+    to.get_mutable_discrete_state().SetFrom(kept.get_discrete_state())
+    to.get_mutable_abstract_state().SetFrom(kept.get_abstract_state())
+    to.get_mutable_continuous_state().SetFrom(kept.get_continuous_state())
+
+
 class _Shared:
     """The first run's time, scene state and frames at the end of babbling."""
 
@@ -216,12 +226,7 @@ class _Shared:
         loop = build_closed_loop(s)
         context = loop.diagram.CreateDefaultContext()
         context.SetTime(self.time)
-        scene = loop.scene.diagram.GetMyMutableContextFromRoot(context)
-        kept, to = self.scene.diagram.GetMyContextFromRoot(self.context).get_state(), (
-            scene.get_mutable_state())  # fmt: skip
-        to.get_mutable_discrete_state().SetFrom(kept.get_discrete_state())
-        to.get_mutable_abstract_state().SetFrom(kept.get_abstract_state())
-        to.get_mutable_continuous_state().SetFrom(kept.get_continuous_state())
+        copy_scene_state(self.scene, self.context, loop, context)
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
         loop.systems.set_state(context, state, frames=len(h), last_pixel_error=h.pixel_error[-1])
         return _finish(s, target, loop, context, before=before)

@@ -1,0 +1,49 @@
+"""``rodservo explore`` in the scene: an atlas file, resumed after an interruption, checked
+against the scenario it was made for; a refusal before any motion."""
+
+import numpy as np
+import pytest
+
+from drake_rodservo.config.build import load_scenario
+from drake_rodservo.core.atlas import AtlasError
+from drake_rodservo.run.atlas import explore_scenario, lattice, open_atlas
+
+SMALL = "camera: {width: 320, height: 240, render_robot: false}\nperception: {opening_kernel: 1}\n"
+
+
+def test_an_interrupted_exploration_resumes_and_gives_the_same_atlas(tmp_path):
+    s = load_scenario(text=SMALL)
+    assert len(lattice(s, 0.12)) >= 6
+
+    def stop_after_three(k, n):
+        if k == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        explore_scenario(s, tmp_path / "a.npz", spacing=0.12, progress=stop_after_three)
+    assert not (tmp_path / "a.npz").exists() and (tmp_path / ".a.partial.npz").exists()
+    resumed = explore_scenario(s, tmp_path / "a.npz", spacing=0.12)
+    assert resumed.header["resumed_entries"] == 3
+    assert not (tmp_path / ".a.partial.npz").exists()
+    whole = explore_scenario(s, tmp_path / "b.npz", spacing=0.12)
+    assert np.allclose(np.nan_to_num(resumed.features), np.nan_to_num(whole.features), atol=0.05)
+    assert resumed.valid.sum() >= 3
+    atlas = open_atlas(s, tmp_path / "a.npz")  # made for this scenario
+    assert atlas.header["entries"] == len(lattice(s, 0.12))
+    other = load_scenario(text=SMALL + "rod: {length: 0.45}\n")
+    with pytest.raises(AtlasError, match="its rod differ"):
+        open_atlas(other, tmp_path / "a.npz")
+    moved = load_scenario(text=SMALL + "robot: {start: [0.52, 0.05, 90.0]}\n")
+    open_atlas(moved, tmp_path / "a.npz")  # another start: the same scene
+
+
+def test_the_cli_refuses_a_foreign_or_missing_atlas_by_name(tmp_path, capsys):
+    from drake_rodservo.app.cli import main
+
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(SMALL)
+    assert main(["explore", "--scenario", str(scenario), "--out", str(tmp_path / "a.txt")]) == 2
+    assert "an atlas is an .npz file" in capsys.readouterr().err
+    assert main(["run", str(scenario), "--atlas", str(tmp_path / "none.npz"),
+                 "--out", str(tmp_path / "run")]) == 2  # fmt: skip
+    assert "no such file" in capsys.readouterr().err
