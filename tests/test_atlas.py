@@ -86,7 +86,7 @@ def test_a_target_on_either_branch_is_reachable_and_a_foreign_one_is_refused():
         assert np.linalg.norm(curves(entry[None], B)[0] - target) < 10.0
     foreign = curves((rod.on(pose, False) + np.tile([0.0, 25.0], BASIS.size // 2))[None], B)[0]
     v = atlas.verdict(foreign, yaw=0.0)
-    assert not v.reachable and v.distance_px > atlas.threshold_px(2)
+    assert v.kind == "unknown" and v.distance_px > atlas.threshold_px(2)  # no yaw layers
     assert atlas.threshold_px(2) < 25.0  # calibrated on the atlas, far below a fold
 
 
@@ -129,7 +129,8 @@ def test_an_x_y_servo_is_judged_only_on_its_own_yaw():
     target = curves(atlas.features[atlas.locate(turned, curves(rod.on(turned, rod.snapped)[None],
                                                                 B)[0])][None], B)[0]  # fmt: skip
     assert atlas.verdict(target).reachable  # with the tool turned (q = 3)
-    assert not atlas.verdict(target, yaw=0.0).reachable  # an x, y servo cannot turn it
+    v = atlas.verdict(target, yaw=0.0)  # an x, y servo cannot turn it
+    assert v.kind == "unreachable" and np.isclose(np.degrees(v.turn), 20.0)
 
 
 def test_an_atlas_file_round_trips_and_bad_files_are_named(tmp_path):

@@ -187,7 +187,7 @@ def run_task(job: dict) -> dict:
                 run = guided_servo(s, target, _atlas(s, job["atlas"]))
             except UnreachableTargetError as e:
                 return {**result, "end_reason": "unreachable", "message": str(e),
-                        "atlas_distance_px": e.verdict.distance_px,
+                        "atlas_verdict": "unreachable", "atlas_distance_px": e.verdict.distance_px,
                         "wall_time_s": time.perf_counter() - t0}  # fmt: skip
         else:
             run = run_servo(s, target)
@@ -223,7 +223,11 @@ def run_task(job: dict) -> dict:
         "approach_gain_first": m["approach_gain_first"],
         "approach_gain_last": m["approach_gain_last"],
         "wall_time_s": time.perf_counter() - t0,
-        **{k: m[k] for k in ("atlas_distance_px", "guidance_stops", "guidance_time_s") if k in m},
+        **{
+            k: m[k]
+            for k in ("atlas_verdict", "atlas_distance_px", "guidance_stops", "guidance_time_s")
+            if k in m
+        },  # fmt: skip
     }
 
 

@@ -48,12 +48,15 @@ class AtlasError(ValueError):
 
 
 def sector_lattice(clamp, tangent: float, radii: tuple[float, float], half_angle: float,
-                   spacing: float, yaws=(0.0,)) -> np.ndarray:  # fmt: skip
+                   spacing: float, yaws=(0.0,), back: bool = True) -> np.ndarray:  # fmt: skip
     """Poses (K, 3) on a serpentine path over an annulus sector about the clamp: rings of
     radius radii[0] .. radii[1] every `spacing`, each crossed along its arc (angles
     tangent +- half_angle, every `spacing` of arc), alternately one way and back, so that
-    consecutive poses are at most about one spacing apart; one sweep per yaw in `yaws`,
-    each next one back along the last (the tool turns in place where a sweep ended)."""
+    consecutive poses are at most about one spacing apart. One sweep per yaw in `yaws`
+    (in that order), each from the same first pose, where the tool turns in place; with
+    `back`, each sweep returns along itself to that pose, so a fold crossed one way is
+    crossed back (the other branch of a hysteresis is seen too) and every sweep starts
+    from the rod's state of the first."""
     clamp = np.asarray(clamp, dtype=float)
     rings, base = np.arange(radii[0], radii[1] + 1e-9, spacing), []
     for i, r in enumerate(rings):
@@ -62,9 +65,15 @@ def sector_lattice(clamp, tangent: float, radii: tuple[float, float], half_angle
         angles = angles[::-1] if i % 2 else angles
         base.append(np.c_[clamp[0] + r * np.cos(angles), clamp[1] + r * np.sin(angles)])
     base = np.vstack(base)
-    sweeps = [np.c_[base if i % 2 == 0 else base[::-1], np.full(len(base), yaw)]
-              for i, yaw in enumerate(yaws)]  # fmt: skip
-    return np.vstack(sweeps)
+    sweep = np.vstack([base, base[-2::-1]]) if back else base
+    return np.vstack([np.c_[sweep, np.full(len(sweep), yaw)] for yaw in yaws])
+
+
+def sweep_order(offsets) -> list[float]:
+    """Yaw offsets in the order explored: 0 (or the smallest turn) first, then the positive
+    turns outwards, then the negative ones outwards."""
+    offsets = sorted(set(float(x) for x in offsets), key=abs)
+    return [x for x in offsets if x >= 0] + [x for x in offsets if x < 0]
 
 
 def curves(features: np.ndarray, basis_matrix: np.ndarray) -> np.ndarray:
@@ -228,24 +237,45 @@ class Atlas:
             self._thresholds[q] = max(REACH_FACTOR * expected, THRESHOLD_FLOOR_PX)
         return self._thresholds[q]
 
-    def verdict(self, target_curve: np.ndarray, yaw: float | None = None) -> Verdict:
-        """Is a target (its curve, as a row of ``curves``) among the shapes explored? Its
-        distance from the shapes the atlas spans near it (``model_distance``) against
-        ``threshold_px``, its entry the nearest within it; `yaw`: the servo keeps the tool
-        at it (q = 2), else q = 3."""
-        candidates = self.commandable(yaw)
-        if len(candidates) == 0:
-            raise AtlasError("the atlas holds no entry at the servo's yaw: explored with "
-                             "other tool yaws")  # fmt: skip
-        q = 2 if yaw is not None or self.yaw_spacing == 0 else 3
-        entries, residuals = self.model_distance(target_curve, candidates, q)
+    def _judge(self, curve: np.ndarray, candidates: np.ndarray, q: int):
+        """(within the threshold, distance, entry) of a curve among candidates."""
+        entries, residuals = self.model_distance(curve, candidates, q)
         threshold = self.threshold_px(q)
         within = np.flatnonzero(residuals <= threshold)  # nearest first
         best = int(within[0]) if len(within) else int(np.argmin(residuals))
         distance = float(residuals.min())
         if not np.isfinite(distance):  # no plane anywhere near: the raw distance
-            distance = float(np.linalg.norm(self.curves[entries[0]] - target_curve))
-        return Verdict(len(within) > 0, distance, int(entries[best]), threshold)
+            distance = float(np.linalg.norm(self.curves[entries[0]] - curve))
+        return len(within) > 0, distance, int(entries[best]), threshold
+
+    def verdict(self, target_curve: np.ndarray, yaw: float | None = None) -> Verdict:
+        """Is a target (its curve, as a row of ``curves``) among the shapes explored? Its
+        distance from the shapes the atlas spans near it (``model_distance``) against
+        ``threshold_px``; `yaw`: the servo keeps the tool at it (q = 2), else q = 3.
+
+        - ``reachable``: within the threshold of the shapes the servo can command (the
+          entry: the nearest such);
+        - ``unreachable`` (an x, y servo, an atlas with yaw layers): not among those, but
+          among the shapes of the tool turned (within the q = 3 threshold, at an entry
+          whose yaw differs from the servo's by at least a quarter layer): a shape the
+          robot makes only by turning the tool, which this servo cannot;
+        - ``unknown``: among neither (another branch the exploration did not visit, or a
+          region it did not cover): no verdict; a run then servos as without an atlas.
+        """
+        candidates = self.commandable(yaw)
+        if len(candidates) == 0:
+            raise AtlasError("the atlas holds no entry at the servo's yaw: explored with "
+                             "other tool yaws")  # fmt: skip
+        q = 2 if yaw is not None or self.yaw_spacing == 0 else 3
+        ok, distance, entry, threshold = self._judge(target_curve, candidates, q)
+        if ok:
+            return Verdict("reachable", distance, entry, threshold)
+        if q == 2 and yaw is not None and self.yaw_spacing > 0:
+            turned, _, entry3, _ = self._judge(target_curve, self.commandable(None), 3)
+            turn = float(self.poses[entry3, 2] - yaw)
+            if turned and abs(turn) >= 0.25 * self.yaw_spacing:
+                return Verdict("unreachable", distance, entry3, threshold, turn)
+        return Verdict("unknown", distance, entry, threshold)
 
     def locate(self, pose: np.ndarray, curve: np.ndarray, allowed=None) -> int:
         """The entry the robot is at: of the entries nearest its pose (within a step of the
@@ -312,10 +342,15 @@ class Atlas:
 
 @dataclass(frozen=True)
 class Verdict:
-    reachable: bool
-    distance_px: float  # to the nearest entry the servo can command
-    entry: int
+    kind: str  # reachable, unreachable or unknown (Atlas.verdict)
+    distance_px: float  # from the shapes the servo can command (their local planes)
+    entry: int  # the nearest of them (reachable), the turned tool's (unreachable)
     threshold_px: float
+    turn: float = 0.0  # rad: the tool's turn that makes the shape (unreachable)
+
+    @property
+    def reachable(self) -> bool:
+        return self.kind == "reachable"
 
 
 def load_atlas(path: Path) -> Atlas:

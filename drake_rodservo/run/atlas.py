@@ -38,6 +38,7 @@ from drake_rodservo.core.atlas import (
     load_atlas,
     section_hashes,
     sector_lattice,
+    sweep_order,
 )
 from drake_rodservo.core.control import ERROR_POINTS
 
@@ -61,10 +62,11 @@ def basis_matrix(s: Scenario) -> np.ndarray:
 
 def lattice(s: Scenario, spacing: float, yaw_offsets_deg=(0.0,)) -> np.ndarray:
     """The exploration's poses: the annulus sector the rod allows (with the benchmark's
-    margins), HALF_ANGLE about the clamp's tangent, at the start's yaw plus each offset."""
+    margins), HALF_ANGLE about the clamp's tangent, at the start's yaw plus each offset
+    (``core.atlas.sweep_order``), each sweep there and back."""
     guard = workspace_guard(s)
     radii = (guard.min_distance + INNER_MARGIN, guard.max_distance - OUTER_MARGIN)
-    yaws = np.radians(s.robot.start[2] + np.asarray(yaw_offsets_deg, dtype=float))
+    yaws = np.radians(s.robot.start[2] + np.asarray(sweep_order(yaw_offsets_deg)))
     return sector_lattice(guard.clamp_xy, math.radians(s.rod.clamp_angle_deg), radii,
                           HALF_ANGLE, spacing, yaws)  # fmt: skip
 
@@ -118,9 +120,8 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
         header = {"hashes": scene_hashes(s), "speed": speed, "settle": settle,
                   "yaw_offsets_deg": list(map(float, yaw_offsets_deg))}  # fmt: skip
         resumed = len(seen)
-        yaw_step = (
-            float(np.radians(np.diff(yaw_offsets_deg)[0])) if len(yaw_offsets_deg) > 1 else 0.0
-        )
+        layers = sorted(set(map(float, yaw_offsets_deg)))
+        yaw_step = float(np.radians(np.min(np.diff(layers)))) if len(layers) > 1 else 0.0
         atlas = explore(poses, see, spacing, yaw_step, motion_units(explorer), basis_matrix(s),
                         header, seen=list(seen), on_entry=keep)  # fmt: skip
     path_m = float(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1).sum())
@@ -182,26 +183,39 @@ class UnreachableTargetError(ValueError):
     def __init__(self, verdict):
         self.verdict = verdict
         super().__init__(
-            f"unreachable: the target is {verdict.distance_px:.1f} px from the shapes the atlas "
-            f"spans near it (at entry {verdict.entry}); reachable means within "
-            f"{verdict.threshold_px:.1f} px (calibrated on the atlas' own entries)"
+            f"unreachable: the target is {verdict.distance_px:.1f} px from the shapes this "
+            f"servo can make (reachable within {verdict.threshold_px:.1f} px, calibrated on "
+            f"the atlas' own entries); it is a shape of the tool turned by "
+            f"{math.degrees(verdict.turn):.0f} deg (atlas entry {verdict.entry}), which an "
+            "x, y servo cannot turn"
         )
 
 
 def guided_servo(s: Scenario, target, atlas: Atlas):
     """Verdict, then (reachable) guidance along the atlas and the servo from there;
-    raises UnreachableTargetError before any motion otherwise. The result's metrics add the
-    guidance (stops, simulated time, wall time) and the verdict."""
+    raises UnreachableTargetError before any motion for an unreachable one; a target the
+    atlas knows nothing of (``unknown``) is servoed as without an atlas. The result's
+    metrics add the verdict and the guidance (stops, simulated time, wall time)."""
     from drake_rodservo.core.servo import observe
-    from drake_rodservo.run.servo import _finish, copy_scene_state, with_learned_colors
+    from drake_rodservo.run.servo import (
+        _finish,
+        copy_scene_state,
+        run_servo,
+        with_learned_colors,
+    )
     from drake_rodservo.sim.closed_loop import build_closed_loop
     from drake_rodservo.sim.motion import SceneRun
     from drake_rodservo.sim.scene import build_scene, rgb_frame
 
     s = with_learned_colors(s)
     verdict = judge(s, atlas, target.features)
-    if not verdict.reachable:
+    if verdict.kind == "unreachable":
         raise UnreachableTargetError(verdict)
+    if verdict.kind == "unknown":
+        result = run_servo(s, target)
+        result.metrics.update(atlas_verdict="unknown", atlas_distance_px=verdict.distance_px,
+                              atlas_threshold_px=verdict.threshold_px)  # fmt: skip
+        return result
     t0 = time.perf_counter()
     q = s.robot.num_commands
     B = basis_matrix(s)
@@ -232,7 +246,7 @@ def guided_servo(s: Scenario, target, atlas: Atlas):
         guidance_wall = time.perf_counter() - t0
         result = _finish(guided, target, loop, context)
     result.metrics.update(
-        atlas_distance_px=verdict.distance_px, atlas_threshold_px=verdict.threshold_px,
-        guidance_stops=len(route), guidance_time_s=run.time, guidance_wall_s=guidance_wall,
+        atlas_verdict="reachable", atlas_distance_px=verdict.distance_px,
+        atlas_threshold_px=verdict.threshold_px, guidance_stops=len(route), guidance_time_s=run.time, guidance_wall_s=guidance_wall,
     )  # fmt: skip
     return result
