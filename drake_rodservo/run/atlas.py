@@ -247,6 +247,7 @@ def guided_servo(s: Scenario, target, atlas: Atlas):
         result = _finish(guided, target, loop, context)
     result.metrics.update(
         atlas_verdict="reachable", atlas_distance_px=verdict.distance_px,
-        atlas_threshold_px=verdict.threshold_px, guidance_stops=len(route), guidance_time_s=run.time, guidance_wall_s=guidance_wall,
+        atlas_threshold_px=verdict.threshold_px, guidance_stops=len(route),
+        guidance_time_s=run.time, guidance_wall_s=guidance_wall,
     )  # fmt: skip
     return result
