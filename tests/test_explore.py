@@ -47,3 +47,8 @@ def test_the_cli_refuses_a_foreign_or_missing_atlas_by_name(tmp_path, capsys):
     assert main(["run", str(scenario), "--atlas", str(tmp_path / "none.npz"),
                  "--out", str(tmp_path / "run")]) == 2  # fmt: skip
     assert "no such file" in capsys.readouterr().err
+    keyed = tmp_path / "k.yaml"  # the scenario key, as --atlas
+    keyed.write_text(SMALL + f"task: {{atlas: {tmp_path / 'gone.npz'}}}\n")
+    assert main(["run", str(keyed), "--out", str(tmp_path / "run2")]) == 2
+    assert "gone.npz: no such file" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists() and not (tmp_path / "run2").exists()

@@ -362,6 +362,11 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
 
     if scenario_path is not None and same_file(out, scenario_path):
         raise OutputError(f"--out {out}: is the scenario file")
+    atlas = None
+    if atlas_path is not None:  # a bad atlas is named before anything is written
+        from drake_rodservo.run.atlas import guided_servo, judge, open_atlas
+
+        atlas = open_atlas(s, atlas_path)
     out = prepare_run_folder(out, force=force, inputs=[scenario_path])
     estimate = estimated_wall_time(s)
     if estimate > LONG_RUN_WARNING_S:
@@ -380,11 +385,6 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
         print(f"rod colour learned from the first frame: perception: {{rod_hsv_lower: "
               f"{c.rod_hsv_lower}, rod_hsv_upper: {c.rod_hsv_upper}, closing_kernel: "
               f"{c.closing_kernel}}}", file=sys.stderr)  # fmt: skip
-    atlas = None
-    if atlas_path is not None:
-        from drake_rodservo.run.atlas import guided_servo, judge, open_atlas
-
-        atlas = open_atlas(s, atlas_path)
     print("recording the target ...", file=sys.stderr, flush=True)
     target = record_target(s)
     if atlas is not None:
@@ -423,8 +423,9 @@ def cmd_run(args) -> int:
         s.estimator.kind = args.estimator
     if args.gain is not None:
         s.gain.criterion = args.gain
+    atlas = args.atlas if args.atlas is not None else (Path(s.task.atlas) if s.task.atlas else None)
     return _run_scenario(s, args.out, args.meshcat, args.force, args.scenario, args.save_frames,
-                         args.save_video, args.atlas)  # fmt: skip
+                         args.save_video, atlas)  # fmt: skip
 
 
 def cmd_demo(args) -> int:
@@ -445,8 +446,9 @@ def cmd_benchmark(args) -> int:
         s.estimator.kind = args.estimator
     _unique(args.classes, "--class")
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
+    atlas = args.atlas if args.atlas is not None else (Path(s.task.atlas) if s.task.atlas else None)
     summary = benchmark(s, args.classes, args.tasks, args.seed, out, args.workers, args.dask,
-                        args.atlas)  # fmt: skip
+                        atlas)  # fmt: skip
     print(table(summary))
     if summary["cached_runs"]:
         total = len(args.classes) * args.tasks

@@ -382,6 +382,10 @@ class TaskConfig:
     """x, y (m) and yaw_deg of the grip pose whose image gives s*."""
     name: str = "default"
     """A label for outputs and reports."""
+    atlas: str = ""
+    """An atlas file (``rodservo explore``; relative paths from the working directory):
+    ``run`` and ``benchmark`` judge the target by it before any motion and guide the
+    reachable ones, as ``--atlas`` does (which overrides it); empty: none."""
 
 
 @dataclass

@@ -78,13 +78,15 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
     call with the same arguments resumes from it (driving the path up to where it
     stopped, without frames), so an interrupted exploration loses at most one stop."""
     from drake_rodservo.core.servo import observe
+    from drake_rodservo.run.target import with_learned_colors
     from drake_rodservo.sim.motion import SceneRun, UnreachableGripError
     from drake_rodservo.sim.scene import build_scene, rgb_frame
 
     out = Path(out)
     poses = lattice(s, spacing, yaw_offsets_deg)
-    params, basis = perception_params(s.perception), feature_basis(s.features)
-    explorer = copy.deepcopy(s)
+    seeing = with_learned_colors(s)  # perception.color auto: as the servo will see
+    params, basis = perception_params(seeing.perception), feature_basis(s.features)
+    explorer = copy.deepcopy(seeing)
     explorer.robot.num_commands = 3  # the tool's yaw is commanded too
     partial = out.with_name(f".{out.stem}.partial.npz")
     key = json.dumps({"hashes": scene_hashes(s), "poses": poses.round(9).tolist(),
