@@ -151,3 +151,21 @@ def test_an_atlas_file_round_trips_and_bad_files_are_named(tmp_path):
     (tmp_path / "x.npz").write_text("hello")
     with pytest.raises(AtlasError, match="not an atlas"):
         load_atlas(tmp_path / "x.npz")
+
+
+def test_the_sweep_back_sees_both_sides_of_a_hysteresis():
+    from drake_rodservo.core.atlas import sweep_order
+
+    assert sweep_order([-30, 15, 0, -15, 30]) == [0.0, 15.0, 30.0, -15.0, -30.0]
+    poses = sector_lattice(CLAMP, TANGENT, (0.20, 0.36), 0.5, 0.02)
+    half = (len(poses) + 1) // 2
+    assert np.allclose(poses[:half], poses[half - 1 :][::-1])  # there and back
+    rod = TwoBranchRod()
+    atlas = explore(poses, rod.see, 0.02, 0.0, UNITS, B)
+    band = np.flatnonzero((atlas.poses[:, 0] > 0.53) & (atlas.poses[:, 0] < 0.57))
+    snapped = [np.allclose(atlas.features[i], rod.on(atlas.poses[i], True)) for i in band]
+    # a pose of the band seen on both branches (once each way)
+    poses_seen = {tuple(np.round(atlas.poses[i], 6)): set() for i in band}
+    for i, sn in zip(band, snapped, strict=True):
+        poses_seen[tuple(np.round(atlas.poses[i], 6))].add(sn)
+    assert any(len(v) == 2 for v in poses_seen.values())

@@ -471,7 +471,7 @@ def cmd_explore(args) -> int:
     _unique(args.yaw, "--yaw")
     s = load_scenario(args.scenario)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    total = len(lattice(s, args.spacing, args.yaw))
+    total = len(lattice(s, args.spacing, args.yaw)[0])
     bar = tqdm(total=total, unit="stop", disable=not sys.stderr.isatty(), file=sys.stderr)
     try:
         atlas = explore_scenario(s, args.out, args.spacing, args.yaw,

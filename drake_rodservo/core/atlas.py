@@ -53,10 +53,9 @@ def sector_lattice(clamp, tangent: float, radii: tuple[float, float], half_angle
     radius radii[0] .. radii[1] every `spacing`, each crossed along its arc (angles
     tangent +- half_angle, every `spacing` of arc), alternately one way and back, so that
     consecutive poses are at most about one spacing apart. One sweep per yaw in `yaws`
-    (in that order), each from the same first pose, where the tool turns in place; with
-    `back`, each sweep returns along itself to that pose, so a fold crossed one way is
-    crossed back (the other branch of a hysteresis is seen too) and every sweep starts
-    from the rod's state of the first."""
+    (in that order), each from the same first pose; with `back`, each sweep returns along
+    itself to that pose, so a fold crossed one way is crossed back (the other branch of a
+    hysteresis is seen too)."""
     clamp = np.asarray(clamp, dtype=float)
     rings, base = np.arange(radii[0], radii[1] + 1e-9, spacing), []
     for i, r in enumerate(rings):
@@ -67,6 +66,12 @@ def sector_lattice(clamp, tangent: float, radii: tuple[float, float], half_angle
     base = np.vstack(base)
     sweep = np.vstack([base, base[-2::-1]]) if back else base
     return np.vstack([np.c_[sweep, np.full(len(sweep), yaw)] for yaw in yaws])
+
+
+def sweep_segments(poses: np.ndarray) -> np.ndarray:
+    """The sweep (yaw layer) of each pose of ``sector_lattice``: a new one where the yaw
+    changes."""
+    return np.cumsum(np.r_[0, np.abs(np.diff(np.asarray(poses)[:, 2])) > 1e-9])
 
 
 def sweep_order(offsets) -> list[float]:
@@ -95,7 +100,9 @@ class Atlas:
     yaw_spacing: float  # lattice step of yaw (rad); 0 with one yaw
     motion_units: np.ndarray  # (q,) metres (radians) per controller unit
     header: dict = field(default_factory=dict)
-    branch: np.ndarray = field(init=False)  # (K,) branch id along the path
+    segments: np.ndarray | None = None  # (K,) the stretch of path each entry is on (each
+    # stretch begins from the rod at rest at its first pose); None: one path
+    branch: np.ndarray = field(init=False)  # (K,) folds crossed since its stretch began
     jumps: np.ndarray = field(init=False)  # (K,) the feature step into each entry (px)
     spacing_px: float = field(init=False)  # median pixel distance between neighbours
 
@@ -114,8 +121,12 @@ class Atlas:
         steps' own jump (for neighbours across layers) is JUMP_FACTOR x their median
         shape change at the same x, y."""
         ok = np.flatnonzero(self.valid)
+        if self.segments is None:
+            self.segments = np.zeros(len(self.poses), int)
         steps = np.linalg.norm(np.diff(self.curves[ok], axis=0), axis=1)
-        turns = np.abs(np.diff(self.poses[ok, 2])) > 1e-9
+        self.contiguous = np.zeros(len(self.poses), bool)  # a path step into the entry
+        self.contiguous[ok[1:]] = self.segments[ok[1:]] == self.segments[ok[:-1]]
+        turns = (np.abs(np.diff(self.poses[ok, 2])) > 1e-9) | ~self.contiguous[ok[1:]]
         moves = steps[~turns] if (~turns).any() else steps
         self.jump_px = max(JUMP_FACTOR * float(np.median(moves)), JUMP_FLOOR_PX)
         self.yaw_jump_px = self.jump_px
@@ -133,7 +144,9 @@ class Atlas:
         self.fold_into = np.zeros(len(self.poses), bool)
         self.fold_into[ok[1:]] = fold
         self.branch = np.full(len(self.poses), -1)
-        self.branch[ok] = np.cumsum(np.r_[0, fold])
+        for segment in np.unique(self.segments[ok]):
+            on = ok[self.segments[ok] == segment]
+            self.branch[on] = np.cumsum(self.fold_into[on])
 
     def _close(self, i: int, js: np.ndarray) -> np.ndarray:
         """Entries js whose shapes are within a jump of i's (no fold between): the x, y
@@ -337,7 +350,8 @@ class Atlas:
                   "spacing_px": self.spacing_px}  # fmt: skip
         self.header = header
         np.savez(path, poses=self.poses, features=self.features, curves=self.curves,
-                 motion_units=self.motion_units, header=json.dumps(header))  # fmt: skip
+                 motion_units=self.motion_units, rays=self.segments,
+                 header=json.dumps(header))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -363,6 +377,7 @@ def load_atlas(path: Path) -> Atlas:
             header = json.loads(str(data["header"]))
             arrays = {k: np.array(data[k]) for k in ("poses", "features", "curves",
                                                      "motion_units")}  # fmt: skip
+            segments = np.array(data["segments"]) if "segments" in data.files else None
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
         raise AtlasError(f"atlas {path}: not an atlas file, or truncated ({e})") from e
     if header.get("format") != FORMAT:
@@ -371,7 +386,7 @@ def load_atlas(path: Path) -> Atlas:
     if len(arrays["features"]) != k or len(arrays["curves"]) != k:
         raise AtlasError(f"atlas {path}: its arrays disagree in length (truncated?)")
     return Atlas(arrays["poses"], arrays["features"], arrays["curves"], header["spacing"],
-                 header["yaw_spacing"], arrays["motion_units"], header)  # fmt: skip
+                 header["yaw_spacing"], arrays["motion_units"], header, segments)  # fmt: skip
 
 
 def section_hashes(sections: dict[str, str]) -> dict[str, str]:
@@ -389,7 +404,8 @@ def check_made_for(atlas: Atlas, hashes: dict[str, str], path) -> None:
 
 
 def explore(poses, see, spacing: float, yaw_spacing: float, motion_units, basis_matrix,
-            header: dict | None = None, seen=None, on_entry=None) -> Atlas:  # fmt: skip
+            header: dict | None = None, seen=None, on_entry=None,
+            segments=None) -> Atlas:  # fmt: skip
     """Drive through `poses` in order and keep what is seen: `see(pose)` moves the grip
     there and returns the features (None: no usable rod in that frame). `seen`: the
     features of the first poses, already explored (a resumed exploration: `see` is then
@@ -411,4 +427,5 @@ def explore(poses, see, spacing: float, yaw_spacing: float, motion_units, basis_
     ok = np.all(np.isfinite(F), axis=1)
     C[ok] = curves(F[ok], basis_matrix)
     return Atlas(poses, F, C, spacing, yaw_spacing, np.asarray(motion_units, float),
-                 dict(header or {}))  # fmt: skip
+                 dict(header or {}),
+                 None if segments is None else np.asarray(segments))  # fmt: skip

@@ -39,6 +39,7 @@ from drake_rodservo.core.atlas import (
     section_hashes,
     sector_lattice,
     sweep_order,
+    sweep_segments,
 )
 from drake_rodservo.core.control import ERROR_POINTS
 
@@ -60,15 +61,17 @@ def basis_matrix(s: Scenario) -> np.ndarray:
     return feature_basis(s.features).matrix(np.linspace(0.0, 1.0, ERROR_POINTS))
 
 
-def lattice(s: Scenario, spacing: float, yaw_offsets_deg=(0.0,)) -> np.ndarray:
-    """The exploration's poses: the annulus sector the rod allows (with the benchmark's
-    margins), HALF_ANGLE about the clamp's tangent, at the start's yaw plus each offset
-    (``core.atlas.sweep_order``), each sweep there and back."""
+def lattice(s: Scenario, spacing: float, yaw_offsets_deg=(0.0,)) -> tuple[np.ndarray, np.ndarray]:
+    """The exploration's stops and their sweeps: ``core.atlas.sector_lattice`` over the
+    annulus sector the rod allows (with the benchmark's margins), HALF_ANGLE about the
+    clamp's tangent, one sweep there and back per yaw, the start's plus each offset
+    (``core.atlas.sweep_order``)."""
     guard = workspace_guard(s)
     radii = (guard.min_distance + INNER_MARGIN, guard.max_distance - OUTER_MARGIN)
     yaws = np.radians(s.robot.start[2] + np.asarray(sweep_order(yaw_offsets_deg)))
-    return sector_lattice(guard.clamp_xy, math.radians(s.rod.clamp_angle_deg), radii,
-                          HALF_ANGLE, spacing, yaws)  # fmt: skip
+    poses = sector_lattice(guard.clamp_xy, math.radians(s.rod.clamp_angle_deg), radii,
+                           HALF_ANGLE, spacing, yaws)  # fmt: skip
+    return poses, sweep_segments(poses)
 
 
 def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_deg=(0.0,),
@@ -83,7 +86,7 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
     from drake_rodservo.sim.scene import build_scene, rgb_frame
 
     out = Path(out)
-    poses = lattice(s, spacing, yaw_offsets_deg)
+    poses, segments = lattice(s, spacing, yaw_offsets_deg)
     seeing = with_learned_colors(s)  # perception.color auto: as the servo will see
     params, basis = perception_params(seeing.perception), feature_basis(s.features)
     explorer = copy.deepcopy(seeing)
@@ -94,19 +97,36 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
     seen = _resume(partial, key)
     t0, sim = time.perf_counter(), {"time": 0.0, "frames": 0, "unreached": 0}
     with threadpool_limits(limits=1, user_api="blas"):
-        run = SceneRun.start(build_scene(explorer))
-        for pose in poses[: len(seen)]:  # back to where an interrupted exploration stopped
+        scene = {"run": None}
+        at = {"k": 0}  # the next stop
+
+        def drive(k):
+            """To stop k; a sweep begins from the rod at rest at its first pose (placed
+            there, as a task's start is: the folds of one sweep do not carry over)."""
+            at["k"] = k + 1
+            if k == 0 or segments[k] != segments[k - 1]:
+                placed = copy.deepcopy(explorer)
+                x, y, yaw = poses[k]
+                placed.robot.start = [float(x), float(y), math.degrees(yaw)]
+                if scene["run"] is not None:
+                    sim["time"] += scene["run"].time
+                scene["run"] = SceneRun.start(build_scene(placed))
+            scene["run"].move_to(poses[k], speed=speed)
+
+        first = len(seen) and int(np.flatnonzero(segments == segments[len(seen) - 1])[0])
+        for k in range(first, len(seen)):  # back to where an interrupted exploration stopped
             try:
-                run.move_to(pose, speed=speed)
+                drive(k)
             except UnreachableGripError:
                 pass
 
         def see(pose):
             try:
-                run.move_to(pose, speed=speed)
+                drive(at["k"])
             except UnreachableGripError:
                 sim["unreached"] += 1
                 return None
+            run = scene["run"]
             run.settle(settle)
             image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
             sim["frames"] += 1
@@ -125,15 +145,16 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
         layers = sorted(set(map(float, yaw_offsets_deg)))
         yaw_step = float(np.radians(np.min(np.diff(layers)))) if len(layers) > 1 else 0.0
         atlas = explore(poses, see, spacing, yaw_step, motion_units(explorer), basis_matrix(s),
-                        header, seen=list(seen), on_entry=keep)  # fmt: skip
+                        header, seen=list(seen), on_entry=keep, segments=segments)  # fmt: skip
+    sim["time"] += scene["run"].time if scene["run"] is not None else 0.0
     path_m = float(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1).sum())
-    turn = float(np.abs(np.diff(poses[:, 2])).sum())
     atlas.header.update(
-        wall_time_s=time.perf_counter() - t0, simulated_time_s=run.time,
+        wall_time_s=time.perf_counter() - t0, simulated_time_s=sim["time"],
         resumed_entries=resumed, frames=sim["frames"], unreached=sim["unreached"],
         path_length_m=path_m,
-        # a real robot at the same speed and settling (the tool turns at 0.5 rad/s)
-        real_robot_time_s=path_m / speed + turn / 0.5 + len(poses) * settle,
+        # a real robot at the same speed and settling (placing the rod at each sweep's
+        # start not counted)
+        real_robot_time_s=path_m / speed + len(poses) * settle,
     )  # fmt: skip
     with atomic_path(out) as tmp:
         atlas.save(tmp)
