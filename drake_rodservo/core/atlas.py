@@ -68,10 +68,25 @@ def sector_lattice(clamp, tangent: float, radii: tuple[float, float], half_angle
     return np.vstack([np.c_[sweep, np.full(len(sweep), yaw)] for yaw in yaws])
 
 
-def sweep_segments(poses: np.ndarray) -> np.ndarray:
-    """The sweep (yaw layer) of each pose of ``sector_lattice``: a new one where the yaw
-    changes."""
-    return np.cumsum(np.r_[0, np.abs(np.diff(np.asarray(poses)[:, 2])) > 1e-9])
+def ring_sweeps(clamp, tangent: float, radii: tuple[float, float], half_angle: float,
+                spacing: float, yaws=(0.0,)) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Stops (K, 3) and their segments (K,): the rings of ``sector_lattice``, each its own
+    segment per yaw (in that order), swept along its arc there and back. A segment begins
+    from the rod at rest at its first stop (``run.atlas.explore_scenario`` places it), so
+    a fold crossed on one ring, whose other family of shapes a continuous serpentine
+    would carry over the rest of the sweep, ends with the ring; sweeping back sees the
+    other side of a hysteresis."""
+    clamp = np.asarray(clamp, dtype=float)
+    stops, segments = [], []
+    for yaw in yaws:
+        for r in np.arange(radii[0], radii[1] + 1e-9, spacing):
+            count = max(int(np.ceil(2 * half_angle * r / spacing)), 1) + 1
+            angles = np.linspace(tangent - half_angle, tangent + half_angle, count)
+            angles = np.r_[angles, angles[-2::-1]]
+            stops.append(np.c_[clamp[0] + r * np.cos(angles), clamp[1] + r * np.sin(angles),
+                               np.full(len(angles), yaw)])  # fmt: skip
+            segments.append(np.full(len(angles), len(segments)))
+    return np.vstack(stops), np.concatenate(segments)
 
 
 def sweep_order(offsets) -> list[float]:
@@ -350,7 +365,7 @@ class Atlas:
                   "spacing_px": self.spacing_px}  # fmt: skip
         self.header = header
         np.savez(path, poses=self.poses, features=self.features, curves=self.curves,
-                 motion_units=self.motion_units, rays=self.segments,
+                 motion_units=self.motion_units, segments=self.segments,
                  header=json.dumps(header))  # fmt: skip
 
 

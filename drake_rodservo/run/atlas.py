@@ -36,10 +36,9 @@ from drake_rodservo.core.atlas import (
     curves,
     explore,
     load_atlas,
+    ring_sweeps,
     section_hashes,
-    sector_lattice,
     sweep_order,
-    sweep_segments,
 )
 from drake_rodservo.core.control import ERROR_POINTS
 
@@ -62,16 +61,14 @@ def basis_matrix(s: Scenario) -> np.ndarray:
 
 
 def lattice(s: Scenario, spacing: float, yaw_offsets_deg=(0.0,)) -> tuple[np.ndarray, np.ndarray]:
-    """The exploration's stops and their sweeps: ``core.atlas.sector_lattice`` over the
+    """The exploration's stops and their segments: ``core.atlas.ring_sweeps`` over the
     annulus sector the rod allows (with the benchmark's margins), HALF_ANGLE about the
-    clamp's tangent, one sweep there and back per yaw, the start's plus each offset
-    (``core.atlas.sweep_order``)."""
+    clamp's tangent, at the start's yaw plus each offset (``core.atlas.sweep_order``)."""
     guard = workspace_guard(s)
     radii = (guard.min_distance + INNER_MARGIN, guard.max_distance - OUTER_MARGIN)
     yaws = np.radians(s.robot.start[2] + np.asarray(sweep_order(yaw_offsets_deg)))
-    poses = sector_lattice(guard.clamp_xy, math.radians(s.rod.clamp_angle_deg), radii,
-                           HALF_ANGLE, spacing, yaws)  # fmt: skip
-    return poses, sweep_segments(poses)
+    return ring_sweeps(guard.clamp_xy, math.radians(s.rod.clamp_angle_deg), radii,
+                       HALF_ANGLE, spacing, yaws)  # fmt: skip
 
 
 def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_deg=(0.0,),
@@ -101,8 +98,8 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
         at = {"k": 0}  # the next stop
 
         def drive(k):
-            """To stop k; a sweep begins from the rod at rest at its first pose (placed
-            there, as a task's start is: the folds of one sweep do not carry over)."""
+            """To stop k; a segment begins from the rod at rest at its first pose (placed
+            there, as a task's start is: the folds of one ring do not carry over)."""
             at["k"] = k + 1
             if k == 0 or segments[k] != segments[k - 1]:
                 placed = copy.deepcopy(explorer)
