@@ -204,11 +204,14 @@ class Atlas:
         tol = 0.25 * self.yaw_spacing if self.yaw_spacing > 0 else np.radians(0.5)
         return np.flatnonzero(self.valid & (np.abs(self.poses[:, 2] - yaw) <= tol))
 
-    def _local_fit(self, i: int, q: int, curve: np.ndarray, exclude: int | None = None):
+    def _local_fit(
+        self, i: int, q: int, curve: np.ndarray, exclude: int | None = None, with_step: bool = False
+    ):
         """Distance (px) of a curve from the plane of shapes tangent at entry i: the least-
         squares residual of c - c_i = J_c dr, J_c fitted on the entries within FIT_STEPS
         lattice steps whose shapes are within a jump of i's (q columns: x, y at i's yaw,
-        or x, y and yaw), dr kept within FIT_STEPS; None with too few of them."""
+        or x, y and yaw), dr kept within FIT_STEPS; None with too few of them. With
+        `with_step`: (residual, dr in lattice steps)."""
         ok = self.valid.copy()
         if exclude is not None:
             ok[exclude] = False
@@ -228,7 +231,8 @@ class Atlas:
         size = np.linalg.norm(step)
         if size > FIT_STEPS:  # beyond the neighbourhood the plane was fitted on
             step *= FIT_STEPS / size
-        return float(np.linalg.norm(curve - self.curves[i] - Jc @ step))
+        residual = float(np.linalg.norm(curve - self.curves[i] - Jc @ step))
+        return (residual, step) if with_step else residual
 
     def _step_units(self, q: int) -> np.ndarray:
         return np.array([self.spacing, self.spacing, self.yaw_spacing or 1.0])[:q]
@@ -283,10 +287,10 @@ class Atlas:
 
         - ``reachable``: within the threshold of the shapes the servo can command (the
           entry: the nearest such);
-        - ``unreachable`` (an x, y servo, an atlas with yaw layers): not among those, but
-          among the shapes of the tool turned (within the q = 3 threshold, at an entry
-          whose yaw differs from the servo's by at least a quarter layer): a shape the
-          robot makes only by turning the tool, which this servo cannot;
+        - ``unreachable`` (an x, y servo, an atlas with yaw layers): clearly off those
+          (at least twice the threshold), and explained at least twice as well by the
+          shapes of the tool turned (``_turned``: a turn of at least a quarter layer): a
+          shape the robot makes only by turning the tool, which this servo cannot;
         - ``unknown``: among neither (another branch the exploration did not visit, or a
           region it did not cover): no verdict; a run then servos as without an atlas.
         """
@@ -298,12 +302,29 @@ class Atlas:
         ok, distance, entry, threshold = self._judge(target_curve, candidates, q)
         if ok:
             return Verdict("reachable", distance, entry, threshold)
-        if q == 2 and yaw is not None and self.yaw_spacing > 0:
-            turned, _, entry3, _ = self._judge(target_curve, self.commandable(None), 3)
-            turn = float(self.poses[entry3, 2] - yaw)
-            if turned and abs(turn) >= 0.25 * self.yaw_spacing:
+        if q == 2 and yaw is not None and self.yaw_spacing > 0 and distance >= 2 * threshold:
+            turned = self._turned(target_curve, yaw)
+            if turned is not None and turned[0] <= distance / 2:
+                residual, entry3, turn = turned
                 return Verdict("unreachable", distance, entry3, threshold, turn)
         return Verdict("unknown", distance, entry, threshold)
+
+    def _turned(self, curve: np.ndarray, yaw: float, nearest: int = 20):
+        """(residual, entry, turn) of the best explanation of a curve among the shapes of
+        the tool turned (q = 3 planes at its `nearest` entries; the turn: the entry's yaw
+        plus the plane's yaw step, from `yaw`), or None if that is not a turn of at least
+        a quarter of a yaw layer."""
+        candidates = self.commandable(None)
+        d = np.linalg.norm(self.curves[candidates] - curve, axis=1)
+        best = None
+        for i in candidates[np.argsort(d)[:nearest]]:
+            fit = self._local_fit(int(i), 3, curve, with_step=True)
+            if fit is not None and (best is None or fit[0] < best[0]):
+                turn = float(self.poses[i, 2] + fit[1][2] * self.yaw_spacing - yaw)
+                best = (fit[0], int(i), turn)
+        if best is None or abs(best[2]) < 0.25 * self.yaw_spacing:
+            return None
+        return best
 
     def locate(self, pose: np.ndarray, curve: np.ndarray, allowed=None) -> int:
         """The entry the robot is at: of the entries nearest its pose (within a step of the

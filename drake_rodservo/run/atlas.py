@@ -101,13 +101,17 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
             """To stop k; a segment begins from the rod at rest at its first pose (placed
             there, as a task's start is: the folds of one ring do not carry over)."""
             at["k"] = k + 1
-            if k == 0 or segments[k] != segments[k - 1]:
+            if k == 0 or segments[k] != segments[k - 1] or scene["run"] is None:
                 placed = copy.deepcopy(explorer)
                 x, y, yaw = poses[k]
                 placed.robot.start = [float(x), float(y), math.degrees(yaw)]
                 if scene["run"] is not None:
                     sim["time"] += scene["run"].time
-                scene["run"] = SceneRun.start(build_scene(placed))
+                try:
+                    scene["run"] = SceneRun.start(build_scene(placed))
+                except ValueError as e:  # the arm cannot take it: try the segment's next
+                    scene["run"] = None
+                    raise UnreachableGripError(str(e)) from e
             scene["run"].move_to(poses[k], speed=speed)
 
         first = len(seen) and int(np.flatnonzero(segments == segments[len(seen) - 1])[0])
