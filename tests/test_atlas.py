@@ -169,3 +169,16 @@ def test_the_sweep_back_sees_both_sides_of_a_hysteresis():
     for i, sn in zip(band, snapped, strict=True):
         poses_seen[tuple(np.round(atlas.poses[i], 6))].add(sn)
     assert any(len(v) == 2 for v in poses_seen.values())
+
+
+def test_ring_sweeps_go_there_and_back_along_each_ring():
+    from drake_rodservo.core.atlas import ring_sweeps
+
+    poses, segments = ring_sweeps(CLAMP, TANGENT, (0.16, 0.45), 0.7, 0.03, np.radians([0, 15]))
+    assert segments.max() + 1 == 2 * 10  # ten rings, two yaws
+    for k in np.unique(segments):
+        ring = poses[segments == k]
+        radius = np.hypot(*(ring[:, :2] - CLAMP).T)
+        assert np.allclose(radius, radius[0]) and np.allclose(ring[:, 2], ring[0, 2])
+        assert np.allclose(ring, ring[::-1])  # out along the arc and back
+        assert np.linalg.norm(np.diff(ring[:, :2], axis=0), axis=1).max() <= 0.0301
