@@ -38,6 +38,9 @@ JUMP_FLOOR_PX = 3.0  # ... and at least this large (px)
 REACH_FACTOR = 2.0  # x the residual expected of a reachable target (see threshold_px)
 THRESHOLD_FLOOR_PX = 1.0  # never below (the features' own noise is about 0.3 px)
 NEIGHBOUR_STEPS = 1.5  # poses within this many lattice steps are neighbours
+MIN_TURN_LAYERS = 1.0  # a turned tool's shape is told from an unexplored branch's only
+# beyond one yaw layer (seed 0 of the benchmark: reachable targets on branches the
+# exploration missed looked like turns of 9-14 degrees between the 0 and -15 layers)
 FIT_STEPS = 2.5  # a local plane is fitted on the entries this near with no fold between
 # (two rings: in a band of hysteresis the rings alternate branches)
 FORMAT = "drake_rodservo atlas 1"
@@ -289,7 +292,7 @@ class Atlas:
           entry: the nearest such);
         - ``unreachable`` (an x, y servo, an atlas with yaw layers): clearly off those
           (at least twice the threshold), and explained at least twice as well by the
-          shapes of the tool turned (``_turned``: a turn of at least a quarter layer): a
+          shapes of the tool turned (``_turned``: a turn of at least one yaw layer): a
           shape the robot makes only by turning the tool, which this servo cannot;
         - ``unknown``: among neither (another branch the exploration did not visit, or a
           region it did not cover): no verdict; a run then servos as without an atlas.
@@ -313,7 +316,7 @@ class Atlas:
         """(residual, entry, turn) of the best explanation of a curve among the shapes of
         the tool turned (q = 3 planes at its `nearest` entries; the turn: the entry's yaw
         plus the plane's yaw step, from `yaw`), or None if that is not a turn of at least
-        a quarter of a yaw layer."""
+        MIN_TURN_LAYERS yaw layers."""
         candidates = self.commandable(None)
         d = np.linalg.norm(self.curves[candidates] - curve, axis=1)
         best = None
@@ -322,7 +325,7 @@ class Atlas:
             if fit is not None and (best is None or fit[0] < best[0]):
                 turn = float(self.poses[i, 2] + fit[1][2] * self.yaw_spacing - yaw)
                 best = (fit[0], int(i), turn)
-        if best is None or abs(best[2]) < 0.25 * self.yaw_spacing:
+        if best is None or abs(best[2]) < MIN_TURN_LAYERS * self.yaw_spacing:
             return None
         return best
 
