@@ -75,4 +75,5 @@ recovery: {max_attempts: 2, error_ratio: 1.3, error_px: 5.0, covariance_inflatio
 task:
   target: [0.44, -0.02, 90.0]
   name: default
+  atlas: ''
 occluders: []
