@@ -1,22 +1,23 @@
 """An atlas of the rod's shapes, explored from images: reachability and global guidance.
 
 No pydrake and no model of the rod: an atlas is what a robot sees while it drives the grip
-along a continuous path over its workspace (``rodservo explore``): at each stop the
-commanded pose r (x, y in metres, yaw in radians) and the image features s. The rod's
-shape at a pose depends on the path that led there (snap-through with hysteresis), so:
+over its workspace (``rodservo explore``: along each ring about the clamp and back,
+``ring_sweeps``): at each stop the commanded pose r (x, y in metres, yaw in radians) and
+the image features s. The rod's shape at a pose depends on the path that led there
+(snap-through with hysteresis), so:
 
-- a **jump** of the features between two consecutive stops, far larger than the atlas'
-  own steps, is a fold crossed: the path's entries after it are on another **branch**;
+- a **jump** of the features between two consecutive stops of a segment, far larger than
+  the atlas' own steps, is a fold crossed: the segment's entries after it are on another
+  **branch**;
 - two entries are **neighbours** when their poses are one lattice step apart and their
   shapes are close (no fold between them): moving between neighbours keeps the rod on its
   branch, so a path through neighbours is one the rod follows continuously; a jump the
   exploration made is kept as a one-way edge (the fold is crossed in the direction it was);
-- the **verdict** on a target s*: among the poses the servo can command (its yaw fixed
-  when it commands x, y only), the entries nearest it (pixel distance of the curves B s);
-  at each, the plane of shapes its neighbours span (a finite-difference Jacobian in the
-  image); the target's distance from the nearest such plane against a threshold
-  calibrated on the atlas itself (``threshold_px``: entries predicted from their
-  neighbours, themselves left out); reachable within it, else unreachable;
+- the **verdict** on a target s* (``Atlas.verdict``): at the entries nearest it (pixel
+  distance of the curves B s), the plane of shapes their neighbours span (a
+  finite-difference Jacobian in the image); the target's distance from the nearest such
+  plane against a threshold calibrated on the atlas itself (``threshold_px``): reachable,
+  unreachable (a shape only a turned tool makes, for an x, y servo) or unknown;
 - **guidance**: the shortest path through the graph from the entry the robot is at (its
   pose and first image) to the target's nearest entry, and the finite-difference
   Jacobian there (least squares over its neighbours, pixels per motion unit).
