@@ -201,3 +201,23 @@ def test_a_signal_keeps_the_results_and_exits_128_plus_its_number(tmp_path, sign
     assert metrics["end_reason"] == "interrupted" and f"({name})" in metrics["message"]
     assert metrics["steps"] > 0 and (out / "history.npz").exists()
     assert stdout.startswith("interrupted")
+
+
+def test_a_signal_within_a_deferred_block_waits_for_the_check():
+    """A signal during a Drake call must not surface inside it (pybind11 turned the
+    interrupt into a TypeError, once in a full run): within deferred() it is raised at
+    the next check, as Interrupted."""
+    import os
+    import signal
+
+    from drake_rodservo.app import signals
+
+    with signals.handled_signals():
+        with pytest.raises(signals.Interrupted) as raised:
+            with signals.deferred() as check:
+                os.kill(os.getpid(), signal.SIGTERM)
+                for _ in range(1000):  # the handler runs here and only notes it
+                    pass
+                reached = True
+                check()
+        assert reached and raised.value.signum == signal.SIGTERM

@@ -16,6 +16,7 @@ import sys
 from contextlib import contextmanager
 
 HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+_DEFERRED = {"depth": 0, "pending": None}  # within deferred(): the signal waits for check()
 
 
 class Interrupted(KeyboardInterrupt):
@@ -56,6 +57,9 @@ def handled_signals(prefix: str = "rodservo"):
     def first(signum, frame):
         for s in HANDLED:
             signal.signal(s, second)
+        if _DEFERRED["depth"]:
+            _DEFERRED["pending"] = signum
+            return
         raise Interrupted(signum)
 
     try:  # a signal ignored at start (a background job's SIGINT) stays ignored
@@ -69,6 +73,27 @@ def handled_signals(prefix: str = "rodservo"):
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+@contextmanager
+def deferred():
+    """Within: a first signal is only noted, and raised as Interrupted by ``check()`` (or
+    at the block's end). A loop over Drake calls checks between its steps: raised inside
+    a pybind11 call (its argument conversion runs Python), the interrupt came out as a
+    TypeError ("incompatible function arguments") and the run lost its results."""
+    _DEFERRED["depth"] += 1
+    try:
+        yield check
+    finally:
+        _DEFERRED["depth"] -= 1
+    check()
+
+
+def check() -> None:
+    """Raise Interrupted for a signal noted within ``deferred()``."""
+    signum, _DEFERRED["pending"] = _DEFERRED["pending"], None
+    if signum is not None:
+        raise Interrupted(signum)
 
 
 def worker_init() -> None:

@@ -20,6 +20,7 @@ import numpy as np
 import yaml
 from threadpoolctl import threadpool_limits
 
+from drake_rodservo.app import signals
 from drake_rodservo.app.outputs import atomic_path
 from drake_rodservo.config.build import (
     feature_basis,
@@ -139,14 +140,17 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
             _save_partial(partial, key, seen)
             if progress is not None:
                 progress(k, len(poses))
+            check_signal()  # a signal noted during the stop: raised here, the stop kept
 
         header = {"hashes": scene_hashes(s), "speed": speed, "settle": settle,
                   "yaw_offsets_deg": list(map(float, yaw_offsets_deg))}  # fmt: skip
         resumed = len(seen)
         layers = sorted(set(map(float, yaw_offsets_deg)))
         yaw_step = float(np.radians(np.min(np.diff(layers)))) if len(layers) > 1 else 0.0
-        atlas = explore(poses, see, spacing, yaw_step, motion_units(explorer), basis_matrix(s),
-                        header, seen=list(seen), on_entry=keep, segments=segments)  # fmt: skip
+        with signals.deferred() as check_signal:
+            atlas = explore(poses, see, spacing, yaw_step, motion_units(explorer),
+                            basis_matrix(s), header, seen=list(seen), on_entry=keep,
+                            segments=segments)  # fmt: skip
     sim["time"] += scene["run"].time if scene["run"] is not None else 0.0
     path_m = float(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1).sum())
     atlas.header.update(

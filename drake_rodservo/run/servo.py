@@ -99,22 +99,16 @@ def _finish(s, target, loop, context, before: History | None = None, on_step=Non
     save_frame()
     wall0 = time.perf_counter()
     try:
-        while reason is None:
-            frame = supervisor.frames(context)
-            advance_to(simulator, (frame + 1) * loop.period, f"servoing (frame {frame})")
-            if on_step is not None:
-                on_step(frame, {"pixel_error": supervisor.last_pixel_error(context)})
-            if share is not None and supervisor.frames(context) == share.frames:
-                share.keep(loop, context)
-            reason = supervisor.end_reason(context)
-            message = supervisor.end_message(context)
-            if reason is None:
-                save_frame()
+        with signals.deferred() as check_signal:
+            _run_frames(loop, context, simulator, on_step, share, save_frame, check_signal)
     except KeyboardInterrupt as e:  # Ctrl-C, SIGTERM, SIGHUP (app.signals)
         reason, exit_code = "interrupted", signals.exit_code(e)
         message = f"interrupted ({signals.describe(e)}) after {supervisor.frames(context)} frames"
     except SimulationError as e:
         reason, message = "simulation_failed", str(e)
+    if reason is None:
+        reason = supervisor.end_reason(context)
+        message = supervisor.end_message(context)
     wall = time.perf_counter() - wall0
     history = frame_history(loop, context)
     if before is not None:
@@ -124,6 +118,23 @@ def _finish(s, target, loop, context, before: History | None = None, on_step=Non
     basis = feature_basis(s.features)
     metrics = run_metrics(s, history, reason, message, target.true_centerline, wall, basis)
     return ServoResult(reason, message, history, metrics, exit_code)
+
+
+def _run_frames(loop, context, simulator, on_step, share, save_frame, check_signal) -> None:
+    """Advance frame by frame until the supervisor's end rules end the run; a signal noted
+    meanwhile is raised between frames (``app.signals.deferred``)."""
+    supervisor = loop.supervisor
+    while True:
+        frame = supervisor.frames(context)
+        advance_to(simulator, (frame + 1) * loop.period, f"servoing (frame {frame})")
+        if on_step is not None:
+            on_step(frame, {"pixel_error": supervisor.last_pixel_error(context)})
+        if share is not None and supervisor.frames(context) == share.frames:
+            share.keep(loop, context)
+        if supervisor.end_reason(context) is not None:
+            return
+        save_frame()
+        check_signal()
 
 
 def frame_history(loop: ClosedLoop, context) -> History:
