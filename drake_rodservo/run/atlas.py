@@ -99,13 +99,15 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
         at = {"k": 0}  # the next stop
 
         def drive(k):
-            """To stop k; a segment begins from the rod at rest at its first pose (placed
-            there, as a task's start is: the folds of one ring do not carry over)."""
+            """To stop k; a segment begins from the rod at rest at its first pose with the
+            tool at the start's yaw (placed there, as a task's start is), then turned in
+            place to the segment's yaw (as a turn from the start is made): the folds of
+            one ring do not carry over."""
             at["k"] = k + 1
             if k == 0 or segments[k] != segments[k - 1] or scene["run"] is None:
                 placed = copy.deepcopy(explorer)
-                x, y, yaw = poses[k]
-                placed.robot.start = [float(x), float(y), math.degrees(yaw)]
+                x, y, _ = poses[k]
+                placed.robot.start = [float(x), float(y), float(s.robot.start[2])]
                 if scene["run"] is not None:
                     sim["time"] += scene["run"].time
                 try:
