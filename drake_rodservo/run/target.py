@@ -62,7 +62,10 @@ def with_learned_colors(s: Scenario) -> Scenario:
     c = s.perception
     if c.color != "auto":
         return s
-    key = dump_scenario(s)
+    unlearned = copy.deepcopy(s)  # the key leaves out what is learned: a learned scenario
+    for name in ("rod_hsv_lower", "rod_hsv_upper", "closing_kernel"):  # finds its values
+        setattr(unlearned.perception, name, None)
+    key = dump_scenario(unlearned)
     if key not in _LEARNED:
         with threadpool_limits(limits=1, user_api="blas"):
             image = np.array(rgb_frame(SceneRun.start(build_scene(s)).output("color_image")))
