@@ -310,14 +310,12 @@ def benchmark(
         from drake_rodservo.run.atlas import open_atlas
 
         open_atlas(base, atlas)  # refused here, before any task, if foreign
+    with_atlas = {} if atlas is None else {"atlas": str(atlas)}  # none: the cache keys as before
     jobs = [
-        {"scenario": text, "task": task, "atlas": None if atlas is None else str(atlas)}
+        {"scenario": text, "task": task, **with_atlas}
         for cls in classes
         for task in sample_tasks(base, cls, count, seed)
     ]
-    if atlas is None:  # the jobs (and their cache keys) of the runs without an atlas as before
-        for job in jobs:
-            job.pop("atlas")
     t0 = time.perf_counter()
     stats: dict = {}
     results = map_tasks(run_task, jobs, workers=workers, dask=dask, cache=out / "cache",

@@ -417,15 +417,21 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
     return 0
 
 
+def _atlas_path(args, s) -> Path | None:
+    """--atlas, else the scenario's task.atlas, else none."""
+    if args.atlas is not None:
+        return args.atlas
+    return Path(s.task.atlas) if s.task.atlas else None
+
+
 def cmd_run(args) -> int:
     s = load_scenario(args.scenario)
     if args.estimator is not None:
         s.estimator.kind = args.estimator
     if args.gain is not None:
         s.gain.criterion = args.gain
-    atlas = args.atlas if args.atlas is not None else (Path(s.task.atlas) if s.task.atlas else None)
     return _run_scenario(s, args.out, args.meshcat, args.force, args.scenario, args.save_frames,
-                         args.save_video, atlas)  # fmt: skip
+                         args.save_video, _atlas_path(args, s))  # fmt: skip
 
 
 def cmd_demo(args) -> int:
@@ -446,9 +452,8 @@ def cmd_benchmark(args) -> int:
         s.estimator.kind = args.estimator
     _unique(args.classes, "--class")
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
-    atlas = args.atlas if args.atlas is not None else (Path(s.task.atlas) if s.task.atlas else None)
     summary = benchmark(s, args.classes, args.tasks, args.seed, out, args.workers, args.dask,
-                        atlas)  # fmt: skip
+                        _atlas_path(args, s))  # fmt: skip
     print(table(summary))
     if summary["cached_runs"]:
         total = len(args.classes) * args.tasks

@@ -157,7 +157,7 @@ class VideoSink:
         if self.path.suffix.lower() not in self.CODECS:
             raise PerceptionError(f"video {path}: give a .mkv, .avi (lossless) or .mp4 file")
         self.tmp = self.path.with_name(f".{self.path.stem}.tmp{self.path.suffix}")
-        self.writer, self.frames = None, 0
+        self.writer = None
 
     def __call__(self, k: int, rgb: np.ndarray) -> None:
         if self.writer is None:
@@ -167,7 +167,6 @@ class VideoSink:
             if not self.writer.isOpened():
                 raise PerceptionError(f"video {self.path}: OpenCV cannot write it")
         self.writer.write(cv2.cvtColor(np.ascontiguousarray(rgb[..., :3]), cv2.COLOR_RGB2BGR))
-        self.frames += 1
 
     def close(self) -> None:
         if self.writer is not None:

@@ -1,9 +1,9 @@
 """The atlas in the scene: ``rodservo explore``, the verdict before servoing, guided runs.
 
-``explore_scenario`` drives the grip of the simulated robot along ``core.atlas``'s
-serpentine lattice over the workspace the rod allows and keeps, at each stop, the pose it
-commanded and the features the camera gave (the servo's own perception): no physics model
-is read. ``judge`` gives the verdict on a target; ``guided_servo`` drives along the
+``explore_scenario`` drives the grip of the simulated robot along ``core.atlas``'s ring
+sweeps over the workspace the rod allows and keeps, at each stop, the pose it commanded
+and the features the camera gave (the servo's own perception): no physics model is
+read. ``judge`` gives the verdict on a target; ``guided_servo`` drives along the
 atlas to the target's nearest entry, starts the estimator from the atlas' Jacobian there
 (no babbling; the supervisor's recovery babbles if that J disagrees), then servos.
 """
