@@ -143,9 +143,8 @@ class Atlas:
         if self.segments is None:
             self.segments = np.zeros(len(self.poses), int)
         steps = np.linalg.norm(np.diff(self.curves[ok], axis=0), axis=1)
-        self.contiguous = np.zeros(len(self.poses), bool)  # a path step into the entry
-        self.contiguous[ok[1:]] = self.segments[ok[1:]] == self.segments[ok[:-1]]
-        turns = (np.abs(np.diff(self.poses[ok, 2])) > 1e-9) | ~self.contiguous[ok[1:]]
+        path_step = self.segments[ok[1:]] == self.segments[ok[:-1]]  # not a new segment
+        turns = (np.abs(np.diff(self.poses[ok, 2])) > 1e-9) | ~path_step
         moves = steps[~turns] if (~turns).any() else steps
         self.jump_px = max(JUMP_FACTOR * float(np.median(moves)), JUMP_FLOOR_PX)
         self.yaw_jump_px = self.jump_px
@@ -208,14 +207,12 @@ class Atlas:
         tol = 0.25 * self.yaw_spacing if self.yaw_spacing > 0 else np.radians(0.5)
         return np.flatnonzero(self.valid & (np.abs(self.poses[:, 2] - yaw) <= tol))
 
-    def _local_fit(
-        self, i: int, q: int, curve: np.ndarray, exclude: int | None = None, with_step: bool = False
-    ):
+    def _local_fit(self, i: int, q: int, curve: np.ndarray, exclude: int | None = None):
         """Distance (px) of a curve from the plane of shapes tangent at entry i: the least-
         squares residual of c - c_i = J_c dr, J_c fitted on the entries within FIT_STEPS
         lattice steps whose shapes are within a jump of i's (q columns: x, y at i's yaw,
-        or x, y and yaw), dr kept within FIT_STEPS; None with too few of them. With
-        `with_step`: (residual, dr in lattice steps)."""
+        or x, y and yaw), dr kept within FIT_STEPS: (residual, dr in lattice steps), or
+        None with too few of them."""
         ok = self.valid.copy()
         if exclude is not None:
             ok[exclude] = False
@@ -235,21 +232,21 @@ class Atlas:
         size = np.linalg.norm(step)
         if size > FIT_STEPS:  # beyond the neighbourhood the plane was fitted on
             step *= FIT_STEPS / size
-        residual = float(np.linalg.norm(curve - self.curves[i] - Jc @ step))
-        return (residual, step) if with_step else residual
+        return float(np.linalg.norm(curve - self.curves[i] - Jc @ step)), step
 
     def _step_units(self, q: int) -> np.ndarray:
         return np.array([self.spacing, self.spacing, self.yaw_spacing or 1.0])[:q]
 
     def model_distance(self, curve: np.ndarray, candidates: np.ndarray, q: int,
-                       nearest: int = 6) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-        """The `nearest` candidates nearest the curve (nearest first) and the curve's
+                       nearest: int = 6) -> tuple[np.ndarray, np.ndarray, list]:  # fmt: skip
+        """The `nearest` candidates nearest the curve (nearest first), the curve's
         local-fit residual at each (inf where none could be fitted): how far the shape is
-        from those the atlas spans there."""
+        from those the atlas spans there, and the fitted steps (None where none)."""
         d = np.linalg.norm(self.curves[candidates] - curve, axis=1)
         entries = candidates[np.argsort(d)[:nearest]]
-        residuals = [self._local_fit(int(i), q, curve) for i in entries]
-        return entries, np.array([np.inf if r is None else r for r in residuals])
+        fits = [self._local_fit(int(i), q, curve) for i in entries]
+        residuals = np.array([np.inf if f is None else f[0] for f in fits])
+        return entries, residuals, [None if f is None else f[1] for f in fits]
 
     def threshold_px(self, q: int) -> float:
         """The verdict's threshold for a q-command servo, calibrated on the atlas itself:
@@ -264,9 +261,9 @@ class Atlas:
                 for i, _ in self.neighbours[j]:
                     if q == 2 and abs(self.poses[i, 2] - self.poses[j, 2]) > 1e-9:
                         continue
-                    r = self._local_fit(i, q, self.curves[j], exclude=int(j))
-                    if r is not None:
-                        residuals.append(r)
+                    fit = self._local_fit(i, q, self.curves[j], exclude=int(j))
+                    if fit is not None:
+                        residuals.append(fit[0])
             if not residuals:
                 raise AtlasError("the atlas is too sparse to calibrate its threshold")
             expected = float(np.percentile(residuals, 95)) / 4.0  # at half a step
@@ -275,7 +272,7 @@ class Atlas:
 
     def _judge(self, curve: np.ndarray, candidates: np.ndarray, q: int):
         """(within the threshold, distance, entry) of a curve among candidates."""
-        entries, residuals = self.model_distance(curve, candidates, q)
+        entries, residuals, _ = self.model_distance(curve, candidates, q)
         threshold = self.threshold_px(q)
         within = np.flatnonzero(residuals <= threshold)  # nearest first
         best = int(within[0]) if len(within) else int(np.argmin(residuals))
@@ -318,17 +315,15 @@ class Atlas:
         the tool turned (q = 3 planes at its `nearest` entries; the turn: the entry's yaw
         plus the plane's yaw step, from `yaw`), or None if that is not a turn of at least
         MIN_TURN_LAYERS yaw layers."""
-        candidates = self.commandable(None)
-        d = np.linalg.norm(self.curves[candidates] - curve, axis=1)
-        best = None
-        for i in candidates[np.argsort(d)[:nearest]]:
-            fit = self._local_fit(int(i), 3, curve, with_step=True)
-            if fit is not None and (best is None or fit[0] < best[0]):
-                turn = float(self.poses[i, 2] + fit[1][2] * self.yaw_spacing - yaw)
-                best = (fit[0], int(i), turn)
-        if best is None or abs(best[2]) < MIN_TURN_LAYERS * self.yaw_spacing:
+        entries, residuals, steps = self.model_distance(curve, self.commandable(None), 3,
+                                                        nearest)  # fmt: skip
+        b = int(np.argmin(residuals))
+        if not np.isfinite(residuals[b]):
             return None
-        return best
+        turn = float(self.poses[entries[b], 2] + steps[b][2] * self.yaw_spacing - yaw)
+        if abs(turn) < MIN_TURN_LAYERS * self.yaw_spacing:
+            return None
+        return float(residuals[b]), int(entries[b]), turn
 
     def locate(self, pose: np.ndarray, curve: np.ndarray, allowed=None) -> int:
         """The entry the robot is at: of the entries nearest its pose (within a step of the
