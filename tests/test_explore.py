@@ -37,6 +37,26 @@ def test_an_interrupted_exploration_resumes_and_gives_the_same_atlas(tmp_path):
     open_atlas(moved, tmp_path / "a.npz")  # another start: the same scene
 
 
+@pytest.mark.slow
+def test_a_run_with_an_atlas_keeps_the_frames_it_was_asked_to(tmp_path):
+    """--atlas with --save-frames: the judged run writes its frames and its verdict."""
+    import json
+
+    from drake_rodservo.app.cli import main
+
+    s = load_scenario(text=SMALL)
+    explore_scenario(s, tmp_path / "a.npz", spacing=0.12)
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(SMALL + "controller: {max_steps: 40, hold_steps: 0}\n")
+    out = tmp_path / "run"
+    assert main(["run", str(scenario), "--atlas", str(tmp_path / "a.npz"), "--save-frames",
+                 "--out", str(out)]) == 0  # fmt: skip
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["atlas_verdict"] in ("reachable", "unknown")
+    frames = len(list((out / "frames").glob("*.png")))
+    assert frames == len(np.load(out / "history.npz")["features"])
+
+
 def test_the_cli_refuses_a_foreign_or_missing_atlas_by_name(tmp_path, capsys):
     from drake_rodservo.app.cli import main
 

@@ -396,12 +396,12 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
     progress = _Progress(s)
     video = VideoSink(out / "camera.mkv", s.camera.rate_hz) if save_video else None
     try:
-        if atlas is not None:  # refused (UnreachableTargetError) before any motion
-            result = guided_servo(s, target, atlas)
-        else:
-            result = run_servo(s, target, meshcat=meshcat, on_step=progress,
-                               frames_dir=out / "frames" if save_frames else None,
-                               on_frame=video)  # fmt: skip
+        seen = {"meshcat": meshcat, "on_step": progress, "on_frame": video,
+                "frames_dir": out / "frames" if save_frames else None}  # fmt: skip
+        if atlas is None:
+            result = run_servo(s, target, **seen)
+        else:  # UnreachableTargetError before any motion
+            result = guided_servo(s, target, atlas, **seen)
         if video is not None:
             video.close()  # an interrupted run keeps the frames it saw
     finally:

@@ -221,15 +221,18 @@ class UnreachableTargetError(ValueError):
         )
 
 
-def guided_servo(s: Scenario, target, atlas: Atlas):
+def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
+                 frames_dir: Path | None = None, on_frame=None):  # fmt: skip
     """Verdict, then (reachable) guidance along the atlas and the servo from there;
     raises UnreachableTargetError before any motion for an unreachable one; a target the
     atlas knows nothing of (``unknown``) is servoed as without an atlas. The result's
-    metrics add the verdict and the guidance (stops, simulated time, wall time)."""
+    metrics add the verdict and the guidance (stops, simulated time, wall time).
+    `meshcat`, `on_step`, `frames_dir`, `on_frame`: as ``run_servo``'s, for the servo."""
     from drake_rodservo.core.servo import observe
     from drake_rodservo.run.servo import (
         _finish,
         copy_scene_state,
+        frame_saver,
         run_servo,
         with_learned_colors,
     )
@@ -242,7 +245,7 @@ def guided_servo(s: Scenario, target, atlas: Atlas):
     if verdict.kind == "unreachable":
         raise UnreachableTargetError(verdict)
     if verdict.kind == "unknown":
-        result = run_servo(s, target)
+        result = run_servo(s, target, meshcat, on_step, frames_dir, on_frame)
         result.metrics.update(atlas_verdict="unknown", atlas_distance_px=verdict.distance_px,
                               atlas_threshold_px=verdict.threshold_px)  # fmt: skip
         return result
@@ -267,14 +270,15 @@ def guided_servo(s: Scenario, target, atlas: Atlas):
         guided.robot.start = [float(x), float(y), math.degrees(yaw)]
         guided.babbling.steps = 0  # the atlas' J instead (a recovery babbles if it is wrong)
         validate(guided)
-        loop = build_closed_loop(guided)
+        loop = build_closed_loop(guided, meshcat=meshcat)
         context = loop.diagram.CreateDefaultContext()
         copy_scene_state(run.scene, run.context, loop, context)
         system = loop.systems.estimator
         system.set_state(context, system.estimator.initial_state(atlas.jacobian(verdict.entry, q)))
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
         guidance_wall = time.perf_counter() - t0
-        result = _finish(guided, target, loop, context)
+        result = _finish(guided, target, loop, context, on_step=on_step,
+                         on_frame=frame_saver(frames_dir, on_frame))  # fmt: skip
     result.metrics.update(
         atlas_verdict="reachable", atlas_distance_px=verdict.distance_px,
         atlas_threshold_px=verdict.threshold_px, guidance_stops=len(route),

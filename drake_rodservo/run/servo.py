@@ -59,16 +59,23 @@ def run_servo(s: Scenario, target: Target, meshcat=None, on_step=None,
         loop = build_closed_loop(s, meshcat=meshcat)
         context = loop.diagram.CreateDefaultContext()
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
-        if frames_dir is not None:
-            Path(frames_dir).mkdir(parents=True, exist_ok=True)
-            save = on_frame
+        return _finish(s, target, loop, context, on_step=on_step,
+                       on_frame=frame_saver(frames_dir, on_frame))  # fmt: skip
 
-            def on_frame(k, rgb):
-                write_image(Path(frames_dir) / f"frame_{k:05d}.png", rgb)
-                if save is not None:
-                    save(k, rgb)
 
-        return _finish(s, target, loop, context, on_step=on_step, on_frame=on_frame)
+def frame_saver(frames_dir: Path | None, on_frame=None):
+    """`on_frame`, with every frame also written to `frames_dir` (frame_00000.png, ...)
+    when given; None when neither is."""
+    if frames_dir is None:
+        return on_frame
+    Path(frames_dir).mkdir(parents=True, exist_ok=True)
+
+    def save(k, rgb):
+        write_image(Path(frames_dir) / f"frame_{k:05d}.png", rgb)
+        if on_frame is not None:
+            on_frame(k, rgb)
+
+    return save
 
 
 def start_simulator(loop: ClosedLoop, context, resume: bool = False) -> Simulator:
