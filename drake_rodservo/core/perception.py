@@ -691,11 +691,16 @@ GREY_SATURATION = 60  # saturation or value below: a grey or dark rod, told by S
 HIGHLIGHT_SATURATION = 130  # a coloured rod's mask admits pixels this pale (highlights)
 
 
+def _background(hsv: np.ndarray) -> np.ndarray:
+    """The background's colour: the median HSV of the image's border."""
+    border = np.concatenate([hsv[0], hsv[-1], hsv[:, 0], hsv[:, -1]]).astype(int)
+    return np.median(border, axis=0)
+
+
 def _seed_colour(hsv: np.ndarray, u: int, v: int, half: int = 4) -> tuple[int, int, int]:
     """The median colour of the pixels around (u, v) that are not the background (the
     median of the image's border): a seed on a streak or an edge still gets the rod's."""
-    border = np.concatenate([hsv[0], hsv[-1], hsv[:, 0], hsv[:, -1]]).astype(int)
-    background = np.median(border, axis=0)
+    background = _background(hsv)
     patch = hsv[max(v - half, 0) : v + half + 1, max(u - half, 0) : u + half + 1]
     patch = patch.reshape(-1, 3).astype(int)
     differs = np.abs(patch[:, 1:] - background[1:]).max(axis=1) > 40  # by S or V
@@ -789,8 +794,7 @@ def held_end_seed(image: np.ndarray, params: PerceptionParams) -> np.ndarray:
     u0, u1 = max(int(mu - far), 0), min(int(mu + far) + 1, w)
     v0, v1 = max(int(mv - far), 0), min(int(mv + far) + 1, h)
     hsv = _hsv(rgb)
-    border = np.concatenate([hsv[0], hsv[-1], hsv[:, 0], hsv[:, -1]]).astype(int)
-    background = np.median(border, axis=0)
+    background = _background(hsv)
     window = hsv[v0:v1, u0:u1].astype(int)
     coloured = (window[..., 1] >= GREY_SATURATION) & (window[..., 2] >= GREY_SATURATION)
     coloured &= np.abs(window[..., 1:] - background[1:]).max(axis=-1) > 40
