@@ -124,7 +124,8 @@ class CameraConfig:
     clear colour came out black (Drake 1.51; some subsets of five arm links did it too,
     others not, and no rule was found), so the table is drawn."""
     crop_render: bool = True
-    """Render only the window that the rod, the clamp and the marker cover and fill the
+    """Render only the window that the rod, the clamp and the marker (with the arm or an
+    occluder drawn: the rod and the marker) cover and fill the
     rest with the background (sim.cropped_camera). With the table as the clear colour the
     same image but for a few edge pixels; with the arm or an occluder drawn the window is
     the full render's (everything in it drawn, the arm's links over the rod included) and

@@ -15,7 +15,7 @@ of a different rasterisation (measured: 2 to 4 of about 74 000 pixels, by up to 
 levels; tests bound it).
 
 With the arm (or an occluder) drawn the table is geometry and the outside is never one
-colour: ``fill="dominant"`` then takes the window from the rod, the clamp and the marker
+colour: ``fill="dominant"`` then takes the window from the rod and the marker
 only, renders it with everything in it (the arm's links over the rod, an occluder), and
 fills the outside with the table's colour. The perception sees the same rod; outside the
 window the arm is not drawn (the saved frames show it cut at the window's edge).
@@ -80,7 +80,7 @@ class CroppedColorCamera(LeafSystem):
         (then the image is the full render's); "dominant" fills the outside with the most
         frequent colour outside the window at calibration (the table) and always crops:
         the window is the full render's, outside it geometry such as the arm is not drawn
-        (for the perception, whose rod, clamp and marker the window holds)."""
+        (for the perception, whose rod and marker the window holds)."""
         super().__init__()
         if fill not in ("uniform", "dominant"):
             raise ValueError(f"fill: uniform or dominant, got {fill!r}")

@@ -434,10 +434,12 @@ def _add_occluders(plant: MultibodyPlant, s: Scenario) -> None:
 
 def _perceived_geometry(plant, scene_graph, ur5) -> list:
     """The geometries the perception looks for, whose boxes set a cropped render's window:
-    the rod, the clamp and the marker (not the arm's links, the table or an occluder)."""
+    the rod and the marker (not the arm's links, the table, the clamp or an occluder: each
+    is drawn where it falls in the window, over the rod or beside it). Without the clamp's
+    box the window of the default start is 320 x 160 instead of 384 x 192 (1 ms a frame)."""
     inspector = scene_graph.model_inspector()
     skip = set()
-    for model in (ur5, plant.GetModelInstanceByName("table")):
+    for model in (ur5, *(plant.GetModelInstanceByName(m) for m in ("table", "clamp"))):
         for body_index in plant.GetBodyIndices(model):
             for gid in plant.GetVisualGeometriesForBody(plant.get_body(body_index)):
                 if not inspector.GetName(gid).endswith("fiducial_marker"):

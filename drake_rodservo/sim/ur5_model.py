@@ -64,7 +64,7 @@ GRIPPER_MASS = 0.3
 # so that the camera sees it beside (not on top of) the held end of the rod.
 MARKER_OFFSET = 0.035
 MARKER_RADIUS = 0.012
-# Colours: light grey links, dark grey joint covers and gripper (none within the rod's blue
+# Colours: light grey links, dark grey joint housings and gripper (none within the rod's blue
 # or the marker's red HSV range).
 LINK_COLOR = "0.62 0.63 0.64 1"
 COVER_COLOR = "0.22 0.22 0.24 1"
@@ -123,20 +123,25 @@ def _link_sdf(i: int) -> str:
     # Origin of frame i-1 (the joint axis this link turns about) seen from frame i.
     s, c = np.sin(alpha), np.cos(alpha)
     p_prev = -np.array([a, s * d, c * d])
+    # Drawn as cylinders (a tube per link, a housing along each joint axis), as a UR5 looks:
+    # VTK's tessellated capsules and spheres made the arm cost 4.4 ms of a 9.3 ms cropped
+    # frame on the CPU renderer, these cylinders 0.7 ms (benchmarks/bench_frame.py).
     visuals = ""
     if np.linalg.norm(p_prev) > 1e-9:
         pose, seg = _capsule_between(p_prev, np.zeros(3), LINK_RADII[i] * 0.8)
         visuals = f"""
       <visual name="{name}_visual">
         <pose>{pose}</pose>
-        <geometry><capsule>
+        <geometry><cylinder>
           <radius>{LINK_RADII[i] * 0.8:.4f}</radius><length>{seg:.6f}</length>
-        </capsule></geometry>
+        </cylinder></geometry>
         <material><diffuse>{LINK_COLOR}</diffuse></material>
       </visual>"""
     visuals += f"""
       <visual name="{name}_joint_visual">
-        <geometry><sphere><radius>{LINK_RADII[i]:.4f}</radius></sphere></geometry>
+        <geometry><cylinder>
+          <radius>{LINK_RADII[i]:.4f}</radius><length>{2 * LINK_RADII[i]:.4f}</length>
+        </cylinder></geometry>
         <material><diffuse>{COVER_COLOR}</diffuse></material>
       </visual>"""
     com = LINK_COMS[i]
