@@ -11,7 +11,7 @@ from drake_rodservo.run.atlas import explore_scenario, lattice, open_atlas
 SMALL = "camera: {width: 320, height: 240, render_robot: false}\nperception: {opening_kernel: 1}\n"
 
 
-def test_an_interrupted_exploration_resumes_and_gives_the_same_atlas(tmp_path):
+def test_an_interrupted_exploration_resumes_and_gives_the_same_atlas(tmp_path, monkeypatch):
     s = load_scenario(text=SMALL)
     assert len(lattice(s, 0.12)[0]) >= 6
 
@@ -35,6 +35,11 @@ def test_an_interrupted_exploration_resumes_and_gives_the_same_atlas(tmp_path):
         open_atlas(other, tmp_path / "a.npz")
     moved = load_scenario(text=SMALL + "robot: {start: [0.52, 0.05, 90.0]}\n")
     open_atlas(moved, tmp_path / "a.npz")  # another start: the same scene
+    from drake_rodservo.run import atlas as run_atlas
+
+    monkeypatch.setattr(run_atlas, "MODEL_FILES", ("clamp.sdf",))  # other models drawn
+    with pytest.raises(AtlasError, match="its models differ"):
+        open_atlas(s, tmp_path / "a.npz")
 
 
 @pytest.mark.slow

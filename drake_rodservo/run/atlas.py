@@ -29,7 +29,7 @@ from drake_rodservo.config.build import (
     validate,
     workspace_guard,
 )
-from drake_rodservo.config.scenario import Scenario, dump_scenario
+from drake_rodservo.config.scenario import MODELS_DIR, Scenario, dump_scenario
 from drake_rodservo.core.atlas import (
     Atlas,
     AtlasError,
@@ -45,16 +45,20 @@ from drake_rodservo.core.control import ERROR_POINTS
 
 ATLAS_SECTIONS = ("rod", "camera", "perception", "features", "plant", "occluders", "robot")
 ROBOT_FREE = ("start", "num_commands")  # robot keys an atlas does not depend on
+MODEL_FILES = ("ur5/ur5.sdf", "clamp.sdf", "table.sdf", "scene.dmd.yaml")  # what is drawn
 HALF_ANGLE = 0.9  # rad about the clamp's tangent (the benchmark's starts: 0.7, moves beyond)
 INNER_MARGIN, OUTER_MARGIN = 0.04, 0.01  # m inside the workspace (as the benchmark's tasks)
 
 
 def scene_hashes(s: Scenario) -> dict[str, str]:
-    """A hash per section the rod's shapes in the image depend on (robot: but its start)."""
+    """A hash per section the rod's shapes in the image depend on (robot: but its start),
+    and of the models drawn ("models": the arm's looks change what it hides of the rod)."""
     data = yaml.safe_load(dump_scenario(s))
     for key in ROBOT_FREE:
         data.get("robot", {}).pop(key, None)
-    return section_hashes({k: json.dumps(data.get(k), sort_keys=True) for k in ATLAS_SECTIONS})
+    sections = {k: json.dumps(data.get(k), sort_keys=True) for k in ATLAS_SECTIONS}
+    sections["models"] = "".join((MODELS_DIR / f).read_text() for f in MODEL_FILES)
+    return section_hashes(sections)
 
 
 def basis_matrix(s: Scenario) -> np.ndarray:
