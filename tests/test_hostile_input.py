@@ -3,6 +3,7 @@
 import os
 import time
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -161,3 +162,29 @@ def test_an_occlusion_task_whose_target_is_refused_ends_alone(monkeypatch, scena
             "scenario": dump_scenario(scenario), "out": "."}  # fmt: skip
     result = experiments._occlusion_unit(unit)
     assert result["end_reason"] == "target_refused" and "blobs" in result["message"]
+
+
+def test_a_target_whose_recording_fails_in_sap_is_recorded_again_slower(monkeypatch):
+    """Drake's SAP solver failing on the way to a target (as at 5 cm/s for two of seed 0's
+    benchmark targets): the recorder drives the path again slower; if every speed fails,
+    the error says so."""
+    from drake_rodservo.run import target as target_module
+    from drake_rodservo.sim.motion import SceneRun, SimulationError
+
+    speeds, move_to = [], SceneRun.move_to
+
+    def failing_fast(self, goal, speed=0.05, **kwargs):
+        speeds.append(speed)
+        if speed > 0.025:
+            raise SimulationError("The SAP solver failed to converge at simulation time = 1.0")
+        return move_to(self, goal, speed=speed, **kwargs)
+
+    monkeypatch.setattr(SceneRun, "move_to", failing_fast)
+    s = load_scenario(text="camera: {width: 320, height: 240, render_robot: false}\n"
+                           "perception: {opening_kernel: 1}\n")  # fmt: skip
+    target = target_module.record_target(s)
+    assert np.allclose(speeds, [0.05, 0.03, 0.02]) and target.features.shape == (18,)
+    assert abs(target.reached[0] - s.task.target[0]) < 1e-3
+    monkeypatch.setattr(target_module, "RETRY_SPEEDS", (1.0, 0.6))
+    with pytest.raises(SimulationError, match="after 1 slower tries"):
+        target_module.record_target(s)

@@ -13,7 +13,7 @@ from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core.perception import PerceptionError, held_end_seed, rod_colors
 from drake_rodservo.core.rod_statics import wrap_angle
 from drake_rodservo.core.servo import observe
-from drake_rodservo.sim.motion import SceneRun
+from drake_rodservo.sim.motion import SceneRun, SimulationError
 from drake_rodservo.sim.scene import build_scene, rgb_frame
 
 
@@ -34,6 +34,7 @@ class GripNotReachedError(ValueError):
 
 REACH_TOLERANCE_M = 1e-3
 REACH_TOLERANCE_DEG = 1.0
+RETRY_SPEEDS = (1.0, 0.6, 0.4)  # x the recording speed, tried in turn after a SAP failure
 
 
 def check_reached(goal, reached) -> None:
@@ -93,19 +94,32 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
     shape. Raises UnreachableGripError (sim.motion) for a pose the rod does not allow,
     GripNotReachedError when the gripper did not get there (1 mm, 1 degree) and
     PerceptionError when the target image holds no usable rod.
+
+    When Drake's SAP solver fails on the way (SimulationError: the rod snapping through
+    faster than the steps resolve), the recording starts again from the start at
+    RETRY_SPEEDS x `speed` (the same straight path, slower): of the benchmark's targets of
+    seed 0, yaw 23 (of 90 in small, large, yaw) and far 11 (of 12 far) failed at 5 cm/s,
+    both recorded at 3 cm/s.
     """
     s = with_learned_colors(s)
     x, y, yaw_deg = s.task.target if grip is None else grip
     recorder = copy.deepcopy(s)
     recorder.robot.num_commands = 3
-    with threadpool_limits(limits=1, user_api="blas"):  # as in run_servo: same round-off
-        run = SceneRun.start(build_scene(recorder))
-        run.move_to([x, y, np.radians(yaw_deg)], speed=speed)
-        run.settle(settle)
-        image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
-        obs = observe(image, perception_params(s.perception), feature_basis(s.features))
-        true = np.asarray(run.output("true_centerline")).reshape(-1, 2)
-        reached = np.array(run.output("gripper_pose"))
+    for i, factor in enumerate(RETRY_SPEEDS):
+        try:
+            with threadpool_limits(limits=1, user_api="blas"):  # as run_servo: same round-off
+                run = SceneRun.start(build_scene(recorder))
+                run.move_to([x, y, np.radians(yaw_deg)], speed=factor * speed)
+                run.settle(settle)
+            break
+        except SimulationError as e:
+            if i + 1 == len(RETRY_SPEEDS):
+                raise SimulationError(f"{e} (recording the target at {factor * speed:.3g} "
+                                      f"m/s, after {i} slower tries)") from e  # fmt: skip
+    image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
+    obs = observe(image, perception_params(s.perception), feature_basis(s.features))
+    true = np.asarray(run.output("true_centerline")).reshape(-1, 2)
+    reached = np.array(run.output("gripper_pose"))
     goal = np.array([x, y, np.radians(yaw_deg)])
     check_reached(goal, reached)
     if not obs.valid:
