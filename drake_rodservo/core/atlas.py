@@ -207,12 +207,12 @@ class Atlas:
         tol = 0.25 * self.yaw_spacing if self.yaw_spacing > 0 else np.radians(0.5)
         return np.flatnonzero(self.valid & (np.abs(self.poses[:, 2] - yaw) <= tol))
 
-    def _local_fit(self, i: int, q: int, curve: np.ndarray, exclude: int | None = None):
+    def _local_fit(self, i: int, q: int, curve: np.ndarray, exclude=None):
         """Distance (px) of a curve from the plane of shapes tangent at entry i: the least-
         squares residual of c - c_i = J_c dr, J_c fitted on the entries within FIT_STEPS
         lattice steps whose shapes are within a jump of i's (q columns: x, y at i's yaw,
-        or x, y and yaw), dr kept within FIT_STEPS: (residual, dr in lattice steps), or
-        None with too few of them."""
+        or x, y and yaw) but those in `exclude` (indices), dr kept within FIT_STEPS:
+        (residual, dr in lattice steps), or None with too few of them."""
         ok = self.valid.copy()
         if exclude is not None:
             ok[exclude] = False
@@ -250,18 +250,23 @@ class Atlas:
 
     def threshold_px(self, q: int) -> float:
         """The verdict's threshold for a q-command servo, calibrated on the atlas itself:
-        each entry is predicted from each neighbour's plane with that entry left out
-        (shapes the robot did reach, one lattice step away); a linear model's residual
-        grows with the step squared and a target lies within about half a step of its
-        nearest entry, so: REACH_FACTOR x a quarter of those residuals' 95th percentile,
-        at least THRESHOLD_FLOOR_PX."""
+        each entry is predicted from each neighbour's plane with that entry (and any
+        other at its pose) left out (shapes the robot did reach, one lattice step away);
+        a linear model's residual grows with the step squared and a target lies within
+        about half a step of its nearest entry, so: REACH_FACTOR x a quarter of those
+        residuals' 95th percentile, at least THRESHOLD_FLOOR_PX."""
         if q not in self._thresholds:
             residuals = []
             for j in np.flatnonzero(self.valid):
+                # j left out, and its twins: the other bow's entry at j's pose, often the
+                # same shape (both sweeps on one branch there), would predict it exactly
+                twins = np.flatnonzero(np.all(np.abs(self.poses - self.poses[j]) < 1e-9, axis=1))
                 for i, _ in self.neighbours[j]:
                     if q == 2 and abs(self.poses[i, 2] - self.poses[j, 2]) > 1e-9:
                         continue
-                    fit = self._local_fit(i, q, self.curves[j], exclude=int(j))
+                    if i in twins:
+                        continue
+                    fit = self._local_fit(i, q, self.curves[j], exclude=twins)
                     if fit is not None:
                         residuals.append(fit[0])
             if not residuals:
