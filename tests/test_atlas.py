@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from drake_rodservo.core.atlas import (
+    THRESHOLD_FLOOR_PX,
     AtlasError,
     check_made_for,
     curves,
@@ -182,3 +183,22 @@ def test_ring_sweeps_go_there_and_back_along_each_ring():
         assert np.allclose(radius, radius[0]) and np.allclose(ring[:, 2], ring[0, 2])
         assert np.allclose(ring, ring[::-1])  # out along the arc and back
         assert np.linalg.norm(np.diff(ring[:, :2], axis=0), axis=1).max() <= 0.0301
+
+
+def test_the_threshold_is_not_lowered_by_a_second_visit_of_each_stop():
+    """Visiting every stop twice (a ring's way back, the other bow) with the same shapes
+    must not calibrate a tighter threshold: an entry's twin would predict it exactly."""
+    rod = TwoBranchRod(seed=3)
+    bend = np.random.default_rng(4).normal(0.0, 0.05, BASIS.size)
+
+    def see(pose):  # one branch, curved in x (a linear fake would fit exactly)
+        return rod.on(pose, False) + bend * ((pose[0] - 0.55) / UNITS[0]) ** 2
+
+    rod.see = see
+    poses = sector_lattice(CLAMP, TANGENT, (0.20, 0.36), 0.5, 0.02, back=False)
+    once = explore(poses, rod.see, 0.02, 0.0, UNITS, B)
+    twice = explore(np.vstack([poses, poses]), rod.see, 0.02, 0.0, UNITS, B,
+                    segments=np.r_[np.zeros(len(poses)), np.ones(len(poses))])  # fmt: skip
+    # measured: 2.12 once, 2.16 twice; 1.98 twice with only the entry itself left out
+    assert twice.threshold_px(2) == pytest.approx(once.threshold_px(2), rel=0.03)
+    assert twice.threshold_px(2) > THRESHOLD_FLOOR_PX  # a real residual, not the floor
