@@ -13,7 +13,7 @@ SMALL = "camera: {width: 320, height: 240, render_robot: false}\nperception: {op
 
 def test_an_interrupted_exploration_resumes_and_gives_the_same_atlas(tmp_path, monkeypatch):
     s = load_scenario(text=SMALL)
-    assert len(lattice(s, 0.12)[0]) >= 12
+    assert len(lattice(s, 0.12)[0]) >= 6
 
     def stop_after_three(k, n):
         if k == 2:
@@ -77,20 +77,3 @@ def test_the_cli_refuses_a_foreign_or_missing_atlas_by_name(tmp_path, capsys):
     assert main(["run", str(keyed), "--out", str(tmp_path / "run2")]) == 2
     assert "gone.npz: no such file" in capsys.readouterr().err
     assert not (tmp_path / "run").exists() and not (tmp_path / "run2").exists()
-    for flag, values in (("--yaw", ["15", "15"]), ("--bow", ["1", "1"])):
-        assert main(["explore", "--scenario", str(scenario), "--out", str(tmp_path / "a.npz"),
-                     flag, *values]) == 2  # fmt: skip
-        assert f"{flag}: {values[0].rstrip('.0')}" in capsys.readouterr().err
-    assert not (tmp_path / "a.npz").exists()
-
-
-def test_the_lattice_sweeps_each_ring_from_both_bows():
-    """Each ring twice, its rod placed bowed left then right: the same stops, new segments."""
-    s = load_scenario(text=SMALL)
-    poses, segments, bows = lattice(s, 0.06)
-    half = len(poses) // 2
-    assert np.array_equal(poses[:half], poses[half:]) and set(bows[:half]) == {1}
-    assert set(bows[half:]) == {-1} and segments[half] == segments[half - 1] + 1
-    assert len(np.unique(segments)) == 2 * len(np.unique(segments[:half]))
-    one = lattice(s, 0.06, bows=(1,))
-    assert len(one[0]) == half

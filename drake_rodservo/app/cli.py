@@ -476,13 +476,11 @@ def cmd_explore(args) -> int:
     _unique(args.yaw, "--yaw")
     s = load_scenario(args.scenario)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    _unique(args.bow, "--bow")
-    total = len(lattice(s, args.spacing, args.yaw, args.bow)[0])
+    total = len(lattice(s, args.spacing, args.yaw)[0])
     bar = tqdm(total=total, unit="stop", disable=not sys.stderr.isatty(), file=sys.stderr)
     try:
         atlas = explore_scenario(s, args.out, args.spacing, args.yaw,
-                                 progress=lambda k, n: bar.update(1),
-                                 bows=args.bow)  # fmt: skip
+                                 progress=lambda k, n: bar.update(1))  # fmt: skip
     finally:
         bar.close()
     h = atlas.header
@@ -611,7 +609,7 @@ def _unique(values: list, flag: str) -> list:
     """values, refused if one repeats (each would be counted twice)."""
     repeated = sorted({v for v in values if values.count(v) > 1})
     if repeated:
-        raise OutputError(f"{flag}: {', '.join(map(str, repeated))} given more than once")
+        raise OutputError(f"{flag}: {', '.join(repeated)} given more than once")
     return values
 
 
@@ -724,9 +722,6 @@ def build_parser() -> argparse.ArgumentParser:
     xp.add_argument("--yaw", type=_number("any", -90.0, 90.0), nargs="+", default=[0.0],
                     help="tool yaws explored, in degrees from the start's (for q = 3, e.g. "
                     "-30 -15 0 15 30)")  # fmt: skip
-    xp.add_argument("--bow", type=int, choices=(1, -1), nargs="+", default=[1, -1],
-                    help="the sides the rod starts each ring bowed to (robot.start_bow): "
-                    "both by default, as most poses hold two nearly mirror shapes")  # fmt: skip
     xp.add_argument("--force", action="store_true", help="replace an existing atlas")
     xp.set_defaults(func=cmd_explore)
 

@@ -130,7 +130,6 @@ CHOICES = {
     "gain.scaling": SCALINGS,
     "controller.law": ("qp", "clip"),
     "robot.num_commands": (2, 3),
-    "robot.start_bow": (1, -1),
 }
 LISTS = {  # key: (length, allowed range of each entry)
     "rod.clamp_position": (2, (-5.0, 5.0)),

@@ -74,10 +74,6 @@ class RobotConfig:
     """Start grip pose: x, y of the held end and yaw_deg of its tangent (away from the clamp)."""
     num_commands: int = 2
     """q: 2 moves x, y at fixed yaw; 3 also turns the tool about z."""
-    start_bow: int = 1
-    """The side the rod bows to at robot.start where it can rest on either (most poses:
-    the two nearly mirror shapes of core.rod_statics.static_equilibrium): 1 left of the
-    chord from the clamp to the held end, -1 right (``rodservo explore`` sweeps both)."""
     kp: list[float] = field(
         default_factory=lambda: [10000.0, 10000.0, 8000.0, 1500.0, 1500.0, 800.0]
     )

@@ -44,10 +44,8 @@ from drake_rodservo.core.atlas import (
 from drake_rodservo.core.control import ERROR_POINTS
 
 ATLAS_SECTIONS = ("rod", "camera", "perception", "features", "plant", "occluders", "robot")
-ROBOT_FREE = ("start", "num_commands", "start_bow")  # robot keys an atlas does not depend on
+ROBOT_FREE = ("start", "num_commands")  # robot keys an atlas does not depend on
 MODEL_FILES = ("ur5/ur5.sdf", "clamp.sdf", "table.sdf", "scene.dmd.yaml")  # what is drawn
-BOWS = (1, -1)  # each ring swept from the rod at rest bowed left, then right (robot.start_bow):
-# most poses hold two nearly mirror shapes, and a ring keeps the one it starts on
 HALF_ANGLE = 0.9  # rad about the clamp's tangent (the benchmark's starts: 0.7, moves beyond)
 INNER_MARGIN, OUTER_MARGIN = 0.04, 0.01  # m inside the workspace (as the benchmark's tasks)
 
@@ -67,28 +65,19 @@ def basis_matrix(s: Scenario) -> np.ndarray:
     return feature_basis(s.features).matrix(np.linspace(0.0, 1.0, ERROR_POINTS))
 
 
-def lattice(s: Scenario, spacing: float, yaw_offsets_deg=(0.0,), bows=BOWS
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """The exploration's stops, their segments and the side each segment's rod starts
-    bowed to (robot.start_bow): ``core.atlas.ring_sweeps`` over the annulus sector the rod
-    allows (with the benchmark's margins), HALF_ANGLE about the clamp's tangent, at the
-    start's yaw plus each offset (``core.atlas.sweep_order``), once per bow in `bows`."""
+def lattice(s: Scenario, spacing: float, yaw_offsets_deg=(0.0,)) -> tuple[np.ndarray, np.ndarray]:
+    """The exploration's stops and their segments: ``core.atlas.ring_sweeps`` over the
+    annulus sector the rod allows (with the benchmark's margins), HALF_ANGLE about the
+    clamp's tangent, at the start's yaw plus each offset (``core.atlas.sweep_order``)."""
     guard = workspace_guard(s)
     radii = (guard.min_distance + INNER_MARGIN, guard.max_distance - OUTER_MARGIN)
     yaws = np.radians(s.robot.start[2] + np.asarray(sweep_order(yaw_offsets_deg)))
-    poses, segments, sides = [], [], []
-    for bow in bows:
-        p, seg = ring_sweeps(guard.clamp_xy, math.radians(s.rod.clamp_angle_deg), radii,
-                             HALF_ANGLE, spacing, yaws)  # fmt: skip
-        segments.append(seg + sum(len(np.unique(x)) for x in segments))
-        poses.append(p)
-        sides.append(np.full(len(p), int(bow)))
-    return np.vstack(poses), np.concatenate(segments), np.concatenate(sides)
+    return ring_sweeps(guard.clamp_xy, math.radians(s.rod.clamp_angle_deg), radii,
+                       HALF_ANGLE, spacing, yaws)  # fmt: skip
 
 
 def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_deg=(0.0,),
-                     speed: float = 0.05, settle: float = 0.3, progress=None,
-                     bows=BOWS) -> Atlas:  # fmt: skip
+                     speed: float = 0.05, settle: float = 0.3, progress=None) -> Atlas:  # fmt: skip
     """Explore the scenario's workspace and write the atlas to `out` (see the module
     docstring). Progress is kept in `out`'s ``.partial.npz`` sibling every stop; a later
     call with the same arguments resumes from it (driving the path up to where it
@@ -99,14 +88,14 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
     from drake_rodservo.sim.scene import build_scene, rgb_frame
 
     out = Path(out)
-    poses, segments, sides = lattice(s, spacing, yaw_offsets_deg, bows)
+    poses, segments = lattice(s, spacing, yaw_offsets_deg)
     seeing = with_learned_colors(s)  # perception.color auto: as the servo will see
     params, basis = perception_params(seeing.perception), feature_basis(s.features)
     explorer = copy.deepcopy(seeing)
     explorer.robot.num_commands = 3  # the tool's yaw is commanded too
     partial = out.with_name(f".{out.stem}.partial.npz")
     key = json.dumps({"hashes": scene_hashes(s), "poses": poses.round(9).tolist(),
-                      "speed": speed, "settle": settle, "bows": sides.tolist()})  # fmt: skip
+                      "speed": speed, "settle": settle})  # fmt: skip
     seen = _resume(partial, key)
     t0, sim = time.perf_counter(), {"time": 0.0, "frames": 0, "unreached": 0}
     with threadpool_limits(limits=1, user_api="blas"):
@@ -114,16 +103,15 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
         at = {"k": 0}  # the next stop
 
         def drive(k):
-            """To stop k; a segment begins from the rod at rest at its first pose, bowed to
-            the segment's side, with the tool at the start's yaw (placed there, as a task's
-            start is), then turned in place to the segment's yaw (as a turn from the start
-            is made): the folds of one ring do not carry over."""
+            """To stop k; a segment begins from the rod at rest at its first pose with the
+            tool at the start's yaw (placed there, as a task's start is), then turned in
+            place to the segment's yaw (as a turn from the start is made): the folds of
+            one ring do not carry over."""
             at["k"] = k + 1
             if k == 0 or segments[k] != segments[k - 1] or scene["run"] is None:
                 placed = copy.deepcopy(explorer)
                 x, y, _ = poses[k]
                 placed.robot.start = [float(x), float(y), float(s.robot.start[2])]
-                placed.robot.start_bow = int(sides[k])
                 if scene["run"] is not None:
                     sim["time"] += scene["run"].time
                 try:
@@ -161,8 +149,7 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
             check_signal()  # a signal noted during the stop: raised here, the stop kept
 
         header = {"hashes": scene_hashes(s), "speed": speed, "settle": settle,
-                  "yaw_offsets_deg": list(map(float, yaw_offsets_deg)),
-                  "bows": list(map(int, bows))}  # fmt: skip
+                  "yaw_offsets_deg": list(map(float, yaw_offsets_deg))}  # fmt: skip
         resumed = len(seen)
         layers = sorted(set(map(float, yaw_offsets_deg)))
         yaw_step = float(np.radians(np.min(np.diff(layers)))) if len(layers) > 1 else 0.0

@@ -386,8 +386,7 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
 
 def start_positions(s: Scenario, controller_plant, rod: RodHandles):
     """UR5 joint angles and rod joint angles at robot.start, the rod at static equilibrium
-    bowing to robot.start_bow where it can (``core.rod_statics.static_equilibrium``: a
-    rule, never round-off)."""
+    on the side chosen by ``core.rod_statics.static_equilibrium`` (never by round-off)."""
     X_WG = X_W_grip(s, start_command(s))
     q_ur5 = solve_ur5_ik(controller_plant, X_WG)
     yaw = RollPitchYaw(X_WG.rotation()).yaw_angle()
@@ -397,7 +396,6 @@ def start_positions(s: Scenario, controller_plant, rod: RodHandles):
         np.radians(s.rod.clamp_angle_deg),
         X_WG.translation()[:2],
         yaw,
-        bow=s.robot.start_bow,
     )
     return q_ur5, angles
 
