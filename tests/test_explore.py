@@ -77,3 +77,6 @@ def test_the_cli_refuses_a_foreign_or_missing_atlas_by_name(tmp_path, capsys):
     assert main(["run", str(keyed), "--out", str(tmp_path / "run2")]) == 2
     assert "gone.npz: no such file" in capsys.readouterr().err
     assert not (tmp_path / "run").exists() and not (tmp_path / "run2").exists()
+    assert main(["explore", "--scenario", str(scenario), "--out", str(tmp_path / "a.npz"),
+                 "--yaw", "15", "15"]) == 2  # fmt: skip
+    assert "--yaw: 15.0 given more than once" in capsys.readouterr().err

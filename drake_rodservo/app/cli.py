@@ -609,7 +609,7 @@ def _unique(values: list, flag: str) -> list:
     """values, refused if one repeats (each would be counted twice)."""
     repeated = sorted({v for v in values if values.count(v) > 1})
     if repeated:
-        raise OutputError(f"{flag}: {', '.join(repeated)} given more than once")
+        raise OutputError(f"{flag}: {', '.join(map(str, repeated))} given more than once")
     return values
 
 
