@@ -172,7 +172,7 @@ def test_the_sweep_back_sees_both_sides_of_a_hysteresis():
     assert any(len(v) == 2 for v in poses_seen.values())
 
 
-def test_ring_sweeps_go_there_and_back_along_each_ring():
+def test_ring_sweeps_go_from_the_middle_out_across_and_back():
     from drake_rodservo.core.atlas import ring_sweeps
 
     poses, segments = ring_sweeps(CLAMP, TANGENT, (0.16, 0.45), 0.7, 0.03, np.radians([0, 15]))
@@ -181,7 +181,14 @@ def test_ring_sweeps_go_there_and_back_along_each_ring():
         ring = poses[segments == k]
         radius = np.hypot(*(ring[:, :2] - CLAMP).T)
         assert np.allclose(radius, radius[0]) and np.allclose(ring[:, 2], ring[0, 2])
-        assert np.allclose(ring, ring[::-1])  # out along the arc and back
+        _, visits = np.unique(np.round(ring, 9), axis=0, return_counts=True)
+        # the ends once, the middle three times (start, crossing, end), the others twice
+        assert sorted(visits) == [1, 1] + [2] * (len(visits) - 3) + [3]
+        angle = np.arctan2(*(ring[:, 1::-1] - CLAMP[::-1]).T)
+        ends = [int(np.argmax(angle)), int(np.argmin(angle))]
+        step = np.ptp(angle) / (len(visits) - 1)
+        assert abs(angle[0] - TANGENT) <= 0.5 * step + 1e-9  # from the middle
+        assert ends[0] < ends[1] and np.allclose(ring[0], ring[-1])  # one end, the other, back
         assert np.linalg.norm(np.diff(ring[:, :2], axis=0), axis=1).max() <= 0.0301
 
 

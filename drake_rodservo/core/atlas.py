@@ -75,18 +75,24 @@ def sector_lattice(clamp, tangent: float, radii: tuple[float, float], half_angle
 def ring_sweeps(clamp, tangent: float, radii: tuple[float, float], half_angle: float,
                 spacing: float, yaws=(0.0,)) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Stops (K, 3) and their segments (K,): the rings of ``sector_lattice``, each its own
-    segment per yaw (in that order), swept along its arc there and back. A segment begins
-    from the rod at rest at its first stop (``run.atlas.explore_scenario`` places it), so
-    a fold crossed on one ring, whose other family of shapes a continuous serpentine
-    would carry over the rest of the sweep, ends with the ring; sweeping back sees the
-    other side of a hysteresis."""
+    segment per yaw (in that order), swept from the middle of its arc (the clamp's
+    tangent, where a task starts) out to one end, across to the other and back to the
+    middle. A segment begins from the rod at rest at its first stop
+    (``run.atlas.explore_scenario`` places it), so a fold crossed on one ring, whose other
+    family of shapes a continuous serpentine would carry over the rest of the sweep, ends
+    with the ring; each stop but the ends is seen from both sides of a hysteresis. Started
+    from the ring's end instead, the turned layers held a family of shapes 82-102 px from
+    those the benchmark's turned tasks reach (their rod starts near the middle): on the
+    119 targets of seeds 0 and 1, 22 of 24 turned tools were refused against 24 of 24 from
+    the middle, and 17 of 23 far targets judged reachable against 19."""
     clamp = np.asarray(clamp, dtype=float)
     stops, segments = [], []
     for yaw in yaws:
         for r in np.arange(radii[0], radii[1] + 1e-9, spacing):
             count = max(int(np.ceil(2 * half_angle * r / spacing)), 1) + 1
             angles = np.linspace(tangent - half_angle, tangent + half_angle, count)
-            angles = np.r_[angles, angles[-2::-1]]
+            m = count // 2  # from the middle (the clamp's tangent) out, across, and back
+            angles = np.r_[angles[m:], angles[-2::-1], angles[1 : m + 1]]
             stops.append(np.c_[clamp[0] + r * np.cos(angles), clamp[1] + r * np.sin(angles),
                                np.full(len(angles), yaw)])  # fmt: skip
             segments.append(np.full(len(angles), len(segments)))
