@@ -1,7 +1,8 @@
 """An atlas of the rod's shapes, explored from images: reachability and global guidance.
 
 No pydrake and no model of the rod: an atlas is what a robot sees while it drives the grip
-over its workspace (``rodservo explore``: along each ring about the clamp and back,
+over its workspace (``rodservo explore``: along each ring about the clamp, from its middle
+out, across and back,
 ``ring_sweeps``): at each stop the commanded pose r (x, y in metres, yaw in radians) and
 the image features s. The rod's shape at a pose depends on the path that led there
 (snap-through with hysteresis), so:
