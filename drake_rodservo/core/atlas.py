@@ -3,8 +3,8 @@
 No pydrake and no model of the rod: an atlas is what a robot sees while it drives the grip
 over its workspace (``rodservo explore``: along each ring about the clamp, from its middle
 out, across and back, ``ring_sweeps``): at each stop the commanded pose r (x, y in metres,
-yaw in radians) and the image features s. The rod's shape at a pose depends on the path that led there
-(snap-through with hysteresis), so:
+yaw in radians) and the image features s. The rod's shape at a pose depends on the path
+that led there (snap-through with hysteresis), so:
 
 - a **jump** of the features between two consecutive stops of a segment, far larger than
   the atlas' own steps, is a fold crossed: the segment's entries after it are on another
