@@ -125,12 +125,12 @@ class CameraConfig:
     others not, and no rule was found), so the table is drawn."""
     crop_render: bool = True
     """Render only the window that the rod, the clamp and the marker (with the arm or an
-    occluder drawn: the rod and the marker) cover and fill the
-    rest with the background (sim.cropped_camera). With the table as the clear colour the
-    same image but for a few edge pixels; with the arm or an occluder drawn the window is
-    the full render's (everything in it drawn, the arm's links over the rod included) and
-    outside it the table's colour: the arm is cut at the window's edge in saved frames.
-    false: every frame rendered whole."""
+    occluder drawn: the rod and the marker) cover and fill the rest with the background
+    (sim.cropped_camera). With the table as the clear colour the same image but for a few
+    edge pixels; with the arm or an occluder drawn the window is the full render's
+    (everything in it drawn, the arm's links over the rod included) and outside it the
+    table's colour: the arm is cut at the window's edge in saved frames. false: every
+    frame rendered whole."""
 
 
 @dataclass

@@ -264,8 +264,8 @@ class Atlas:
         if q not in self._thresholds:
             residuals = []
             for j in np.flatnonzero(self.valid):
-                # j left out, and its twins: the other bow's entry at j's pose, often the
-                # same shape (both sweeps on one branch there), would predict it exactly
+                # j left out, and its twins: another visit of j's pose (a ring's way back),
+                # often the same shape, would predict it exactly
                 twins = np.flatnonzero(np.all(np.abs(self.poses - self.poses[j]) < 1e-9, axis=1))
                 for i, _ in self.neighbours[j]:
                     if q == 2 and abs(self.poses[i, 2] - self.poses[j, 2]) > 1e-9:
@@ -317,7 +317,7 @@ class Atlas:
         if q == 2 and yaw is not None and self.yaw_spacing > 0 and distance >= 2 * threshold:
             turned = self._turned(target_curve, yaw)
             if turned is not None and turned[0] <= distance / 2:
-                residual, entry3, turn = turned
+                _, entry3, turn = turned
                 return Verdict("unreachable", distance, entry3, threshold, turn)
         return Verdict("unknown", distance, entry, threshold)
 

@@ -436,7 +436,7 @@ def _perceived_geometry(plant, scene_graph, ur5) -> list:
     """The geometries the perception looks for, whose boxes set a cropped render's window:
     the rod and the marker (not the arm's links, the table, the clamp or an occluder: each
     is drawn where it falls in the window, over the rod or beside it). Without the clamp's
-    box the window of the default start is 320 x 160 instead of 384 x 192 (1 ms a frame)."""
+    box the window of the default start is 352 x 160 instead of 384 x 192."""
     inspector = scene_graph.model_inspector()
     skip = set()
     for model in (ur5, *(plant.GetModelInstanceByName(m) for m in ("table", "clamp"))):

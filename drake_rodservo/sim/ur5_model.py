@@ -102,13 +102,13 @@ def _cylinder_inertia(mass: float, radius: float, length: float) -> tuple[float,
     return ixx, iyy, iyy
 
 
-def _capsule_between(p: np.ndarray, q: np.ndarray, radius: float) -> tuple[str, float]:
-    """SDF pose string and length of a capsule whose axis joins points p and q."""
+def _cylinder_between(p: np.ndarray, q: np.ndarray) -> tuple[str, float]:
+    """SDF pose string and length of a cylinder whose axis joins points p and q."""
     mid = 0.5 * (p + q)
     axis = q - p
     length = float(np.linalg.norm(axis))
     z = axis / length
-    # Rotation taking the capsule's z axis onto `axis`, written as roll-pitch-yaw.
+    # Rotation taking the cylinder's z axis onto `axis`, written as roll-pitch-yaw.
     pitch = np.arccos(np.clip(z[2], -1.0, 1.0))
     yaw = np.arctan2(z[1], z[0])
     pose = f"{mid[0]:.6f} {mid[1]:.6f} {mid[2]:.6f} 0 {pitch:.6f} {yaw:.6f}"
@@ -124,11 +124,11 @@ def _link_sdf(i: int) -> str:
     s, c = np.sin(alpha), np.cos(alpha)
     p_prev = -np.array([a, s * d, c * d])
     # Drawn as cylinders (a tube per link, a housing along each joint axis), as a UR5 looks:
-    # VTK's tessellated capsules and spheres made the arm cost 4.4 ms of a 9.3 ms cropped
-    # frame on the CPU renderer, these cylinders 0.7 ms (benchmarks/bench_frame.py).
+    # VTK's tessellated capsules and spheres cost 4.4 ms of a 9.3 ms render of the default
+    # start's cropped window on the CPU renderer, these cylinders 0.7 ms (repeated renders).
     visuals = ""
     if np.linalg.norm(p_prev) > 1e-9:
-        pose, seg = _capsule_between(p_prev, np.zeros(3), LINK_RADII[i] * 0.8)
+        pose, seg = _cylinder_between(p_prev, np.zeros(3))
         visuals = f"""
       <visual name="{name}_visual">
         <pose>{pose}</pose>
