@@ -193,7 +193,7 @@ def test_ring_sweeps_go_from_the_middle_out_across_and_back():
 
 
 def test_the_threshold_is_not_lowered_by_a_second_visit_of_each_stop():
-    """Visiting every stop twice (a ring's way back, the other bow) with the same shapes
+    """Visiting every stop twice (as a ring's way back does) with the same shapes
     must not calibrate a tighter threshold: an entry's twin would predict it exactly."""
     rod = TwoBranchRod(seed=3)
     bend = np.random.default_rng(4).normal(0.0, 0.05, BASIS.size)
