@@ -65,7 +65,7 @@ babbling: {steps: 48, amplitude: 0.002, yaw_amplitude_deg: 1.0}
 gain: {criterion: trust, scaling: bound, lambda0: 1.0, d: 1.0, eps: 0.01, w1: 0.5, w2: 0.5}
 controller: {v_max: 0.01, v_max_yaw: 0.1, motion_unit: 0.001, yaw_unit: 0.01, tolerance_px: 2.0,
   settle_steps: 15, stall_window: 240, stall_improvement: 0.03, max_steps: 2400, law: qp,
-  hold_steps: 60, stop_on_clip: true, diverged_ratio: 1.5, diverged_px: 10.0, lost_rod_frames: 30,
+  hold_steps: 60, hold_resumes: 2, stop_on_clip: true, diverged_ratio: 1.5, diverged_px: 10.0, lost_rod_frames: 30,
   hidden_weight: 0.1}
 recovery: {max_attempts: 2, error_ratio: 1.3, error_px: 5.0, covariance_inflation: 10.0,
   stall_steps: 60}

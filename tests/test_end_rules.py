@@ -47,13 +47,28 @@ def test_end_reasons_from_error_sequences():
 
 
 def test_holding_after_converging_ends_as_converged_or_drifted():
-    k = load_scenario(text="controller: {settle_steps: 2, hold_steps: 3, tolerance_px: 2.0}"
-                      ).controller  # fmt: skip
+    k = load_scenario(text="controller: {settle_steps: 2, hold_steps: 3, tolerance_px: 2.0, "
+                      "hold_resumes: 0}").controller  # fmt: skip
     reason, rules, x = _feed(k, [30.0, 1.0, 1.0])
     assert reason is None and rules.holding(x)
     assert _feed(k, [30.0, 1.0, 1.0, 1.5, 0.5, 1.9])[0] == "converged"
     reason, rules, x = _feed(k, [30.0, 1.0, 1.0, 1.5, 2.5, 1.0])
     assert reason == "drifted" and "2.50 px" in rules.message(x)
+
+
+def test_a_hold_the_error_leaves_resumes_the_servo_up_to_hold_resumes_times():
+    k = load_scenario(text="controller: {settle_steps: 2, hold_steps: 3, tolerance_px: 2.0, "
+                      "hold_resumes: 1}").controller  # fmt: skip
+    left = [30.0, 1.0, 1.0, 1.5, 2.5]  # settled, held one step, then the error left
+    reason, rules, x = _feed(k, left)
+    assert reason is None and not rules.holding(x) and rules.get(x, "steps") == 3
+    reason, rules, x = _feed(k, left + [3.0, 1.0])  # servo steps again: not yet settled
+    assert reason is None and not rules.holding(x) and rules.get(x, "steps") == 5
+    reason, rules, x = _feed(k, left + [3.0, 1.0, 1.0, 1.9, 0.5, 1.2])  # settled, held 3
+    assert reason == "converged" and "after 1 hold the error left" in rules.message(x)
+    assert "at most 1.90 px" in rules.message(x)  # the last hold's worst, not the 2.5
+    reason, rules, x = _feed(k, left + [1.0, 1.0, 0.5, 2.2, 1.0])  # the resumes are used up
+    assert reason == "drifted" and "2.20 px" in rules.message(x)
     # Frames without a rod while holding are lost: with lost_rod_frames of them, lost_rod
     k.lost_rod_frames, k.hold_steps = 3, 60
     errors = [30.0, 1.0, 1.0] + [1.0] * 3

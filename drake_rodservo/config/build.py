@@ -108,6 +108,7 @@ RANGES = {
     "controller.stall_improvement": (0.0, 0.99),
     "controller.max_steps": (1, 100000),
     "controller.hold_steps": (0, 10000),
+    "controller.hold_resumes": (0, 100),
     "controller.diverged_ratio": (1.01, 100.0),
     "controller.diverged_px": (0.0, 1e4),
     "controller.lost_rod_frames": (1, 10000),

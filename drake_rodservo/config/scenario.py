@@ -337,7 +337,12 @@ class ControllerConfig:
     edge); clip: the paper's eq. (30) clipped per coordinate."""
     hold_steps: int = 60
     """After converging, the servo holds the shape this many steps; the run is converged
-    only if the error stays below tolerance_px meanwhile (else it ends as drifted)."""
+    only if the error stays below tolerance_px meanwhile (else it ends as drifted) ..."""
+    hold_resumes: int = 2
+    """... unless this many holds have not yet ended so: then the hold ends at the frame
+    the error leaves the tolerance and the servo goes on (settle, hold again), under the
+    stall and max_steps rules. 0: the first such hold ends the run (drifted), as 2 of 30
+    far tasks of a benchmark did before this key (docs/RESULTS.md)."""
     stop_on_clip: bool = True
     """End the run when the workspace guard clips a command."""
     diverged_ratio: float = 1.5

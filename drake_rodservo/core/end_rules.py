@@ -2,7 +2,10 @@
 
 - ``converged``: the RMS pixel distance between B s and B s* stayed below
   tolerance_px for settle_steps steps, and then below it for the hold_steps of holding;
-- ``drifted``: it converged, but while holding the error rose above tolerance_px;
+- ``drifted``: it converged, but while holding the error rose above tolerance_px (after
+  hold_resumes holds that ended so and resumed the servo: the servo settles again and
+  holds again, under the same rules, so that a convergence the rod does not keep is
+  neither a success nor the end);
 - ``diverged``: the error grew to diverged_ratio times its value at the start of
   servoing and by diverged_px: the Jacobian estimate points the wrong way (fault case 1);
 - ``workspace``: the workspace guard clipped a command (with stop_on_clip);
@@ -36,12 +39,13 @@ class EndRules:
 
     State layout: steps, first error, steps below tolerance in a row, frames without a rod
     in a row, the least error before the stall window, holding, holding steps, the worst
-    holding error, the end code (index of END_REASONS, NOT_ENDED), two numbers for its
-    message, and the last stall_window errors (a ring).
+    holding error, the holds that ended early and resumed the servo, the end code (index
+    of END_REASONS, NOT_ENDED), two numbers for its message, and the last stall_window
+    errors (a ring).
     """
 
     NAMES = ("steps", "first", "below", "lost", "min_before", "holding", "hold_count",
-             "hold_worst", "code", "a", "b")  # fmt: skip
+             "hold_worst", "resumes", "code", "a", "b")  # fmt: skip
 
     def __init__(self, k):
         self.k = k
@@ -90,6 +94,10 @@ class EndRules:
                 return end("lost_rod", x[i["lost"]])
             x[i["hold_count"]] += 1
             x[i["hold_worst"]] = max(x[i["hold_worst"]], error_px)
+            if error_px >= k.tolerance_px and x[i["resumes"]] < k.hold_resumes:
+                x[i["resumes"]] += 1  # the shape was not kept: servo on, settle again
+                x[i["holding"]] = x[i["hold_count"]] = x[i["hold_worst"]] = x[i["below"]] = 0
+                return x
             if x[i["hold_count"]] < k.hold_steps:
                 return x
             worst = x[i["hold_worst"]]
@@ -126,12 +134,15 @@ class EndRules:
         """Why the run ended (the reason's text, with its numbers)."""
         k, reason, a, b = self.k, self.reason(x), self.get(x, "a"), self.get(x, "b")
         settled = f"pixel error below {k.tolerance_px} px for {k.settle_steps} steps"
+        n = int(self.get(x, "resumes"))
+        resumed = f", after {n} hold{'s' if n > 1 else ''} the error left" if n else ""
         texts = {
             "converged": settled if k.hold_steps == 0 else (
                 f"{settled}, then held {k.hold_steps} steps (holding error at most {a:.2f} px)"
+                f"{resumed}"
             ),
             "drifted": f"{settled}, but while holding the error rose to {a:.2f} px "
-            f"(tolerance {k.tolerance_px} px)",
+            f"(tolerance {k.tolerance_px} px){resumed}",
             "diverged": f"the error grew from {a:.1f} px to {b:.1f} px: the Jacobian estimate "
             "drives the rod the wrong way (was babbling skipped?)",
             "workspace": _WORKSPACE_MESSAGE,

@@ -70,7 +70,9 @@ def run_metrics(
     approach = int(reached[0]) if len(reached) else len(err_px)  # servo steps before tol
     approach_saturated = h.saturated[servo][:approach]
     approach_gain = h.gain[servo][:approach]
-    hold = h.pixel_error[h.holding]
+    holds = np.diff(np.r_[0, h.holding.astype(int)])  # +1 where a hold starts, -1 ends
+    start = int(np.nonzero(holds == 1)[0][-1]) if np.any(holds == 1) else len(h)
+    hold = h.pixel_error[start:][h.holding[start:]]  # the last hold's errors
     q = h.dr.shape[1]
     omega = theorem1_radius(h.jacobian[-1].reshape(-1, q), float(h.gain[-1]), command_bound(s))
     # lambda's change per servo step where ||e|| <= 1 and where it is larger (IAE vs ISE)
@@ -111,6 +113,8 @@ def run_metrics(
         "approach_saturated_fraction": float(np.mean(approach_saturated)) if approach else 0.0,
         "approach_gain_first": float(approach_gain[0]) if approach else None,
         "approach_gain_last": float(approach_gain[-1]) if approach else None,
+        # the last hold (an earlier one the error left resumed the servo: hold_resumes)
+        "holds_resumed": int(np.sum(holds == -1)),
         "holding_steps": int(len(hold)),
         "holding_error_max_px": float(hold.max()) if len(hold) else None,
         "holding_error_mean_px": float(hold.mean()) if len(hold) else None,
