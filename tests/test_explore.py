@@ -80,3 +80,31 @@ def test_the_cli_refuses_a_foreign_or_missing_atlas_by_name(tmp_path, capsys):
     assert main(["explore", "--scenario", str(scenario), "--out", str(tmp_path / "a.npz"),
                  "--yaw", "15", "15"]) == 2  # fmt: skip
     assert "--yaw: 15.0 given more than once" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_stalled_run_on_an_unknown_target_is_guided_along_the_atlas_and_servoed_again(
+    tmp_path, monkeypatch
+):
+    """An unknown verdict servos as without an atlas; its stall hands over to the atlas
+    (guidance from the stall, the servo again) in one history, frames numbered on."""
+    from drake_rodservo.core.atlas import Verdict
+    from drake_rodservo.run import atlas as run_atlas
+    from drake_rodservo.run.target import record_target
+
+    s = load_scenario(text=SMALL + "controller: {max_steps: 30, hold_steps: 0, stall_window: 4, "
+                      "stall_improvement: 0.99}\nrecovery: {max_attempts: 0}\n")  # fmt: skip
+    atlas = explore_scenario(s, tmp_path / "a.npz", spacing=0.12)
+    entry = int(np.flatnonzero(atlas.valid)[-1])
+    monkeypatch.setattr(run_atlas, "judge", lambda s, a, f: Verdict("unknown", 9.0, entry, 1.0))
+    target = record_target(s)
+    saved = []
+    result = run_atlas.guided_servo(s, target, atlas, on_frame=lambda k, rgb: saved.append(k))
+    m, h = result.metrics, result.history
+    assert m["atlas_verdict"] == "unknown" and m["after_stall"] and m["guidance_stops"] >= 1
+    assert result.end_reason == "stalled"  # the second servo stalls too (stall_improvement)
+    assert m["steps"] == len(h) and np.all(np.diff(h.time) > 0)
+    assert saved == list(range(len(h)))  # each frame once, the second run's numbered on
+    # babbling and 5 steps to the stall (window 4), then the guided run: the atlas' J, no
+    # babbling, 5 steps to its own stall
+    assert h.babbling.sum() == s.babbling.steps and len(h) == s.babbling.steps + 5 + 5

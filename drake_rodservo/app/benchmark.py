@@ -213,6 +213,7 @@ def run_task(job: dict) -> dict:
         "final_error_px": m["final_error_px"],
         "true_shape_error_mm": m["true_shape_error_m"] * 1e3,
         "holding_error_max_px": m["holding_error_max_px"],
+        "holds_resumed": m["holds_resumed"],
         "recoveries": m["recoveries"],
         "probe_steps": m["probe_steps"],
         "min_visible_fraction": m["min_visible_fraction"],
@@ -225,7 +226,13 @@ def run_task(job: dict) -> dict:
         "wall_time_s": time.perf_counter() - t0,
         **{
             k: m[k]
-            for k in ("atlas_verdict", "atlas_distance_px", "guidance_stops", "guidance_time_s")
+            for k in (
+                "atlas_verdict",
+                "atlas_distance_px",
+                "guidance_stops",
+                "guidance_time_s",
+                "after_stall",
+            )
             if k in m
         },  # fmt: skip
     }

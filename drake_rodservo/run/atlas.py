@@ -228,16 +228,22 @@ class UnreachableTargetError(ValueError):
 def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
                  frames_dir: Path | None = None, on_frame=None):  # fmt: skip
     """Verdict, then (reachable) guidance along the atlas and the servo from there;
-    raises UnreachableTargetError before any motion for an unreachable one; a target the
-    atlas knows nothing of (``unknown``) is servoed as without an atlas. The result's
-    metrics add the verdict and the guidance (stops, simulated time, wall time).
-    `meshcat`, `on_step`, `frames_dir`, `on_frame`: as ``run_servo``'s, for the servo."""
+    raises UnreachableTargetError before any motion for an unreachable one. A target the
+    atlas knows nothing of (``unknown``) is servoed as without an atlas; if that servo
+    stalls (a local minimum: another branch, or a fold between), the atlas is the way
+    out: from the stall, along the atlas to its entry nearest the target (farther than
+    the threshold: the best it has), and the servo again from there (one history, the
+    stall's run first). The result's metrics add the verdict and the guidance (stops,
+    simulated time, wall time; ``after_stall``). `meshcat`, `on_step`, `frames_dir`,
+    `on_frame`: as ``run_servo``'s, for the servo."""
     from drake_rodservo.core.servo import observe
+    from drake_rodservo.run.history import History
+    from drake_rodservo.run.metrics import run_metrics
     from drake_rodservo.run.servo import (
         _finish,
         copy_scene_state,
         frame_saver,
-        run_servo,
+        scene_run_of,
         with_learned_colors,
     )
     from drake_rodservo.sim.closed_loop import build_closed_loop
@@ -248,24 +254,36 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
     verdict = judge(s, atlas, target.features)
     if verdict.kind == "unreachable":
         raise UnreachableTargetError(verdict)
-    if verdict.kind == "unknown":
-        result = run_servo(s, target, meshcat, on_step, frames_dir, on_frame)
-        result.metrics.update(atlas_verdict="unknown", atlas_distance_px=verdict.distance_px,
-                              atlas_threshold_px=verdict.threshold_px)  # fmt: skip
-        return result
-    t0 = time.perf_counter()
-    q = s.robot.num_commands
-    B = basis_matrix(s)
+    metrics = {"atlas_verdict": verdict.kind, "atlas_distance_px": verdict.distance_px,
+               "atlas_threshold_px": verdict.threshold_px}  # fmt: skip
+    saver = frame_saver(frames_dir, on_frame)
     with threadpool_limits(limits=1, user_api="blas"):
-        run = SceneRun.start(build_scene(s))
+        if verdict.kind == "reachable":
+            run, before = SceneRun.start(build_scene(s)), None
+        else:
+            loop = build_closed_loop(s, meshcat=meshcat)
+            context = loop.diagram.CreateDefaultContext()
+            loop.diagram.GetInputPort("target").FixValue(context, target.features)
+            result = _finish(s, target, loop, context, on_step=on_step, on_frame=saver)
+            if result.end_reason != "stalled":
+                result.metrics.update(metrics)
+                return result
+            run, before = scene_run_of(loop, context), result.history
+            before_wall = result.metrics["wall_time_s"]
+            metrics["after_stall"] = True
+        t0, t_sim = time.perf_counter(), run.time
         image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
         obs = observe(image, perception_params(s.perception), feature_basis(s.features))
         if not obs.valid:
-            raise AtlasError(f"guidance: the first frame holds no usable rod: {obs.message}")
-        start_pose = np.array([*s.robot.start[:2], math.radians(s.robot.start[2])])
+            raise AtlasError(f"guidance: the frame before it holds no usable rod: {obs.message}")
+        pose = np.array(run.command, dtype=float)
+        if len(pose) == 2:
+            pose = np.r_[pose, math.radians(s.robot.start[2])]
         allowed = set(atlas.commandable(servo_yaw(s)).tolist())
-        start = atlas.locate(start_pose, curves(obs.features[None], B)[0], allowed)
+        B = basis_matrix(s)
+        start = atlas.locate(pose, curves(obs.features[None], B)[0], allowed)
         route = atlas.route(start, verdict.entry, allowed)
+        q = s.robot.num_commands
         for k in route:
             run.move_to(atlas.poses[k][:q], speed=0.05)
         run.settle(0.5)
@@ -276,16 +294,22 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
         validate(guided)
         loop = build_closed_loop(guided, meshcat=meshcat)
         context = loop.diagram.CreateDefaultContext()
-        copy_scene_state(run.scene, run.context, loop, context)
+        copy_scene_state(run.scene, run.context, loop.scene, context)
         system = loop.systems.estimator
         system.set_state(context, system.estimator.initial_state(atlas.jacobian(verdict.entry, q)))
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
         guidance_wall = time.perf_counter() - t0
+        shift = 0 if before is None else len(before)  # the stall's frames come first
         result = _finish(guided, target, loop, context, on_step=on_step,
-                         on_frame=frame_saver(frames_dir, on_frame))  # fmt: skip
-    result.metrics.update(
-        atlas_verdict="reachable", atlas_distance_px=verdict.distance_px,
-        atlas_threshold_px=verdict.threshold_px, guidance_stops=len(route),
-        guidance_time_s=run.time, guidance_wall_s=guidance_wall,
-    )  # fmt: skip
+                         on_frame=None if saver is None else (
+                             lambda k, rgb: saver(k + shift, rgb)))  # fmt: skip
+    if before is not None:  # one history: the stall's run, then this one's (times after)
+        result.history.time = result.history.time + run.time
+        result.history = History.concatenate([before, result.history])
+        wall = result.metrics["wall_time_s"] + before_wall + guidance_wall
+        result.metrics = run_metrics(guided, result.history, result.end_reason,
+                                     result.message, target.true_centerline, wall,
+                                     feature_basis(s.features))  # fmt: skip
+    result.metrics.update(metrics, guidance_stops=len(route), guidance_time_s=run.time - t_sim,
+                          guidance_wall_s=guidance_wall)  # fmt: skip
     return result

@@ -200,14 +200,35 @@ def _babbles_alike(a: Scenario, b: Scenario) -> bool:
     return rest(a) == rest(b)
 
 
-def copy_scene_state(scene, root_context, loop: ClosedLoop, context) -> None:
+def copy_scene_state(scene, root_context, to_scene, to_root_context) -> None:
     """Put a scene's state (robot, rod, IK; from the Context `root_context` holds it in)
-    into a closed loop's scene, built for the same scene."""
+    into another scene built for the same scenario (`to_root_context` holds its Context;
+    a closed loop's scene: ``loop.scene``)."""
     kept = scene.diagram.GetMyContextFromRoot(root_context).get_state()
-    to = loop.scene.diagram.GetMyMutableContextFromRoot(context).get_mutable_state()
+    to = to_scene.diagram.GetMyMutableContextFromRoot(to_root_context).get_mutable_state()
     to.get_mutable_discrete_state().SetFrom(kept.get_discrete_state())
     to.get_mutable_abstract_state().SetFrom(kept.get_abstract_state())
     to.get_mutable_continuous_state().SetFrom(kept.get_continuous_state())
+
+
+def scene_run_of(loop: ClosedLoop, context):
+    """A SceneRun (sim.motion) that goes on from a closed loop's scene where `context`
+    left it: its state, time and grip command (the controller's last), without camera
+    work between (the scene's own camera renders when asked)."""
+    from drake_rodservo.sim.motion import SceneRun
+    from drake_rodservo.sim.scene import build_scene
+
+    scene = build_scene(loop.scenario)
+    command = loop.scene.diagram.GetInputPort("command").Eval(
+        loop.scene.diagram.GetMyContextFromRoot(context)
+    )
+    scene_context = scene.diagram.CreateDefaultContext()
+    scene_context.SetTime(context.get_time())
+    copy_scene_state(loop.scene, context, scene, scene_context)
+    scene.diagram.GetInputPort("command").FixValue(scene_context, np.asarray(command, float))
+    simulator = Simulator(scene.diagram, scene_context)
+    simulator.Initialize(InitializeParams(suppress_initialization_events=True))
+    return SceneRun(scene, simulator)
 
 
 class _Shared:
@@ -244,7 +265,7 @@ class _Shared:
         loop = build_closed_loop(s)
         context = loop.diagram.CreateDefaultContext()
         context.SetTime(self.time)
-        copy_scene_state(self.scene, self.context, loop, context)
+        copy_scene_state(self.scene, self.context, loop.scene, context)
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
         loop.systems.set_state(context, state, frames=len(h), last_pixel_error=h.pixel_error[-1])
         return _finish(s, target, loop, context, before=before)
