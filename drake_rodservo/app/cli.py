@@ -318,15 +318,16 @@ def _summary(metrics: dict, out: Path) -> str:
     )
 
 
+def max_frames(s) -> int:
+    """The most frames a run can take: babbling, max_steps servo steps and every hold."""
+    k = s.controller
+    return s.babbling.steps + k.max_steps + k.hold_steps * (1 + k.hold_resumes)
+
+
 def estimated_wall_time(s) -> float:
     """A worst-case wall time (s) of one run: every step up to max_steps, at the closed
     loop's measured 1.5x real time for 640 x 480 at a 2 ms plant step (scaled)."""
-    frames = (
-        s.babbling.steps
-        + s.controller.max_steps
-        + s.controller.hold_steps * (1 + s.controller.hold_resumes)
-    )
-    sim_s = frames / s.camera.rate_hz
+    sim_s = max_frames(s) / s.camera.rate_hz
     pixels = s.camera.width * s.camera.height / (640 * 480)
     per_sim_s = 0.6 * (0.3 + 0.7 * pixels * s.camera.rate_hz / 30) * (0.002 / s.plant.time_step)
     return sim_s * per_sim_s
@@ -338,11 +339,7 @@ class _Progress:
     def __init__(self, s):
         from tqdm import tqdm
 
-        self.total = (
-            s.babbling.steps
-            + s.controller.max_steps
-            + s.controller.hold_steps * (1 + s.controller.hold_resumes)
-        )
+        self.total = max_frames(s)
         self.tty = sys.stderr.isatty()
         self.bar = tqdm(total=self.total, unit="frame", disable=not self.tty, file=sys.stderr)
         self.last = time.perf_counter()

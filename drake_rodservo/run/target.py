@@ -105,19 +105,19 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
     x, y, yaw_deg = s.task.target if grip is None else grip
     recorder = copy.deepcopy(s)
     recorder.robot.num_commands = 3
-    for i, factor in enumerate(RETRY_SPEEDS):
-        try:
-            with threadpool_limits(limits=1, user_api="blas"):  # as run_servo: same round-off
+    with threadpool_limits(limits=1, user_api="blas"):  # as in run_servo: same round-off
+        for i, factor in enumerate(RETRY_SPEEDS):
+            try:
                 run = SceneRun.start(build_scene(recorder))
                 run.move_to([x, y, np.radians(yaw_deg)], speed=factor * speed)
                 run.settle(settle)
-            break
-        except SimulationError as e:
-            if i + 1 == len(RETRY_SPEEDS):
-                raise SimulationError(f"{e} (recording the target at {factor * speed:.3g} "
-                                      f"m/s, after {i} slower tries)") from e  # fmt: skip
-    image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
-    obs = observe(image, perception_params(s.perception), feature_basis(s.features))
+                break
+            except SimulationError as e:
+                if i + 1 == len(RETRY_SPEEDS):
+                    raise SimulationError(f"{e} (recording the target at {factor * speed:.3g} "
+                                          f"m/s, after {i} slower tries)") from e  # fmt: skip
+        image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
+        obs = observe(image, perception_params(s.perception), feature_basis(s.features))
     true = np.asarray(run.output("true_centerline")).reshape(-1, 2)
     reached = np.array(run.output("gripper_pose"))
     goal = np.array([x, y, np.radians(yaw_deg)])
