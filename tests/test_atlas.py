@@ -175,10 +175,15 @@ def test_the_sweep_back_sees_both_sides_of_a_hysteresis():
 def test_ring_sweeps_go_from_the_middle_out_across_and_back():
     from drake_rodservo.core.atlas import ring_sweeps
 
-    poses, segments = ring_sweeps(CLAMP, TANGENT, (0.16, 0.45), 0.7, 0.03, np.radians([0, 15]))
+    poses, segments, offsets = ring_sweeps(CLAMP, TANGENT, (0.16, 0.45), 0.7, 0.03,
+                                           np.radians([0, 15]))  # fmt: skip
     assert segments.max() + 1 == 2 * 10  # ten rings, two yaws
     for k in np.unique(segments):
-        ring = poses[segments == k]
+        ring, offset = poses[segments == k], offsets[segments == k]
+        assert offset[0] == 0 and offset[-1] == 0 and np.all(np.abs(np.diff(offset)) == 1)
+        angle_step = np.diff(np.arctan2(*(ring[:2, 1::-1] - CLAMP[::-1]).T))[0]
+        assert np.allclose(np.arctan2(*(ring[:, 1::-1] - CLAMP[::-1]).T),
+                           TANGENT + offset * angle_step, atol=0.5 * abs(angle_step))  # fmt: skip
         radius = np.hypot(*(ring[:, :2] - CLAMP).T)
         assert np.allclose(radius, radius[0]) and np.allclose(ring[:, 2], ring[0, 2])
         _, visits = np.unique(np.round(ring, 9), axis=0, return_counts=True)
@@ -209,3 +214,37 @@ def test_the_threshold_is_not_lowered_by_a_second_visit_of_each_stop():
     # measured: 2.12 once, 2.16 twice; 1.98 twice with only the entry itself left out
     assert twice.threshold_px(2) == pytest.approx(once.threshold_px(2), rel=0.03)
     assert twice.threshold_px(2) > THRESHOLD_FLOOR_PX  # a real residual, not the floor
+
+
+def test_a_sweep_turns_back_where_the_rod_leaves_the_view():
+    """ViewCut: out of view past an angle on one side, the sweep stops going out there
+    after OUT_OF_VIEW_STOPS stops it could not see, keeps the other side whole, and the
+    path stays continuous (no jump between consecutive stops visited)."""
+    from drake_rodservo.core.atlas import OUT_OF_VIEW_STOPS, ring_sweeps, visited_stops
+
+    rod = TwoBranchRod(seed=5)
+    poses, segments, offsets = ring_sweeps(CLAMP, TANGENT, (0.20, 0.36), 1.2, 0.03)
+    angle = np.arctan2(*(poses[:, 1::-1] - CLAMP[::-1]).T) - TANGENT
+    edge = -0.3  # rad: the camera sees nothing on this side beyond it
+    calls = []
+
+    def see(pose):
+        calls.append(pose)
+        a = np.arctan2(pose[1] - CLAMP[1], pose[0] - CLAMP[0]) - TANGENT
+        return None if a < edge else rod.on(pose, False)
+
+    atlas = explore(poses, see, 0.03, 0.0, UNITS, B, segments=segments, offsets=offsets)
+    assert len(calls) == len(atlas.poses) == len(poses) - atlas.header["skipped"]
+    assert atlas.header["skipped"] > 0
+    seen_angles = np.arctan2(*(atlas.poses[:, 1::-1] - CLAMP[::-1]).T) - TANGENT
+    for k in np.unique(segments):
+        step = 0.03 / np.hypot(*(poses[segments == k][0, :2] - CLAMP))
+        ring = seen_angles[atlas.segments == k]
+        # the seen side whole; the other side up to OUT_OF_VIEW_STOPS steps past the edge
+        assert ring.max() == pytest.approx(angle[segments == k].max())
+        assert edge - (OUT_OF_VIEW_STOPS + 1) * step <= ring.min() < edge
+        on = atlas.poses[atlas.segments == k]
+        assert np.linalg.norm(np.diff(on[:, :2], axis=0), axis=1).max() <= 0.0301
+    held = [None if a < edge else 1 for a in angle]
+    visited = visited_stops(segments, offsets, held)
+    assert np.array_equal(poses[visited], atlas.poses)  # the same cut from what was seen

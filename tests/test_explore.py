@@ -29,7 +29,7 @@ def test_an_interrupted_exploration_resumes_and_gives_the_same_atlas(tmp_path, m
     assert np.allclose(np.nan_to_num(resumed.features), np.nan_to_num(whole.features), atol=0.05)
     assert resumed.valid.sum() >= 3
     atlas = open_atlas(s, tmp_path / "a.npz")  # made for this scenario
-    assert atlas.header["entries"] == len(lattice(s, 0.12)[0])
+    assert atlas.header["entries"] + atlas.header["skipped"] == len(lattice(s, 0.12)[0])
     other = load_scenario(text=SMALL + "rod: {length: 0.45}\n")
     with pytest.raises(AtlasError, match="its rod differ"):
         open_atlas(other, tmp_path / "a.npz")

@@ -42,6 +42,7 @@ NEIGHBOUR_STEPS = 1.5  # poses within this many lattice steps are neighbours
 MIN_TURN_LAYERS = 1.0  # a turned tool's shape is told from an unexplored branch's only
 # beyond one yaw layer (seed 0 of the benchmark: reachable targets on branches the
 # exploration missed looked like turns of 9-14 degrees between the 0 and -15 layers)
+OUT_OF_VIEW_STOPS = 3  # a sweep turns back after this many stops out of view (ViewCut)
 FIT_STEPS = 2.5  # a local plane is fitted on the entries this near with no fold between
 # (two rings: in a band of hysteresis the rings alternate branches)
 FORMAT = "drake_rodservo atlas 1"
@@ -73,30 +74,74 @@ def sector_lattice(clamp, tangent: float, radii: tuple[float, float], half_angle
 
 
 def ring_sweeps(clamp, tangent: float, radii: tuple[float, float], half_angle: float,
-                spacing: float, yaws=(0.0,)) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """Stops (K, 3) and their segments (K,): the rings of ``sector_lattice``, each its own
-    segment per yaw (in that order), swept from the middle of its arc (the clamp's
-    tangent, where a task starts) out to one end, across to the other and back to the
-    middle. A segment begins from the rod at rest at its first stop
-    (``run.atlas.explore_scenario`` places it), so a fold crossed on one ring, whose other
-    family of shapes a continuous serpentine would carry over the rest of the sweep, ends
-    with the ring; each stop but the ends is seen from both sides of a hysteresis. Started
-    from the ring's end instead, the turned layers held a family of shapes 82-102 px from
-    those the benchmark's turned tasks reach (their rod starts near the middle): on the
-    119 targets of seeds 0 and 1, 22 of 24 turned tools were refused against 24 of 24 from
-    the middle, and 17 of 23 far targets judged reachable against 19."""
+                spacing: float, yaws=(0.0,)):  # fmt: skip
+    """Stops (K, 3), their segments (K,) and offsets (K,): the rings of ``sector_lattice``,
+    each its own segment per yaw (in that order), swept from the middle of its arc (the
+    clamp's tangent, where a task starts) out to one end, across to the other and back to
+    the middle; a stop's offset is its signed count of arc steps from the middle (where
+    ``ViewCut`` turns a sweep back early). A segment begins from the rod at rest at its
+    first stop (``run.atlas.explore_scenario`` places it), so a fold crossed on one ring,
+    whose other family of shapes a continuous serpentine would carry over the rest of the
+    sweep, ends with the ring; each stop but the ends is seen from both sides of a
+    hysteresis. Started from the ring's end instead, the turned layers held a family of
+    shapes 82-102 px from those the benchmark's turned tasks reach (their rod starts near
+    the middle): on the 119 targets of seeds 0 and 1, 22 of 24 turned tools were refused
+    against 24 of 24 from the middle, and 17 of 23 far targets judged reachable against 19."""
     clamp = np.asarray(clamp, dtype=float)
-    stops, segments = [], []
+    stops, segments, offsets = [], [], []
     for yaw in yaws:
         for r in np.arange(radii[0], radii[1] + 1e-9, spacing):
             count = max(int(np.ceil(2 * half_angle * r / spacing)), 1) + 1
             angles = np.linspace(tangent - half_angle, tangent + half_angle, count)
             m = count // 2  # from the middle (the clamp's tangent) out, across, and back
-            angles = np.r_[angles[m:], angles[-2::-1], angles[1 : m + 1]]
+            order = np.r_[np.arange(m, count), np.arange(count - 2, -1, -1), np.arange(1, m + 1)]
+            angles = angles[order]
             stops.append(np.c_[clamp[0] + r * np.cos(angles), clamp[1] + r * np.sin(angles),
                                np.full(len(angles), yaw)])  # fmt: skip
             segments.append(np.full(len(angles), len(segments)))
-    return np.vstack(stops), np.concatenate(segments)
+            offsets.append(order - m)
+    return np.vstack(stops), np.concatenate(segments), np.concatenate(offsets)
+
+
+class ViewCut:
+    """Where a sweep turns back: going out from a ring's middle on one side (offsets of
+    ``ring_sweeps``), after OUT_OF_VIEW_STOPS stops in a row with no usable rod (out of
+    the camera's view, or of the arm's reach), the stops farther out on that side are not
+    visited; the sweep turns back from the last one. So the robot finds from its own
+    images the sector it sees, and spends no stops beyond it: the lattice can be wide."""
+
+    def __init__(self, segments, offsets):
+        self.segments, self.offsets = np.asarray(segments), np.asarray(offsets)
+        self._segment = None
+
+    def visits(self, k: int) -> bool:
+        """Is stop k visited (given what was seen at the stops before it)?"""
+        if self.segments[k] != self._segment:
+            self._segment = self.segments[k]
+            self._limit, self._reached, self._run = {}, {1: 0, -1: 0}, {1: 0, -1: 0}
+        side = int(np.sign(self.offsets[k]))
+        return side == 0 or abs(int(self.offsets[k])) <= self._limit.get(side, np.inf)
+
+    def saw(self, k: int, usable: bool) -> None:
+        """What visited stop k held (a usable rod or not)."""
+        side, out = int(np.sign(self.offsets[k])), abs(int(self.offsets[k]))
+        if side == 0 or out <= self._reached[side]:
+            return  # only a stop farther out than any before counts
+        self._reached[side] = out
+        self._run[side] = 0 if usable else self._run[side] + 1
+        if self._run[side] >= OUT_OF_VIEW_STOPS:
+            self._limit[side] = out
+
+
+def visited_stops(segments, offsets, features) -> np.ndarray:
+    """Which of the first len(features) stops a ``ViewCut`` sweep visited (features: what
+    each held, None for no usable rod or not visited)."""
+    cut, visited = ViewCut(segments, offsets), []
+    for k, f in enumerate(features):
+        visited.append(cut.visits(k))
+        if visited[-1]:
+            cut.saw(k, f is not None)
+    return np.array(visited, dtype=bool)
 
 
 def sweep_order(offsets) -> list[float]:
@@ -450,28 +495,38 @@ def check_made_for(atlas: Atlas, hashes: dict[str, str], path) -> None:
 
 
 def explore(poses, see, spacing: float, yaw_spacing: float, motion_units, basis_matrix,
-            header: dict | None = None, seen=None, on_entry=None,
-            segments=None) -> Atlas:  # fmt: skip
+            header: dict | None = None, seen=None, on_entry=None, segments=None,
+            offsets=None) -> Atlas:  # fmt: skip
     """Drive through `poses` in order and keep what is seen: `see(pose)` moves the grip
-    there and returns the features (None: no usable rod in that frame). `seen`: the
-    features of the first poses, already explored (a resumed exploration: `see` is then
-    first called at the next pose, having driven the path up to it). `on_entry(k,
-    features)` after each new entry (to save progress)."""
+    there and returns the features (None: no usable rod in that frame). With `offsets`
+    (``ring_sweeps``'), a sweep turns back where the rod leaves the view (``ViewCut``):
+    the stops beyond are not visited, and not in the atlas (``header["skipped"]``).
+    `seen`: what the first stops held, already explored (None: no usable rod, or not
+    visited; a resumed exploration: `see` is then first called at the next visited stop,
+    having driven the path up to it). `on_entry(k, features)` after each stop, visited or
+    not (to save progress)."""
     poses = np.asarray(poses, dtype=float)
-    features = list(seen or [])
-    p = None
-    for k in range(len(features), len(poses)):
-        s = see(poses[k])
-        features.append(None if s is None else np.asarray(s, dtype=float))
-        if on_entry is not None:
-            on_entry(k, features[-1])
+    segments = np.zeros(len(poses), int) if segments is None else np.asarray(segments)
+    cut = ViewCut(segments, offsets) if offsets is not None else None
+    features, visited = list(seen or []), []
+    for k in range(len(poses)):
+        visit = cut is None or cut.visits(k)
+        if k >= len(features):
+            features.append(None if not visit or (s := see(poses[k])) is None
+                            else np.asarray(s, dtype=float))  # fmt: skip
+            if on_entry is not None:
+                on_entry(k, features[-1])
+        if visit and cut is not None:
+            cut.saw(k, features[k] is not None)
+        visited.append(visit)
+    visited = np.array(visited, dtype=bool)
     p = next((len(f) for f in features if f is not None), None)
     if p is None:
         raise AtlasError("no frame of the exploration held a usable rod")
-    F = np.array([np.full(p, np.nan) if f is None else f for f in features])
+    F = np.array([np.full(p, np.nan) if f is None else f for f in features])[visited]
     C = np.full((len(F), basis_matrix.shape[0] * 2), np.nan)
     ok = np.all(np.isfinite(F), axis=1)
     C[ok] = curves(F[ok], basis_matrix)
-    return Atlas(poses, F, C, spacing, yaw_spacing, np.asarray(motion_units, float),
-                 dict(header or {}),
-                 None if segments is None else np.asarray(segments))  # fmt: skip
+    header = {**(header or {}), "skipped": int((~visited).sum())}
+    return Atlas(poses[visited], F, C, spacing, yaw_spacing,
+                 np.asarray(motion_units, float), header, segments[visited])  # fmt: skip

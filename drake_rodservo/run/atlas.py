@@ -40,13 +40,17 @@ from drake_rodservo.core.atlas import (
     ring_sweeps,
     section_hashes,
     sweep_order,
+    visited_stops,
 )
 from drake_rodservo.core.control import ERROR_POINTS
 
 ATLAS_SECTIONS = ("rod", "camera", "perception", "features", "plant", "occluders", "robot")
 ROBOT_FREE = ("start", "num_commands")  # robot keys an atlas does not depend on
 MODEL_FILES = ("ur5/ur5.sdf", "clamp.sdf", "table.sdf", "scene.dmd.yaml")  # what is drawn
-HALF_ANGLE = 0.9  # rad about the clamp's tangent (the benchmark's starts: 0.7, moves beyond)
+HALF_ANGLE = 1.8  # rad about the clamp's tangent, each way; each sweep turns back where the
+# rod leaves the view (core.atlas.ViewCut). At 0.9 (the last atlas) the sector missed the
+# seen side past 52 deg, where 9 of 30 far targets of seed 3 lie, and spent 40 % of its
+# stops on the side the camera does not see (below -20 deg)
 INNER_MARGIN, OUTER_MARGIN = 0.04, 0.01  # m inside the workspace (as the benchmark's tasks)
 
 
@@ -65,8 +69,8 @@ def basis_matrix(s: Scenario) -> np.ndarray:
     return feature_basis(s.features).matrix(np.linspace(0.0, 1.0, ERROR_POINTS))
 
 
-def lattice(s: Scenario, spacing: float, yaw_offsets_deg=(0.0,)) -> tuple[np.ndarray, np.ndarray]:
-    """The exploration's stops and their segments: ``core.atlas.ring_sweeps`` over the
+def lattice(s: Scenario, spacing: float, yaw_offsets_deg=(0.0,)):
+    """The exploration's stops, their segments and offsets: ``core.atlas.ring_sweeps`` over the
     annulus sector the rod allows (with the benchmark's margins), HALF_ANGLE about the
     clamp's tangent, at the start's yaw plus each offset (``core.atlas.sweep_order``)."""
     guard = workspace_guard(s)
@@ -84,11 +88,11 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
     stopped, without frames), so an interrupted exploration loses at most one stop."""
     from drake_rodservo.core.servo import observe
     from drake_rodservo.run.target import with_learned_colors
-    from drake_rodservo.sim.motion import SceneRun, UnreachableGripError
+    from drake_rodservo.sim.motion import SceneRun, SimulationError, UnreachableGripError
     from drake_rodservo.sim.scene import build_scene, rgb_frame
 
     out = Path(out)
-    poses, segments = lattice(s, spacing, yaw_offsets_deg)
+    poses, segments, offsets = lattice(s, spacing, yaw_offsets_deg)
     seeing = with_learned_colors(s)  # perception.color auto: as the servo will see
     params, basis = perception_params(seeing.perception), feature_basis(s.features)
     explorer = copy.deepcopy(seeing)
@@ -97,9 +101,9 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
     key = json.dumps({"hashes": scene_hashes(s), "poses": poses.round(9).tolist(),
                       "speed": speed, "settle": settle})  # fmt: skip
     seen = _resume(partial, key)
-    t0, sim = time.perf_counter(), {"time": 0.0, "frames": 0, "unreached": 0}
+    t0, sim = time.perf_counter(), {"time": 0.0, "frames": 0, "unreached": 0, "failed": 0}
     with threadpool_limits(limits=1, user_api="blas"):
-        scene = {"run": None}
+        scene = {"run": None, "segment": None}
         at = {"k": 0}  # the next stop
 
         def drive(k):
@@ -108,7 +112,8 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
             place to the segment's yaw (as a turn from the start is made): the folds of
             one ring do not carry over."""
             at["k"] = k + 1
-            if k == 0 or segments[k] != segments[k - 1] or scene["run"] is None:
+            if scene["run"] is None or segments[k] != scene["segment"]:
+                scene["segment"] = segments[k]
                 placed = copy.deepcopy(explorer)
                 x, y, _ = poses[k]
                 placed.robot.start = [float(x), float(y), float(s.robot.start[2])]
@@ -122,26 +127,33 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
             scene["run"].move_to(poses[k], speed=speed)
 
         first = len(seen) and int(np.flatnonzero(segments == segments[len(seen) - 1])[0])
-        for k in range(first, len(seen)):  # back to where an interrupted exploration stopped
+        replay = np.flatnonzero(visited_stops(segments, offsets, seen))
+        for k in replay[replay >= first]:  # back to where an interrupted exploration stopped
             try:
                 drive(k)
             except UnreachableGripError:
                 pass
+        at["k"] = len(seen)
 
         def see(pose):
             try:
                 drive(at["k"])
+                run = scene["run"]
+                run.settle(settle)
             except UnreachableGripError:
                 sim["unreached"] += 1
                 return None
-            run = scene["run"]
-            run.settle(settle)
+            except SimulationError:  # the next stop places the rod at rest anew
+                sim["time"] += scene["run"].time
+                scene["run"], sim["failed"] = None, sim["failed"] + 1
+                return None
             image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
             sim["frames"] += 1
             obs = observe(image, params, basis)
             return obs.features if obs.valid and obs.visible_fraction >= 1.0 else None
 
         def keep(k, features):
+            at["k"] = k + 1  # the next stop (this one may not have been visited)
             seen.append(features)
             _save_partial(partial, key, seen)
             if progress is not None:
@@ -156,16 +168,17 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
         with signals.deferred() as check_signal:
             atlas = explore(poses, see, spacing, yaw_step, motion_units(explorer),
                             basis_matrix(s), header, seen=list(seen), on_entry=keep,
-                            segments=segments)  # fmt: skip
+                            segments=segments, offsets=offsets)  # fmt: skip
     sim["time"] += scene["run"].time if scene["run"] is not None else 0.0
-    path_m = float(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1).sum())
+    path_m = float(np.linalg.norm(np.diff(atlas.poses[:, :2], axis=0), axis=1).sum())
     atlas.header.update(
         wall_time_s=time.perf_counter() - t0, simulated_time_s=sim["time"],
         resumed_entries=resumed, frames=sim["frames"], unreached=sim["unreached"],
+        simulation_failures=sim["failed"],
         path_length_m=path_m,
         # a real robot at the same speed and settling (placing the rod at each sweep's
         # start not counted)
-        real_robot_time_s=path_m / speed + len(poses) * settle,
+        real_robot_time_s=path_m / speed + len(atlas.poses) * settle,
     )  # fmt: skip
     with atomic_path(out) as tmp:
         atlas.save(tmp)
