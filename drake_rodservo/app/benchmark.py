@@ -15,8 +15,13 @@ marker, as long as its projected static shape (within 3 %); a pose where the arm
 part of the rod at the start or the target is no task of these classes (the servo needs a
 full first frame; ``rodservo experiment occlusion`` is about hidden parts). Each target
 is recorded by driving
-there from the start, so it is reachable by construction; a target the robot did not
-reach (position 1 mm, yaw 1 degree) is reported as ``unreached``, never as a servo result.
+there from the start, so it is reachable by construction. A target that cannot be posed
+so (the robot did not reach it within 1 mm and 1 degree: ``unreached``; Drake's solver
+failed on the way, at every recording speed: ``simulation_failed``; its image holds no
+usable rod, the path having left the rod on another branch than the sampler's static
+shape: ``unobserved``) makes the task **void**: it is kept in tasks.json with its reason,
+never counted as a servo result, and replaced by the class' next task (at most
+MAX_VOID_FRACTION of a class), so each class holds ``--tasks`` posed tasks.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ CLASSES = {
     "unreachable": dict(move=(0.02, 0.08), yaw_deg=(20.0, 40.0), servo_yaw=False),
 }
 REFUSE = ("unreachable",)  # classes whose success is the refusal
+MAX_VOID_FRACTION = 0.2  # void tasks of a class replaced, at most this share of --tasks
 VIEW_MARGIN_PX = 20.0
 
 
@@ -168,18 +174,20 @@ def task_scenario(base: Scenario, task: dict) -> Scenario:
 def run_task(job: dict) -> dict:
     """One benchmark run (in a worker process): record the target, check it, servo. A task
     that cannot run ends as this task's end (unreached, unobserved, target_refused,
-    simulation_failed or task_failed, with its message); the sweep goes on."""
-    from drake_rodservo.core.features import FeatureError
-    from drake_rodservo.core.perception import PerceptionError
+    simulation_failed or task_failed, with its message); the sweep goes on. A target that
+    cannot be posed (recording it fails) makes the task ``void``: no servo result."""
     from drake_rodservo.run.servo import run_servo
-    from drake_rodservo.run.target import GripNotReachedError, record_target
-    from drake_rodservo.sim.motion import SimulationError, UnreachableGripError
+    from drake_rodservo.run.target import record_target
 
     s = task_scenario(load_scenario(text=job["scenario"]), job["task"])
     t0 = time.perf_counter()
     result = {**job["task"], "estimator": s.estimator.kind, "converged": False}
     try:
         target = record_target(s)
+    except Exception as e:  # not posed: void, unless a bug
+        end = _failed_end(e)
+        return {**result, **end, "void": end["end_reason"] != "task_failed"}
+    try:
         if job.get("atlas") is not None:
             from drake_rodservo.run.atlas import UnreachableTargetError, guided_servo
 
@@ -191,16 +199,8 @@ def run_task(job: dict) -> dict:
                         "wall_time_s": time.perf_counter() - t0}  # fmt: skip
         else:
             run = run_servo(s, target)
-    except GripNotReachedError as e:
-        return {**result, "end_reason": "unreached", "message": str(e)}
-    except PerceptionError as e:  # the sampler saw the whole rod there: should not happen
-        return {**result, "end_reason": "unobserved", "message": str(e)}
-    except (UnreachableGripError, FeatureError) as e:
-        return {**result, "end_reason": "target_refused", "message": str(e)}
-    except SimulationError as e:
-        return {**result, "end_reason": "simulation_failed", "message": str(e)}
-    except Exception as e:  # a bug: recorded with the task, the others still run
-        return {**result, "end_reason": "task_failed", "message": f"{type(e).__name__}: {e}"}
+    except Exception as e:
+        return {**result, **_failed_end(e)}
     m = run.metrics
     return {
         **result,
@@ -238,6 +238,22 @@ def run_task(job: dict) -> dict:
     }
 
 
+def _failed_end(e: Exception) -> dict:
+    """The end reason and message of a task that raised `e`."""
+    from drake_rodservo.core.features import FeatureError
+    from drake_rodservo.core.perception import PerceptionError
+    from drake_rodservo.run.target import GripNotReachedError
+    from drake_rodservo.sim.motion import SimulationError, UnreachableGripError
+
+    for kind, reason in ((GripNotReachedError, "unreached"), (PerceptionError, "unobserved"),
+                         ((UnreachableGripError, FeatureError), "target_refused"),
+                         (SimulationError, "simulation_failed")):  # fmt: skip
+        if isinstance(e, kind):
+            return {"end_reason": reason, "message": str(e)}
+    # a bug: recorded with the task, the others still run
+    return {"end_reason": "task_failed", "message": f"{type(e).__name__}: {e}"}
+
+
 _ATLASES: dict = {}
 
 
@@ -267,20 +283,25 @@ def summarize(results: list[dict]) -> dict:
     """Per class: tasks, converged, success rate with its 95 % interval, medians."""
     summary = {}
     for cls in dict.fromkeys(r["class"] for r in results):
-        rows = [r for r in results if r["class"] == cls]
+        void = [r for r in results if r["class"] == cls and r.get("void")]
+        rows = [r for r in results if r["class"] == cls and not r.get("void")]
         ok = [r for r in rows if r["converged"]]
         refused = [r for r in rows if r["end_reason"] == "unreachable"]
         success = refused if cls in REFUSE else ok
         low, high = wilson_interval(len(success), len(rows))
-        reasons = {}
+        reasons, void_reasons = {}, {}
         for r in rows:
             reasons[r["end_reason"]] = reasons.get(r["end_reason"], 0) + 1
+        for r in void:
+            void_reasons[r["end_reason"]] = void_reasons.get(r["end_reason"], 0) + 1
         summary[cls] = {
-            "tasks": len(rows),
+            "tasks": len(rows),  # posed: the void ones are not servo tasks
+            "void": len(void),  # targets that could not be posed (replaced by the next)
+            "void_reasons": void_reasons,
             "converged": len(ok),
             "refused": len(refused),  # before servoing, by the atlas' verdict
             "success": "refused" if cls in REFUSE else "converged",
-            "success_rate": len(success) / len(rows),
+            "success_rate": len(success) / len(rows) if rows else 0.0,
             "success_rate_ci95": [low, high],
             "end_reasons": reasons,
             "median_servo_steps": _median([r.get("servo_steps") for r in ok]),
@@ -318,15 +339,26 @@ def benchmark(
 
         open_atlas(base, atlas)  # refused here, before any task, if foreign
     with_atlas = {} if atlas is None else {"atlas": str(atlas)}  # none: the cache keys as before
-    jobs = [
-        {"scenario": text, "task": task, **with_atlas}
-        for cls in classes
-        for task in sample_tasks(base, cls, count, seed)
-    ]
     t0 = time.perf_counter()
-    stats: dict = {}
-    results = map_tasks(run_task, jobs, workers=workers, dask=dask, cache=out / "cache",
-                        desc=f"benchmark {base.estimator.kind}", stats=stats)  # fmt: skip
+    stats, results, drawn = {"cached": 0}, [], dict.fromkeys(classes, 0)
+    while True:  # a void task (its target cannot be posed) is replaced by the class' next
+        posed = {cls: sum(1 for r in results if r["class"] == cls and not r.get("void"))
+                 for cls in classes}  # fmt: skip
+        voids = {cls: drawn[cls] - posed[cls] for cls in classes}
+        cap = math.ceil(MAX_VOID_FRACTION * count)
+        more = {cls: count - posed[cls] for cls in classes
+                if posed[cls] < count and voids[cls] <= cap}  # fmt: skip
+        if not more:
+            break
+        jobs = [{"scenario": text, "task": task, **with_atlas} for cls, n in more.items()
+                for task in sample_tasks(base, cls, drawn[cls] + n, seed)[drawn[cls]:]]  # fmt: skip
+        for cls, n in more.items():
+            drawn[cls] += n
+        done: dict = {}
+        results += map_tasks(run_task, jobs, workers=workers, dask=dask, cache=out / "cache",
+                             desc=f"benchmark {base.estimator.kind}", stats=done)  # fmt: skip
+        stats["cached"] += done["cached"]
+    results.sort(key=lambda r: (classes.index(r["class"]), r["index"]))
     wall = time.perf_counter() - t0
     summary = {
         "estimator": base.estimator.kind,
@@ -347,6 +379,12 @@ def benchmark(
     return summary
 
 
+def _void_cell(c: dict) -> str:
+    if not c.get("void"):
+        return "-"
+    return f"{c['void']} (" + ", ".join(f"{k} {v}" for k, v in c["void_reasons"].items()) + ")"
+
+
 def table(summary: dict) -> str:
     """The summary as a Markdown table."""
 
@@ -364,8 +402,8 @@ def table(summary: dict) -> str:
         ),
         "",
         "| class | converged | refused | success rate (95 % CI) | median steps | median final px "
-        "| median shape error mm | median holding px | median wall s | other ends |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| median shape error mm | median holding px | median wall s | other ends | void |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for cls, c in summary["classes"].items():
         lo, hi = c["success_rate_ci95"]
@@ -377,9 +415,11 @@ def table(summary: dict) -> str:
             f"({lo:.2f}-{hi:.2f}) | {fmt(c['median_servo_steps'], '.0f')} | "
             f"{fmt(c['median_final_error_px'])} | {fmt(c['median_true_shape_error_mm'])} | "
             f"{fmt(c['median_holding_error_max_px'])} | {fmt(c['median_wall_time_s'], '.0f')} | "
-            f"{others or '-'} |"
+            f"{others or '-'} | {_void_cell(c)} |"
         )
     lines.append("")
     lines.append("Success: converged and held; in the unreachable class, refused before "
-                 "servoing (by an atlas' verdict).")  # fmt: skip
+                 "servoing (by an atlas' verdict). Void: tasks whose target could not be "
+                 "posed (recording it failed), each replaced by the class' next task, at most "
+                 f"{MAX_VOID_FRACTION:.0%} of a class; not in its count.")  # fmt: skip
     return "\n".join(lines) + "\n"
