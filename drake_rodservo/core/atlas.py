@@ -344,10 +344,15 @@ class Atlas:
 
         - ``reachable``: within the threshold of the shapes the servo can command (the
           entry: the nearest such);
-        - ``unreachable`` (an x, y servo, an atlas with yaw layers): clearly off those
-          (at least twice the threshold), and explained at least twice as well by the
-          shapes of the tool turned (``_turned``: a turn of at least one yaw layer): a
-          shape the robot makes only by turning the tool, which this servo cannot;
+        - ``unreachable`` (an x, y servo, an atlas with yaw layers): off those (beyond
+          the threshold), and explained at least twice as well by the shapes of the tool
+          turned (``_turned``: a turn of at least one yaw layer): a shape the robot makes
+          only by turning the tool, which this servo cannot. (Measured with the atlas of
+          ``--yaw -45 -30 -15 0 15 30 45`` over the wide sector, threshold 2.64 px, on the
+          benchmark's 250 x, y targets and 84 turned tools of seeds 0, 1 (12 a class), 3
+          and 4 (30): the x, y targets within 2.48 px, none with a turned explanation; the
+          turned tools from 2.65 px, 82 of 84 explained at most half as far by the turned
+          shapes. With a margin of twice the threshold, as before, 55 of 84 were refused);
         - ``unknown``: among neither (another branch the exploration did not visit, or a
           region it did not cover): no verdict; a run then servos as without an atlas.
         """
@@ -359,7 +364,7 @@ class Atlas:
         ok, distance, entry, threshold = self._judge(target_curve, candidates, q)
         if ok:
             return Verdict("reachable", distance, entry, threshold)
-        if q == 2 and yaw is not None and self.yaw_spacing > 0 and distance >= 2 * threshold:
+        if q == 2 and yaw is not None and self.yaw_spacing > 0:
             turned = self._turned(target_curve, yaw)
             if turned is not None and turned[0] <= distance / 2:
                 _, entry3, turn = turned
