@@ -101,6 +101,9 @@ def test_guidance_along_the_atlas_lands_on_the_targets_branch():
     robot = TwoBranchRod()
     start = atlas.locate(start_pose, curves(robot.see(start_pose)[None], B)[0])
     assert not robot.snapped
+    # with no rod seen, by the pose alone: an entry at that pose
+    blind = atlas.locate(start_pose + [0.004, 0.0, 0.0], None)
+    assert np.allclose(atlas.poses[blind], start_pose)
     route = atlas.route(start, goal)
     for k in route:
         seen = robot.see(atlas.poses[k])

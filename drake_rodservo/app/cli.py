@@ -489,7 +489,8 @@ def cmd_explore(args) -> int:
     finally:
         bar.close()
     h = atlas.header
-    print(f"atlas {args.out}: {h['entries']} stops, {h['valid']} with the whole rod in view, "
+    print(f"atlas {args.out}: {h['entries']} stops ({h['skipped']} of the lattice skipped "
+          f"beyond the view), {h['valid']} with the whole rod in view, "
           f"{h['branches']} branch(es) along the path; spacing {h['spacing_px']:.1f} px; a "
           f"target within {atlas.threshold_px(2):.1f} px of the shapes it spans is reachable "
           "(x, y servo)\n"

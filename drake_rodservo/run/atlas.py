@@ -240,7 +240,8 @@ class UnreachableTargetError(ValueError):
 
 def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
                  frames_dir: Path | None = None, on_frame=None):  # fmt: skip
-    """Verdict, then (reachable) guidance along the atlas and the servo from there;
+    """Verdict, then (reachable) guidance along the atlas to the target's entry, on to
+    where that entry's plane puts the target (``Verdict.pose``), and the servo from there;
     raises UnreachableTargetError before any motion for an unreachable one. A target the
     atlas knows nothing of (``unknown``) is servoed as without an atlas; if that servo
     stalls (a local minimum: another branch, or a fold between), the atlas is the way
@@ -260,7 +261,7 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
         with_learned_colors,
     )
     from drake_rodservo.sim.closed_loop import build_closed_loop
-    from drake_rodservo.sim.motion import SceneRun
+    from drake_rodservo.sim.motion import SceneRun, UnreachableGripError
     from drake_rodservo.sim.scene import build_scene, rgb_frame
 
     s = with_learned_colors(s)
@@ -287,29 +288,41 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
         t0, t_sim = time.perf_counter(), run.time
         image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
         obs = observe(image, perception_params(s.perception), feature_basis(s.features))
-        if not obs.valid:
-            raise AtlasError(f"guidance: the frame before it holds no usable rod: {obs.message}")
         pose = np.array(run.command, dtype=float)
         if len(pose) == 2:
             pose = np.r_[pose, math.radians(s.robot.start[2])]
         allowed = set(atlas.commandable(servo_yaw(s)).tolist())
-        B = basis_matrix(s)
-        start = atlas.locate(pose, curves(obs.features[None], B)[0], allowed)
+        # located by pose and shape; by pose alone when the frame holds no usable rod
+        seen = curves(obs.features[None], basis_matrix(s))[0] if obs.valid else None
+        start = atlas.locate(pose, seen, allowed)
         route = atlas.route(start, verdict.entry, allowed)
         q = s.robot.num_commands
         for k in route:
             run.move_to(atlas.poses[k][:q], speed=0.05)
+        end = atlas.poses[verdict.entry]
+        if verdict.pose is not None:  # on, to where the entry's plane puts the target
+            try:
+                run.move_to(verdict.pose[:q], speed=0.05)
+                end = verdict.pose
+            except UnreachableGripError:  # outside the workspace or the arm's reach
+                pass
         run.settle(0.5)
         guided = copy.deepcopy(s)
-        x, y, yaw = atlas.poses[verdict.entry]
+        x, y, yaw = end
         guided.robot.start = [float(x), float(y), math.degrees(yaw)]
-        guided.babbling.steps = 0  # the atlas' J instead (a recovery babbles if it is wrong)
+        try:
+            J0 = atlas.jacobian(verdict.entry, q)
+        except AtlasError:  # too few neighbours there: the servo babbles for J, as without
+            J0 = None
+        if J0 is not None:
+            guided.babbling.steps = 0  # the atlas' J instead (a recovery babbles if wrong)
         validate(guided)
         loop = build_closed_loop(guided, meshcat=meshcat)
         context = loop.diagram.CreateDefaultContext()
         copy_scene_state(run.scene, run.context, loop.scene, context)
-        system = loop.systems.estimator
-        system.set_state(context, system.estimator.initial_state(atlas.jacobian(verdict.entry, q)))
+        if J0 is not None:
+            system = loop.systems.estimator
+            system.set_state(context, system.estimator.initial_state(J0))
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
         guidance_wall = time.perf_counter() - t0
         shift = 0 if before is None else len(before)  # the stall's frames come first
@@ -324,5 +337,7 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
                                      result.message, target.true_centerline, wall,
                                      feature_basis(s.features))  # fmt: skip
     result.metrics.update(metrics, guidance_stops=len(route), guidance_time_s=run.time - t_sim,
-                          guidance_wall_s=guidance_wall)  # fmt: skip
+                          guidance_wall_s=guidance_wall, atlas_jacobian=J0 is not None,
+                          guided_to_plane_pose=end is verdict.pose,
+                          located_by_image=seen is not None)  # fmt: skip
     return result
