@@ -85,6 +85,10 @@ def test_a_target_on_either_branch_is_reachable_and_a_foreign_one_is_refused():
         entry = atlas.features[v.entry]
         # the nearest entry is on the target's branch (the other is 40 px away)
         assert np.linalg.norm(curves(entry[None], B)[0] - target) < 10.0
+        # its plane puts the target at the target's pose (the fake is linear on a branch),
+        # nearer than the entry itself is
+        assert np.hypot(*(v.pose[:2] - pose[:2])) < 1e-6 and v.pose[2] == 0.0
+        assert np.hypot(*(atlas.poses[v.entry, :2] - pose[:2])) > 1e-3
     foreign = curves((rod.on(pose, False) + np.tile([0.0, 25.0], BASIS.size // 2))[None], B)[0]
     v = atlas.verdict(foreign, yaw=0.0)
     assert v.kind == "unknown" and v.distance_px > atlas.threshold_px(2)  # no yaw layers
@@ -251,3 +255,13 @@ def test_a_sweep_turns_back_where_the_rod_leaves_the_view():
     held = [None if a < edge else 1 for a in angle]
     visited = visited_stops(segments, offsets, held)
     assert np.array_equal(poses[visited], atlas.poses)  # the same cut from what was seen
+    # the rod hidden about the middle and seen only beyond 0.4 rad: that side is swept
+    # until it leaves the view again (past 1.0 rad), the side never seen whole
+    held = [1 if 0.4 < a < 1.0 else None for a in angle]
+    visited = visited_stops(segments, offsets, held)
+    for k in np.unique(segments):
+        on = segments == k
+        assert angle[on & visited].min() == pytest.approx(angle[on].min())  # never seen
+        beyond = on & (angle > 1.0)
+        if beyond.any():  # seen, then out of view past 1.0: cut within OUT_OF_VIEW_STOPS
+            assert (beyond & visited).sum() <= 2 * OUT_OF_VIEW_STOPS

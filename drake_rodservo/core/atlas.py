@@ -105,10 +105,14 @@ def ring_sweeps(clamp, tangent: float, radii: tuple[float, float], half_angle: f
 
 class ViewCut:
     """Where a sweep turns back: going out from a ring's middle on one side (offsets of
-    ``ring_sweeps``), after OUT_OF_VIEW_STOPS stops in a row with no usable rod (out of
-    the camera's view, or of the arm's reach), the stops farther out on that side are not
-    visited; the sweep turns back from the last one. So the robot finds from its own
-    images the sector it sees, and spends no stops beyond it: the lattice can be wide."""
+    ``ring_sweeps``), once the rod has been seen (on that side, or at the middle) and then
+    OUT_OF_VIEW_STOPS stops in a row held no usable rod (out of the camera's view, or of
+    the arm's reach), the stops farther out on that side are not visited; the sweep turns
+    back from the last one. So the robot finds from its own images the sector it sees, and
+    spends few stops beyond it: the lattice can be wide. A side where the rod was never
+    seen is swept whole: with the tool turned by -30 degrees or more the arm hides the rod
+    about the middle and it comes into view only past 30-40 degrees (cut there after 3
+    stops, those layers held no usable rod at all)."""
 
     def __init__(self, segments, offsets):
         self.segments, self.offsets = np.asarray(segments), np.asarray(offsets)
@@ -119,17 +123,23 @@ class ViewCut:
         if self.segments[k] != self._segment:
             self._segment = self.segments[k]
             self._limit, self._reached, self._run = {}, {1: 0, -1: 0}, {1: 0, -1: 0}
+            self._seen = {1: False, -1: False}
         side = int(np.sign(self.offsets[k]))
         return side == 0 or abs(int(self.offsets[k])) <= self._limit.get(side, np.inf)
 
     def saw(self, k: int, usable: bool) -> None:
         """What visited stop k held (a usable rod or not)."""
         side, out = int(np.sign(self.offsets[k])), abs(int(self.offsets[k]))
-        if side == 0 or out <= self._reached[side]:
+        if side == 0:
+            if usable:
+                self._seen = {1: True, -1: True}
+            return
+        if out <= self._reached[side]:
             return  # only a stop farther out than any before counts
         self._reached[side] = out
+        self._seen[side] |= usable
         self._run[side] = 0 if usable else self._run[side] + 1
-        if self._run[side] >= OUT_OF_VIEW_STOPS:
+        if self._seen[side] and self._run[side] >= OUT_OF_VIEW_STOPS:
             self._limit[side] = out
 
 
