@@ -287,7 +287,8 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
             metrics["after_stall"] = True
         t0, t_sim = time.perf_counter(), run.time
         image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
-        obs = observe(image, perception_params(s.perception), feature_basis(s.features))
+        params, basis = perception_params(s.perception), feature_basis(s.features)
+        obs = observe(image, params, basis)
         pose = np.array(run.command, dtype=float)
         if len(pose) == 2:
             pose = np.r_[pose, math.radians(s.robot.start[2])]
@@ -303,9 +304,15 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
         if verdict.pose is not None:  # on, to where the entry's plane puts the target
             try:
                 run.move_to(verdict.pose[:q], speed=0.05)
+                run.settle(0.5)
                 end = verdict.pose
             except UnreachableGripError:  # outside the workspace or the arm's reach
                 pass
+            there = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
+            if end is verdict.pose and not observe(there, params, basis).valid:
+                # no usable rod there (the arm hides it?): back to the entry, where it was
+                run.move_to(atlas.poses[verdict.entry][:q], speed=0.05)
+                end = atlas.poses[verdict.entry]
         run.settle(0.5)
         guided = copy.deepcopy(s)
         x, y, yaw = end
