@@ -304,7 +304,6 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
         if verdict.pose is not None:  # on, to where the entry's plane puts the target
             try:
                 run.move_to(verdict.pose[:q], speed=0.05)
-                run.settle(0.5)
                 end = verdict.pose
             except UnreachableGripError:  # outside the workspace or the arm's reach
                 pass
