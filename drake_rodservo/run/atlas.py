@@ -304,14 +304,13 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
         if verdict.pose is not None:  # on, to where the entry's plane puts the target
             try:
                 run.move_to(verdict.pose[:q], speed=0.05)
-                end = verdict.pose
+                there = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
+                if observe(there, params, basis).valid:
+                    end = verdict.pose
+                else:  # no usable rod there (the arm hides it?): back to the entry
+                    run.move_to(end[:q], speed=0.05)
             except UnreachableGripError:  # outside the workspace or the arm's reach
                 pass
-            there = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
-            if end is verdict.pose and not observe(there, params, basis).valid:
-                # no usable rod there (the arm hides it?): back to the entry, where it was
-                run.move_to(atlas.poses[verdict.entry][:q], speed=0.05)
-                end = atlas.poses[verdict.entry]
         run.settle(0.5)
         guided = copy.deepcopy(s)
         x, y, yaw = end
