@@ -362,7 +362,7 @@ class Atlas:
           entry: the nearest such; the pose: where its plane puts the target, the
           entry's pose plus the fitted step: on the benchmark's targets of seeds 3 and 4
           within 0.6-0.9 mm of the target's grip pose (median; 90 % within 2.5 mm) against
-          12-13 mm for the entry's own pose; with yaw, seed 5: 1.5 mm and 1.2 deg, 90 %
+          12-13 mm for the entry's own pose; with yaw, seeds 0, 1, 5: 1.5 mm and 1.2 deg, 90 %
           within 8.9 mm and 11 deg);
         - ``unreachable`` (an x, y servo, an atlas with yaw layers): off those (beyond
           the threshold), and explained at least twice as well by the shapes of the tool

@@ -49,7 +49,7 @@ ROBOT_FREE = ("start", "num_commands")  # robot keys an atlas does not depend on
 MODEL_FILES = ("ur5/ur5.sdf", "clamp.sdf", "table.sdf", "scene.dmd.yaml")  # what is drawn
 HALF_ANGLE = 1.8  # rad about the clamp's tangent, each way; each sweep turns back where the
 # rod leaves the view (core.atlas.ViewCut). At 0.9 (the last atlas) the sector missed the
-# seen side past 52 deg, where 15 of 30 far targets of seed 3 lie, and spent 40 % of its
+# seen side past 52 deg, where 15 of 30 far targets of seed 3 lie, and spent 30 % of its
 # stops on the side the camera does not see (below -20 deg)
 INNER_MARGIN, OUTER_MARGIN = 0.04, 0.01  # m inside the workspace (as the benchmark's tasks)
 
