@@ -535,19 +535,18 @@ def explore(poses, see, spacing: float, yaw_spacing: float, motion_units, basis_
     not (to save progress)."""
     poses = np.asarray(poses, dtype=float)
     segments = np.zeros(len(poses), int) if segments is None else np.asarray(segments)
-    cut = ViewCut(segments, offsets) if offsets is not None else None
-    features, visited = list(seen or []), []
+    # no offsets: every stop at its ring's middle, so the cut visits them all
+    cut = ViewCut(segments, np.zeros(len(poses), int) if offsets is None else offsets)
+    features, visited = list(seen or []), np.zeros(len(poses), dtype=bool)
     for k in range(len(poses)):
-        visit = cut is None or cut.visits(k)
+        visited[k] = cut.visits(k)
         if k >= len(features):
-            features.append(None if not visit or (s := see(poses[k])) is None
-                            else np.asarray(s, dtype=float))  # fmt: skip
+            s = see(poses[k]) if visited[k] else None
+            features.append(None if s is None else np.asarray(s, dtype=float))
             if on_entry is not None:
                 on_entry(k, features[-1])
-        if visit and cut is not None:
+        if visited[k]:
             cut.saw(k, features[k] is not None)
-        visited.append(visit)
-    visited = np.array(visited, dtype=bool)
     p = next((len(f) for f in features if f is not None), None)
     if p is None:
         raise AtlasError("no frame of the exploration held a usable rod")
