@@ -30,6 +30,7 @@ import copy
 import json
 import math
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -289,11 +290,8 @@ def summarize(results: list[dict]) -> dict:
         refused = [r for r in rows if r["end_reason"] == "unreachable"]
         success = refused if cls in REFUSE else ok
         low, high = wilson_interval(len(success), len(rows))
-        reasons, void_reasons = {}, {}
-        for r in rows:
-            reasons[r["end_reason"]] = reasons.get(r["end_reason"], 0) + 1
-        for r in void:
-            void_reasons[r["end_reason"]] = void_reasons.get(r["end_reason"], 0) + 1
+        reasons = dict(Counter(r["end_reason"] for r in rows))
+        void_reasons = dict(Counter(r["end_reason"] for r in void))
         summary[cls] = {
             "tasks": len(rows),  # posed: the void ones are not servo tasks
             "void": len(void),  # targets that could not be posed (replaced by the next)
@@ -341,11 +339,11 @@ def benchmark(
     with_atlas = {} if atlas is None else {"atlas": str(atlas)}  # none: the cache keys as before
     t0 = time.perf_counter()
     stats, results, drawn = {"cached": 0}, [], dict.fromkeys(classes, 0)
+    cap = math.ceil(MAX_VOID_FRACTION * count)
     while True:  # a void task (its target cannot be posed) is replaced by the class' next
         posed = {cls: sum(1 for r in results if r["class"] == cls and not r.get("void"))
                  for cls in classes}  # fmt: skip
         voids = {cls: drawn[cls] - posed[cls] for cls in classes}
-        cap = math.ceil(MAX_VOID_FRACTION * count)
         more = {cls: count - posed[cls] for cls in classes
                 if posed[cls] < count and voids[cls] <= cap}  # fmt: skip
         if not more:
