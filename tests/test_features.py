@@ -166,7 +166,25 @@ def test_eq7_literal_equals_qr_when_well_conditioned_and_degrades_when_not():
     _, qr = fit_batch(points, rho, good)
     _, literal = fit_batch_normal_equations(points, rho, good)
     np.testing.assert_allclose(literal, qr, rtol=1e-6)
-    bad = FeatureBasis("polynomial", 12)
+    bad = FeatureBasis("polynomial", 10)  # cond(B^T B) about 4e14: a few digits left
     _, qr = fit_batch(points, rho, bad)
     _, literal = fit_batch_normal_equations(points, rho, bad)
     assert np.all(literal >= qr * (1 - 1e-9))  # QR is the least-squares optimum
+
+
+def test_eq7_literal_on_a_singular_normal_matrix_is_the_projects_error_on_every_blas():
+    """cond(B^T B) beyond 1 / eps (polynomial order 12: about 4e17), or a degenerate
+    sample (every point at one rho, B^T B of rank 1), is a FeatureError that names the
+    normal matrix, never a bare LinAlgError or a meaningless inverse (which of the two
+    np.linalg.inv gives depends on the BLAS kernel)."""
+    from drake_rodservo.core.features import fit_batch_normal_equations
+
+    rng = np.random.default_rng(1)
+    points = rng.normal(100, 10, (3, 50, 2))
+    with pytest.raises(FeatureError, match=r"normal matrix B\^T B \(polynomial, order 12\)"):
+        fit_batch_normal_equations(
+            points, np.tile(np.linspace(0, 1, 50), (3, 1)), FeatureBasis("polynomial", 12)
+        )
+    for name in ("polynomial", "bezier", "bspline"):
+        with pytest.raises(FeatureError, match="condition number"):
+            fit_batch_normal_equations(points, np.full((3, 50), 0.4), FeatureBasis(name, 6))

@@ -19,6 +19,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from drake_rodservo.core.linalg import SingularMatrixError, solve
+
 
 @lru_cache(maxsize=32)
 def _uniform_matrix(basis, num_points: int) -> np.ndarray:
@@ -41,8 +43,8 @@ def damped_command(J: np.ndarray, e: np.ndarray, lam: float) -> np.ndarray:
         raise ControlError("J, e or lambda is not finite")
     phi = lam * np.eye(J.shape[1]) + J.T @ J  # eq. (30)
     try:
-        return -np.linalg.solve(phi, J.T @ e)
-    except np.linalg.LinAlgError as err:
+        return -solve(phi, J.T @ e, "Phi = lambda I + J^T J")
+    except SingularMatrixError as err:
         raise ControlError(
             f"Phi = lambda I + J^T J is singular (lambda = {lam}); J has rank "
             f"{np.linalg.matrix_rank(J)} of {J.shape[1]}"
@@ -137,8 +139,8 @@ def constrained_command(
             A, b = G[list(rows)], h[list(rows)]
             kkt = np.block([[H, A.T], [A, np.zeros((size, size))]])
             try:
-                sol = np.linalg.solve(kkt, np.r_[-g, b])
-            except np.linalg.LinAlgError:
+                sol = solve(kkt, np.r_[-g, b], "the KKT matrix of eq. (28)")
+            except SingularMatrixError:
                 continue  # dependent rows (e.g. both sides of one bound)
             dr, multipliers = sol[:q], sol[q:]
             if not np.all(G @ dr <= h + tol):

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drake_rodservo.core.linalg import solve
+
 
 class EstimatorError(ValueError):
     """Bad input to an estimator (NaN, wrong size); the message names it."""
@@ -38,14 +40,14 @@ def measurement_matrix(dr: np.ndarray, p: int) -> np.ndarray:
 
 
 def _symmetric_pd(P: np.ndarray, floor: float) -> np.ndarray:
-    """P symmetrised; if round-off made it indefinite, its eigenvalues raised to `floor`."""
+    """P symmetrised; if round-off took an eigenvalue below `floor`, the eigenvalues raised
+    to `floor`. The test is on the eigenvalues, not on whether a Cholesky factorisation
+    happens to succeed (which differs between BLAS kernels near singularity)."""
     P = 0.5 * (P + P.T)
-    try:
-        np.linalg.cholesky(P)
+    if np.linalg.eigvalsh(P)[0] >= floor:
         return P
-    except np.linalg.LinAlgError:
-        w, V = np.linalg.eigh(P)
-        return (V * np.maximum(w, floor)) @ V.T
+    w, V = np.linalg.eigh(P)
+    return (V * np.maximum(w, floor)) @ V.T
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -145,7 +147,7 @@ class _EstimatorBase:
         Pyy = dr @ PMt.reshape(p, q, p)  # [i, j] = sum_b dr_b (P M^T)[(i, b), j]
         Pyy.flat[:: p + 1] += W
         y_hat = x.reshape(p, q) @ dr
-        K = np.linalg.solve(Pyy, PMt.T).T  # Kalman gain P_xy P_yy^-1 (Pyy symmetric)
+        K = solve(Pyy, PMt.T, "the innovation covariance P_yy").T  # Kalman gain P_xy P_yy^-1
         x_new = x + K @ (ds - y_hat)
         P_new = P_pred - K @ Pyy @ K.T
         return x_new, _symmetric_pd(P_new, self.covariance_floor)

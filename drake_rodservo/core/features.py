@@ -32,6 +32,8 @@ from scipy.interpolate import BSpline
 from scipy.linalg import lapack
 from scipy.special import comb
 
+from drake_rodservo.core.linalg import MACHINE_RCOND, SingularMatrixError, inverse, solve
+
 BASES = ("polynomial", "bezier", "nurbs", "sinusoidal", "bspline")
 
 
@@ -219,7 +221,7 @@ def fit_partial(
         info_prior = g.T @ g / prior_std**2
         info = (b.T * w) @ b / point_std**2 + info_prior
         rhs = (b.T * w) @ points / point_std**2 + info_prior @ prior.reshape(-1, 2)
-        control = np.linalg.solve(info, rhs)
+        control = _solve_or_refuse(info, rhs, "the partial view's information matrix")
     recon = b @ control
     seen = w > 0
     residual = float(np.linalg.norm(points[seen] - recon[seen], axis=1).mean())
@@ -234,7 +236,7 @@ def fit_batch(points: np.ndarray, rho: np.ndarray, basis: FeatureBasis):
     r_diag = np.abs(np.diagonal(r, axis1=-2, axis2=-1))
     if np.any(r_diag.min(axis=-1) < 1e-12 * r_diag.max(axis=-1)):
         raise FeatureError(f"rho: the {basis.name} design matrix is rank deficient for some rows")
-    control = np.linalg.solve(r, np.swapaxes(q, -1, -2) @ points)
+    control = np.linalg.solve(r, np.swapaxes(q, -1, -2) @ points)  # R's rank checked above
     recon = b @ control
     residuals = np.mean(np.linalg.norm(points - recon, axis=-1), axis=-1)
     return control.reshape(control.shape[0], -1), residuals
@@ -247,9 +249,25 @@ def fit_batch_normal_equations(points: np.ndarray, rho: np.ndarray, basis: Featu
     points, rho = _check_centerline(points, rho, basis)
     b = basis.matrix(rho)
     bt = np.swapaxes(b, -1, -2)
-    control = np.linalg.inv(bt @ b) @ bt @ points  # eq. (7)
+    what = f"eq. (7)'s normal matrix B^T B ({basis.name}, order {basis.order})"
+    # eq. (7): refused only where the explicit inverse carries no digit (cond > 1 / eps)
+    control = _inverse_or_refuse(bt @ b, what) @ bt @ points
     residuals = np.mean(np.linalg.norm(points - b @ control, axis=-1), axis=-1)
     return control.reshape(control.shape[0], -1), residuals
+
+
+def _solve_or_refuse(a, b, what):
+    try:
+        return solve(a, b, what)
+    except SingularMatrixError as err:
+        raise FeatureError(str(err)) from err
+
+
+def _inverse_or_refuse(a, what):
+    try:
+        return inverse(a, what, rcond=MACHINE_RCOND)
+    except SingularMatrixError as err:
+        raise FeatureError(str(err)) from err
 
 
 def reconstruct(features: np.ndarray, rho: np.ndarray, basis: FeatureBasis) -> np.ndarray:

@@ -40,6 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drake_rodservo.core.linalg import solve
+
 CRITERIA = ("fix", "ise", "iae", "jeu", "trust")
 SCALINGS = ("fixed", "bound")
 
@@ -51,9 +53,9 @@ class GainError(ValueError):
 def _terms(J, e_prev, lam):
     J, e_prev = np.asarray(J, dtype=float), np.asarray(e_prev, dtype=float)
     phi = lam * np.eye(J.shape[1]) + J.T @ J
-    g = np.linalg.solve(phi, J.T @ e_prev)  # Phi^-1 J^T e
+    g = solve(phi, J.T @ e_prev, "Phi = lambda I + J^T J")  # Phi^-1 J^T e
     dr = -g  # eq. (30)
-    ddr = np.linalg.solve(phi, g)  # d dr / d lambda = Phi^-2 J^T e
+    ddr = np.linalg.solve(phi, g)  # Phi checked above; d dr / d lambda = Phi^-2 J^T e
     e_next = e_prev + J @ dr  # eq. (26)
     return dr, ddr, e_next
 
@@ -191,6 +193,6 @@ class GainAdapter:
                 lam = max(lam, self.lambda0 * bound_gain(J, e_prev, self.bound, self.eps))
                 d = self.d * bound_rate(J, self.bound)
             lam = self.step(lam, J, e_prev, d)
-        except (ValueError, np.linalg.LinAlgError):  # GainError is a ValueError
+        except ValueError:  # GainError and SingularMatrixError are ValueErrors
             pass
         return np.array([lam, d, 1.0])

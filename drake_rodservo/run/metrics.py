@@ -7,6 +7,7 @@ import numpy as np
 from drake_rodservo.config.build import command_bound
 from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.features import FeatureBasis
+from drake_rodservo.core.linalg import solve
 from drake_rodservo.run.history import History
 
 
@@ -32,7 +33,7 @@ def theorem1_radius(J: np.ndarray, lam: float, bound) -> float:
     eps_r = ||bound|| (the largest ||dr||); in the features' units (px)."""
     J = np.asarray(J, dtype=float)
     JtJ = J.T @ J
-    L = J @ np.linalg.solve(lam * np.eye(J.shape[1]) + JtJ, J.T)
+    L = J @ solve(lam * np.eye(J.shape[1]) + JtJ, J.T, "Phi = lambda I + J^T J")
     eps_r2 = float(np.sum(np.asarray(bound, dtype=float) ** 2))
     return float(
         np.sqrt(eps_r2 * np.linalg.eigvalsh(JtJ)[-1] / (2 * np.linalg.eigvalsh(L)[-1] + 1))

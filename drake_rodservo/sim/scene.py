@@ -46,6 +46,7 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from drake_rodservo.config.build import rod_geometry, start_command, workspace_guard
 from drake_rodservo.config.scenario import MODELS_DIR, Scenario
+from drake_rodservo.core.linalg import solve
 from drake_rodservo.core.rod_statics import static_equilibrium
 from drake_rodservo.sim import ur5_model
 from drake_rodservo.sim.camera_noise import CameraNoise
@@ -216,7 +217,7 @@ def solve_ur5_ik(
             plant.world_frame(),
             plant.world_frame(),
         )
-        dq = np.linalg.solve(J.T @ J + 1e-6 * np.eye(6), J.T @ err)
+        dq = solve(J.T @ J + 1e-6 * np.eye(6), J.T @ err, "the damped IK's J^T J + 1e-6 I")
         q = q + dq * min(1.0, 0.2 / max(np.abs(dq).max(), 1e-12))
     raise ValueError(
         f"the UR5 cannot reach the grip pose at {p} (IK residual {np.linalg.norm(err):.2e})"
