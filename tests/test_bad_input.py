@@ -210,7 +210,7 @@ def test_a_signal_within_a_deferred_block_waits_for_the_check():
     import os
     import signal
 
-    from drake_rodservo.app import signals
+    from drake_rodservo.io import signals
 
     with signals.handled_signals():
         with pytest.raises(signals.Interrupted) as raised:

@@ -1,4 +1,4 @@
-"""The cores and the config factories import and servo with pydrake made unimportable."""
+"""The cores, the io plumbing and the config factories import and servo without pydrake."""
 
 import subprocess
 import sys
@@ -19,8 +19,10 @@ SCRIPT = textwrap.dedent(
     import importlib, pkgutil
     import numpy as np
     import drake_rodservo.core as core
-    for info in pkgutil.iter_modules(core.__path__):
-        importlib.import_module(f"drake_rodservo.core.{info.name}")
+    import drake_rodservo.io as plumbing
+    for package in (core, plumbing):
+        for info in pkgutil.iter_modules(package.__path__):
+            importlib.import_module(f"{package.__name__}.{info.name}")
     from drake_rodservo.config.build import load_scenario, servo_params
     from drake_rodservo.core import servo
     sys.path.insert(0, sys.argv[1])

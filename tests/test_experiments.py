@@ -59,7 +59,7 @@ def test_gain_map_plot_marks_each_cell(tmp_path):
 
 def test_gain_scenario_is_the_papers_in_its_units_and_unit_free_in_the_default():
     from drake_rodservo.app.experiments import IVE_D_FACTOR, gain_scenario
-    from drake_rodservo.app.reproduce import regime_scenario
+    from drake_rodservo.app.regimes import regime_scenario
 
     paper = gain_scenario(regime_scenario("paper"), "ISE")
     assert (paper.gain.scaling, paper.gain.lambda0, paper.gain.d) == ("fixed", 7.2, 0.001)

@@ -9,9 +9,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from drake_rodservo.app.cli import main
-from drake_rodservo.app.outputs import lock_folder, prepare_run_folder
 from drake_rodservo.config.build import load_scenario
 from drake_rodservo.config.scenario import ScenarioError
+from drake_rodservo.io.outputs import lock_folder, prepare_run_folder
 
 BOMB = (
     'a: &a ["x","x","x","x","x","x","x","x","x"]\n'
@@ -108,7 +108,7 @@ def test_a_folder_being_written_is_refused_to_a_second_writer(tmp_path):
     folder = prepare_run_folder(tmp_path / "out")
     lock_folder(folder)  # held by this process until it exits
     code = (
-        "import sys\nfrom drake_rodservo.app.outputs import prepare_run_folder, OutputError\n"
+        "import sys\nfrom drake_rodservo.io.outputs import prepare_run_folder, OutputError\n"
         "try:\n    prepare_run_folder(sys.argv[1])\nexcept OutputError as e:\n"
         "    print(e)\n    sys.exit(2)\n"
     )
@@ -124,7 +124,8 @@ def test_every_cli_number_is_a_finite_value_in_range_or_a_named_refusal(text):
     import argparse
     import math
 
-    from drake_rodservo.app.cli import _number, _whole
+    from drake_rodservo.app.commands.common import number as _number
+    from drake_rodservo.app.commands.common import whole as _whole
 
     for parse, low, high in ((_number("positive", 0.001, 1.0), 0.001, 1.0),
                              (_number("any", -360.0, 360.0), -360.0, 360.0),
@@ -141,7 +142,7 @@ def test_a_failed_image_write_is_an_error_and_leaves_no_file(tmp_path, monkeypat
     import cv2
     import numpy as np
 
-    from drake_rodservo.app.outputs import OutputError, write_image
+    from drake_rodservo.io.outputs import OutputError, write_image
 
     monkeypatch.setattr(cv2, "imwrite", lambda *a, **k: False)  # as on a full disk
     with pytest.raises(OutputError, match="could not write image"):

@@ -37,10 +37,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from scipy.stats import binomtest
 
-from drake_rodservo.app.outputs import write_text
 from drake_rodservo.config.build import load_scenario, rod_geometry, validate, workspace_guard
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core.rod_statics import chain_points, static_equilibrium
+from drake_rodservo.io.outputs import write_text
 
 CLASSES = {
     "small": dict(move=(0.02, 0.08), yaw_deg=(0.0, 0.0)),

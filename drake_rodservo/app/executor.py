@@ -10,7 +10,7 @@ where it stopped and results of other code are never mixed in; entries are writt
 atomically, and a corrupt one is set aside (named) and recomputed. A task's result depends
 only on the task (its seed), never on the executor or the order. On a signal the pool's
 workers are ended at once (what finished is cached); they ignore the terminal's signals
-and die with their parent (``app.signals.worker_init``).
+and die with their parent (``io.signals.worker_init``).
 """
 
 from __future__ import annotations
@@ -30,8 +30,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from drake_rodservo import __version__
-from drake_rodservo.app.outputs import write_text
-from drake_rodservo.app.signals import worker_init
+from drake_rodservo.io.outputs import write_text
+from drake_rodservo.io.signals import worker_init
 
 
 def default_workers() -> int:

@@ -23,7 +23,6 @@ from pathlib import Path
 import numpy as np
 
 from drake_rodservo.app import plots
-from drake_rodservo.app.outputs import write_text
 from drake_rodservo.app.report import save_result
 from drake_rodservo.config.build import (
     babbling_motions,
@@ -38,6 +37,7 @@ from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core import servo
 from drake_rodservo.core.features import BASES, FeatureBasis, fit_batch
 from drake_rodservo.core.perception import PerceptionError, extract_centerline
+from drake_rodservo.io.outputs import write_text
 from drake_rodservo.run.metrics import t1_open_loop
 from drake_rodservo.run.servo import run_servo, run_servos
 from drake_rodservo.run.target import record_target
@@ -641,7 +641,7 @@ def with_choice(s: Scenario, key: str, value) -> Scenario:
 def measured_noise(s: Scenario) -> float:
     """W of `rodservo noise` for s's perception and camera: the calibration pull from the
     regime's own start (none of the evaluated runs), without the camera noise."""
-    from drake_rodservo.app.reproduce import regime_scenario
+    from drake_rodservo.app.regimes import regime_scenario
 
     quiet = copy.deepcopy(s)
     quiet.camera.noise_std = 0.0
@@ -652,7 +652,7 @@ def measured_noise(s: Scenario) -> float:
 
 def _sensitivity_run(job: dict) -> dict:
     from drake_rodservo.app.benchmark import task_scenario
-    from drake_rodservo.app.reproduce import perturbed, regime_scenario
+    from drake_rodservo.app.regimes import perturbed, regime_scenario
 
     task = job["task"]
     st = task_scenario(regime_scenario("paper"), task)
@@ -697,7 +697,7 @@ def paper_sensitivity(out: Path, tasks: int = 5, workers: int | None = None) -> 
     lower median final error). Writes sensitivity.json and .md; returns the choices."""
     from drake_rodservo.app.benchmark import sample_tasks
     from drake_rodservo.app.executor import map_tasks
-    from drake_rodservo.app.reproduce import regime_scenario
+    from drake_rodservo.app.regimes import regime_scenario
 
     calibration = sample_tasks(regime_scenario("paper"), "small", tasks, SENSITIVITY_SEED)
     jobs = [{"key": k, "value": v, "task": t} for k, values in SENSITIVITY.items()

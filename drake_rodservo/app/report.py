@@ -6,9 +6,9 @@ import json
 from pathlib import Path
 
 from drake_rodservo.app import plots
-from drake_rodservo.app.outputs import write_image, write_text
 from drake_rodservo.config.build import command_bound, motion_units
 from drake_rodservo.config.scenario import Scenario, dump_scenario
+from drake_rodservo.io.outputs import write_image, write_text
 from drake_rodservo.run.servo import ServoResult, run_servo
 from drake_rodservo.run.target import Target, record_target
 

@@ -22,22 +22,17 @@ results into REPRODUCTION.md: each claim of Section IV with its status.
 from __future__ import annotations
 
 import copy
-import hashlib
 import json
-import math
 import platform
 import time
 from datetime import date
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from drake_rodservo.config.build import load_scenario, validate
-from drake_rodservo.config.scenario import MODELS_DIR, Scenario
+from drake_rodservo.app.regimes import REGIMES, perturbed, regime_scenario
 
 EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
-REGIMES = ("paper", "fair", "default")
 ESTIMATORS = ("rls", "lkf", "ukf")
 PLANS = {
     "full": {"reps": 10, "feature_frames": 10000, "circle_steps": 600},
@@ -47,33 +42,6 @@ PLANS = {
     # a few short runs, for the test of the executors and the report
     "tiny": {"reps": 1, "feature_frames": 6, "circle_steps": 8},
 }
-TINY = """
-camera: {width: 320, height: 240}
-perception: {opening_kernel: 1, num_points: 40}
-babbling: {steps: 2}
-controller: {max_steps: 3, hold_steps: 0, settle_steps: 1}
-"""
-START_JITTER_M = 0.003
-GAIN_JITTER = 0.01
-NOISE_STD = 1.0
-MAX_STEPS = 900  # servo steps (30 s): converging runs take 100-500; a run still going is not
-
-
-def regime_scenario(regime: str, tiny: bool = False) -> Scenario:
-    """The scenario of a regime (with the tiny plan's short-run settings on top)."""
-    if regime in ("paper", "fair"):
-        data = yaml.safe_load((MODELS_DIR / "paper.scenarios.yaml").read_text())
-        if regime == "fair":  # the open choices set by the sensitivity sweep
-            fair = yaml.safe_load((MODELS_DIR / "paper_fair.scenarios.yaml").read_text())
-            for section, values in fair.items():
-                data.setdefault(section, {}).update(values)
-    elif regime == "default":
-        data = {"camera": {"render_robot": False}}  # the paper's un-occluded view
-    else:
-        raise ValueError(f"regime: unknown {regime!r}; choose one of {REGIMES}")
-    for section, values in (yaml.safe_load(TINY) if tiny else {}).items():
-        data.setdefault(section, {}).update(values)
-    return load_scenario(text=yaml.safe_dump(data))
 
 
 def plan_units(plan: str, only=EXPERIMENTS) -> list[dict]:
@@ -130,28 +98,6 @@ def plan_units(plan: str, only=EXPERIMENTS) -> list[dict]:
                 for r in reps
             ]
     return units
-
-
-def _seed(*parts) -> int:
-    return int(hashlib.sha256(json.dumps(parts).encode()).hexdigest()[:8], 16)
-
-
-def perturbed(s: Scenario, key: tuple, rep: int) -> Scenario:
-    """s with the start jittered, lambda0 scaled and the camera noise seeded for (key, rep);
-    the same for every estimator and criterion of that configuration."""
-    rng = np.random.default_rng(_seed(*key, rep))
-    s = copy.deepcopy(s)
-    angle, radius = rng.uniform(0, 2 * math.pi), START_JITTER_M * math.sqrt(rng.uniform())
-    s.robot.start = [
-        s.robot.start[0] + radius * math.cos(angle),
-        s.robot.start[1] + radius * math.sin(angle),
-        s.robot.start[2],
-    ]
-    s.gain.lambda0 *= 1 + rng.uniform(-GAIN_JITTER, GAIN_JITTER)
-    s.camera.noise_std = NOISE_STD
-    s.camera.noise_seed = int(rng.integers(2**31))
-    s.controller.max_steps = min(s.controller.max_steps, MAX_STEPS)
-    return validate(s)
 
 
 def _servo_metrics(m: dict) -> dict:
@@ -274,7 +220,12 @@ def _features(unit: dict) -> dict:
     """IV-B: reconstruction error (all points, and held out: fit on the even-indexed points,
     measure at the odd ones), and fit time, of every basis and order."""
     from drake_rodservo.app.experiments import FEATURE_VARIANTS, observe_centerlines
-    from drake_rodservo.core.features import FeatureBasis, fit_batch, fit_batch_normal_equations
+    from drake_rodservo.core.features import (
+        FeatureBasis,
+        FeatureError,
+        fit_batch,
+        fit_batch_normal_equations,
+    )
 
     s = regime_scenario("paper", unit["tiny"])  # the paper's perception (FPS sampling)
     points, rhos = observe_centerlines(s, unit["frames"])
@@ -288,7 +239,7 @@ def _features(unit: dict) -> dict:
             try:
                 _, literal = fit_batch_normal_equations(points, rhos, basis)
                 literal_error = float(np.mean(literal))
-            except np.linalg.LinAlgError:  # (B^T B) singular in floating point
+            except FeatureError:  # (B^T B) singular to working precision (cond > 1 / eps)
                 literal_error = None
             s_even, _ = fit_batch(points[:, ::2], rhos[:, ::2], basis)
             held = []

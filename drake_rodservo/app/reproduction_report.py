@@ -530,7 +530,7 @@ def regime_recovers(data: dict, regime: str) -> bool:
     recorded = data.get("meta", {}).get("recovery_attempts", {})
     if regime in recorded:
         return recorded[regime] > 0
-    from drake_rodservo.app.reproduce import regime_scenario
+    from drake_rodservo.app.regimes import regime_scenario
 
     return regime_scenario(regime).recovery.max_attempts > 0
 

@@ -17,10 +17,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from drake_rodservo.app.outputs import atomic_path
 from drake_rodservo.core.features import reconstruct
 from drake_rodservo.core.perception import PerceptionError
 from drake_rodservo.core.servo import observe
+from drake_rodservo.io.outputs import atomic_path
 
 VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
 FRAME_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")

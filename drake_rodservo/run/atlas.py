@@ -20,8 +20,6 @@ import numpy as np
 import yaml
 from threadpoolctl import threadpool_limits
 
-from drake_rodservo.app import signals
-from drake_rodservo.app.outputs import atomic_path
 from drake_rodservo.config.build import (
     feature_basis,
     motion_units,
@@ -43,6 +41,8 @@ from drake_rodservo.core.atlas import (
     visited_stops,
 )
 from drake_rodservo.core.control import ERROR_POINTS
+from drake_rodservo.io import signals
+from drake_rodservo.io.outputs import atomic_path
 
 ATLAS_SECTIONS = ("rod", "camera", "perception", "features", "plant", "occluders", "robot")
 ROBOT_FREE = ("start", "num_commands")  # robot keys an atlas does not depend on

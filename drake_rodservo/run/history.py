@@ -112,7 +112,7 @@ class History:
 
     def save(self, path: Path, **extra: np.ndarray) -> None:
         """Write every field (and `extra` arrays) to a compressed .npz file."""
-        from drake_rodservo.app.outputs import atomic_path
+        from drake_rodservo.io.outputs import atomic_path
 
         with atomic_path(Path(path).with_suffix(".npz")) as tmp:
             np.savez_compressed(tmp, **self.arrays(), **extra)

@@ -18,11 +18,11 @@ import yaml
 from pydrake.systems.analysis import InitializeParams, Simulator
 from threadpoolctl import threadpool_limits
 
-from drake_rodservo.app import signals
-from drake_rodservo.app.outputs import write_image
 from drake_rodservo.config.build import feature_basis, motion_units, servo_params
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core.servo import initial_state, step
+from drake_rodservo.io import signals
+from drake_rodservo.io.outputs import write_image
 from drake_rodservo.run.history import History
 from drake_rodservo.run.metrics import run_metrics
 from drake_rodservo.run.target import (  # noqa: F401 (record_target: re-export)
@@ -108,7 +108,7 @@ def _finish(s, target, loop, context, before: History | None = None, on_step=Non
     try:
         with signals.deferred() as check_signal:
             _run_frames(loop, context, simulator, on_step, share, save_frame, check_signal)
-    except KeyboardInterrupt as e:  # Ctrl-C, SIGTERM, SIGHUP (app.signals)
+    except KeyboardInterrupt as e:  # Ctrl-C, SIGTERM, SIGHUP (io.signals)
         reason, exit_code = "interrupted", signals.exit_code(e)
         message = f"interrupted ({signals.describe(e)}) after {supervisor.frames(context)} frames"
     except SimulationError as e:
@@ -129,7 +129,7 @@ def _finish(s, target, loop, context, before: History | None = None, on_step=Non
 
 def _run_frames(loop, context, simulator, on_step, share, save_frame, check_signal) -> None:
     """Advance frame by frame until the supervisor's end rules end the run; a signal noted
-    meanwhile is raised between frames (``app.signals.deferred``)."""
+    meanwhile is raised between frames (``io.signals.deferred``)."""
     supervisor = loop.supervisor
     while True:
         frame = supervisor.frames(context)

@@ -1,0 +1,201 @@
+"""``rodservo explore``, ``benchmark``, ``experiment`` and ``reproduce``: many runs."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from drake_rodservo.app.commands.common import (
+    add_out,
+    atlas_path,
+    number,
+    positive_int,
+    unique,
+    whole,
+)
+from drake_rodservo.config.build import load_scenario
+from drake_rodservo.io.outputs import (
+    OutputError,
+    prepare_run_folder,
+)
+
+MAX_TASKS = 1000  # benchmark tasks per class
+
+
+EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
+
+
+def cmd_benchmark(args) -> int:
+    """Seeded random reachable tasks per class, in parallel; summary.json, table, plots."""
+    from drake_rodservo.app.benchmark import benchmark, table
+    from drake_rodservo.app.executor import check_dask
+
+    check_dask(args.dask)
+    s = load_scenario(args.scenario)
+    if args.estimator is not None:
+        s.estimator.kind = args.estimator
+    unique(args.classes, "--class")
+    out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
+    summary = benchmark(s, args.classes, args.tasks, args.seed, out, args.workers, args.dask,
+                        atlas_path(args, s))  # fmt: skip
+    print(table(summary))
+    if summary["cached_runs"]:
+        total = len(args.classes) * args.tasks
+        print(f"{summary['cached_runs']} of {total} results came from the cache of an earlier "
+              f"call ({out / 'cache'}); the wall time is this call's")  # fmt: skip
+    print(f"results in {out}/ (summary.json, tasks.json, benchmark.md, benchmark.png)")
+    return 0
+
+
+def cmd_explore(args) -> int:
+    """Explore the workspace from images (run.atlas.explore_scenario); write the atlas."""
+    from tqdm import tqdm
+
+    from drake_rodservo.run.atlas import explore_scenario, lattice
+
+    if args.out.suffix != ".npz":
+        raise OutputError(f"--out {args.out}: an atlas is an .npz file")
+    if args.out.exists() and not args.force:
+        raise OutputError(f"--out {args.out}: exists (--force replaces it)")
+    unique(args.yaw, "--yaw")
+    s = load_scenario(args.scenario)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    total = len(lattice(s, args.spacing, args.yaw)[0])
+    bar = tqdm(total=total, unit="stop", disable=not sys.stderr.isatty(), file=sys.stderr)
+    try:
+        atlas = explore_scenario(s, args.out, args.spacing, args.yaw,
+                                 progress=lambda k, n: bar.update(1))  # fmt: skip
+    finally:
+        bar.close()
+    h = atlas.header
+    print(f"atlas {args.out}: {h['entries']} stops ({h['skipped']} of the lattice skipped "
+          f"beyond the view), {h['valid']} with the whole rod in view, "
+          f"{h['branches']} branch(es) along the path; spacing {h['spacing_px']:.1f} px; a "
+          f"target within {atlas.threshold_px(2):.1f} px of the shapes it spans is reachable "
+          "(x, y servo)\n"
+          f"  {h['wall_time_s']:.0f} s wall for {h['simulated_time_s']:.0f} s simulated; a real "
+          f"robot at the same speed: about {h['real_robot_time_s'] / 60:.1f} min")  # fmt: skip
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    """Section IV with statistics over seeded perturbations; REPRODUCTION.md."""
+    from drake_rodservo.app.executor import check_dask
+    from drake_rodservo.app.reproduce import reproduce
+
+    check_dask(args.dask)
+    out = prepare_run_folder(args.out, force=args.force)
+    cache = args.cache if args.cache is not None else out / ".cache"
+    if cache.exists() and not cache.is_dir():
+        raise OutputError(f"--cache {cache}: is a file, not a folder")
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        probe = cache / f".probe.{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise OutputError(f"--cache {cache}: cannot write there: {e.strerror}") from e
+    plan = "quick" if args.quick else "full"
+    data = reproduce(plan, args.only or EXPERIMENTS, out, args.workers, args.dask, cache)
+    m = data["meta"]
+    print(f"reproduce {plan}: {m['runs']} runs in {m['wall_time_s'] / 60:.1f} min "
+          f"({m['workers']} workers; the runs' own times sum to {m['unit_time_s'] / 60:.1f} "
+          f"min); report {out / 'REPRODUCTION.md'}")  # fmt: skip
+    return 0
+
+
+def cmd_experiment(args) -> int:
+    """The Section IV experiments (app.experiments), one after the other."""
+    from drake_rodservo.app import experiments
+
+    s = load_scenario(args.scenario)
+    out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
+    runs = {
+        "features": lambda: experiments.feature_comparison(s, out / "features", args.frames),
+        "circle": lambda: experiments.jacobian_circle(s, out / "circle", args.steps),
+        "tasks": lambda: experiments.servo_tasks(s, out / "tasks"),
+        "faults": lambda: experiments.fault_cases(s, out / "faults"),
+        "gains": lambda: experiments.gain_comparison(s, out / "gains"),
+        "occlusion": lambda: experiments.occlusion_tasks(
+            s, out / "occlusion", fraction=args.fraction
+        ),
+        "gain-map": lambda: experiments.gain_map(s, out / "gain_map"),
+        "paper-sensitivity": lambda: experiments.paper_sensitivity(out / "paper_sensitivity")[
+            "table"
+        ],
+    }
+    for name in EXPERIMENTS if args.name == "all" else [args.name]:
+        t0 = time.perf_counter()
+        print(runs[name]())
+        print(f"({name}: {time.perf_counter() - t0:.0f} s)\n", flush=True)
+    return 0
+
+
+def register(sub) -> None:
+    """Add this module's commands to the `rodservo` subparsers."""
+    xp = sub.add_parser("explore", help="drive the grip over the workspace and keep the "
+                        "shapes seen: an atlas for --atlas")  # fmt: skip
+    xp.add_argument("--scenario", type=Path, default=None, help="scenario YAML")
+    xp.add_argument("--out", type=Path, default=Path("out/atlas.npz"),
+                    help="atlas file (.npz); an interrupted call resumes")  # fmt: skip
+    xp.add_argument("--spacing", type=number("positive", 0.005, 0.2), default=0.03,
+                    help="lattice step (m), in [0.005, 0.2]")  # fmt: skip
+    xp.add_argument("--yaw", type=number("any", -90.0, 90.0), nargs="+", default=[0.0],
+                    help="tool yaws explored, in degrees from the start's (for q = 3, e.g. "
+                    "-30 -15 0 15 30)")  # fmt: skip
+    xp.add_argument("--force", action="store_true", help="replace an existing atlas")
+    xp.set_defaults(func=cmd_explore)
+
+    bm = sub.add_parser(
+        "benchmark", help="the servo on seeded random reachable tasks (small, large, yaw)"
+    )
+    bm.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: default)")
+    bm.add_argument("--class", dest="classes", nargs="+", default=["small", "large", "yaw"],
+                    choices=["small", "large", "yaw", "far", "unreachable"],
+                    help="task classes (far: 16-30 cm moves; unreachable: the tool turned "
+                    "20-40 deg for the x, y servo, a success is a refusal)")  # fmt: skip
+    bm.add_argument("--atlas", type=Path, default=None,
+                    help="an atlas (`rodservo explore`): judge each target before servoing, "
+                    "guide the reachable ones")  # fmt: skip
+    bm.add_argument("--estimator", choices=["ukf", "lkf", "rls"], default=None)
+    bm.add_argument("--tasks", type=whole(1, MAX_TASKS), default=30,
+                    help=f"tasks per class (at most {MAX_TASKS})")  # fmt: skip
+    bm.add_argument("--seed", type=whole(0, 2**32 - 1), default=0)
+    bm.add_argument("--workers", type=whole(1, 256), default=None, help="default: one per core")
+    bm.add_argument("--dask", default=None,
+                    help="Dask: 'local' (LocalCluster, 127.0.0.1) or tcp://host:port")  # fmt: skip
+    add_out(bm, "out/benchmark")
+    bm.set_defaults(func=cmd_benchmark)
+
+    xp = sub.add_parser("experiment", help="run a Section IV experiment (single runs)")
+    xp.add_argument("name", choices=[*EXPERIMENTS, "occlusion", "gain-map", "paper-sensitivity",
+                                     "all"],
+                    help="all: the Section IV ones; occlusion: the six IV-D tasks with the arm "
+                         "rendered and an occluder mid-span; gain-map: ISE, IAE, JEU over "
+                         "lambda0 x d; paper-sensitivity: the sweep that sets the fair paper "
+                         "regime (all three beyond the paper)")  # fmt: skip
+    xp.add_argument("--scenario", type=Path, default=None)
+    add_out(xp, "out/experiments")
+    xp.add_argument("--frames", type=positive_int, default=2000,
+                    help="centerlines for 'features'")  # fmt: skip
+    xp.add_argument("--steps", type=positive_int, default=600, help="circle steps for 'circle'")
+    xp.add_argument("--fraction", type=number("positive"), default=0.2,
+                    help="of the rod's length the occluder covers, for 'occlusion'")  # fmt: skip
+    xp.set_defaults(func=cmd_experiment)
+
+    rp = sub.add_parser(
+        "reproduce", help="every experiment of Section IV, repeated, with statistics"
+    )
+    rp.add_argument(
+        "--quick", action="store_true", help="2 repetitions instead of 10 (about 10 minutes)"
+    )
+    rp.add_argument("--only", nargs="+", choices=EXPERIMENTS, default=None)
+    rp.add_argument("--workers", type=positive_int, default=None, help="default: one per core")
+    rp.add_argument("--dask", default=None,
+                    help="Dask: 'local' (LocalCluster, 127.0.0.1) or tcp://host:port")  # fmt: skip
+    add_out(rp, "out/reproduce")
+    rp.add_argument("--cache", type=Path, default=None,
+                    help="finished runs, to resume (default: OUT/.cache)")  # fmt: skip
+    rp.set_defaults(func=cmd_reproduce)

@@ -1,0 +1,1 @@
+"""Process plumbing below every layer (no pydrake): signals, atomic outputs."""
