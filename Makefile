@@ -1,15 +1,18 @@
-# Every target sets itself up: it creates .venv if missing and installs the package into it.
+# Every target sets itself up: it creates .venv if missing and installs the package into it,
+# at the versions of the lock file (LOCK=, empty, installs the newest the ranges allow).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+LOCK ?= requirements/py311.lock
+PIP_VERSION := 26.3.1
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench lint lock clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test]"
+	$(BIN)/python -m pip install --quiet "pip==$(PIP_VERSION)"
+	$(BIN)/python -m pip install --quiet $(if $(LOCK),-c $(LOCK)) -e ".[test]"
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -24,6 +27,14 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/ruff check .
+
+# Refresh the lock: the newest versions pyproject.toml's ranges admit on Python 3.11 (uv
+# resolves; pip installs). Run the tests after it, and commit the lock only if they pass.
+lock: $(STAMP)
+	$(BIN)/python -m pip install --quiet uv
+	$(BIN)/uv pip compile pyproject.toml --extra test --upgrade --python-version 3.11 \
+		--python-platform x86_64-manylinux_2_34 --custom-compile-command "make lock" \
+		-o $(LOCK)
 
 clean:
 	rm -rf out .pytest_cache
