@@ -65,6 +65,38 @@ def test_loop_never_reads_the_plant(easy_run):
         for system in loop.systems.all():
             for i in range(system.num_input_ports()):
                 assert loop.diagram.AreConnected(port, system.get_input_port(i)) is False
+    # the true Jacobian (for J's error) is logged, and fed to no servo system
+    assert loop.oracle is not None and "true_jacobian" in loop.loggers
+    truth = loop.oracle.GetOutputPort("true_jacobian")
+    for system in loop.systems.all():
+        for i in range(system.num_input_ports()):
+            assert loop.diagram.AreConnected(truth, system.get_input_port(i)) is False
+
+
+def test_the_oracle_in_the_loop_changes_no_run_and_the_oracle_kind_converges():
+    """Evaluating the true J every 5 frames leaves a UKF run bit for bit the same (its
+    event shares the servo's times); the run's metrics carry J's error; the oracle
+    estimator (J = the truth every frame) converges."""
+    text = """
+babbling: {steps: 24}
+task: {target: [0.475, 0.03, 90.0], name: easy}
+controller: {tolerance_px: 1.5, settle_steps: 5, max_steps: 150, hold_steps: 5}
+"""
+    runs = {}
+    for every in (0, 5):
+        s = load_scenario(text=text + f"estimator: {{oracle_every: {every}}}\n")
+        runs[every] = run_servo(s, record_target(s))
+    a, b = runs[0].history, runs[5].history
+    for name in ("features", "dr", "command", "jacobian", "gain", "true_centerline"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.true_jacobian is None and runs[0].metrics["jacobian_error_median"] is None
+    m = runs[5].metrics
+    assert m["jacobian_error_evaluations"] >= len(b) // 5 - 1
+    assert 0 < m["jacobian_error_median"] < 1.5
+    s = load_scenario(text=text + "estimator: {kind: oracle}\n")
+    oracle = run_servo(s, record_target(s))
+    assert oracle.end_reason == "converged", oracle.message
+    assert oracle.metrics["jacobian_error_median"] == 0.0  # its J is the truth
 
 
 def test_unreachable_target_ends_as_stalled():

@@ -13,7 +13,9 @@ P_, Q_ = 18, 2
 # Settings of the synthetic problems below (the servo's come from the scenario).
 COMMON = dict(initial_covariance=1.0, min_motion=1e-3, deadzone=0.0)
 NOISE = {"ukf": dict(a=1.0, U=1e-4, dU=1e-4, W=0.1), "lkf": dict(Q=1e-4, R=0.1),
-         "rls": dict(forgetting=0.95)}  # fmt: skip
+         "rls": dict(forgetting=0.95), "broyden": dict(alpha=0.1),
+         "window": dict(size=20, min_excitation=0.1)}  # fmt: skip
+KINDS = list(NOISE)
 
 
 def _est(kind, p=P_, q=Q_, **overrides):
@@ -81,7 +83,7 @@ def test_kalman_update_equals_the_textbook_form(rng):
     np.testing.assert_allclose(P_new, P_ref, atol=1e-12)
 
 
-@pytest.mark.parametrize("kind", ["ukf", "lkf", "rls"])
+@pytest.mark.parametrize("kind", KINDS)
 def test_each_estimator_recovers_a_constant_jacobian(kind, rng):
     J_true = rng.normal(0, 2, size=(P_, Q_))
     est = _est(kind)
@@ -95,10 +97,10 @@ def test_each_estimator_recovers_a_constant_jacobian(kind, rng):
     assert err < 0.02
     P = est.covariance(state)
     np.testing.assert_allclose(P, P.T)
-    assert np.linalg.eigvalsh(P).min() > 0
+    assert P.size == 0 or np.linalg.eigvalsh(P).min() > 0  # Broyden and window keep none
 
 
-@pytest.mark.parametrize("kind", ["ukf", "lkf", "rls"])
+@pytest.mark.parametrize("kind", KINDS)
 def test_tiny_motions_are_skipped_and_nan_refused(kind):
     est = _est(kind, 3, 2)
     state = est.initial_state(np.ones((3, 2)))
@@ -127,7 +129,7 @@ def test_unknown_estimator_and_bad_j0():
         _est("rls", 2, 2).initial_state(np.zeros(3))
 
 
-@pytest.mark.parametrize("kind", ["ukf", "lkf", "rls"])
+@pytest.mark.parametrize("kind", KINDS)
 def test_deadzone_skips_small_prediction_errors(kind, rng):
     est = _est(kind, 3, 2, deadzone=0.5)
     J0 = rng.normal(size=(3, 2))
@@ -150,3 +152,54 @@ def test_rls_covariance_winds_up_without_a_bound_and_not_with_one():
         ]
     assert np.linalg.eigvalsh(free.covariance(states[0])).max() > 100
     assert np.linalg.eigvalsh(capped.covariance(states[1])).max() <= 5.0 + 1e-9
+
+
+def test_broyden_meets_the_secant_condition_and_leaves_other_directions(rng):
+    """alpha = 1: J_k dr = ds exactly (Broyden 1965); J_k - J_k-1 is rank one along dr, so
+    J_k v = J_k-1 v for every v orthogonal to dr; alpha scales the correction."""
+    J0, ds, dr = rng.normal(size=(5, 3)), rng.normal(size=5), rng.normal(size=3)
+    full = _est("broyden", 5, 3, alpha=1.0)
+    J1 = full.jacobian(full.update(full.initial_state(J0), ds, dr)[0])
+    np.testing.assert_allclose(J1 @ dr, ds, atol=1e-12)
+    v = np.cross(dr, rng.normal(size=3))
+    np.testing.assert_allclose(J1 @ v, J0 @ v, atol=1e-12)
+    half = _est("broyden", 5, 3, alpha=0.5)
+    J_half = half.jacobian(half.update(half.initial_state(J0), ds, dr)[0])
+    np.testing.assert_allclose(J_half - J0, 0.5 * (J1 - J0), atol=1e-12)
+    with pytest.raises(EstimatorError, match="broyden_alpha"):
+        _est("broyden", alpha=0.0)
+
+
+def test_window_is_least_squares_over_its_motions_and_keeps_unexcited_directions(rng):
+    J_true = rng.normal(size=(4, 2))
+    est = _est("window", 4, 2, size=5)
+    J0 = rng.normal(size=(4, 2))
+    state = est.initial_state(J0)
+    along_x = np.array([0.5, 0.0])
+    state, _ = est.update(state, J_true @ along_x, along_x)  # one axis excited
+    J = est.jacobian(state)
+    np.testing.assert_allclose(J[:, 0], J_true[:, 0], atol=1e-12)  # fitted where excited
+    np.testing.assert_allclose(J[:, 1], J0[:, 1], atol=1e-12)  # kept where not
+    motions = rng.normal(size=(5, 2))
+    noisy = [J_true @ dr + rng.normal(0, 0.1, 4) for dr in motions]
+    for dr, ds in zip(motions, noisy, strict=True):
+        state, _ = est.update(state, ds, dr)
+    ls = np.linalg.lstsq(motions, np.array(noisy), rcond=None)[0].T  # the last 5 only
+    np.testing.assert_allclose(est.jacobian(state), ls, atol=1e-10)
+    emptied = est.inflate(state, 10.0)  # a recovery: the window restarts from J
+    np.testing.assert_array_equal(est.jacobian(emptied), est.jacobian(state))
+    assert not np.any(est.unpack(emptied)[1])
+    with pytest.raises(EstimatorError, match="window_size"):
+        _est("window", size=0)
+
+
+def test_window_follows_a_changed_jacobian_within_its_length(rng):
+    """After N motions on a new J, nothing of the old one is left (a sliding window)."""
+    est = _est("window", 3, 2, size=6)
+    J_old, J_new = rng.normal(size=(3, 2)), rng.normal(size=(3, 2))
+    state = est.initial_state(np.zeros((3, 2)))
+    for J in (J_old, J_new):
+        for _ in range(6):
+            dr = rng.normal(size=2)
+            state, _ = est.update(state, J @ dr, dr)
+    np.testing.assert_allclose(est.jacobian(state), J_new, atol=1e-10)

@@ -19,6 +19,7 @@ from drake_rodservo.core import gains, supervisor
 from drake_rodservo.core.control import HOLD, SCRIPTED, SERVO, bound_command, damped_command
 from drake_rodservo.core.servo import Observation, observe
 from drake_rodservo.sim.camera_noise import CameraNoise
+from drake_rodservo.sim.oracle import TrueJacobian
 from drake_rodservo.sim.scene import PlanarMotionCommand
 from drake_rodservo.sim.systems import (
     FeatureExtractor,
@@ -93,9 +94,10 @@ def test_feature_extractor_latches_the_frame_for_late_readers(scenario):
 # --- JacobianEstimator -----------------------------------------------------------------
 
 
-@pytest.mark.parametrize("kind", ["ukf", "lkf", "rls"])
+@pytest.mark.parametrize("kind", ["ukf", "lkf", "rls", "broyden", "window"])
 def test_estimator_alone_recovers_the_jacobian_of_a_linear_rod(scenario, kind, rng):
     scenario.estimator.kind = kind
+    scenario.estimator.window_min_excitation = 0.3  # these motions are small: 20 x 0.17 units
     params = servo_params(scenario)
     estimator = JacobianEstimator.from_scenario(scenario)
     assert estimator.get_name() == "jacobian_estimator"
@@ -367,15 +369,25 @@ def test_every_system_gives_a_used_context_the_outputs_of_a_fresh_one(params, sc
         PlanarMotionCommand(scenario),
         {"command": [params.r0, params.r0 + [0.3, 0.0], params.r0 + [0.01, 0.02]]},
     )
+    for kind in ("ukf", "broyden", "window", "oracle"):
+        scenario.estimator.kind = kind
+        _assert_cache_consistent(
+            JacobianEstimator.from_scenario(scenario),
+            {
+                "features": s,
+                "valid": [1.0, 0.0, 1.0],
+                "visible_fraction": [1.0, 0.7],
+                "directive": [[0, 0], [1, 0], [0, 10]],
+                "true_jacobian": [np.full(p * q, np.nan), J[0], J[1]],
+                "dr": [[0.3, 0.1], [-0.2, 0.4]],
+            },
+            steps=3,
+        )
+    scenario.estimator.kind = "ukf"
+    chain = _chain_points(scenario)
     _assert_cache_consistent(
-        JacobianEstimator.from_scenario(scenario),
-        {
-            "features": s,
-            "valid": [1.0, 0.0, 1.0],
-            "visible_fraction": [1.0, 0.7],
-            "directive": [[0, 0], [1, 0], [0, 10]],
-            "dr": [[0.3, 0.1], [-0.2, 0.4]],
-        },
+        TrueJacobian.from_scenario(scenario, every=2),
+        {"true_centerline": [chain.reshape(-1), (chain + [0.0, 0.002]).reshape(-1)]},
         steps=3,
     )
     scenario.gain.criterion = "ise"
@@ -404,3 +416,56 @@ def test_every_system_gives_a_used_context_the_outputs_of_a_fresh_one(params, sc
         },
         steps=4,
     )
+
+
+# --- TrueJacobian and the oracle estimator -----------------------------------------------
+
+
+def _chain_points(scenario, grip=None):
+    """The rod's static chain points (fixed end first) at a grip pose (default: the start)."""
+    import math
+
+    from drake_rodservo.config.build import rod_geometry
+    from drake_rodservo.core.rod_statics import chain_points, static_equilibrium
+
+    geo = rod_geometry(scenario.rod)
+    base = np.array(scenario.rod.clamp_position)
+    angle = math.radians(scenario.rod.clamp_angle_deg)
+    x, y, yaw = scenario.robot.start if grip is None else grip
+    theta = static_equilibrium(geo, base, angle, np.array([x, y]), math.radians(yaw))
+    return chain_points(geo, theta, base, angle)
+
+
+def test_true_jacobian_system_evaluates_every_k_frames_and_feeds_the_oracle(scenario):
+    from drake_rodservo.config.build import oracle_params
+    from drake_rodservo.core.oracle import true_jacobian
+
+    oracle = TrueJacobian.from_scenario(scenario, every=3)
+    assert oracle.get_name() == "true_jacobian"
+    context = oracle.CreateDefaultContext()
+    port = oracle.GetOutputPort("true_jacobian")
+    assert np.all(np.isnan(port.Eval(context)))  # before the first evaluation
+    chain = _chain_points(scenario)
+    _fix(oracle, context, true_centerline=chain.reshape(-1))
+    pr = oracle_params(scenario, 3)
+    expected = true_jacobian(pr.geometry, chain, pr.project, pr.basis, pr.num_points,
+                             pr.motion_units, pr.step)  # fmt: skip
+    _step(oracle, context)  # frame 0: evaluated
+    np.testing.assert_array_equal(port.Eval(context), expected.reshape(-1))
+    moved = _chain_points(scenario, [0.47, 0.02, 90.0])
+    _fix(oracle, context, true_centerline=moved.reshape(-1))
+    _step(oracle, context)  # frames 1, 2: held
+    _step(oracle, context)
+    np.testing.assert_array_equal(port.Eval(context), expected.reshape(-1))
+    _step(oracle, context)  # frame 3: evaluated at the new shape
+    assert not np.allclose(port.Eval(context), expected.reshape(-1))
+    assert oracle.failures(context) == 0
+    # the oracle estimator takes it as J; the UKF ignores it
+    for kind, takes in (("oracle", True), ("ukf", False)):
+        scenario.estimator.kind = kind
+        estimator = JacobianEstimator.from_scenario(scenario)
+        c = estimator.CreateDefaultContext()
+        _fix(estimator, c, features=np.zeros(expected.shape[0]), valid=1.0,
+             true_jacobian=expected.reshape(-1), dr=np.zeros(expected.shape[1]))  # fmt: skip
+        J = estimator.GetOutputPort("jacobian").Eval(c)
+        assert np.array_equal(J, expected.reshape(-1)) == takes

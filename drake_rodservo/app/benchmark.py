@@ -34,10 +34,15 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 from scipy.stats import binomtest
 
-from drake_rodservo.config.build import load_scenario, rod_geometry, validate, workspace_guard
+from drake_rodservo.config.build import (
+    load_scenario,
+    project_to_image,
+    rod_geometry,
+    validate,
+    workspace_guard,
+)
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core.rod_statics import chain_points, static_equilibrium
 from drake_rodservo.io.outputs import write_text
@@ -55,17 +60,6 @@ CLASSES = {
 REFUSE = ("unreachable",)  # classes whose success is the refusal
 MAX_VOID_FRACTION = 0.2  # void tasks of a class replaced, at most this share of --tasks
 VIEW_MARGIN_PX = 20.0
-
-
-def project_to_image(s: Scenario, p_W: np.ndarray) -> np.ndarray:
-    """Pixel (u, v) of world points (M, 3) in the scenario's camera (pinhole, fov_y)."""
-    c = s.camera
-    R_WC = Rotation.from_euler("xyz", np.radians(c.rpy_deg)).as_matrix()  # Drake's RPY
-    p_C = (np.asarray(p_W) - np.asarray(c.position)) @ R_WC  # rows: R_CW (p_W - p_WC)
-    f = 0.5 * c.height / math.tan(0.5 * math.radians(c.fov_y_deg))
-    u = f * p_C[:, 0] / p_C[:, 2] + 0.5 * c.width
-    v = f * p_C[:, 1] / p_C[:, 2] + 0.5 * c.height
-    return np.c_[u, v]
 
 
 def rod_in_view(s: Scenario, grip: tuple[float, float, float]) -> bool:
@@ -224,6 +218,10 @@ def run_task(job: dict) -> dict:
         "approach_saturated_fraction": m["approach_saturated_fraction"],
         "approach_gain_first": m["approach_gain_first"],
         "approach_gain_last": m["approach_gain_last"],
+        "held_1s": m["held_1s"],
+        "time_to_threshold_s": m["time_to_threshold_s"],
+        "jacobian_error_median": m["jacobian_error_median"],
+        "jacobian_error_final": m["jacobian_error_final"],
         "wall_time_s": time.perf_counter() - t0,
         **{
             k: m[k]
@@ -280,6 +278,11 @@ def _median(values) -> float | None:
     return float(np.median(values)) if values else None
 
 
+def _iqr(values) -> list[float] | None:
+    values = [v for v in values if v is not None]
+    return [float(np.percentile(values, 25)), float(np.percentile(values, 75))] if values else None
+
+
 def summarize(results: list[dict]) -> dict:
     """Per class: tasks, converged, success rate with its 95 % interval, medians."""
     summary = {}
@@ -311,6 +314,18 @@ def summarize(results: list[dict]) -> dict:
                 [r.get("approach_saturated_fraction") for r in rows]
             ),
             "median_wall_time_s": _median([r.get("wall_time_s") for r in rows]),
+            # the field's protocol (Yu et al. 2023): below the tolerance held for 1 s, the
+            # steps and time to the tolerance, the final error with its spread, J's error
+            "held_1s": sum(1 for r in rows if r.get("held_1s")),
+            "median_approach_steps": _median(
+                [r.get("approach_steps") for r in rows if r.get("time_to_threshold_s") is not None]
+            ),
+            "approach_steps_iqr": _iqr(
+                [r.get("approach_steps") for r in rows if r.get("time_to_threshold_s") is not None]
+            ),
+            "median_time_to_threshold_s": _median([r.get("time_to_threshold_s") for r in rows]),
+            "final_error_px_iqr": _iqr([r.get("final_error_px") for r in rows]),
+            "median_jacobian_error": _median([r.get("jacobian_error_median") for r in rows]),
         }
     return summary
 
@@ -420,4 +435,114 @@ def table(summary: dict) -> str:
                  "servoing (by an atlas' verdict). Void: tasks whose target could not be "
                  "posed (recording it failed), each replaced by the class' next task, at most "
                  f"{MAX_VOID_FRACTION:.0%} of a class; not in its count.")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def compare(
+    base: Scenario,
+    kinds: list[str],
+    classes: list[str],
+    count: int,
+    seed: int,
+    out: Path,
+    workers: int | None = None,
+    dask: str | None = None,
+    atlas: Path | None = None,
+) -> dict:
+    """The same tasks (one seed: the same starts and targets) for several estimators, each
+    benchmarked into out/KIND/; then one table (comparison.md), one figure (comparison.png)
+    and comparison.json, with a paired Wilcoxon test of each estimator's steps to the
+    tolerance against the first estimator's (the reference, ``ukf`` where given)."""
+    from drake_rodservo.app import plots
+
+    summaries, results = {}, {}
+    for kind in kinds:
+        s = copy.deepcopy(base)
+        s.estimator.kind = kind
+        summaries[kind] = benchmark(validate(s), classes, count, seed, out / kind, workers, dask,
+                                    atlas)  # fmt: skip
+        results[kind] = json.loads((out / kind / "tasks.json").read_text())
+    reference = "ukf" if "ukf" in kinds else kinds[0]
+    data = {"seed": seed, "tasks": count, "reference": reference, "summaries": summaries,
+            "paired": paired_steps(results, reference, classes)}  # fmt: skip
+    write_text(out / "comparison.json", json.dumps(data, indent=2))
+    write_text(out / "comparison.md", comparison_table(data))
+    plots.plot_estimator_comparison(data, out / "comparison.png")
+    return data
+
+
+def paired_steps(results: dict, reference: str, classes: list[str]) -> dict:
+    """Per class and estimator: the steps to the tolerance on the tasks both it and the
+    reference reached, paired by task (median ratio to the reference, Wilcoxon p)."""
+    from scipy.stats import wilcoxon
+
+    def steps(rows, cls):
+        return {r["index"]: r["approach_steps"] for r in rows
+                if r["class"] == cls and not r.get("void")
+                and r.get("time_to_threshold_s") is not None}  # fmt: skip
+
+    paired = {}
+    for cls in classes:
+        ref = steps(results[reference], cls)
+        for kind, rows in results.items():
+            if kind == reference:
+                continue
+            mine = steps(rows, cls)
+            both = sorted(set(ref) & set(mine))
+            a = np.array([mine[i] for i in both], dtype=float)
+            b = np.array([ref[i] for i in both], dtype=float)
+            p = None
+            if len(both) >= 6 and np.any(a != b):
+                p = float(wilcoxon(a, b).pvalue)
+            paired[f"{cls}/{kind}"] = {
+                "pairs": len(both),
+                "median_ratio": float(np.median(a / b)) if len(both) else None,
+                "wilcoxon_p": p,
+            }
+    return paired
+
+
+def comparison_table(data: dict) -> str:
+    """The estimators side by side, a row per class and estimator (Markdown)."""
+
+    def fmt(v, spec=".2f"):
+        return "-" if v is None else format(v, spec)
+
+    def spread(iqr, spec=".0f"):
+        return "" if not iqr else f" ({format(iqr[0], spec)}-{format(iqr[1], spec)})"
+
+    ref = data["reference"]
+    lines = [
+        f"Estimators on the same tasks (seed {data['seed']}, {data['tasks']} per class); "
+        f"paired against {ref.upper()}",
+        "",
+        "| class | estimator | converged | held 1 s | median steps to tol (IQR) | median s "
+        f"to tol | median final px (IQR) | median J error | steps / {ref.upper()} (p) | "
+        "wall min |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    classes = list(next(iter(data["summaries"].values()))["classes"])
+    for cls in classes:
+        for kind, summary in data["summaries"].items():
+            c = summary["classes"][cls]
+            pair = data["paired"].get(f"{cls}/{kind}")
+            vs = "-" if pair is None or pair["median_ratio"] is None else (
+                f"{pair['median_ratio']:.2f} (p {fmt(pair['wilcoxon_p'], '.2g')})")  # fmt: skip
+            lines.append(
+                f"| {cls} | {kind} | {c['converged']}/{c['tasks']} | {c['held_1s']}/{c['tasks']}"
+                f" | {fmt(c['median_approach_steps'], '.0f')}{spread(c['approach_steps_iqr'])}"
+                f" | {fmt(c['median_time_to_threshold_s'], '.1f')}"
+                f" | {fmt(c['median_final_error_px'])}{spread(c['final_error_px_iqr'], '.2f')}"
+                f" | {fmt(c['median_jacobian_error'])} | {vs}"
+                f" | {summary['wall_time_s'] / 60:.1f} |"
+            )
+    lines += [
+        "",
+        "Steps to tol: servo steps until the pixel error first fell below "
+        "controller.tolerance_px (tasks that reached it). Held 1 s: below it for a camera "
+        "second (the field's success rule); converged: the project's (held for "
+        "controller.hold_steps). J error: ||J - J*||_F / ||J*||_F against the simulated rod's "
+        "true Jacobian (sim.oracle), the median over each run's evaluations, then over runs. "
+        "Steps / reference: the median ratio on the tasks both reached, Wilcoxon signed-rank p.",
+    ]
     return "\n".join(lines) + "\n"

@@ -106,6 +106,20 @@ def plot_gain(history, path) -> Path:
     return _save(fig, path)
 
 
+def plot_jacobian_error(errors: np.ndarray, history, path, title: str) -> Path:
+    """The estimate's relative error against the true Jacobian, ||J_k - J*||_F / ||J*||_F,
+    at the frames where the oracle evaluated J* (sim.oracle), on a log scale."""
+    fig, ax = plt.subplots(figsize=(6, 3))
+    _servo_span(ax, history)
+    k = np.nonzero(np.isfinite(errors))[0]
+    ax.semilogy(k, np.maximum(errors[k], 1e-4), "o-", ms=2.5, lw=0.8, color="C3")
+    ax.set_xlabel("step k")
+    ax.set_ylabel("||J_k - J*||_F / ||J*||_F")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    return _save(fig, path)
+
+
 def plot_image_shapes(history, target_centerline, path, transitions: int = 6, title=None) -> Path:
     """Initial (black), transition (green) and target (red) centerlines in the image (px)."""
     fig, ax = plt.subplots(figsize=(6, 4.5))
@@ -454,4 +468,33 @@ def plot_partial_view(target_image, target_centerline, history, path) -> Path:
     bx.set_ylabel("visible fraction of the rod")
     bx.set_ylim(0, 1.05)
     bx.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_estimator_comparison(data: dict, path) -> Path:
+    """Estimators on the same tasks: success (converged, held 1 s) and the steps to the
+    tolerance (median with its interquartile range) per class."""
+    summaries = data["summaries"]
+    kinds = list(summaries)
+    classes = list(next(iter(summaries.values()))["classes"])
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    width = 0.8 / len(kinds)
+    for i, kind in enumerate(kinds):
+        cs = [summaries[kind]["classes"][c] for c in classes]
+        x = np.arange(len(classes)) + (i - (len(kinds) - 1) / 2) * width
+        ax1.bar(x, [c["converged"] / max(c["tasks"], 1) for c in cs], width, label=kind)
+        med = np.array([np.nan if c["median_approach_steps"] is None
+                        else c["median_approach_steps"] for c in cs])  # fmt: skip
+        iqr = np.array([c["approach_steps_iqr"] or [np.nan, np.nan] for c in cs], dtype=float)
+        ax2.errorbar(x, med, yerr=[med - iqr[:, 0], iqr[:, 1] - med], fmt="o", capsize=3,
+                     label=kind)  # fmt: skip
+    for ax in (ax1, ax2):
+        ax.set_xticks(range(len(classes)), classes)
+        ax.grid(alpha=0.3, axis="y")
+    ax1.set_ylabel("converged share")
+    ax1.set_ylim(0, 1.05)
+    ax2.set_ylabel("servo steps to the tolerance")
+    ax1.set_title(f"seed {data['seed']}, {data['tasks']} tasks per class", fontsize=9)
+    ax2.set_title("median and IQR (tasks that reached it)", fontsize=9)
+    ax1.legend(fontsize=8, ncol=min(len(kinds), 3))
     return _save(fig, path)

@@ -5,10 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from drake_rodservo.app import plots
 from drake_rodservo.config.build import command_bound, motion_units
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.io.outputs import write_image, write_text
+from drake_rodservo.run.metrics import jacobian_errors
 from drake_rodservo.run.servo import ServoResult, run_servo
 from drake_rodservo.run.target import Target, record_target
 
@@ -45,6 +48,10 @@ def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> 
         labels=["start", "final", "target"],
         title="True rod shapes (evaluation only)",
     )
+    errors = jacobian_errors(result.history)
+    if np.isfinite(errors).any():
+        plots.plot_jacobian_error(errors, result.history, out / "jacobian_error.png",
+                                  f"{title}: the estimate against the true J")  # fmt: skip
     write_image(out / "target.png", target.image)
     return result.metrics
 

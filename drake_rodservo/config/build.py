@@ -11,6 +11,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from drake_rodservo.config.scenario import (
     FeatureConfig,
@@ -24,6 +25,7 @@ from drake_rodservo.core.babbling import babbling_increments
 from drake_rodservo.core.estimators import make_estimator as _make_estimator
 from drake_rodservo.core.features import FeatureBasis
 from drake_rodservo.core.gains import CRITERIA, SCALINGS, GainAdapter
+from drake_rodservo.core.oracle import OracleParams
 from drake_rodservo.core.perception import PerceptionParams
 from drake_rodservo.core.rod_statics import RodGeometry
 from drake_rodservo.core.servo import ServoParams
@@ -89,6 +91,11 @@ RANGES = {
     "estimator.rls_forgetting": (1e-3, 1.0),
     "estimator.rls_max_covariance": (0.0, 1e6),
     "estimator.initial_jacobian_scale": (0.0, 1e3),
+    "estimator.broyden_alpha": (1e-6, 1.0),
+    "estimator.window_size": (1, 10000),
+    "estimator.window_min_excitation": (1e-9, 1e6),
+    "estimator.oracle_every": (0, 100000),
+    "estimator.oracle_step": (1e-4, 100.0),
     "estimator.seed": (0, 2**32 - 1),
     "babbling.steps": (0, 1000),
     "babbling.amplitude": (0.0, 0.02),
@@ -125,7 +132,7 @@ CHOICES = {
     "perception.sampling": ("uniform", "fps"),
     "perception.color": ("fixed", "auto"),
     "features.basis": ("bspline", "polynomial", "bezier", "nurbs", "sinusoidal"),
-    "estimator.kind": ("ukf", "lkf", "rls"),
+    "estimator.kind": ("ukf", "lkf", "rls", "broyden", "window", "oracle"),
     "estimator.initial_jacobian": ("zeros", "random"),
     "gain.criterion": CRITERIA,
     "gain.scaling": SCALINGS,
@@ -351,6 +358,13 @@ def estimator_of(s: Scenario):
         return _make_estimator("ukf", p, q, a=e.ukf_a, U=e.ukf_U, dU=e.ukf_dU, W=e.ukf_W, **common)
     if e.kind == "lkf":
         return _make_estimator("lkf", p, q, Q=e.lkf_Q, R=e.lkf_R, **common)
+    if e.kind == "broyden":
+        return _make_estimator("broyden", p, q, alpha=e.broyden_alpha, **common)
+    if e.kind == "window":
+        return _make_estimator("window", p, q, size=e.window_size,
+                               min_excitation=e.window_min_excitation, **common)  # fmt: skip
+    if e.kind == "oracle":
+        return _make_estimator("oracle", p, q, **common)
     return _make_estimator(
         "rls", p, q, forgetting=e.rls_forgetting, max_covariance=e.rls_max_covariance, **common
     )
@@ -450,4 +464,44 @@ def servo_params(s: Scenario) -> ServoParams:
         floor_px=s.controller.tolerance_px,
         min_visible_fraction=s.estimator.min_visible_fraction,
         hidden_weight=s.controller.hidden_weight,
+    )
+
+
+def project_to_image(s: Scenario, p_W: np.ndarray) -> np.ndarray:
+    """Pixel (u, v) of world points (M, 3) in the scenario's camera (pinhole, fov_y)."""
+    c = s.camera
+    R_WC = Rotation.from_euler("xyz", np.radians(c.rpy_deg)).as_matrix()  # Drake's RPY
+    p_C = (np.asarray(p_W) - np.asarray(c.position)) @ R_WC  # rows: R_CW (p_W - p_WC)
+    f = 0.5 * c.height / math.tan(0.5 * math.radians(c.fov_y_deg))
+    u = f * p_C[:, 0] / p_C[:, 2] + 0.5 * c.width
+    v = f * p_C[:, 1] / p_C[:, 2] + 0.5 * c.height
+    return np.c_[u, v]
+
+
+def oracle_frames(s: Scenario) -> int:
+    """Frames between evaluations of the true Jacobian in a simulated run: every frame for
+    the oracle estimator, estimator.oracle_every otherwise (0: no oracle in the loop)."""
+    return 1 if s.estimator.kind == "oracle" else int(s.estimator.oracle_every)
+
+
+def oracle_params(s: Scenario, every: int | None = None):
+    """The parameters of the true Jacobian (core.oracle, sim.oracle.TrueJacobian) for
+    scenario s, evaluated every `every` frames (default oracle_frames(s))."""
+    every = oracle_frames(s) if every is None else every
+    if every < 1:
+        raise ValueError("oracle: evaluated every 0 frames (estimator.oracle_every is 0)")
+    height = s.rod.height
+
+    def project(xy: np.ndarray) -> np.ndarray:
+        return project_to_image(s, np.c_[xy, np.full(len(xy), height)])
+
+    return OracleParams(
+        geometry=rod_geometry(s.rod),
+        project=project,
+        basis=feature_basis(s.features),
+        num_points=s.perception.num_points,
+        motion_units=motion_units(s),
+        step=s.estimator.oracle_step,
+        every=every,
+        period=1.0 / s.camera.rate_hz,
     )

@@ -227,7 +227,10 @@ class EstimatorConfig:
     """Jacobian estimator (Section III-B); J is in pixels per controller motion unit."""
 
     kind: str = "ukf"
-    """ukf (the paper's), lkf (Qian and Su 2002) or rls (Hosoda and Asada 1994)."""
+    """ukf (the paper's), lkf (Qian and Su 2002), rls (Hosoda and Asada 1994), broyden (the
+    rank-one secant update, the field's model-free default), window (least squares over the
+    last motions, after Lagneau et al. 2020) or oracle (the simulated rod's true Jacobian,
+    simulation only: the ceiling of a Jacobian-based servo); docs/PEERS.md."""
     initial_covariance: float = 1.0
     """P0 = initial_covariance I; also the floor a recovery inflates the covariance to."""
     min_motion: float = 0.02
@@ -259,6 +262,19 @@ class EstimatorConfig:
     rls_max_covariance: float = 10.0
     """Cap on the eigenvalues of RLS's covariance (0 = none, as Hosoda and Asada): with
     forgetting < 1 it winds up during long motion in one direction (0.87 -> 146 measured)."""
+    broyden_alpha: float = 0.1
+    """Gain alpha in (0, 1] of the Broyden update (1: the secant condition exactly)."""
+    window_size: int = 20
+    """Motions in the window's least squares."""
+    window_min_excitation: float = 1.0
+    """Directions of the window's motions whose singular value is below this (controller
+    units) are not fitted: J keeps its previous value there (core.estimators.Window)."""
+    oracle_every: int = 10
+    """Frames between evaluations of the true Jacobian (sim.oracle) in a simulated run, for
+    the estimate's error in the metrics (0: none); the oracle estimator evaluates every
+    frame whatever this says."""
+    oracle_step: float = 1.0
+    """Central-difference step of the true Jacobian, in controller motion units."""
     initial_jacobian: str = "zeros"
     """zeros, or random (seeded by seed): a J0 that babbling corrects or, without it, not."""
     initial_jacobian_scale: float = 1.0

@@ -13,6 +13,10 @@ pure function on a flat state vector (what a Drake LeafSystem keeps as discrete 
   measurement noise R.
 - ``RLS``: Hosoda and Asada (1994), exponentially weighted recursive least squares on the
   rows of J with forgetting factor rho (a q x q covariance shared by all rows).
+- ``Broyden``: the rank-one secant update (Broyden 1965; the DLO field's model-free
+  default), gain alpha.
+- ``Window``: least squares over the last N motions (after Lagneau et al. 2020), keeping
+  the previous J in directions the window does not excite.
 
 An update is skipped (``updated`` False) when ||dr|| < min_motion: such a motion carries
 no information about J; and, when ``deadzone`` > 0, when the prediction error
@@ -239,13 +243,136 @@ class RLS(_EstimatorBase):
         return J.reshape(-1), P
 
 
+@dataclass(frozen=True, kw_only=True)
+class Broyden(_EstimatorBase):
+    """Broyden's rank-one secant update, the field's model-free default (Broyden 1965;
+    Jagersand et al., ICRA 1997; Navarro-Alarcon et al., T-RO 2016):
+    J_k = J_k-1 + alpha (ds - J_k-1 dr) dr^T / (dr^T dr).
+
+    alpha in (0, 1] (1: the secant condition J_k dr = ds holds exactly; smaller values
+    average the feature noise over several steps; 0.1 by default, a common damped choice,
+    not tuned on this project's tasks); a measurement's `weight` scales alpha. No
+    covariance: ``inflate`` (a recovery) changes nothing.
+    """
+
+    alpha: float = 0.1
+
+    def __post_init__(self):
+        if not 0 < self.alpha <= 1:
+            raise EstimatorError(f"broyden_alpha: must lie in (0, 1], got {self.alpha}")
+
+    @property
+    def covariance_size(self) -> int:
+        return 0
+
+    def _step(self, x, P, ds, dr, weight):
+        J = x.reshape(self.p, self.q)
+        J = J + (self.alpha * weight) * np.outer(ds - J @ dr, dr) / (dr @ dr)
+        return J.reshape(-1), P
+
+
+@dataclass(frozen=True, kw_only=True)
+class Window(_EstimatorBase):
+    """Least squares of J over the last `size` motions (after Lagneau et al., RA-L 2020).
+
+    With DR (q x m) and DS (p x m) the window's motions and feature changes as columns
+    (each scaled by the square root of its weight), J = J_prev + (DS - J_prev DR) pinv(DR):
+    where the window excites every motion direction (DR of rank q) this is the
+    least-squares J = DS DR^T (DR DR^T)^-1, whatever J_prev; in directions the window does
+    not excite (singular values of DR below `min_excitation`, controller units: a window
+    not yet full, or long motion along one axis) J keeps its previous value there, the
+    minimum-change (generalised Broyden) fallback. The cutoff is absolute because the
+    noise is: a direction excited by sigma units is fitted with errors of about
+    sqrt(W) / sigma px per unit, so the default 1 unit keeps them at the feature noise
+    (sqrt(0.0714) = 0.27 px per unit, about 40 % of a typical entry of the default J).
+    ``inflate`` (a recovery) empties the window, so the estimate is rebuilt from the motions
+    that follow.
+
+    State: vec J, then the window's dr (size x q), ds (size x p) and weights (size), newest
+    first; an empty slot has weight 0.
+    """
+
+    size: int = 20
+    min_excitation: float = 1.0
+
+    def __post_init__(self):
+        if self.size < 1:
+            raise EstimatorError(f"window_size: must be >= 1, got {self.size}")
+        if not self.min_excitation > 0:
+            raise EstimatorError(f"window_min_excitation: must be > 0, got {self.min_excitation}")
+
+    @property
+    def covariance_size(self) -> int:
+        return 0
+
+    @property
+    def state_size(self) -> int:
+        return self.n + self.size * (self.q + self.p + 1)
+
+    def initial_state(self, J0: np.ndarray) -> np.ndarray:
+        x = super().initial_state(J0)
+        return np.concatenate([x, np.zeros(self.size * (self.q + self.p + 1))])
+
+    def unpack(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(vec J, the window as one (size, q + p + 1) array: dr, ds, weight per row)."""
+        state = np.asarray(state)
+        return state[: self.n], state[self.n :].reshape(self.size, self.q + self.p + 1)
+
+    def covariance(self, state: np.ndarray) -> np.ndarray:
+        return np.zeros((0, 0))
+
+    def inflate(self, state: np.ndarray, factor: float) -> np.ndarray:
+        x, _ = self.unpack(np.asarray(state, dtype=float))
+        return self._pack(x, np.zeros((self.size, self.q + self.p + 1)))
+
+    def _step(self, x, window, ds, dr, weight):
+        window = np.vstack([np.r_[dr, ds, weight], window[:-1]])  # newest first
+        root = np.sqrt(window[:, -1])
+        DR = (window[:, : self.q] * root[:, None]).T  # (q, m)
+        DS = (window[:, self.q : self.q + self.p] * root[:, None]).T  # (p, m)
+        U, sigma, Vt = np.linalg.svd(DR, full_matrices=False)
+        keep = sigma >= self.min_excitation  # the directions the window excites
+        pinv = (Vt[keep].T / sigma[keep]) @ U[:, keep].T  # (m, q): pinv(DR) on them
+        J = x.reshape(self.p, self.q)
+        J = J + (DS - J @ DR) @ pinv
+        return J.reshape(-1), window
+
+
+@dataclass(frozen=True, kw_only=True)
+class Oracle(_EstimatorBase):
+    """No estimate: J is the true Jacobian handed in by the simulator (sim.oracle), the
+    ceiling of a Jacobian-based servo. ``update`` learns nothing from ds; estimate_frame
+    puts the true J in the state whenever one is given."""
+
+    uses_truth = True
+
+    @property
+    def covariance_size(self) -> int:
+        return 0
+
+    def _step(self, x, P, ds, dr, weight):
+        return x, P
+
+
+ESTIMATORS = {
+    "ukf": UKF,
+    "lkf": LinearKF,
+    "rls": RLS,
+    "broyden": Broyden,
+    "window": Window,
+    "oracle": Oracle,
+}
+"""The estimators by kind (the scenario's estimator.kind)."""
+
+
 def make_estimator(kind: str, p: int, q: int, **settings):
-    """An estimator by name: 'ukf', 'lkf' or 'rls', for p features and q motion coordinates;
+    """An estimator by name (a key of ESTIMATORS), for p features and q motion coordinates;
     `settings` override the defaults of its class (those of the default scenario)."""
-    classes = {"ukf": UKF, "lkf": LinearKF, "rls": RLS}
-    if kind not in classes:
-        raise EstimatorError(f"kind: unknown estimator {kind!r}; choose ukf, lkf or rls")
-    return classes[kind](p=p, q=q, **settings)
+    if kind not in ESTIMATORS:
+        raise EstimatorError(
+            f"kind: unknown estimator {kind!r}; choose one of {', '.join(ESTIMATORS)}"
+        )
+    return ESTIMATORS[kind](p=p, q=q, **settings)
 
 
 @dataclass(frozen=True)
@@ -269,6 +396,7 @@ def estimate_frame(
     min_visible_fraction: float = 0.0,
     skip: bool = False,
     inflation: float = 0.0,
+    true_jacobian: np.ndarray | None = None,
 ) -> FrameEstimate:
     """J_k from frame k's features s_k (None: no usable rod), eq. (15)-(21).
 
@@ -278,11 +406,17 @@ def estimate_frame(
     prior and no update is made, above it the measurement noise is divided by it. `skip`:
     no update from this frame's jump (a probe reached another branch); `inflation` > 0:
     the covariance is inflated by it after the update (a recovery starts). A NaN upstream
-    keeps the last estimate.
+    keeps the last estimate. `true_jacobian` (p q, finite): the oracle's J (sim.oracle),
+    taken as the estimate by an estimator that ``uses_truth`` and ignored by the others.
     """
     x, J_prior = state, estimator.jacobian(state)
     t2_prior = t2_post = float("nan")
     updated = False
+    truth = None if true_jacobian is None else np.asarray(true_jacobian, dtype=float)
+    if getattr(estimator, "uses_truth", False) and truth is not None and np.all(np.isfinite(truth)):
+        x = np.array(state, dtype=float)
+        x[: estimator.n] = truth.reshape(-1)
+        updated = True
     if s_k is not None and s_prev is not None and not skip:
         ds = s_k - s_prev
         weight = min(visible, 1.0) if visible >= min_visible_fraction else 0.0

@@ -42,6 +42,7 @@ class History:
     true_centerline: np.ndarray  # (K, 2 M) world x, y (m), evaluation only
     gripper_pose: np.ndarray  # (K, 3) x, y (m), yaw (rad) of the held end, evaluation only
     T1: np.ndarray | None = None  # (K,) T1 of eq. (24), filled in by run.metrics
+    true_jacobian: np.ndarray | None = None  # (K, p q) the oracle's J (NaN: none), sim only
 
     @classmethod
     def from_logs(
@@ -87,6 +88,7 @@ class History:
             rho=rho,
             true_centerline=logs["true_centerline"].T,
             gripper_pose=logs["gripper_pose"].T,
+            true_jacobian=logs["true_jacobian"].T if "true_jacobian" in logs else None,
         )
 
     def rows(self, start: int = 0, stop: int | None = None) -> History:
@@ -97,7 +99,9 @@ class History:
     @classmethod
     def concatenate(cls, parts: list[History]) -> History:
         names = [f.name for f in dataclasses.fields(cls) if f.name != "T1"]
-        return cls(**{n: np.concatenate([getattr(h, n) for h in parts]) for n in names})
+        values = {n: [getattr(h, n) for h in parts] for n in names}
+        return cls(**{n: None if any(v is None for v in vs) else np.concatenate(vs)
+                      for n, vs in values.items()})  # fmt: skip
 
     def __len__(self) -> int:
         return len(self.time)

@@ -8,6 +8,7 @@ from drake_rodservo.config.build import command_bound
 from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.features import FeatureBasis
 from drake_rodservo.core.linalg import solve
+from drake_rodservo.core.oracle import relative_error
 from drake_rodservo.run.history import History
 
 
@@ -43,6 +44,34 @@ def theorem1_radius(J: np.ndarray, lam: float, bound) -> float:
 def _nanmean(x: np.ndarray) -> float | None:
     x = x[np.isfinite(x)]
     return float(np.mean(x)) if len(x) else None
+
+
+def jacobian_errors(h: History) -> np.ndarray:
+    """(K,) relative Frobenius error ||J_k - J*||_F / ||J*||_F of the estimate at the
+    frames where a new true Jacobian J* was logged (the oracle evaluates every
+    estimator.oracle_every frames; a log at k holds the truth evaluated before frame k's
+    update, at most one frame's motion from the pose of J_k); NaN elsewhere and in a run
+    without the oracle."""
+    K = len(h)
+    errors = np.full(K, np.nan)
+    if h.true_jacobian is None:
+        return errors
+    truth = h.true_jacobian
+    finite = np.all(np.isfinite(truth), axis=1)
+    new = finite & np.r_[True, np.any(truth[1:] != truth[:-1], axis=1)]
+    for k in np.nonzero(new)[0]:
+        errors[k] = relative_error(h.jacobian[k], truth[k])
+    return errors
+
+
+def _held_for(below: np.ndarray, frames: int) -> bool:
+    """Whether `below` (bool per frame) holds for `frames` consecutive frames somewhere."""
+    run = 0
+    for b in below:
+        run = run + 1 if b else 0
+        if run >= frames:
+            return True
+    return False
 
 
 def run_metrics(
@@ -83,6 +112,9 @@ def run_metrics(
     h.T1 = t1_open_loop(h.features, h.dr, h.jacobian, h.rho, h.centerline, basis)
     true_final = h.true_centerline[-1].reshape(-1, 2)
     sim_time = float(h.time[-1]) if len(h) else 0.0
+    j_err = jacobian_errors(h)
+    j_servo = j_err[servo][np.isfinite(j_err[servo])]
+    rate = s.camera.rate_hz
     return {
         "end_reason": end_reason,
         "message": message,
@@ -133,6 +165,13 @@ def run_metrics(
         "T1_final_px": float(h.T1[-1]),
         "T2_prior_mean_px": _nanmean(h.prediction_error),
         "T2_posterior_mean_px": _nanmean(h.posterior_error),
+        # the field's protocol (Yu et al., T-RO 2023): success = below the tolerance held
+        # for 1 s; time to the tolerance; and the estimate's error against the true J
+        "held_1s": _held_for(err_px < tol, int(round(rate))),
+        "time_to_threshold_s": approach / rate if len(reached) else None,
+        "jacobian_error_median": float(np.median(j_servo)) if len(j_servo) else None,
+        "jacobian_error_final": float(j_servo[-1]) if len(j_servo) else None,
+        "jacobian_error_evaluations": int(np.sum(np.isfinite(j_err))),
         "sim_time_s": sim_time,
         "wall_time_s": wall,
         "real_time_factor": sim_time / wall if wall > 0 else None,

@@ -10,6 +10,7 @@ jacobian, error, gain, motion -> shape_controller -> dr (-> estimator), command 
 jacobian_estimator.prediction (from its state) -> feature_extractor.prior
 s* -> feature_extractor.target (its curve's length: the rod's length in the image)
 scene.command_clipped -> servo_supervisor (the end rules)
+scene.true_centerline -> true_jacobian (-> jacobian_estimator.true_jacobian: oracle kind only)
 ```
 
 Every system updates once per camera period T at offsets 0; the order within a frame is
@@ -18,7 +19,9 @@ the dataflow (``sim.systems``). ``connect_servo`` wires the five systems by port
 outputs named in ``LOGGED``; with ``log=True`` a ``VectorLogSink`` at period T records
 each of them (frame k at k T), from which ``run.history.History.from_logs`` builds a run's
 history. The scene's evaluation outputs ``true_centerline`` and ``gripper_pose`` are
-never read by the loop.
+never read by the servo; ``true_jacobian`` (sim.oracle, where estimator.oracle_every > 0 or
+the estimator is the oracle) reads the true centerline: it is the oracle estimator's J and,
+logged, the truth the other estimates' error is measured against.
 """
 
 from __future__ import annotations
@@ -28,8 +31,10 @@ from dataclasses import dataclass, field
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
+from drake_rodservo.config.build import oracle_frames
 from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.servo import ServoState
+from drake_rodservo.sim.oracle import TrueJacobian
 from drake_rodservo.sim.scene import Scene, build_scene
 from drake_rodservo.sim.systems import (
     FeatureExtractor,
@@ -110,6 +115,7 @@ class ClosedLoop:
     systems: ServoSystems
     period: float
     loggers: dict = field(default_factory=dict)  # LOGGED name -> VectorLogSink
+    oracle: TrueJacobian | None = None  # the true Jacobian, where the scenario asks for it
 
     @property
     def supervisor(self) -> ServoSupervisor:
@@ -155,8 +161,18 @@ def build_closed_loop(s: Scenario, meshcat=None, log: bool = True) -> ClosedLoop
     builder.ConnectInput("target", systems.extractor.GetInputPort("target"))
     by_name = {system.get_name(): system for system in systems.all()}
     by_name[world.get_name()] = world
+    logged = dict(LOGGED)
+    oracle = None
+    if oracle_frames(s) > 0:  # simulation's ground truth: the oracle, and J's error
+        oracle = builder.AddSystem(TrueJacobian.from_scenario(s))
+        builder.Connect(world.GetOutputPort("true_centerline"), oracle.centerline_port)
+        if s.estimator.kind == "oracle":  # else only logged: the servo never sees it
+            builder.Connect(oracle.GetOutputPort("true_jacobian"),
+                            systems.estimator.GetInputPort("true_jacobian"))  # fmt: skip
+        by_name[oracle.get_name()] = oracle
+        logged["true_jacobian"] = (oracle.get_name(), "true_jacobian")
     loggers = {}
-    for name, (system, port) in LOGGED.items():
+    for name, (system, port) in logged.items():
         output = by_name[system].GetOutputPort(port)
         builder.ExportOutput(output, name)
         if log:
@@ -166,4 +182,4 @@ def build_closed_loop(s: Scenario, meshcat=None, log: bool = True) -> ClosedLoop
     builder.ExportOutput(world.GetOutputPort("color_image"), "color_image")
     diagram = builder.Build()
     diagram.set_name("rodservo_closed_loop")
-    return ClosedLoop(s, diagram, scene, systems, period, loggers)
+    return ClosedLoop(s, diagram, scene, systems, period, loggers, oracle)

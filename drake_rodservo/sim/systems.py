@@ -180,7 +180,9 @@ class JacobianEstimator(LeafSystem):
     update reads ``dr`` (this frame's motion dr_k, from the controller) to latch it; no
     output depends on it. ``directive`` (from the supervisor, [skip, inflation]; default
     [0, 0]): skip this frame's update (a probe's jump), inflate the covariance by
-    `inflation` after it (a recovery). Outputs: ``jacobian`` J_k (p q, rows of J),
+    `inflation` after it (a recovery). ``true_jacobian`` (optional, default NaN): the
+    simulator's true J (sim.oracle.TrueJacobian), taken as the estimate by the ``oracle``
+    kind and ignored by every other. Outputs: ``jacobian`` J_k (p q, rows of J),
     ``diagnostics`` [updated, a priori T2, a posteriori T2] (eq. 24; NaN without a ds),
     ``prediction`` s_prev + J dr_since (from state only; NaN before any valid frame).
 
@@ -192,6 +194,7 @@ class JacobianEstimator(LeafSystem):
         - valid
         - visible_fraction (optional)
         - directive (optional)
+        - true_jacobian (optional)
         - dr
         output_ports:
         - jacobian
@@ -218,12 +221,13 @@ class JacobianEstimator(LeafSystem):
         self.valid_port = _vector_input(self, "valid", [0.0])
         self.visible_port = _vector_input(self, "visible_fraction", [1.0])
         self.directive_port = _vector_input(self, "directive", [0.0, 0.0])
+        self.true_jacobian_port = _vector_input(self, "true_jacobian", np.full(p * q, np.nan))
         self.dr_port = _vector_input(self, "dr", np.zeros(q))
         self._x = self.DeclareDiscreteState(estimator.initial_state(J0))
         self._s_prev = self.DeclareDiscreteState(np.full(p, np.nan))
         self._dr_since = self.DeclareDiscreteState(np.zeros(q))
         frame_inputs = [self.features_port, self.valid_port, self.visible_port,
-                        self.directive_port]  # fmt: skip
+                        self.directive_port, self.true_jacobian_port]  # fmt: skip
         self._estimate = _cache(
             self, "estimate", self._calc_estimate,
             {port.ticket() for port in frame_inputs} | {self.xd_ticket()},
@@ -285,6 +289,7 @@ class JacobianEstimator(LeafSystem):
             self._min_visible,
             skip=bool(skip > 0.5),
             inflation=float(inflation),
+            true_jacobian=_value(self.true_jacobian_port, context),
         )  # eq. (15)-(21)
 
     def _calc_jacobian(self, context, output):

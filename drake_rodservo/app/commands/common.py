@@ -8,10 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_rodservo.config.build import CHOICES
 from drake_rodservo.io.outputs import OutputError, write_image
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
+ESTIMATOR_KINDS = CHOICES["estimator.kind"]
 
 
 def save_image(path: Path, rgb: np.ndarray) -> None:

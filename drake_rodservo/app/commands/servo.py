@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_rodservo.app.commands.common import (
+    ESTIMATOR_KINDS,
     EXIT_INTERRUPTED,
     add_out,
     atlas_path,
@@ -265,7 +266,7 @@ def register(sub) -> None:
     rn = sub.add_parser("run", help="servo the rod to the scenario's target through the camera")
     rn.add_argument("scenario", type=Path, nargs="?", default=None,
                     help="scenario YAML (default: the package's default)")  # fmt: skip
-    rn.add_argument("--estimator", choices=["ukf", "lkf", "rls"], default=None,
+    rn.add_argument("--estimator", choices=list(ESTIMATOR_KINDS), default=None,
                     help="override estimator.kind")  # fmt: skip
     rn.add_argument("--gain", choices=list(CRITERIA), default=None,
                     help="override gain.criterion")  # fmt: skip

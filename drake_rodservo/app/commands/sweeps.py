@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from drake_rodservo.app.commands.common import (
+    ESTIMATOR_KINDS,
     add_out,
     atlas_path,
     number,
@@ -29,15 +30,22 @@ EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
 
 def cmd_benchmark(args) -> int:
     """Seeded random reachable tasks per class, in parallel; summary.json, table, plots."""
-    from drake_rodservo.app.benchmark import benchmark, table
+    from drake_rodservo.app.benchmark import benchmark, compare, comparison_table, table
     from drake_rodservo.app.executor import check_dask
 
     check_dask(args.dask)
     s = load_scenario(args.scenario)
-    if args.estimator is not None:
-        s.estimator.kind = args.estimator
     unique(args.classes, "--class")
+    kinds = unique(args.estimator or [s.estimator.kind], "--estimator")
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
+    if len(kinds) > 1:
+        data = compare(s, kinds, args.classes, args.tasks, args.seed, out, args.workers,
+                       args.dask, atlas_path(args, s))  # fmt: skip
+        print(comparison_table(data))
+        print(f"results in {out}/ (comparison.md, comparison.json, comparison.png; each "
+              f"estimator's benchmark in {out}/KIND/)")  # fmt: skip
+        return 0
+    s.estimator.kind = kinds[0]
     summary = benchmark(s, args.classes, args.tasks, args.seed, out, args.workers, args.dask,
                         atlas_path(args, s))  # fmt: skip
     print(table(summary))
@@ -159,7 +167,10 @@ def register(sub) -> None:
     bm.add_argument("--atlas", type=Path, default=None,
                     help="an atlas (`rodservo explore`): judge each target before servoing, "
                     "guide the reachable ones")  # fmt: skip
-    bm.add_argument("--estimator", choices=["ukf", "lkf", "rls"], default=None)
+    bm.add_argument("--estimator", choices=list(ESTIMATOR_KINDS), nargs="+", default=None,
+                    help="estimator.kind (default: the scenario's); several: each on the same "
+                    "tasks, side by side (comparison.md), paired against the first or ukf; "
+                    "oracle: the simulated rod's true Jacobian, the ceiling")  # fmt: skip
     bm.add_argument("--tasks", type=whole(1, MAX_TASKS), default=30,
                     help=f"tasks per class (at most {MAX_TASKS})")  # fmt: skip
     bm.add_argument("--seed", type=whole(0, 2**32 - 1), default=0)
