@@ -129,5 +129,5 @@ def test_extract_reports_a_partial_view_and_completes_it_with_a_prior(tmp_path, 
     assert len(record["centerline"]) == 50  # the completed curve, hidden part included
     assert cv2.imread(str(overlay)).shape == after.shape
     # A prior of another basis is refused by name.
-    assert main([*args, "--prior", str(prior), "--basis", "nurbs"]) == 2
+    assert main([*args, "--prior", str(prior), "--basis", "nurbs", "--force"]) == 2
     assert "--prior" in capsys.readouterr().err

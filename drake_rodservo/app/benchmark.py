@@ -330,6 +330,17 @@ def summarize(results: list[dict]) -> dict:
     return summary
 
 
+def atlas_job(atlas: Path | None) -> dict:
+    """What a benchmark task holds of its atlas: the path it is read from and the SHA-256
+    of its content (the cache key's part: a replaced atlas file is a new key); none
+    without an atlas (the cache keys as before)."""
+    from drake_rodservo.app.executor import file_digest
+
+    if atlas is None:
+        return {}
+    return {"atlas": str(atlas), "atlas_sha256": file_digest(atlas)}
+
+
 def benchmark(
     base: Scenario,
     classes: list[str],
@@ -351,7 +362,7 @@ def benchmark(
         from drake_rodservo.run.atlas import open_atlas
 
         open_atlas(base, atlas)  # refused here, before any task, if foreign
-    with_atlas = {} if atlas is None else {"atlas": str(atlas)}  # none: the cache keys as before
+    with_atlas = atlas_job(atlas)
     t0 = time.perf_counter()
     stats, results, drawn = {"cached": 0}, [], dict.fromkeys(classes, 0)
     cap = math.ceil(MAX_VOID_FRACTION * count)

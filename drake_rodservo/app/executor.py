@@ -55,6 +55,16 @@ def _code_version() -> str:
 CODE_VERSION = _code_version()
 
 
+def file_digest(path: Path) -> str:
+    """SHA-256 of a file's content (hex): what a cache key holds of an input file, so that
+    a file replaced under the same name is not taken for the old one."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def task_key(task) -> str:
     """A stable name for a task (a JSON-able mapping) run by this code: 16 hex digits of
     the SHA-256 of the task and CODE_VERSION."""

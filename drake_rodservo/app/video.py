@@ -32,9 +32,33 @@ def is_stream(path: Path) -> bool:
     return path.is_dir() or path.suffix.lower() in VIDEO_SUFFIXES
 
 
+OPEN_TIMEOUT_MS = 5000  # a video source that opens or delivers nothing in this time fails
+READ_TIMEOUT_MS = 5000
+
+
+def check_source(path: Path) -> None:
+    """A video source we can read without hanging: a folder, a regular file or a camera
+    device (opened with timeouts); a FIFO or socket (a read may block for ever, and
+    ignore SIGTERM inside OpenCV) is refused by name."""
+    import stat
+
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise PerceptionError(f"video {path}: no such file") from None
+    except OSError as e:
+        raise PerceptionError(f"video {path}: cannot be read ({e.strerror})") from e
+    if stat.S_ISFIFO(mode) or stat.S_ISSOCK(mode):
+        kind = "a pipe (FIFO)" if stat.S_ISFIFO(mode) else "a socket"
+        raise PerceptionError(f"video {path}: is {kind}; give a video file, a folder of "
+                              "frames or a camera device")  # fmt: skip
+
+
 def frames(path: Path) -> Iterator[tuple[int, np.ndarray]]:
     """(index, RGB frame) of a video file or of the image files of a folder (by name)."""
     path = Path(path)
+    check_source(path)
     if path.is_dir():
         files = sorted(p for p in path.iterdir() if p.suffix.lower() in FRAME_SUFFIXES)
         if not files:
@@ -45,10 +69,13 @@ def frames(path: Path) -> Iterator[tuple[int, np.ndarray]]:
                 raise PerceptionError(f"video {path}: frame {file.name} is not an image")
             yield k, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
         return
-    capture = cv2.VideoCapture(str(path))
+    timeouts = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, OPEN_TIMEOUT_MS,
+                cv2.CAP_PROP_READ_TIMEOUT_MSEC, READ_TIMEOUT_MS]  # fmt: skip
+    capture = cv2.VideoCapture(str(path), cv2.CAP_ANY, timeouts)
     try:
         if not capture.isOpened():
-            raise PerceptionError(f"video {path}: not a video OpenCV can read")
+            raise PerceptionError(f"video {path}: not a video OpenCV can read (or it opened "
+                                  f"nothing within {OPEN_TIMEOUT_MS / 1000:g} s)")  # fmt: skip
         k = 0
         while True:
             ok, bgr = capture.read()
@@ -71,19 +98,24 @@ def extract_stream(  # noqa: C901 (one loop over frames, its checks inline)
     start=None,
     length_px: float | None = None,
     fps: float = 30.0,
+    prior: np.ndarray | None = None,
 ) -> dict:
-    """Perception on every frame of a stream (see the module docstring); returns counts."""
+    """Perception on every frame of a stream (see the module docstring); returns counts.
+    `prior`: the features the first frame is completed with (then each frame's own)."""
     from tqdm import tqdm
 
-    prior, size, writer, counts = None, None, None, {"frames": 0, "valid": 0}
+    size, writer, counts = None, None, {"frames": 0, "valid": 0}
     bar = tqdm(desc="frames", unit="frame", disable=not sys.stderr.isatty(), file=sys.stderr)
+    shown_tmp = (
+        None if overlay is None else overlay.with_name(f".{overlay.stem}.tmp{overlay.suffix}")
+    )
     with atomic_path(out) as tmp, open(tmp, "w") as lines:
         try:
             for k, rgb in frames(path):
                 if size is None:
                     size = rgb.shape[:2]
-                    if overlay is not None:
-                        writer = _writer(overlay, fps, size)
+                    if overlay is not None:  # written beside, in place only on success
+                        writer = _writer(shown_tmp, fps, size, overlay)
                 elif rgb.shape[:2] != size:
                     raise PerceptionError(
                         f"video {path}: frame {k} is {rgb.shape[1]} x {rgb.shape[0]}, the first "
@@ -108,10 +140,19 @@ def extract_stream(  # noqa: C901 (one loop over frames, its checks inline)
                         shown = draw_overlay(rgb, obs, curve)
                     writer.write(cv2.cvtColor(shown, cv2.COLOR_RGB2BGR))
                 bar.update(1)
+        except BaseException:
+            if shown_tmp is not None:
+                if writer is not None:
+                    writer.release()
+                    writer = None
+                shown_tmp.unlink(missing_ok=True)  # the overlay that was there is kept
+            raise
         finally:
             bar.close()
             if writer is not None:
                 writer.release()
+    if shown_tmp is not None and shown_tmp.exists():
+        shown_tmp.replace(overlay)
     return counts
 
 
@@ -137,11 +178,11 @@ def draw_overlay(rgb: np.ndarray, obs, curve: np.ndarray) -> np.ndarray:
     return out
 
 
-def _writer(path: Path, fps: float, size) -> cv2.VideoWriter:
+def _writer(path: Path, fps: float, size, named: Path) -> cv2.VideoWriter:
     codec = "MJPG" if Path(path).suffix.lower() == ".avi" else "mp4v"
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), fps, (size[1], size[0]))
     if not writer.isOpened():
-        raise PerceptionError(f"--overlay {path}: OpenCV cannot write this video format")
+        raise PerceptionError(f"--overlay {named}: OpenCV cannot write this video format")
     return writer
 
 

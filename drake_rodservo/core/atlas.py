@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import heapq
 import json
+import math
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -499,13 +500,79 @@ def load_atlas(path: Path) -> Atlas:
             segments = np.array(data["segments"]) if "segments" in data.files else None
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
         raise AtlasError(f"atlas {path}: not an atlas file, or truncated ({e})") from e
-    if header.get("format") != FORMAT:
-        raise AtlasError(f"atlas {path}: format {header.get('format')!r}, expected {FORMAT!r}")
-    k = len(arrays["poses"])
-    if len(arrays["features"]) != k or len(arrays["curves"]) != k:
-        raise AtlasError(f"atlas {path}: its arrays disagree in length (truncated?)")
+    check_schema(path, header, arrays, segments)
     return Atlas(arrays["poses"], arrays["features"], arrays["curves"], header["spacing"],
                  header["yaw_spacing"], arrays["motion_units"], header, segments)  # fmt: skip
+
+
+HEADER_SCHEMA = {  # key: (type(s), what it must be)
+    "format": (str, f"the string {FORMAT!r}"),
+    "spacing": ((int, float), "the lattice step in metres, > 0"),
+    "yaw_spacing": ((int, float), "the yaw lattice step in radians, >= 0"),
+    "hashes": (dict, "the scenario sections' hashes (an object of strings)"),
+}
+"""The header keys every atlas needs, their types and meaning (``save`` writes more:
+entries, valid, branches, spacing_px, skipped and the exploration's figures)."""
+
+
+def check_schema(path, header, arrays: dict, segments) -> None:
+    """Raise AtlasError naming the file and the first thing in it that is not an atlas of
+    FORMAT: the header (a JSON object with HEADER_SCHEMA's keys and types), then each
+    array's shape against the others (K entries: poses (K, 3) finite, features (K, p),
+    curves (K, M) finite, motion_units (q,) finite and positive, segments (K,) whole)."""
+
+    def bad(what: str):
+        return AtlasError(f"atlas {path}: {what}")
+
+    if not isinstance(header, dict):
+        raise bad(f"its header is {type(header).__name__}, not a JSON object")
+    made = header.get("format")
+    if isinstance(made, str) and made.startswith("drake_rodservo atlas ") and made != FORMAT:
+        rebuild = f"`rodservo explore --out {path} --force` (with the scenario it was made for)"
+        raise bad(f"format {made!r}, this program reads {FORMAT!r}: rebuild it with {rebuild}")
+    for key, (kind, meaning) in HEADER_SCHEMA.items():
+        if key not in header:
+            raise bad(f"its header has no {key!r} ({meaning})")
+        value = header[key]
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise bad(f"header {key!r} is {value!r}, expected {meaning}")
+    if made != FORMAT:
+        raise bad(f"format {made!r}, expected {FORMAT!r}")
+    if not (math.isfinite(header["spacing"]) and header["spacing"] > 0):
+        raise bad(f"header 'spacing' is {header['spacing']!r}, expected a step > 0")
+    if not (math.isfinite(header["yaw_spacing"]) and header["yaw_spacing"] >= 0):
+        raise bad(f"header 'yaw_spacing' is {header['yaw_spacing']!r}, expected >= 0")
+    if not all(isinstance(v, str) for v in header["hashes"].values()):
+        raise bad("header 'hashes' holds a value that is not a string")
+    poses, features, curves_ = arrays["poses"], arrays["features"], arrays["curves"]
+    units = arrays["motion_units"]
+    for name, a, ndim in (("poses", poses, 2), ("features", features, 2), ("curves", curves_, 2),
+                          ("motion_units", units, 1)):  # fmt: skip
+        if a.ndim != ndim or not np.issubdtype(a.dtype, np.number):
+            raise bad(
+                f"{name} has shape {a.shape} ({a.dtype}), expected a {ndim}-D array of numbers"
+            )
+    k = len(poses)
+    if k == 0:
+        raise bad("it holds no entry")
+    if poses.shape[1] != 3 or not np.all(np.isfinite(poses)):
+        raise bad(f"poses has shape {poses.shape}, expected ({k}, 3) finite x, y, yaw")
+    for name, a in (("features", features), ("curves", curves_)):
+        if len(a) != k or a.shape[1] == 0:
+            raise bad(f"{name} has shape {a.shape}, expected {k} rows (one per pose) of at "
+                      "least one column (truncated?)")  # fmt: skip
+    if features.shape[1] < 2:
+        raise bad(f"features has {features.shape[1]} columns, expected 2 (n + 1) >= 2")
+    valid = np.all(np.isfinite(features), axis=1)
+    if not np.all(np.isfinite(curves_[valid])):
+        raise bad("curves holds NaN or infinite values where the features are usable")
+    if units.shape not in ((2,), (3,)) or not np.all(np.isfinite(units) & (units > 0)):
+        raise bad(f"motion_units is {units.tolist()}, expected 2 or 3 positive numbers")
+    if segments is not None:
+        if segments.shape != (k,) or not np.all(np.isfinite(segments)):
+            raise bad(f"segments has shape {segments.shape}, expected ({k},), one per pose")
+        if np.any(segments != np.round(segments)) or np.any(segments < 0):
+            raise bad("segments holds values that are not whole numbers >= 0")
 
 
 def section_hashes(sections: dict[str, str]) -> dict[str, str]:

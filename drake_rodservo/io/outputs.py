@@ -50,9 +50,33 @@ def _resolved(path: Path, flag: str) -> Path:
         raise OutputError(f"{flag} {path}: cannot be resolved ({e})") from e
 
 
-def check_output_file(path: Path, flag: str, inputs=(), image: bool = False) -> Path:
+OUR_JSON_KEYS = ("features", "frame", "rod_length")  # extract (image, video), shape
+
+
+def written_by_rodservo(path: Path) -> bool:
+    """path holds a JSON (or JSON lines) output of this tool: its first line an object with
+    one of OUR_JSON_KEYS (what ``extract`` and ``shape`` write)."""
+    import json
+
+    try:
+        if not path.is_file() or path.stat().st_size > 50_000_000:
+            return False
+        with open(path, "rb") as f:
+            first = f.readline()
+            try:  # JSON lines: the first line is a record
+                data = json.loads(first)
+            except ValueError:  # an indented JSON document
+                data = json.loads(first + f.read())
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and any(k in data for k in OUR_JSON_KEYS)
+
+
+def check_output_file(path: Path, flag: str, inputs=(), image: bool = False,
+                      force: bool = False) -> Path:  # fmt: skip
     """A file we may write: not a folder, not one of `inputs` (by identity), in a writable
-    place; with `image`, of a format OpenCV can write."""
+    place; with `image`, of a format OpenCV can write. An existing file is replaced only
+    with `force`, or when it is an output of this tool (``written_by_rodservo``)."""
     path = Path(path)
     _resolved(path, flag)
     if path.is_symlink() and not path.exists():
@@ -64,6 +88,9 @@ def check_output_file(path: Path, flag: str, inputs=(), image: bool = False) -> 
     for other in inputs:
         if other is not None and same_file(path, other):
             raise OutputError(f"{flag} {path}: is an input of this command; it would be lost")
+    if path.exists() and not force and not written_by_rodservo(path):
+        raise OutputError(f"{flag} {path}: exists and is not an output of rodservo; pass "
+                          "--force to replace it")  # fmt: skip
     if image:
         import cv2
 

@@ -210,6 +210,13 @@ def open_atlas(s: Scenario, path: Path) -> Atlas:
     """The atlas at `path`, checked to be made for this scenario's scene."""
     atlas = load_atlas(path)
     check_made_for(atlas, scene_hashes(s), path)
+    p = feature_basis(s.features).size
+    if atlas.features.shape[1] != p:  # the hashes match, the arrays do not: an edited file
+        mine = f"this scenario's {s.features.basis} n = {s.features.order} has {p}"
+        raise AtlasError(f"atlas {path}: {atlas.features.shape[1]} features per entry, {mine}")
+    if atlas.curves.shape[1] != 2 * ERROR_POINTS:
+        raise AtlasError(f"atlas {path}: curves of {atlas.curves.shape[1]} columns, expected "
+                         f"{2 * ERROR_POINTS}")  # fmt: skip
     return atlas
 
 

@@ -43,10 +43,12 @@ def cmd_extract(args) -> int:
     from drake_rodservo.core.servo import observe
 
     inputs = [args.image, args.scenario, args.prior]
-    check_output_file(args.out, "--out", inputs=inputs)
+    if args.prior is not None:  # a missing prior is an error before any work
+        _check_input_file(args.prior, "--prior", OutputError, MAX_PRIOR_BYTES)
+    check_output_file(args.out, "--out", inputs=inputs, force=args.force)
     stream = video.is_stream(args.image)
     if args.overlay is not None:
-        check_output_file(args.overlay, "--overlay", inputs=[*inputs, args.out],
+        check_output_file(args.overlay, "--overlay", inputs=[*inputs, args.out], force=args.force,
                           image=not stream)  # fmt: skip
         if stream and args.overlay.suffix.lower() not in video.VIDEO_SUFFIXES:
             raise OutputError(f"--overlay {args.overlay}: a video's overlay is a video; use "
@@ -82,8 +84,9 @@ def cmd_extract(args) -> int:
     params = perception_params(s.perception)
     basis = feature_basis(s.features)
     if stream:
+        prior = None if args.prior is None else _prior_features(args.prior, basis)
         counts = video.extract_stream(args.image, params, basis, args.out, args.overlay,
-                                      args.start, args.length)  # fmt: skip
+                                      args.start, args.length, prior=prior)  # fmt: skip
         skipped = counts["frames"] - counts["valid"]
         print(f"wrote {args.out}: {counts['frames']} frames, {counts['valid']} with the rod"
               + (f", {skipped} without (reported, skipped)" if skipped else ""))  # fmt: skip
@@ -157,7 +160,8 @@ def cmd_colors(args) -> int:
     from drake_rodservo.core.perception import rod_colors
 
     if args.overlay is not None:
-        check_output_file(args.overlay, "--overlay", inputs=[args.image], image=True)
+        check_output_file(args.overlay, "--overlay", inputs=[args.image], image=True,
+                          force=args.force)  # fmt: skip
     rgb = _read_image(args.image)
     colors = rod_colors(rgb, args.at)
     if args.overlay is not None:
@@ -248,6 +252,8 @@ def register(sub) -> None:
         help="the JSON `rodservo extract` wrote for the previous frame: a partial view is "
         "placed along its curve and completed with its features",
     )
+    ex.add_argument("--force", action="store_true",
+                    help="replace existing output files that rodservo did not write")  # fmt: skip
     ex.set_defaults(func=cmd_extract)
 
     co = sub.add_parser("colors", help="suggest the rod's HSV thresholds from an image")
@@ -256,4 +262,6 @@ def register(sub) -> None:
                     required=True, help="a pixel on the rod")  # fmt: skip
     co.add_argument("--overlay", type=Path, default=None,
                     help="save the image with the region found drawn over it")  # fmt: skip
+    co.add_argument("--force", action="store_true",
+                    help="replace existing output files that rodservo did not write")  # fmt: skip
     co.set_defaults(func=cmd_colors)

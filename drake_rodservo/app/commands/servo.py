@@ -57,9 +57,10 @@ def cmd_shape(args) -> int:
     from drake_rodservo.sim.motion import SceneRun
     from drake_rodservo.sim.scene import build_scene, rgb_frame
 
-    check_output_file(args.out, "--out", inputs=[args.scenario])
+    check_output_file(args.out, "--out", inputs=[args.scenario], force=args.force)
     if args.image is not None:
-        check_output_file(args.image, "--image", inputs=[args.scenario, args.out], image=True)
+        check_output_file(args.image, "--image", inputs=[args.scenario, args.out], image=True,
+                          force=args.force)  # fmt: skip
     s = load_scenario(args.scenario)
     if args.yaw is not None:
         s.robot.num_commands = 3
@@ -175,6 +176,10 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
 
         atlas = open_atlas(s, atlas_path)
     out = prepare_run_folder(out, force=force, inputs=[scenario_path])
+    if save_frames and (out / "frames").is_dir():  # the frames of the run this one replaces
+        import shutil
+
+        shutil.rmtree(out / "frames")
     estimate = estimated_wall_time(s)
     if estimate > LONG_RUN_WARNING_S:
         print(f"rodservo: warning: this run may take up to {estimate / 60:.0f} min (camera, "
@@ -296,6 +301,8 @@ def register(sub) -> None:
                     help="gripper speed (m/s), in [0.001, 1]")  # fmt: skip
     sh.add_argument("--settle", type=number("nonnegative", 0.0, 60.0), default=1.0,
                     help="settling time at the goal (s), at most 60")  # fmt: skip
+    sh.add_argument("--force", action="store_true",
+                    help="replace existing output files that rodservo did not write")  # fmt: skip
     sh.set_defaults(func=cmd_shape)
 
     ns = sub.add_parser("noise", help="measure the features' noise (sets estimator W and R)")

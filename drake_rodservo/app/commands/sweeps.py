@@ -19,6 +19,7 @@ from drake_rodservo.app.commands.common import (
 from drake_rodservo.config.build import load_scenario
 from drake_rodservo.io.outputs import (
     OutputError,
+    check_output_file,
     prepare_run_folder,
 )
 
@@ -67,6 +68,7 @@ def cmd_explore(args) -> int:
         raise OutputError(f"--out {args.out}: an atlas is an .npz file")
     if args.out.exists() and not args.force:
         raise OutputError(f"--out {args.out}: exists (--force replaces it)")
+    check_output_file(args.out, "--out", inputs=[args.scenario], force=True)  # before the work
     unique(args.yaw, "--yaw")
     s = load_scenario(args.scenario)
     args.out.parent.mkdir(parents=True, exist_ok=True)
