@@ -236,13 +236,14 @@ class _Shared:
 
     def __init__(self, frames: int):
         self.frames, self.history, self.time = frames, None, None
-        self.scene = self.context = None
+        self.scene = self.context = self.oracle = None
 
     def keep(self, loop: ClosedLoop, context) -> None:
         history = frame_history(loop, context)
         if np.all((history.visible_fraction >= 1.0) | ~history.valid):
             self.history, self.time = history, context.get_time()
             self.scene, self.context = loop.scene, context.Clone()  # read for its state
+            self.oracle = None if loop.oracle is None else loop.oracle.get_state(context)
 
     def resume(self, s: Scenario, target: Target) -> ServoResult | None:
         """s's run from the end of the shared babbling, or None if its replay differs."""
@@ -268,4 +269,6 @@ class _Shared:
         copy_scene_state(self.scene, self.context, loop.scene, context)
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
         loop.systems.set_state(context, state, frames=len(h), last_pixel_error=h.pixel_error[-1])
+        if loop.oracle is not None and self.oracle is not None:  # its count goes on
+            loop.oracle.set_state(context, *self.oracle)
         return _finish(s, target, loop, context, before=before)

@@ -54,6 +54,18 @@ class TrueJacobian(LeafSystem):
 
         return cls(oracle_params(s, every), s.rod.num_links + 2)
 
+    def get_state(self, root_context) -> tuple[np.ndarray, np.ndarray]:
+        """(J, [frames seen, failures]) of a Context."""
+        context = self.GetMyContextFromRoot(root_context)
+        return (np.array(context.get_discrete_state(self._J).get_value()),
+                np.array(context.get_discrete_state(self._counts).get_value()))  # fmt: skip
+
+    def set_state(self, root_context, J, counts) -> None:
+        """Put (J, [frames seen, failures]) into a Context (a run resumed mid-way)."""
+        context = self.GetMyMutableContextFromRoot(root_context)
+        context.SetDiscreteState(int(self._J), np.asarray(J, dtype=float))
+        context.SetDiscreteState(int(self._counts), np.asarray(counts, dtype=float))
+
     def failures(self, root_context) -> int:
         """Evaluations that found no shape at a perturbed pose (their J is NaN)."""
         context = self.GetMyContextFromRoot(root_context)
