@@ -273,8 +273,11 @@ def unit_cost(unit: dict) -> float:
     return len(unit["configs"]) * (2.0 if unit["regime"] == "paper" else 1.0)
 
 
-def reproduce(plan: str, only, out: Path, workers=None, dask=None, cache: Path | None = None):
-    """Run a plan (see PLANS) over the executor; write results.json, figures, REPRODUCTION.md."""
+def reproduce(plan: str, only, out: Path, workers=None, dask=None, cache: Path | None = None,
+              peers: dict | None = None):  # fmt: skip
+    """Run a plan (see PLANS) over the executor; write results.json, figures, REPRODUCTION.md
+    (with `peers`, the comparison.json of ``rodservo benchmark --estimator ...``, as its
+    section on the estimators beside their peers)."""
     from drake_rodservo.app.executor import cache_file, default_workers, map_tasks
     from drake_rodservo.app.reproduction_report import write_report
 
@@ -313,6 +316,8 @@ def reproduce(plan: str, only, out: Path, workers=None, dask=None, cache: Path |
     }
     out.mkdir(parents=True, exist_ok=True)
     data = {"meta": meta, "units": units, "results": results}
+    if peers is not None:
+        data["peers"] = peers
     (out / "reproduction_results.json").write_text(json.dumps(data, indent=1))
     write_report(data, out)
     return data

@@ -620,6 +620,21 @@ def _eq7_table(data: dict) -> list[str]:
     return lines
 
 
+def _peers_section(peers: dict | None) -> list[str]:
+    """The paper's estimators beside the field's (Broyden, a window) and the ceiling (the
+    true Jacobian): the table of ``rodservo benchmark --estimator ...`` (comparison.json),
+    given to ``rodservo reproduce --peers``."""
+    if not peers:
+        return []
+    from drake_rodservo.app.benchmark import comparison_table
+
+    return ["", "## The estimators beside their peers and the ceiling", "",
+            "Not in the paper: the default scenario's servo with each estimator on the same "
+            "seeded benchmark tasks (`rodservo benchmark --estimator ...`, docs/PEERS.md); "
+            "oracle is the simulated rod's true Jacobian.", "",
+            comparison_table(peers).rstrip()]  # fmt: skip
+
+
 def write_report(data: dict, out: Path) -> Path:
     """REPRODUCTION.md (and its figures) in out/."""
     from drake_rodservo.app import plots
@@ -650,6 +665,7 @@ def write_report(data: dict, out: Path) -> Path:
         )
     lines += _eq7_table(data)
     lines += _fig18_table(data)
+    lines += _peers_section(data.get("peers"))
     lines += ["", "## Figures", ""]
     lines += [f"![{name}](figures/{path.name})" for name, path in figures.items()]
     text = "\n".join(lines) + "\n"

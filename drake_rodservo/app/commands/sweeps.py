@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -107,8 +108,18 @@ def cmd_reproduce(args) -> int:
         probe.unlink()
     except OSError as e:
         raise OutputError(f"--cache {cache}: cannot write there: {e.strerror}") from e
+    peers = None
+    if args.peers is not None:  # read before any work: a bad file is named at once
+        what = "not the comparison.json of `rodservo benchmark --estimator A B ...`"
+        try:
+            peers = json.loads(args.peers.read_text())
+        except (OSError, ValueError) as e:
+            raise OutputError(f"--peers {args.peers}: {what} ({e})") from e
+        if not isinstance(peers, dict) or not {"summaries", "paired", "reference"} <= set(peers):
+            raise OutputError(f"--peers {args.peers}: {what}")
     plan = "quick" if args.quick else "full"
-    data = reproduce(plan, args.only or EXPERIMENTS, out, args.workers, args.dask, cache)
+    data = reproduce(plan, args.only or EXPERIMENTS, out, args.workers, args.dask, cache,
+                     peers)  # fmt: skip
     m = data["meta"]
     print(f"reproduce {plan}: {m['runs']} runs in {m['wall_time_s'] / 60:.1f} min "
           f"({m['workers']} workers; the runs' own times sum to {m['unit_time_s'] / 60:.1f} "
@@ -209,6 +220,9 @@ def register(sub) -> None:
     rp.add_argument("--dask", default=None,
                     help="Dask: 'local' (LocalCluster, 127.0.0.1) or tcp://host:port")  # fmt: skip
     add_out(rp, "out/reproduce")
+    rp.add_argument("--peers", type=Path, default=None,
+                    help="comparison.json of `rodservo benchmark --estimator ukf lkf rls broyden "
+                    "window oracle`: the report's section on the estimators' peers")  # fmt: skip
     rp.add_argument("--cache", type=Path, default=None,
                     help="finished runs, to resume (default: OUT/.cache)")  # fmt: skip
     rp.set_defaults(func=cmd_reproduce)
