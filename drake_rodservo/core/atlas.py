@@ -555,8 +555,12 @@ def check_schema(path, header, arrays: dict, segments) -> None:
     k = len(poses)
     if k == 0:
         raise bad("it holds no entry")
-    if poses.shape[1] != 3 or not np.all(np.isfinite(poses)):
-        raise bad(f"poses has shape {poses.shape}, expected ({k}, 3) finite x, y, yaw")
+    if poses.shape[1] != 3:
+        raise bad(f"poses has shape {poses.shape}, expected ({k}, 3): x, y, yaw")
+    if not np.all(np.isfinite(poses)):
+        raise bad(
+            f"poses holds NaN or infinite values (row {np.nonzero(~np.isfinite(poses))[0][0]})"
+        )
     for name, a in (("features", features), ("curves", curves_)):
         if len(a) != k or a.shape[1] == 0:
             raise bad(f"{name} has shape {a.shape}, expected {k} rows (one per pose) of at "

@@ -1,0 +1,190 @@
+"""Hostile probes of the newer surfaces, run as a user would run the commands.
+
+    python tests/hostile/probe.py [--out probes.md]
+
+Each probe runs ``rodservo`` in a subprocess (60 s timeout) on a hostile input made here
+with other values than the unit tests use (tests/test_hostile_surfaces.py), and is judged:
+
+- clean: exit 2 and one line on stderr that names the culprit (the file, flag or key), the
+  inputs unchanged; or, where the input is legitimate, exit 0 and the expected result;
+- ugly: exit 2 but the message does not name the culprit;
+- traceback, hang (the timeout), loss (an input or an unrelated file changed), wrong
+  (exit 0 where a refusal was due).
+
+Prints a table of the probes and a count per verdict; exits 1 unless every probe is clean.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))  # tests/: the synthetic rod and the fake atlas
+from synthetic import draw_rod  # noqa: E402
+from test_atlas import _atlas  # noqa: E402
+
+TIMEOUT_S = 60.0
+
+
+def rodservo(*argv: str) -> tuple[int | None, str, float]:
+    """(exit code or None on a hang, stderr, seconds) of one command."""
+    t0 = time.perf_counter()
+    try:
+        done = subprocess.run([sys.executable, "-m", "drake_rodservo.app.cli", *argv],
+                              capture_output=True, text=True, timeout=TIMEOUT_S,
+                              stdin=subprocess.DEVNULL)  # fmt: skip
+    except subprocess.TimeoutExpired:
+        return None, "", time.perf_counter() - t0
+    return done.returncode, done.stderr, time.perf_counter() - t0
+
+
+def judge(code, err, names: str, kept: list[tuple[Path, bytes]], want_ok=False) -> str:
+    if code is None:
+        return "hang"
+    if "Traceback" in err:
+        return "traceback"
+    if any(not p.exists() or p.read_bytes() != b for p, b in kept):
+        return "loss"
+    if want_ok:
+        return "clean" if code == 0 else "wrong"
+    if code == 0:
+        return "wrong"
+    lines = [x for x in err.strip().splitlines() if x.strip()]
+    return "clean" if code == 2 and len(lines) == 1 and names in err else "ugly"
+
+
+def atlas_file(folder: Path, name: str, rng, **change) -> Path:
+    atlas, _ = _atlas(spacing=0.025)
+    atlas.header["hashes"] = {"rod": "x"}
+    good = folder / "good.npz"
+    atlas.save(good)
+    with np.load(good) as data:
+        arrays = {k: np.array(data[k]) for k in data.files}
+    header = json.loads(str(arrays["header"]))
+    for k, v in change.pop("header_changes", {}).items():
+        if v is None:
+            header.pop(k, None)
+        else:
+            header[k] = v
+    arrays["header"] = change.pop("header", json.dumps(header))
+    arrays.update(change)
+    path = folder / name
+    np.savez(path, **arrays)
+    return path
+
+
+def probes(folder: Path, rng) -> list[tuple[str, str]]:
+    rows = []
+
+    def probe(label, argv, names, kept=(), want_ok=False):
+        kept = [(p, p.read_bytes()) for p in kept]
+        code, err, seconds = rodservo(*argv)
+        verdict = judge(code, err, names, kept, want_ok)
+        first = (err.strip().splitlines() or [""])[-1][:110]
+        rows.append((label, verdict, f"{code}", f"{seconds:.1f}", first))
+
+    a, _ = _atlas(spacing=0.025)
+    k = len(a.poses)
+    atlases = {
+        "pose width 4": dict(poses=np.c_[a.poses, np.zeros(k)]),
+        "no yaw_spacing": dict(header_changes={"yaw_spacing": None}),
+        "header a string": dict(header=json.dumps("atlas")),
+        "header null": dict(header="null"),
+        "spacing true": dict(header_changes={"spacing": True}),
+        "hashes a list": dict(header_changes={"hashes": ["a"]}),
+        "format 2": dict(header_changes={"format": "drake_rodservo atlas 2"}),
+        "segments longer": dict(segments=np.r_[a.segments, [0, 0]]),
+        "segments negative": dict(segments=a.segments - 5),
+        "curves 3 rows": dict(curves=a.curves[:3]),
+        "curves NaN": dict(curves=np.full_like(a.curves, np.nan)),
+        "features 3-D": dict(features=a.features[:, :, None]),
+        "motion_units 4": dict(motion_units=np.ones(4)),
+        "poses NaN": dict(poses=np.where(rng.random(a.poses.shape) < 0.1, np.nan, a.poses)),
+    }
+    for label, change in atlases.items():
+        path = atlas_file(folder, f"bad_{len(rows)}.npz", rng, **change)
+        out = str(folder / f"run_{len(rows)}")
+        probe(f"run --atlas: {label}", ["run", "--atlas", str(path), "--out", out], str(path),
+              [path])  # fmt: skip
+    bench = atlas_file(folder, "bench.npz", rng, segments=a.segments[:-1])
+    probe("benchmark --atlas: segments short", ["benchmark", "--atlas", str(bench), "--tasks",
+          "1", "--class", "small", "--out", str(folder / "bm")], str(bench), [bench])  # fmt: skip
+
+    yaml_cases = (("controller", "{max_steps: 2:05}", "controller.max_steps"),
+                  ("controller", "{stop_on_clip: Yes}", "controller.stop_on_clip"),
+                  ("camera", "{render_robot: ON}", "camera.render_robot"),
+                  ("controller", "{hold_steps: 1_0}", "controller.hold_steps"),
+                  ("estimator", "{window_size: 1:00:00}", "estimator.window_size"))  # fmt: skip
+    for key, value, names in yaml_cases:
+        yaml_path = folder / f"s_{len(rows)}.yaml"
+        yaml_path.write_text(f"{key}: {value}\n")
+        out = str(folder / f"y_{len(rows)}")
+        probe(f"YAML 1.1: {key}: {value}", ["run", str(yaml_path), "--out", out], names,
+              [yaml_path])  # fmt: skip
+
+    rgb = draw_rod(thickness=4)[0]
+    image = folder / "frame.png"
+    cv2.imwrite(str(image), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    for suffix in (".avi", ".mkv"):
+        fifo = folder / f"pipe{suffix}"
+        os.mkfifo(fifo)
+        probe(f"a FIFO as a video ({suffix})", ["extract", str(fifo), "--out",
+                                                str(folder / "p.jsonl")], str(fifo))  # fmt: skip
+    mine = folder / "mine.json"
+    mine.write_text(json.dumps({"notes": [1, 2, 3]}))
+    probe("extract --out onto an unrelated JSON", ["extract", str(image), "--out", str(mine)],
+          str(mine), [mine, image])  # fmt: skip
+    pic = folder / "holiday.png"
+    cv2.imwrite(str(pic), np.zeros((20, 30, 3), np.uint8))
+    probe("extract --overlay onto an unrelated PNG", ["extract", str(image), "--out",
+          str(folder / "ok.json"), "--overlay", str(pic)], str(pic), [pic, image])  # fmt: skip
+    rodservo("extract", str(image), "--out", str(folder / "ok.json"))  # its earlier output
+    probe("extract --out its own earlier output", ["extract", str(image), "--out",
+          str(folder / "ok.json")], "", [image], want_ok=True)  # fmt: skip
+    frames = folder / "frames"
+    frames.mkdir()
+    cv2.imwrite(str(frames / "a.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    for label, source in (("an image", image), ("a video", frames)):
+        probe(f"extract {label} --prior missing", ["extract", str(source), "--prior",
+              str(folder / "gone.json"), "--out", str(folder / "x.jsonl")], "--prior")  # fmt: skip
+    cv2.imwrite(str(frames / "b.png"), cv2.cvtColor(rgb[:200, :300], cv2.COLOR_RGB2BGR))
+    overlay = folder / "old.avi"
+    overlay.write_bytes(b"an overlay of yesterday")
+    probe("extract a failing video over an overlay (--force)", ["extract", str(frames), "--out",
+          str(folder / "v.jsonl"), "--overlay", str(overlay), "--force"], str(frames),
+          [overlay])  # fmt: skip
+    wall = folder / "wall"
+    wall.write_text("x")
+    probe("explore --out under a file", ["explore", "--out", str(wall / "a.npz")], str(wall))
+    return rows
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=None, help="also write the table here")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = probes(Path(tmp), np.random.default_rng(2026))
+    lines = ["| probe | verdict | exit | s | last line of stderr |", "|---|---|---|---|---|"]
+    lines += [f"| {' | '.join(r)} |" for r in rows]
+    counts = {v: sum(1 for r in rows if r[1] == v) for v in dict.fromkeys(r[1] for r in rows)}
+    lines += ["", f"{len(rows)} probes: " + ", ".join(f"{n} {v}" for v, n in counts.items())]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out is not None:
+        args.out.write_text(text)
+    return 0 if set(counts) == {"clean"} else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
