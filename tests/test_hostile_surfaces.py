@@ -215,3 +215,46 @@ def test_explore_to_an_unwritable_out_fails_before_the_work(tmp_path, capsys):
     assert main(["explore", "--out", str(blocker / "atlas.npz")]) == 2
     assert time.perf_counter() - t0 < 5.0  # refused before any stop of the exploration
     assert "is a file, not a folder" in capsys.readouterr().err
+
+
+# --- honest perception ---------------------------------------------------------------------
+
+
+def _curve_image(tmp_path, curve, name):
+    import cv2
+    from synthetic import draw_rod
+
+    path = tmp_path / name
+    cv2.imwrite(str(path), cv2.cvtColor(draw_rod(curve=curve)[0], cv2.COLOR_RGB2BGR))
+    return path
+
+
+def _loop(t):
+    """A rod that crosses itself: a loop of 55 px radius in its middle."""
+    a = 2 * np.pi * np.clip((t - 0.3) / 0.35, 0, 1)
+    inside = ((t > 0.3) & (t < 0.65))[:, None]
+    return np.c_[520 - 400 * t, 250 + 0 * t] + inside * np.c_[55 * np.sin(a), 55 * (1 - np.cos(a))]
+
+
+@pytest.mark.parametrize(
+    ("curve", "says"),
+    [
+        (lambda t: np.c_[540 - 620 * t, 230 + 60 * t], "reaches the image's edge at (0,"),
+        (_loop, "lie off the centerline: the rod crosses itself"),
+    ],
+)
+def test_a_rod_cut_by_the_border_or_crossing_itself_is_never_reported_complete(
+    tmp_path, curve, says
+):
+    from drake_rodservo.app.cli import main
+
+    image = _curve_image(tmp_path, curve, "rod.png")
+    out = tmp_path / "r.json"  # --length 300: shorter than the rod seen, so 1 would be claimed
+    assert main(["extract", str(image), "--out", str(out), "--length", "300"]) == 0
+    record = json.loads(out.read_text())
+    assert record["complete"] is False and says in record["note"]
+    assert record["visible_fraction"] is None or record["visible_fraction"] < 1.0
+    whole = _curve_image(tmp_path, lambda t: np.c_[520 - 400 * t, 240 + 40 * t], "whole.png")
+    assert main(["extract", str(whole), "--out", str(out), "--length", "300"]) == 0
+    record = json.loads(out.read_text())
+    assert record["complete"] is True and record["visible_fraction"] == 1.0

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from drake_rodservo.core.features import reconstruct
-from drake_rodservo.core.perception import PerceptionError
+from drake_rodservo.core.perception import PerceptionError, view_check
 from drake_rodservo.core.servo import observe
 from drake_rodservo.io.outputs import atomic_path
 
@@ -127,10 +127,17 @@ def extract_stream(  # noqa: C901 (one loop over frames, its checks inline)
                 if obs.valid:
                     prior = obs.features
                     counts["valid"] += 1
+                    check = view_check(rgb, params, obs.extraction.path)
+                    fraction = obs.visible_fraction if obs.extraction.coverage_known else None
+                    if not check.complete and fraction is not None and fraction >= 1.0:
+                        fraction = None  # cut by the edge or crossing itself: not all there
+                    whole = check.complete and not obs.extraction.partial
                     record.update(features=obs.features.tolist(),
                                   centerline=obs.centerline.tolist(),
-                                  visible_fraction=obs.visible_fraction
-                                  if obs.extraction.coverage_known else None)  # fmt: skip
+                                  visible_fraction=fraction, complete=whole)  # fmt: skip
+                    if check.notes():
+                        record["message"] = "; ".join([m for m in (obs.message, *check.notes())
+                                                       if m])  # fmt: skip
                 lines.write(json.dumps(record) + "\n")
                 counts["frames"] += 1
                 if writer is not None:

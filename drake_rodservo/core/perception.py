@@ -819,3 +819,49 @@ def held_end_seed(image: np.ndarray, params: PerceptionParams) -> np.ndarray:
     blob = labels[rows, cols] == labels[rows[nearest], cols[nearest]]
     i = np.flatnonzero(blob)[np.argmin(np.abs(distance[blob] - distance[nearest] - radius))]
     return np.array([cols[i] + u0, rows[i] + v0], dtype=float)
+
+
+BORDER_PX = 2.0  # a skeleton point this near the image's edge: the rod may leave the view
+BRANCH_PX = 12  # skeleton pixels off the centerline beyond this: a branch (a crossing)
+
+
+@dataclass(frozen=True)
+class ViewCheck:
+    """What a centerline alone does not say of a view (``view_check``)."""
+
+    border: np.ndarray | None  # (2,) a centerline end at the image's edge, or None
+    off_path_px: int  # skeleton pixels not on the centerline (a crossing, a branch)
+
+    @property
+    def complete(self) -> bool:
+        return self.border is None and self.off_path_px <= BRANCH_PX
+
+    def notes(self) -> list[str]:
+        out = []
+        if self.border is not None:
+            u, v = self.border
+            out.append(f"the rod reaches the image's edge at ({u:.0f}, {v:.0f}): it may go on "
+                       "outside the view, so its length in view is not the rod's")  # fmt: skip
+        if self.off_path_px > BRANCH_PX:
+            out.append(f"{self.off_path_px} px of the rod's skeleton lie off the centerline: "
+                       "the rod crosses itself or touches something of its colour; the "
+                       "centerline takes the shortest way through")  # fmt: skip
+        return out
+
+
+def view_check(image: np.ndarray, params: PerceptionParams, path: np.ndarray) -> ViewCheck:
+    """Whether the rod whose skeleton path (M, 2, pixels) was extracted from `image` is all
+    there: an end of the path at the image's edge (within BORDER_PX), or skeleton pixels of
+    the rod off the path (a self-crossing: the path short-cuts the loop)."""
+    rgb = as_rgb(image)
+    h, w = rgb.shape[:2]
+    path = np.asarray(path, dtype=float)
+    border = None
+    for end in (path[0], path[-1]):
+        if min(end[0], end[1], w - 1 - end[0], h - 1 - end[1]) <= BORDER_PX:
+            border = end
+            break
+    rm = rod_mask(rgb, _hsv(rgb[::COARSE, ::COARSE]), params)
+    pixels, tree, _ = _skeleton_graph(rm.mask, params.max_gap)
+    near = cKDTree(path - rm.offset).query(pixels)[0]
+    return ViewCheck(border, int(np.count_nonzero(near > 2.0)))

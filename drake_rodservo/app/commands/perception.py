@@ -39,7 +39,7 @@ def cmd_extract(args) -> int:
     from drake_rodservo.app import video
     from drake_rodservo.config.build import feature_basis, perception_params, validate
     from drake_rodservo.core.features import reconstruct
-    from drake_rodservo.core.perception import PerceptionError, rod_colors
+    from drake_rodservo.core.perception import PerceptionError, rod_colors, view_check
     from drake_rodservo.core.servo import observe
 
     inputs = [args.image, args.scenario, args.prior]
@@ -99,6 +99,9 @@ def cmd_extract(args) -> int:
     coverage = obs.visible_fraction if c.coverage_known else None
     if args.length is not None:
         coverage = min(c.length_px / args.length, 1.0)
+    check = view_check(rgb, params, c.path)  # cut by the image's edge, or crossing itself
+    if not check.complete and coverage is not None and coverage >= 1.0:
+        coverage = None  # not all of it is there: a measured 1 would claim the whole rod
     record = {
         "image": str(args.image),
         "basis": basis.name,
@@ -116,7 +119,8 @@ def cmd_extract(args) -> int:
         "rod_hsv_lower": list(s.perception.rod_hsv_lower),
         "rod_hsv_upper": list(s.perception.rod_hsv_upper),
         "completed_with_prior": obs.guided,
-        "note": obs.message,
+        "note": "; ".join([m for m in (obs.message, *check.notes()) if m]),
+        "complete": check.complete and not c.partial,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_text(args.out, json.dumps(record, indent=2))
@@ -125,6 +129,7 @@ def cmd_extract(args) -> int:
         save_image(args.overlay, video.draw_overlay(rgb, obs, curve))
     dropped = f", {c.dropped_px} rod-coloured px dropped" if c.dropped_px else ""
     partial = f"; {obs.message}" if c.partial else ""
+    partial += "".join(f"; {note}" for note in check.notes())
     if coverage is None:
         partial += (f"; {c.length_px:.0f} px of rod found, coverage unknown (give --length or "
                     "--prior to measure it)")  # fmt: skip
