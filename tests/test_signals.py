@@ -88,3 +88,46 @@ def test_killing_the_parent_ends_its_workers(tmp_path, signum, sessions):
     os.kill(proc.pid, signum)  # the parent alone
     proc.communicate(timeout=30)
     assert _gone(proc.pid, seconds=3), f"left behind: {_session(proc.pid)}"
+
+
+def test_ctrl_c_ends_a_dask_sweep_leaving_no_process_and_a_resumable_cache(tmp_path, sessions):
+    """--dask local: Ctrl-C (SIGINT to the whole group) after some tasks finished: exit
+    130 within seconds, no traceback, no process left, and the finished results cached so
+    that the same call resumes from them."""
+    script = tmp_path / "sweep.py"
+    script.write_text(
+        "import sys, time\n"
+        "from drake_rodservo.app.executor import map_tasks\n"
+        "from drake_rodservo.io import signals\n"
+        "def slow(task):\n"
+        "    time.sleep(task['s'])\n"
+        "    return {'i': task['i']}\n"
+        "if __name__ == '__main__':\n"
+        "    tasks = [{'i': i, 's': 1 if i < 2 else 60} for i in range(4)]\n"
+        "    try:\n"
+        "        with signals.handled_signals('sweep'):\n"
+        "            map_tasks(slow, tasks, workers=2, dask='local', cache=__import__("
+        "'pathlib').Path(sys.argv[1]))\n"
+        "    except KeyboardInterrupt as e:\n"
+        "        print('interrupted', file=sys.stderr)\n"
+        "        sys.exit(signals.exit_code(e))\n"
+    )
+    cache = tmp_path / "cache"
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(cache)], stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    sessions.append(proc.pid)
+    deadline = time.time() + 90
+    while len(list(cache.glob("*.json"))) < 2 and time.time() < deadline:
+        time.sleep(0.3)  # the two short tasks finish; the long ones run
+    assert len(list(cache.glob("*.json"))) == 2
+    os.killpg(proc.pid, signal.SIGINT)
+    t0 = time.time()
+    _, stderr = proc.communicate(timeout=60)
+    assert time.time() - t0 < 15
+    assert proc.returncode == 130, stderr[-2000:]
+    assert "Traceback" not in stderr and "interrupted" in stderr
+    assert _gone(proc.pid, seconds=5), f"left behind: {_session(proc.pid)}"
+    assert len(list(cache.glob("*.json"))) == 2  # what finished is kept for the resume

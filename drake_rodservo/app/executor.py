@@ -137,7 +137,7 @@ def executor(workers: int | None = None, dask: str | None = None):
 
         if dask != "local":
             with _connect(dask) as client:
-                yield client.get_executor(pure=False)
+                yield client.get_executor(pure=False)  # its workers are not ours to stop
             return
         cluster = LocalCluster(
             n_workers=workers,
@@ -147,7 +147,20 @@ def executor(workers: int | None = None, dask: str | None = None):
             processes=True,
         )
         with cluster, Client(cluster) as client:
-            yield client.get_executor(pure=False)
+            try:
+                yield client.get_executor(pure=False)
+            except BaseException:  # Ctrl-C: the cluster is closed (its workers killed)
+                _quiet_dask()  # without the nannies' tracebacks of the tasks cut short
+                raise
+
+
+def _quiet_dask() -> None:
+    """Silence distributed's loggers: a cluster closed on an interrupt logs every cancelled
+    task and killed worker as an error, which is no error of the user's."""
+    import logging
+
+    for name in ("distributed", "tornado"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 DASK_ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx)://[^\s:/]+(:[0-9]{1,5})?$")
