@@ -258,3 +258,19 @@ def test_a_rod_cut_by_the_border_or_crossing_itself_is_never_reported_complete(
     assert main(["extract", str(whole), "--out", str(out), "--length", "300"]) == 0
     record = json.loads(out.read_text())
     assert record["complete"] is True and record["visible_fraction"] == 1.0
+
+
+@pytest.mark.slow
+def test_a_forced_save_frames_run_leaves_only_its_own_frames(tmp_path):
+    from drake_rodservo.app.cli import main
+
+    out = tmp_path / "out"
+    for steps in (8, 3):  # the second run is shorter: none of the first run's frames stay
+        scenario = tmp_path / f"s{steps}.yaml"
+        controller = f"{{max_steps: {steps}, hold_steps: 0, settle_steps: 1}}"
+        scenario.write_text("camera: {render_robot: false}\nbabbling: {steps: 2}\n"
+                            f"controller: {controller}\n")  # fmt: skip
+        assert main(["run", str(scenario), "--out", str(out), "--save-frames", "--force"]) == 0
+        frames = sorted((out / "frames").iterdir())
+        history = np.load(out / "history.npz")
+        assert len(frames) == len(history["time"])
