@@ -103,3 +103,19 @@ def test_the_ring_of_recent_errors_gives_the_stall_rule_of_whole_lists(errors, w
             break
     assert (reason == "stalled") == (stalled_at is not None)
     assert reason in (None, "stalled") and "stalled" in END_REASONS
+
+
+def test_a_stall_message_claims_no_more_than_its_errors():
+    """At the tolerance the target was reached (not unreachable); near it, no evidence of
+    unreachability; only a stall far from the target says 'probably unreachable'."""
+    k = load_scenario(text="controller: {tolerance_px: 2.0, settle_steps: 5, stall_window: 10, "
+                      "max_steps: 1000, hold_steps: 0}").controller  # fmt: skip
+    wobble = [1.5, 2.5] * 20  # below the tolerance, never 5 frames in a row
+    for errors, says, never in (
+        ([30.0, 10.0] + wobble, "the tolerance was reached", "unreachable"),
+        ([30.0] + [3.0] * 30, "within 1.5 x the tolerance", "probably unreachable"),
+        ([30.0] + [12.0] * 30, "probably unreachable", "tolerance was reached"),
+    ):
+        reason, rules, x = _feed(k, errors)
+        assert reason == "stalled"
+        assert says in rules.message(x) and never not in rules.message(x)

@@ -17,6 +17,18 @@ from drake_rodservo.config.scenario import ScenarioError
 from drake_rodservo.io.outputs import OutputError
 
 
+class _Defaults(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's default in --help, but where there is none to tell (None, a flag off)
+    or its help already names it."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        nothing = action.default is None or action.default is False  # (0 is a default)
+        if nothing or action.default == argparse.SUPPRESS or "default" in text:
+            return text
+        return super()._get_help_string(action)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="rodservo",
@@ -26,6 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     for commands in (servo, perception, sweeps):
         commands.register(sub)
+    for command in sub.choices.values():
+        command.formatter_class = _Defaults
     return p
 
 

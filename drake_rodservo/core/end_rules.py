@@ -130,6 +130,25 @@ class EndRules:
                 return end("stalled", recent, before)
         return end("max_steps") if n >= k.max_steps else x
 
+    def _stall_text(self, best: float, before: float) -> str:
+        """A stall's message, claiming no more than its errors say: at the tolerance (the
+        target reached, not kept for settle_steps), near it (under twice it), or far from
+        it (then the target is probably unreachable, or J poor)."""
+        k = self.k
+        what = (
+            f"no progress in {k.stall_window} steps (best {best:.2f} px vs {before:.2f} px before)"
+        )
+        if best < k.tolerance_px:
+            return (f"{what}: the tolerance was reached ({best:.2f} px < {k.tolerance_px} px) "
+                    f"but the error did not stay below it for {k.settle_steps} steps in a row; "
+                    "the target is reachable")  # fmt: skip
+        if best < 2 * k.tolerance_px:
+            return (f"{what}: within {best / k.tolerance_px:.1f} x the tolerance of the target; "
+                    "the last pixel was not closed (feature noise or a poor Jacobian near the "
+                    "goal), not evidence that the target is unreachable")  # fmt: skip
+        return (f"{what}: the target is probably unreachable (or the Jacobian estimate is "
+                "poor); the method cannot tell feasible shapes")  # fmt: skip
+
     def message(self, x) -> str:
         """Why the run ended (the reason's text, with its numbers)."""
         k, reason, a, b = self.k, self.reason(x), self.get(x, "a"), self.get(x, "b")
@@ -147,9 +166,7 @@ class EndRules:
             "drives the rod the wrong way (was babbling skipped?)",
             "workspace": _WORKSPACE_MESSAGE,
             "lost_rod": f"no rod found in {a:.0f} consecutive frames",
-            "stalled": f"no progress in {k.stall_window} steps (best {a:.2f} px vs {b:.2f} px "
-            "before): the target is probably unreachable (or the Jacobian estimate is poor); "
-            "the method cannot tell feasible shapes",
+            "stalled": self._stall_text(a, b),
             "max_steps": f"{k.max_steps} servo steps without converging",
         }  # fmt: skip
         return texts.get(reason, "")

@@ -24,6 +24,7 @@ from drake_rodservo.io.outputs import (
     prepare_run_folder,
 )
 
+PLAIN_PROGRESS_S = 5.0  # off a terminal: a line of progress at most this often
 MAX_TASKS = 1000  # benchmark tasks per class
 
 
@@ -75,9 +76,22 @@ def cmd_explore(args) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     total = len(lattice(s, args.spacing, args.yaw)[0])
     bar = tqdm(total=total, unit="stop", disable=not sys.stderr.isatty(), file=sys.stderr)
+    clock = {"start": time.perf_counter(), "last": time.perf_counter(), "done": 0}
+
+    def progress(k, n):
+        bar.update(1)
+        clock["done"] += 1
+        now = time.perf_counter()
+        if bar.disable and now - clock["last"] >= PLAIN_PROGRESS_S:  # a log file, CI, nohup
+            clock["last"] = now
+            print(f"explore: {clock['done']}/{total} stops of the lattice, "
+                  f"{now - clock['start']:.0f} s", file=sys.stderr, flush=True)  # fmt: skip
+
+    if bar.disable:
+        print(f"explore: {total} stops of the lattice to visit or skip", file=sys.stderr,
+              flush=True)  # fmt: skip
     try:
-        atlas = explore_scenario(s, args.out, args.spacing, args.yaw,
-                                 progress=lambda k, n: bar.update(1))  # fmt: skip
+        atlas = explore_scenario(s, args.out, args.spacing, args.yaw, progress=progress)
     finally:
         bar.close()
     h = atlas.header
@@ -186,7 +200,12 @@ def register(sub) -> None:
                     "oracle: the simulated rod's true Jacobian, the ceiling")  # fmt: skip
     bm.add_argument("--tasks", type=whole(1, MAX_TASKS), default=30,
                     help=f"tasks per class (at most {MAX_TASKS})")  # fmt: skip
-    bm.add_argument("--seed", type=whole(0, 2**32 - 1), default=0)
+    bm.add_argument(
+        "--seed",
+        type=whole(0, 2**32 - 1),
+        default=0,
+        help="seed of the tasks drawn (the same seed: the same starts and targets)",
+    )
     bm.add_argument("--workers", type=whole(1, 256), default=None, help="default: one per core")
     bm.add_argument("--dask", default=None,
                     help="Dask: 'local' (LocalCluster, 127.0.0.1) or tcp://host:port")  # fmt: skip
