@@ -21,11 +21,13 @@ def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> 
     out.mkdir(parents=True, exist_ok=True)
     write_text(out / "metrics.json", json.dumps(result.metrics, indent=2))
     write_text(out / "scenario.yaml", dump_scenario(s))
+    known = {} if target.true_centerline is None else {
+        "target_true_centerline": target.true_centerline}  # fmt: skip
     result.history.save(
         out / "history.npz",
         target_features=target.features,
         target_centerline=target.centerline,
-        target_true_centerline=target.true_centerline,
+        **known,
     )
     unit = s.controller.motion_unit
     bound = command_bound(s)[0] * unit  # the x, y bound of one period (m)
@@ -41,11 +43,14 @@ def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> 
     )
     true_final = result.history.true_centerline[-1].reshape(-1, 2)
     true_start = result.history.true_centerline[0].reshape(-1, 2)
+    shapes, labels = [true_start, true_final], ["start", "final"]
+    if target.true_centerline is not None:  # unknown for a target from an image
+        shapes, labels = shapes + [target.true_centerline], labels + ["target"]
     plots.plot_world_shapes(
-        [true_start, true_final, target.true_centerline],
+        shapes,
         out / "world_shapes.png",
         s,
-        labels=["start", "final", "target"],
+        labels=labels,
         title="True rod shapes (evaluation only)",
     )
     errors = jacobian_errors(result.history)

@@ -404,6 +404,11 @@ class TaskConfig:
     """x, y (m) and yaw_deg of the grip pose whose image gives s*."""
     name: str = "default"
     """A label for outputs and reports."""
+    target_image: str = ""
+    """A photograph of the desired shape taken by the same camera (an image file of the
+    camera's size; relative paths from the working directory): s* is extracted from it with
+    this scenario's perception and features, and task.target is not driven to (the run's
+    true shape error is then unknown); empty: s* is recorded at task.target."""
     atlas: str = ""
     """An atlas file (``rodservo explore``; relative paths from the working directory):
     ``run`` and ``benchmark`` judge the target by it before any motion and guide the

@@ -79,7 +79,7 @@ def run_metrics(
     history: History,
     end_reason: str,
     message: str,
-    target_true_centerline: np.ndarray,
+    target_true_centerline: np.ndarray | None,
     wall: float,
     basis: FeatureBasis,
 ) -> dict:
@@ -159,9 +159,10 @@ def run_metrics(
         if h.valid.any()
         else 0.0,
         "lost_frames": int(np.sum(~h.valid)),
-        "true_shape_error_m": float(
-            np.sqrt(np.mean(np.sum((true_final - target_true_centerline) ** 2, axis=1)))
-        ),
+        # None for a target from an image (task.target_image: its true shape is unknown)
+        "true_shape_error_m": None
+        if target_true_centerline is None
+        else float(np.sqrt(np.mean(np.sum((true_final - target_true_centerline) ** 2, axis=1)))),
         "T1_final_px": float(h.T1[-1]),
         "T2_prior_mean_px": _nanmean(h.prediction_error),
         "T2_posterior_mean_px": _nanmean(h.posterior_error),

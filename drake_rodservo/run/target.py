@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -23,7 +24,8 @@ class Target:
     features: np.ndarray  # s*
     centerline: np.ndarray  # (N, 2) pixels
     rho: np.ndarray
-    true_centerline: np.ndarray  # (M, 2) world metres, for evaluation only
+    true_centerline: np.ndarray | None  # (M, 2) world metres, for evaluation only; None for
+    # a target from an image (task.target_image: no grip pose made it here)
     image: np.ndarray  # RGB frame
     reached: np.ndarray  # x, y (m), yaw (rad) the gripper actually reached
 
@@ -85,6 +87,37 @@ def with_learned_colors(s: Scenario) -> Scenario:
     return learned
 
 
+MAX_TARGET_IMAGE_BYTES = 200_000_000
+
+
+def target_from_image(s: Scenario, path: Path) -> Target:
+    """s* from a photograph of the desired shape (task.target_image) taken by the scenario's
+    camera: the scenario's perception and features on it, as on a servo frame (no prior:
+    the whole rod must be in view). PerceptionError names the file and what is wrong: no
+    such file, not an image, another size than the camera's, no usable rod."""
+    import cv2
+
+    where = f"task.target_image {path}"
+    if not path.is_file():
+        raise PerceptionError(f"{where}: no such file" if not path.exists()
+                              else f"{where}: not a regular file")  # fmt: skip
+    if path.stat().st_size > MAX_TARGET_IMAGE_BYTES:
+        raise PerceptionError(f"{where}: {path.stat().st_size} bytes is no camera frame")
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise PerceptionError(f"{where}: not an image OpenCV can read")
+    h, w = bgr.shape[:2]
+    if (w, h) != (s.camera.width, s.camera.height):
+        camera = f"{s.camera.width} x {s.camera.height} (camera.width, camera.height)"
+        raise PerceptionError(f"{where}: {w} x {h} px, the camera's frames are {camera}")
+    image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    obs = observe(image, perception_params(s.perception), feature_basis(s.features))
+    if not obs.valid:
+        raise PerceptionError(f"{where}: holds no usable rod: {obs.message}")
+    unknown = np.full(3, np.nan)
+    return Target(unknown, obs.features, obs.centerline, obs.rho, None, image, unknown)
+
+
 def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1.0) -> Target:
     """Drive from robot.start to a grip pose (default: task.target) and record s* there.
 
@@ -102,6 +135,8 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
     both recorded at 3 cm/s.
     """
     s = with_learned_colors(s)
+    if grip is None and s.task.target_image:
+        return target_from_image(s, Path(s.task.target_image))
     x, y, yaw_deg = s.task.target if grip is None else grip
     recorder = copy.deepcopy(s)
     recorder.robot.num_commands = 3

@@ -106,6 +106,10 @@ def cmd_scene_demo(args) -> int:
     return 0
 
 
+def _mm(metres) -> str:
+    return "unknown (a target from an image)" if metres is None else f"{metres * 1e3:.3g} mm"
+
+
 def _summary(metrics: dict, out: Path) -> str:
     m = metrics
     initial = m["initial_error_px"]
@@ -114,7 +118,7 @@ def _summary(metrics: dict, out: Path) -> str:
         f"  servo steps {m['servo_steps']} (+{m['babbling_steps']} babbling), final error "
         f"{m['final_error_px']:.3g} px (from "
         f"{'-' if initial is None else format(initial, '.1f')} px), true shape error "
-        f"{m['true_shape_error_m'] * 1e3:.3g} mm, real-time factor "
+        f"{_mm(m['true_shape_error_m'])}, real-time factor "
         f"{m['real_time_factor'] or 0:.2f}\n"
         f"  results in {out}/ (metrics.json, history.npz, error.png, dr.png, gain.png, "
         "shapes.png, world_shapes.png, estimator.png)"
