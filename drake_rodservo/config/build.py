@@ -126,6 +126,14 @@ RANGES = {
     "recovery.covariance_inflation": (1.0, 1e6),
     "recovery.stall_steps": (0, 10000),
     "recovery.probe_radius": (0.0, 0.2),
+    "hardware.rate_hz": (1.0, 1000.0),
+    "hardware.lookahead_s": (0.03, 0.2),
+    "hardware.servo_gain": (100.0, 2000.0),
+    "hardware.tool_height": (-2.0, 2.0),
+    "hardware.max_step_m": (1e-5, 0.05),
+    "hardware.start_tolerance_m": (1e-4, 0.1),
+    "hardware.stale_command_s": (0.01, 10.0),
+    "hardware.camera_timeout_s": (0.05, 60.0),
 }
 CHOICES = {
     "camera.renderer": ("vtk", "gl"),
@@ -153,6 +161,9 @@ LISTS = {  # key: (length, allowed range of each entry)
     "perception.marker_hsv_lower": (3, None),
     "perception.marker_hsv_upper": (3, None),
     "task.target": (3, None),
+    "hardware.base_pose": (3, (-360.0, 360.0)),
+    "hardware.tool_rotation": (3, (-7.0, 7.0)),
+    "hardware.workspace": (4, (-3.0, 3.0)),
 }
 
 

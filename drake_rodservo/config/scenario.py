@@ -426,6 +426,42 @@ class PlantConfig:
 
 
 @dataclass
+class HardwareConfig:
+    """The real rig (``rodservo run --hardware``, docs/HARDWARE.md): a UR arm through ur_rtde
+    and a camera through OpenCV. Unused in simulation."""
+
+    robot_host: str = ""
+    """The robot controller's address (ur_rtde's hostname); required on the rig."""
+    camera: str = "0"
+    """The camera: a device index ("0"), a video file (played at its own rate, standing in
+    for the camera) or a URL."""
+    rate_hz: float = 125.0
+    """servoL commands per second (CB3: 125, e-Series up to 500)."""
+    lookahead_s: float = 0.1
+    """servoL's lookahead time (0.03-0.2 s: smoother, and about that much lag)."""
+    servo_gain: float = 300.0
+    """servoL's proportional gain (100-2000)."""
+    base_pose: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """x, y (m) and yaw (deg) of the robot's base frame (ur_rtde's, the DH base) in the
+    world frame of the scenario's poses."""
+    tool_height: float = 0.2
+    """z (m) of the tool in the base frame: every command keeps it (a planar task)."""
+    tool_rotation: list[float] = field(default_factory=lambda: [3.14159265, 0.0, 0.0])
+    """The tool's orientation at yaw 0 as a rotation vector (rad) in the base frame; a
+    command's yaw turns it about the base's z."""
+    workspace: list[float] = field(default_factory=lambda: [0.30, 0.70, -0.30, 0.30])
+    """x_min, x_max, y_min, y_max (m, world): a command outside is never sent."""
+    max_step_m: float = 0.002
+    """A command may move the tool at most this far from the previous one (m)."""
+    start_tolerance_m: float = 0.005
+    """The arm must stand within this of robot.start (and at tool_height) to begin."""
+    stale_command_s: float = 0.5
+    """No new command for this long: the streaming stops the arm (a watchdog)."""
+    camera_timeout_s: float = 2.0
+    """No new frame for this long: the run ends (lost camera)."""
+
+
+@dataclass
 class Scenario:
     """A whole run. This docstring and the dataclasses above define the YAML format: one
     section per field below, each key of a section documented where it is defined."""
@@ -456,6 +492,8 @@ class Scenario:
     """The target grip pose (TaskConfig)."""
     occluders: list[OccluderConfig] = field(default_factory=list)
     """Boxes above the table that hide parts of the rod from the camera (none by default)."""
+    hardware: HardwareConfig = field(default_factory=HardwareConfig)
+    """The real rig (HardwareConfig); unused in simulation."""
 
 
 def _cut(text: str, limit: int = 400) -> str:

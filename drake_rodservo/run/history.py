@@ -86,7 +86,9 @@ class History:
             posterior_error=diag[2],
             centerline=centerline,
             rho=rho,
-            true_centerline=logs["true_centerline"].T,
+            true_centerline=logs["true_centerline"].T
+            if "true_centerline" in logs
+            else np.full((len(valid), 2), np.nan),  # a rig: no truth
             gripper_pose=logs["gripper_pose"].T,
             true_jacobian=logs["true_jacobian"].T if "true_jacobian" in logs else None,
         )

@@ -111,7 +111,7 @@ class ServoSystems:
 class ClosedLoop:
     scenario: Scenario
     diagram: Diagram
-    scene: Scene
+    scene: Scene | None  # None for a hardware station
     systems: ServoSystems
     period: float
     loggers: dict = field(default_factory=dict)  # LOGGED name -> VectorLogSink
@@ -143,12 +143,15 @@ def connect_servo(builder: DiagramBuilder, systems: ServoSystems) -> None:
     builder.Connect(ctl.GetOutputPort("command"), sup.GetInputPort("command"))
 
 
-def build_closed_loop(s: Scenario, meshcat=None, log: bool = True) -> ClosedLoop:
-    """The closed-loop Diagram for scenario s (see the module docstring)."""
+def build_closed_loop(s: Scenario, meshcat=None, log: bool = True, station=None) -> ClosedLoop:
+    """The closed-loop Diagram for scenario s (see the module docstring). `station`: a
+    Diagram with the scene's ports (input command; outputs color_image, command_clipped,
+    gripper_pose), e.g. hw.station's rig, in place of the simulated scene (then no truth
+    is logged and there is no oracle)."""
     period = 1.0 / s.camera.rate_hz
-    scene = build_scene(s, with_camera=True, meshcat=meshcat)
+    scene = build_scene(s, with_camera=True, meshcat=meshcat) if station is None else None
     builder = DiagramBuilder()
-    world = builder.AddSystem(scene.diagram)
+    world = builder.AddSystem(scene.diagram if station is None else station)
     systems = ServoSystems.from_scenario(s)
     for system in systems.all():
         builder.AddSystem(system)
@@ -161,9 +164,11 @@ def build_closed_loop(s: Scenario, meshcat=None, log: bool = True) -> ClosedLoop
     builder.ConnectInput("target", systems.extractor.GetInputPort("target"))
     by_name = {system.get_name(): system for system in systems.all()}
     by_name[world.get_name()] = world
-    logged = dict(LOGGED)
+    logged = {name: (world.get_name() if system == "rodservo_scene" else system, port)
+              for name, (system, port) in LOGGED.items()
+              if system != "rodservo_scene" or world.HasOutputPort(port)}  # fmt: skip
     oracle = None
-    if oracle_frames(s) > 0:  # simulation's ground truth: the oracle, and J's error
+    if station is None and oracle_frames(s) > 0:  # the simulation's truth: the oracle
         oracle = builder.AddSystem(TrueJacobian.from_scenario(s))
         builder.Connect(world.GetOutputPort("true_centerline"), oracle.centerline_port)
         if s.estimator.kind == "oracle":  # else only logged: the servo never sees it

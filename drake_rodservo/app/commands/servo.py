@@ -239,8 +239,77 @@ def cmd_run(args) -> int:
         s.estimator.kind = args.estimator
     if args.gain is not None:
         s.gain.criterion = args.gain
+    if args.hardware:
+        return _run_on_the_rig(s, args)
     return _run_scenario(s, args.out, args.meshcat, args.force, args.scenario, args.save_frames,
                          args.save_video, atlas_path(args, s))  # fmt: skip
+
+
+def _rig_modules():
+    """ur_rtde's two modules, or OutputError saying how to install them."""
+    try:
+        import rtde_control
+        import rtde_receive
+    except ImportError as e:
+        raise OutputError("--hardware: ur_rtde is not installed (pip install "
+                          f"'drake_rodservo[hardware]'): {e}") from e  # fmt: skip
+    return rtde_control, rtde_receive
+
+
+def _run_on_the_rig(s, args) -> int:
+    """`rodservo run --hardware`: the same Diagram on a UR arm and a camera (run.hardware)."""
+    from drake_rodservo.app.report import save_result
+    from drake_rodservo.app.video import VideoSink
+    from drake_rodservo.hw.station import build_hardware_station
+    from drake_rodservo.run.hardware import run_hardware
+    from drake_rodservo.run.target import target_from_image
+
+    h = s.hardware
+    if not h.robot_host:
+        raise OutputError("--hardware: set hardware.robot_host, the robot's address")
+    if not s.task.target_image:
+        raise OutputError("--hardware: on the rig s* comes from a photograph of the desired "
+                          "shape: set task.target_image")  # fmt: skip
+    if s.perception.color == "auto":
+        learn = "`rodservo colors FRAME --at U V`"
+        raise OutputError("--hardware: perception.color auto learns from a simulated frame; "
+                          f"on the rig set the thresholds ({learn})")  # fmt: skip
+    control_module, receive_module = _rig_modules()
+    target = target_from_image(s, Path(s.task.target_image))  # named before any motion
+    x0, x1, y0, y1 = h.workspace
+    print(f"rig: {h.robot_host}, camera {h.camera}; commands at {s.camera.rate_hz:g} Hz streamed "
+          f"as servoL at {h.rate_hz:g} Hz; workspace x [{x0}, {x1}] m, y [{y0}, {y1}] m; tool "
+          f"at z {h.tool_height} m (base frame); at most {h.max_step_m * 1e3:.1f} mm a command, "
+          f"{s.controller.v_max * 1e3:.0f} mm/s; start at robot.start {s.robot.start[:2]}; "
+          "keep the speed slider low for a first run", file=sys.stderr)  # fmt: skip
+    if not args.yes:
+        if not sys.stdin.isatty():
+            raise OutputError("--hardware: no terminal to confirm on: pass --yes")
+        if input("start the arm? type yes: ").strip() != "yes":
+            print("not started", file=sys.stderr)
+            return 0
+    out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
+    control = control_module.RTDEControlInterface(h.robot_host, h.rate_hz)
+    try:
+        receive = receive_module.RTDEReceiveInterface(h.robot_host)
+        station = build_hardware_station(s, control, receive)
+    except BaseException:
+        control.servoStop(2.0)
+        control.stopScript()
+        raise
+    video = VideoSink(out / "camera.mkv", s.camera.rate_hz)  # every frame, for a replay
+    try:
+        result = run_hardware(s, target, station, on_frame=video)
+        video.close()
+    finally:
+        video.discard()
+    metrics = save_result(s, target, result, out)
+    rig = metrics["hardware"]
+    rate = rig["achieved_realtime_rate"] or 0.0
+    print(f"{result.end_reason}: {result.message}\n  {rig['commands_sent']} servoL commands, "
+          f"{rig['camera_frames']} camera frames, real-time rate {rate:.2f}; the arm "
+          f"stopped; results in {out}/")  # fmt: skip
+    return result.exit_code or EXIT_INTERRUPTED if result.end_reason == "interrupted" else 0
 
 
 def cmd_demo(args) -> int:
@@ -289,6 +358,12 @@ def register(sub) -> None:
     rn.add_argument("--atlas", type=Path, default=None,
                     help="an atlas (`rodservo explore`): refuse an unreachable target before "
                     "any motion, else drive along the atlas and servo from there")  # fmt: skip
+    rn.add_argument("--hardware", action="store_true",
+                    help="run on the rig (the scenario's hardware section: a UR arm through "
+                    "ur_rtde, a camera through OpenCV) at real time; s* from task.target_image; "
+                    "docs/HARDWARE.md")  # fmt: skip
+    rn.add_argument("--yes", action="store_true",
+                    help="with --hardware: start without asking to confirm")  # fmt: skip
     rn.add_argument("--meshcat", action="store_true",
                     help="show the run in Meshcat (localhost); Enter ends")  # fmt: skip
     rn.set_defaults(func=cmd_run)

@@ -1,0 +1,86 @@
+"""The hardware station: the rig behind the simulated scene's port names.
+
+``build_hardware_station(s, control, receive)`` returns a Diagram named rodservo_station
+with the ports the servo systems use of the scene (``sim.closed_loop``): input
+``command``; outputs ``color_image``, ``command_clipped`` and ``gripper_pose`` (measured),
+plus ``status`` (the fault's index in hw.ur_driver.FAULTS). ``control`` and ``receive``
+are ur_rtde's RTDEControlInterface and RTDEReceiveInterface (or fakes with their names).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pydrake.systems.framework import Diagram, DiagramBuilder
+
+from drake_rodservo.config.scenario import Scenario
+from drake_rodservo.core.rig import CommandLimits, RigFrames
+from drake_rodservo.hw.camera import VideoCamera
+from drake_rodservo.hw.ur_driver import URDriver, URDriverParams
+
+
+def rig_frames(s: Scenario) -> RigFrames:
+    h = s.hardware
+    x, y, yaw_deg = h.base_pose
+    return RigFrames((x, y, math.radians(yaw_deg)), h.tool_height, tuple(h.tool_rotation),
+                     math.radians(s.robot.start[2]))  # fmt: skip
+
+
+def driver_params(s: Scenario) -> URDriverParams:
+    h = s.hardware
+    return URDriverParams(
+        frames=rig_frames(s),
+        limits=CommandLimits(tuple(h.workspace), h.max_step_m),
+        num_commands=s.robot.num_commands,
+        period=1.0 / s.camera.rate_hz,
+        rate_hz=h.rate_hz,
+        lookahead_s=h.lookahead_s,
+        gain=h.servo_gain,
+        stale_command_s=h.stale_command_s,
+    )
+
+
+@dataclass
+class HardwareStation:
+    diagram: Diagram
+    driver: URDriver
+    camera: VideoCamera
+
+    @property
+    def fault(self) -> tuple[str, str]:
+        """(fault, message): the arm's first, else the camera's; ('none', '') while none."""
+        if self.driver.fault != "none":
+            return self.driver.fault, self.driver.fault_message
+        if self.camera.fault != "none":
+            return "camera_lost", (f"hardware.camera {self.camera.source}: no frame for "
+                                   f"{self.camera.timeout_s} s {self.camera.fault_message}"
+                                   ).rstrip()  # fmt: skip
+        return "none", ""
+
+    def stop(self) -> None:
+        """Stop the arm (servoStop, stopScript) and the camera; on every way out."""
+        try:
+            self.driver.stop()
+        finally:
+            self.camera.stop()
+
+
+def build_hardware_station(s: Scenario, control, receive) -> HardwareStation:
+    builder = DiagramBuilder()
+    camera = VideoCamera(s.hardware.camera, s.camera.width, s.camera.height,
+                         s.hardware.camera_timeout_s)  # fmt: skip
+    try:
+        driver = URDriver(control, receive, driver_params(s))
+    except BaseException:
+        camera.stop()
+        raise
+    builder.AddSystem(camera)
+    builder.AddSystem(driver)
+    builder.ExportInput(driver.command_port, "command")
+    builder.ExportOutput(camera.GetOutputPort("color_image"), "color_image")
+    for name in ("command_clipped", "gripper_pose", "status"):
+        builder.ExportOutput(driver.GetOutputPort(name), name)
+    diagram = builder.Build()
+    diagram.set_name("rodservo_station")
+    return HardwareStation(diagram, driver, camera)

@@ -1,0 +1,180 @@
+"""A UR arm as a LeafSystem, on ur_rtde: servoL streamed by a thread, faults on a port.
+
+The thread streams ``servoL`` at the robot's rate (hardware.rate_hz) from the latest
+command it was handed, reads the actual TCP pose, and turns a protective stop, an
+emergency stop, a lost connection or a stale command (none for stale_command_s: the
+watchdog) into a fault; then it stops streaming. Every command is checked before it is
+handed over (core.rig.check_command): a refused one is never sent, and is a fault that
+names it. ``stop()`` (idempotent; the runner calls it on every way out: the end, an
+exception, a signal, a fault) ends the thread and stops the arm: servoStop, then
+stopScript.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from drake_rodservo.core.rig import CommandLimits, RigFrames, check_command
+
+FAULTS = ("none", "protective_stop", "emergency_stop", "connection_lost", "command_refused",
+          "stale_command", "camera_lost")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class URDriverParams:
+    frames: RigFrames
+    limits: CommandLimits
+    num_commands: int  # q
+    period: float  # s: the servo's (camera's) period, at which commands are handed over
+    rate_hz: float = 125.0
+    lookahead_s: float = 0.1
+    gain: float = 300.0
+    stale_command_s: float = 0.5
+
+
+class _Streamer:
+    """The thread that talks to the robot (every ur_rtde call is made from it, but the stop)."""
+
+    def __init__(self, control, receive, p: URDriverParams):
+        self.control, self.receive, self.p = control, receive, p
+        self.lock = threading.Lock()
+        self.target, self.handed = None, 0.0
+        self.pose = receive.getActualTCPPose()
+        self.fault, self.fault_message = "none", ""
+        self.sent = 0
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="ur_servoL", daemon=True)
+        self.thread.start()
+
+    def hand(self, pose) -> None:
+        with self.lock:
+            self.target, self.handed = list(pose), time.perf_counter()
+
+    def set_fault(self, fault: str, message: str) -> None:
+        with self.lock:
+            if self.fault == "none":
+                self.fault, self.fault_message = fault, message
+
+    def _run(self) -> None:
+        p, c, r = self.p, self.control, self.receive
+        try:
+            while not self.done.is_set():
+                t0 = c.initPeriod()
+                if r.isProtectiveStopped():
+                    return self.set_fault("protective_stop", "the robot reports a protective "
+                                          "stop (clear it on the teach pendant)")  # fmt: skip
+                if r.isEmergencyStopped():
+                    return self.set_fault("emergency_stop", "the robot reports an emergency stop")
+                if not c.isConnected():
+                    return self.set_fault("connection_lost", "the control connection is lost")
+                with self.lock:
+                    target, handed, fault = self.target, self.handed, self.fault
+                if fault != "none":
+                    return None
+                if target is not None:
+                    if time.perf_counter() - handed > p.stale_command_s:
+                        why = f"no new command for {p.stale_command_s} s (the loop stalled)"
+                        return self.set_fault("stale_command", why)
+                    if not c.servoL(target, 0.0, 0.0, 1.0 / p.rate_hz, p.lookahead_s, p.gain):
+                        continue  # the next round names the cause (a stop, the connection)
+                    self.sent += 1
+                pose = r.getActualTCPPose()
+                with self.lock:
+                    self.pose = pose
+                c.waitPeriod(t0)
+        except Exception as e:  # the driver library failed: the connection, for the run
+            self.set_fault("connection_lost", f"ur_rtde: {type(e).__name__}: {e}")
+        return None
+
+
+class URDriver(LeafSystem):
+    """Commands r_k -> the arm; its measured pose and faults.
+
+    .. pydrake_system::
+
+        name: ur_driver
+        input_ports:
+        - command
+        output_ports:
+        - gripper_pose
+        - command_clipped
+        - status
+
+    ``command`` (q: x, y[, yaw], world) is read at each period T by a periodic publish
+    event, checked and handed to the streaming thread; ``gripper_pose`` (x, y, yaw) is the
+    measured TCP pose in the world; ``command_clipped`` 1 once a command was refused (the
+    supervisor's workspace rule ends the run); ``status`` the fault's index in FAULTS.
+    """
+
+    def __init__(self, control, receive, params: URDriverParams):
+        super().__init__()
+        self.set_name("ur_driver")
+        self.params = params
+        self._streamer = _Streamer(control, receive, params)
+        self._previous = None
+        self._stopped = False
+        q = params.num_commands
+        self.command_port = self.DeclareVectorInputPort("command", BasicVector(np.zeros(q)))
+        self.DeclareVectorOutputPort("gripper_pose", 3, self._calc_pose)
+        self.DeclareVectorOutputPort("command_clipped", 1, self._calc_refused)
+        self.DeclareVectorOutputPort("status", 1, self._calc_status)
+        self.DeclarePeriodicPublishEvent(params.period, 0.0, self._publish)
+        self.DeclareForcedPublishEvent(self._publish)  # the same, on request (tests)
+
+    # -- the seam's state, read by the runner -------------------------------------------
+    @property
+    def fault(self) -> str:
+        return self._streamer.fault
+
+    @property
+    def fault_message(self) -> str:
+        return self._streamer.fault_message
+
+    @property
+    def commands_sent(self) -> int:
+        return self._streamer.sent
+
+    def measured_pose(self) -> np.ndarray:
+        with self._streamer.lock:
+            pose = self._streamer.pose
+        return self.params.frames.to_world(pose)
+
+    def stop(self) -> None:
+        """End the streaming and stop the arm (servoStop, then stopScript); idempotent."""
+        if self._stopped:
+            return
+        self._stopped = True
+        s = self._streamer
+        s.done.set()
+        s.thread.join(timeout=2.0)
+        try:
+            s.control.servoStop(2.0)
+        finally:
+            s.control.stopScript()
+
+    # -- the system ---------------------------------------------------------------------
+    def _publish(self, context):
+        if self._stopped or self.fault != "none":
+            return EventStatus.DidNothing()
+        r = np.array(self.command_port.Eval(context), dtype=float)
+        why = check_command(self.params.limits, self._previous, r)
+        if why is not None:
+            self._streamer.set_fault("command_refused", f"{why}: not sent")
+            return EventStatus.Succeeded()
+        self._previous = r
+        self._streamer.hand(self.params.frames.to_base(r))
+        return EventStatus.Succeeded()
+
+    def _calc_pose(self, context, output):
+        output.SetFromVector(self.measured_pose())
+
+    def _calc_refused(self, context, output):
+        output.SetFromVector([1.0 if self.fault == "command_refused" else 0.0])
+
+    def _calc_status(self, context, output):
+        output.SetFromVector([float(FAULTS.index(self.fault))])

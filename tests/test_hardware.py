@@ -1,0 +1,192 @@
+"""The rig without a robot: ur_rtde faked (tests/fake_rtde, its names and signatures,
+every call recorded), a video as the camera; the same Diagram as the simulation's."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drake_rodservo.core.rig import CommandLimits, RigFrames, check_command
+
+FAKE = Path(__file__).parent / "fake_rtde"
+
+
+def test_rig_frames_round_trip_and_keep_the_tool_planar():
+    frames = RigFrames((0.1, -0.2, math.radians(30)), 0.25, (math.pi, 0.0, 0.0), math.pi / 2)
+    for r in ([0.5, 0.06], [0.45, -0.1, math.pi / 2 + 0.2]):
+        pose = frames.to_base(np.array(r))
+        assert pose[2] == 0.25
+        back = frames.to_world(pose)
+        np.testing.assert_allclose(back[: len(r)], r, atol=1e-12)
+    # the base at the origin, unturned: the same x, y
+    plain = RigFrames((0.0, 0.0, 0.0), 0.2, (math.pi, 0.0, 0.0), 0.0)
+    np.testing.assert_allclose(plain.to_base(np.array([0.5, 0.06]))[:3], [0.5, 0.06, 0.2])
+
+
+def test_a_command_outside_the_box_or_too_far_is_refused_by_name():
+    limits = CommandLimits((0.3, 0.7, -0.3, 0.3), 0.002)
+    assert check_command(limits, None, [0.5, 0.0]) is None
+    assert "outside the workspace box" in check_command(limits, None, [0.8, 0.0])
+    assert "exceeds 2.00 mm" in check_command(limits, [0.5, 0.0], [0.5, 0.003])
+    assert check_command(limits, [0.5, 0.0], [0.5, 0.0019]) is None
+    assert "not finite" in check_command(limits, None, [np.nan, 0.0])
+
+
+@pytest.fixture
+def fake_rtde(monkeypatch):
+    monkeypatch.syspath_prepend(str(FAKE))
+    monkeypatch.setenv("FAKE_RTDE_START", f"0.5,0.06,0.2,{math.pi},0,0")
+    for name in ("rtde_control", "rtde_receive"):
+        sys.modules.pop(name, None)
+    import rtde_control
+    import rtde_receive
+
+    yield rtde_control, rtde_receive
+    for name in ("rtde_control", "rtde_receive"):
+        sys.modules.pop(name, None)
+
+
+def test_the_driver_alone_streams_the_checked_command_and_stops_the_arm(fake_rtde, scenario):
+    from drake_rodservo.hw.station import driver_params
+    from drake_rodservo.hw.ur_driver import FAULTS, URDriver
+
+    rtde_control, rtde_receive = fake_rtde
+    control = rtde_control.RTDEControlInterface("ur", 125.0)
+    driver = URDriver(control, rtde_receive.RTDEReceiveInterface("ur"), driver_params(scenario))
+    context = driver.CreateDefaultContext()
+    try:
+        np.testing.assert_allclose(driver.GetOutputPort("gripper_pose").Eval(context)[:2],
+                                   [0.5, 0.06], atol=1e-9)  # fmt: skip
+        driver.command_port.FixValue(context, [0.5005, 0.06])
+        driver.ForcedPublish(context)  # the periodic publish: hand the command over
+        deadline = time.time() + 2
+        while driver.commands_sent < 10 and time.time() < deadline:
+            time.sleep(0.01)
+        assert driver.commands_sent >= 10
+        sent = [c for c in rtde_control.CALLS if c[1] == "servoL"]
+        np.testing.assert_allclose(sent[-1][2][0][:3], [0.5005, 0.06, 0.2], atol=1e-12)
+        driver.command_port.FixValue(context, [0.9, 0.06])  # outside the box: never sent
+        driver.ForcedPublish(context)
+        assert driver.fault == "command_refused" and "outside the workspace" in driver.fault_message
+        assert driver.GetOutputPort("command_clipped").Eval(context)[0] == 1.0
+        status = driver.GetOutputPort("status").Eval(context)[0]
+        assert FAULTS[int(status)] == "command_refused"
+    finally:
+        driver.stop()
+    names = [c[1] for c in rtde_control.CALLS]
+    assert names[-2:] == ["servoStop", "stopScript"]
+    assert all(c[2][0][0] <= 0.7 for c in rtde_control.CALLS if c[1] == "servoL")
+
+
+# --- the command line, end to end -------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def rig_files(tmp_path_factory):
+    """A video of the rod at robot.start (the camera) and a photograph of the target."""
+    from drake_rodservo.app.video import VideoSink
+    from drake_rodservo.config.build import load_scenario
+    from drake_rodservo.io.outputs import write_image
+    from drake_rodservo.run.target import record_target
+    from drake_rodservo.sim.motion import SceneRun
+    from drake_rodservo.sim.scene import build_scene, rgb_frame
+
+    folder = tmp_path_factory.mktemp("rig")
+    s = load_scenario(text="task: {target: [0.49, 0.07, 90.0]}")
+    run = SceneRun.start(build_scene(s))
+    frame = np.asarray(rgb_frame(run.output("color_image")))[:, :, :3]
+    video = VideoSink(folder / "camera.mkv", 30.0)
+    for k in range(150):  # 5 s
+        video(k, frame)
+    video.close()
+    write_image(folder / "target.png", record_target(s).image)
+    return folder
+
+
+def _rig_scenario(folder: Path, max_steps: int) -> Path:
+    path = folder / f"rig_{max_steps}.yaml"
+    path.write_text(
+        f"hardware: {{robot_host: fake-ur, camera: {folder / 'camera.mkv'}, "
+        "workspace: [0.3, 0.7, -0.3, 0.35], max_step_m: 0.005, camera_timeout_s: 10.0}\n"
+        f"task: {{target_image: {folder / 'target.png'}}}\n"
+        "babbling: {steps: 6}\n"
+        f"controller: {{max_steps: {max_steps}, hold_steps: 0, settle_steps: 1, "
+        "stall_window: 200}\n"
+    )
+    return path
+
+
+def _start(folder: Path, scenario: Path, log: Path, **env) -> subprocess.Popen:
+    environment = {**os.environ, "PYTHONPATH": str(FAKE), "FAKE_RTDE_LOG": str(log),
+                   "FAKE_RTDE_START": f"0.5,0.06,0.2,{math.pi},0,0", **env}  # fmt: skip
+    return subprocess.Popen(
+        [sys.executable, "-m", "drake_rodservo.app.cli", "run", str(scenario), "--hardware",
+         "--yes", "--out", str(folder / f"out_{log.stem}"), "--force"],
+        env=environment, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+
+
+def _calls(log: Path) -> list:
+    return [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
+
+
+@pytest.mark.slow
+def test_run_hardware_streams_inside_the_workspace_ends_named_and_stops_the_arm(rig_files):
+    log = rig_files / "plain.jsonl"
+    proc = _start(rig_files, _rig_scenario(rig_files, 30), log)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-3000:]
+    calls = _calls(log)
+    servo = [c for c in calls if c[1] == "servoL"]
+    assert len(servo) >= 10
+    poses = np.array([c[2][0] for c in servo])
+    assert np.all((0.3 <= poses[:, 0]) & (poses[:, 0] <= 0.7) & (-0.3 <= poses[:, 1])
+                  & (poses[:, 1] <= 0.35))  # fmt: skip
+    assert np.all(poses[:, 2] == 0.2)  # one height
+    names = [c[1] for c in calls]
+    assert names.index("servoStop") > max(i for i, n in enumerate(names) if n == "servoL")
+    assert names[-2:] == ["servoStop", "stopScript"]
+    metrics = json.loads((rig_files / "out_plain" / "metrics.json").read_text())
+    assert metrics["end_reason"] in ("max_steps", "stalled", "converged", "workspace")
+    assert metrics["hardware"]["commands_sent"] == len(servo)
+    assert (
+        metrics["true_shape_error_m"] is None and (rig_files / "out_plain" / "camera.mkv").exists()
+    )
+
+
+@pytest.mark.slow
+def test_sigint_on_the_rig_exits_130_and_stops_the_arm_after_the_signal(rig_files):
+    log = rig_files / "sigint.jsonl"
+    proc = _start(rig_files, _rig_scenario(rig_files, 5000), log)
+    deadline = time.time() + 90
+    while sum(c[1] == "servoL" for c in _calls(log)) < 20 and time.time() < deadline:
+        time.sleep(0.2)
+    t_signal = time.time()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-3000:]
+    stops = [c for c in _calls(log) if c[1] == "servoStop"]
+    assert stops and stops[-1][0] >= t_signal
+
+
+@pytest.mark.slow
+def test_a_protective_stop_ends_the_run_by_its_name(rig_files):
+    log = rig_files / "pstop.jsonl"
+    proc = _start(rig_files, _rig_scenario(rig_files, 5000), log,
+                  FAKE_RTDE_PROTECTIVE_STOP_AFTER="40")  # fmt: skip
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-3000:]
+    metrics = json.loads((rig_files / "out_pstop" / "metrics.json").read_text())
+    assert metrics["end_reason"] == "protective_stop", metrics["message"]
+    calls = _calls(log)
+    names = [c[1] for c in calls]
+    assert names[-2:] == ["servoStop", "stopScript"]
+    assert sum(n == "servoL" for n in names) <= 41  # none after the stop took effect
