@@ -190,3 +190,39 @@ def test_a_protective_stop_ends_the_run_by_its_name(rig_files):
     names = [c[1] for c in calls]
     assert names[-2:] == ["servoStop", "stopScript"]
     assert sum(n == "servoL" for n in names) <= 41  # none after the stop took effect
+
+
+@pytest.mark.slow
+def test_replay_reproduces_a_runs_commands_and_shows_where_a_change_parts(tmp_path):
+    from drake_rodservo.app.cli import main
+    from drake_rodservo.run.replay import ReplayError, replay
+
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text("camera: {render_robot: false}\nbabbling: {steps: 6}\n"
+                        "task: {target: [0.49, 0.07, 90.0]}\n"
+                        "controller: {max_steps: 40, hold_steps: 5, settle_steps: 3}\n")  # fmt: skip
+    out = tmp_path / "run"
+    assert main(["run", str(scenario), "--save-video", "--out", str(out)]) == 0
+    same = replay(out)
+    assert same["frames_replayed"] == same["frames_recorded"] > 10
+    assert same["max_command_difference_m"] <= 1e-9 and same["first_different_frame"] is None
+    assert same["end_reason"] == same["recorded_end_reason"]
+    changed = replay(out, {"gain": {"criterion": "ise"}})
+    assert changed["first_different_frame"] >= 6  # the babbling is the same
+    assert changed["max_command_difference_m"] > 1e-6
+    (out / "camera.mkv").unlink()
+    with pytest.raises(ReplayError, match="no camera.mkv nor frames"):
+        replay(out)
+
+
+@pytest.mark.slow
+def test_a_rig_run_replays_to_its_own_commands(rig_files):
+    from drake_rodservo.run.replay import replay
+
+    log = rig_files / "replayed.jsonl"
+    proc = _start(rig_files, _rig_scenario(rig_files, 30), log)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-3000:]
+    r = replay(rig_files / "out_replayed")
+    assert r["frames_replayed"] >= 10
+    assert r["max_command_difference_m"] <= 1e-9, r

@@ -50,12 +50,13 @@ def _bad_input_errors() -> tuple[type[Exception], ...]:
     from drake_rodservo.core.perception import PerceptionError
     from drake_rodservo.core.rig import RigError
     from drake_rodservo.run.atlas import UnreachableTargetError
+    from drake_rodservo.run.replay import ReplayError
     from drake_rodservo.run.target import GripNotReachedError
     from drake_rodservo.sim.motion import SimulationError, UnreachableGripError
 
     return (ScenarioError, OutputError, PerceptionError, FeatureError, UnreachableGripError,
             GripNotReachedError, SimulationError, ExecutorError, AtlasError,
-            UnreachableTargetError, RigError)  # fmt: skip
+            UnreachableTargetError, RigError, ReplayError)  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -60,15 +60,21 @@ def run_hardware(s: Scenario, target: Target, station, on_step=None, on_frame=No
         simulator.set_target_realtime_rate(realtime)
         simulator.Initialize()
         reason, message, exit_code = None, "", None
+
+        def save_frame():  # frame k at k T, as the extractor saw it (as run.servo does)
+            if on_frame is not None:
+                k = supervisor.frames(context)
+                if abs(context.get_time() - k * loop.period) < 1e-9:
+                    image = loop.diagram.GetOutputPort("color_image").Eval(context)
+                    on_frame(k, np.asarray(rgb_frame(image)))
+
+        save_frame()
         wall0 = time.perf_counter()
         try:
             with signals.deferred() as check_signal:
                 while True:
                     frame = supervisor.frames(context)
                     simulator.AdvanceTo((frame + 1) * loop.period)
-                    if on_frame is not None:
-                        image = loop.diagram.GetOutputPort("color_image").Eval(context)
-                        on_frame(frame, np.asarray(rgb_frame(image)))
                     if on_step is not None:
                         on_step(frame, {"pixel_error": supervisor.last_pixel_error(context)})
                     fault, why = station.fault
@@ -77,6 +83,7 @@ def run_hardware(s: Scenario, target: Target, station, on_step=None, on_frame=No
                         break
                     if supervisor.end_reason(context) is not None:
                         break
+                    save_frame()
                     check_signal()
         except KeyboardInterrupt as e:
             reason, exit_code = "interrupted", signals.exit_code(e)

@@ -312,6 +312,42 @@ def _run_on_the_rig(s, args) -> int:
     return result.exit_code or EXIT_INTERRUPTED if result.end_reason == "interrupted" else 0
 
 
+def _setting(text: str):
+    """--set SECTION.KEY=VALUE (VALUE as YAML) -> (section, key, value)."""
+    import yaml
+
+    name, sep, value = text.partition("=")
+    section, dot, key = name.partition(".")
+    if not (sep and dot and section and key):
+        raise OutputError(f"--set {text}: expected SECTION.KEY=VALUE, e.g. estimator.kind=lkf")
+    try:
+        return section, key, yaml.safe_load(value)
+    except yaml.YAMLError as e:
+        raise OutputError(f"--set {text}: the value is not YAML ({e})") from e
+
+
+def cmd_replay(args) -> int:
+    """Re-run the servo systems on a run's recorded frames; compare the commands."""
+    from drake_rodservo.run.replay import replay
+
+    changes: dict = {}
+    for text in args.set or []:
+        section, key, value = _setting(text)
+        changes.setdefault(section, {})[key] = value
+    r = replay(args.run_dir, changes)
+    same = r["first_different_frame"] is None
+    print(f"replayed {r['frames_replayed']} of {r['frames_recorded']} recorded frames "
+          f"({'the run' if not changes else f'with {changes}'}): "
+          + ("the same commands" if same else f"the commands part at frame "
+             f"{r['first_different_frame']}")
+          + f" (max |delta r| {r['max_command_difference_m']:.3g} m, max |delta dr| "
+          f"{r['max_dr_difference']:.3g} units); end {r['end_reason'] or 'none (frames ran out)'}"
+          f", recorded {r['recorded_end_reason']}")  # fmt: skip
+    if args.out is not None:
+        write_text(args.out, json.dumps(r, indent=2))
+    return 0
+
+
 def cmd_demo(args) -> int:
     s = load_scenario(args.scenario)
     s.estimator.kind = "ukf"
@@ -367,6 +403,14 @@ def register(sub) -> None:
     rn.add_argument("--meshcat", action="store_true",
                     help="show the run in Meshcat (localhost); Enter ends")  # fmt: skip
     rn.set_defaults(func=cmd_run)
+
+    rp = sub.add_parser("replay", help="re-run the servo on a run's recorded frames and "
+                        "compare its commands (a --save-video or --hardware run)")  # fmt: skip
+    rp.add_argument("run_dir", type=Path, help="the run's --out folder")
+    rp.add_argument("--set", nargs="+", metavar="SECTION.KEY=VALUE", default=None,
+                    help="settings changed for the replay, e.g. gain.criterion=ise")  # fmt: skip
+    rp.add_argument("--out", type=Path, default=None, help="also write the comparison (JSON)")
+    rp.set_defaults(func=cmd_replay)
 
     sh = sub.add_parser("shape", help="move the gripper to a grip pose and record the rod shape")
     sh.add_argument("--grip", nargs=2, type=number("any", -2.0, 2.0), metavar=("X", "Y"),
