@@ -198,9 +198,11 @@ def test_replay_reproduces_a_runs_commands_and_shows_where_a_change_parts(tmp_pa
     from drake_rodservo.run.replay import ReplayError, replay
 
     scenario = tmp_path / "s.yaml"
-    scenario.write_text("camera: {render_robot: false}\nbabbling: {steps: 6}\n"
-                        "task: {target: [0.49, 0.07, 90.0]}\n"
-                        "controller: {max_steps: 40, hold_steps: 5, settle_steps: 3}\n")  # fmt: skip
+    scenario.write_text(
+        "camera: {render_robot: false}\nbabbling: {steps: 6}\n"
+        "task: {target: [0.49, 0.07, 90.0]}\n"
+        "controller: {max_steps: 40, hold_steps: 5, settle_steps: 3}\n"
+    )
     out = tmp_path / "run"
     assert main(["run", str(scenario), "--save-video", "--out", str(out)]) == 0
     same = replay(out)
