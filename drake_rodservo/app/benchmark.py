@@ -464,18 +464,46 @@ def compare(
     benchmarked into out/KIND/; then one table (comparison.md), one figure (comparison.png)
     and comparison.json, with a paired Wilcoxon test of each estimator's steps to the
     tolerance against the first estimator's (the reference, ``ukf`` where given)."""
+    variants = {}
+    for kind in kinds:
+        variants[kind] = copy.deepcopy(base)
+        variants[kind].estimator.kind = kind
+    reference = "ukf" if "ukf" in kinds else kinds[0]
+    return side_by_side(variants, reference, classes, count, seed, out, workers, dask, atlas)
+
+
+def twin(
+    base: Scenario,
+    classes: list[str],
+    count: int,
+    seed: int,
+    out: Path,
+    workers: int | None = None,
+    dask: str | None = None,
+    atlas: Path | None = None,
+) -> dict:
+    """The ideal simulation and its latency twin (sim.twin: old frames, a lagging arm) on
+    the same tasks, side by side: what the rig's latency costs."""
+    ideal, lagged = copy.deepcopy(base), copy.deepcopy(base)
+    ideal.twin.enabled, lagged.twin.enabled = False, True
+    return side_by_side({"ideal": ideal, "twin": lagged}, "ideal", classes, count, seed, out,
+                        workers, dask, atlas, column="station")  # fmt: skip
+
+
+def side_by_side(variants: dict, reference: str, classes: list[str], count: int, seed: int,
+                 out: Path, workers=None, dask=None, atlas=None,
+                 column: str = "estimator") -> dict:  # fmt: skip
+    """Each scenario of `variants` (label -> Scenario) benchmarked on the same tasks into
+    out/LABEL/, then paired against `reference` (comparison.md, .json, .png)."""
     from drake_rodservo.app import plots
 
     summaries, results = {}, {}
-    for kind in kinds:
-        s = copy.deepcopy(base)
-        s.estimator.kind = kind
-        summaries[kind] = benchmark(validate(s), classes, count, seed, out / kind, workers, dask,
-                                    atlas)  # fmt: skip
-        results[kind] = json.loads((out / kind / "tasks.json").read_text())
-    reference = "ukf" if "ukf" in kinds else kinds[0]
+    for label, s in variants.items():
+        summaries[label] = benchmark(validate(s), classes, count, seed, out / label, workers,
+                                     dask, atlas)  # fmt: skip
+        results[label] = json.loads((out / label / "tasks.json").read_text())
     data = {"seed": seed, "tasks": count, "reference": reference, "summaries": summaries,
-            "paired": paired_steps(results, reference, classes)}  # fmt: skip
+            "paired": paired_steps(results, reference, classes), "column": column}  # fmt: skip
     write_text(out / "comparison.json", json.dumps(data, indent=2))
     write_text(out / "comparison.md", comparison_table(data))
     plots.plot_estimator_comparison(data, out / "comparison.png")
@@ -522,12 +550,12 @@ def comparison_table(data: dict) -> str:
     def spread(iqr, spec=".0f"):
         return "" if not iqr else f" ({format(iqr[0], spec)}-{format(iqr[1], spec)})"
 
-    ref = data["reference"]
+    ref, column = data["reference"], data.get("column", "estimator")
     lines = [
-        f"Estimators on the same tasks (seed {data['seed']}, {data['tasks']} per class); "
-        f"paired against {ref.upper()}",
+        f"{column.capitalize()}s on the same tasks (seed {data['seed']}, {data['tasks']} per "
+        f"class); paired against {ref.upper()}",
         "",
-        "| class | estimator | converged | held 1 s | median steps to tol (IQR) | median s "
+        f"| class | {column} | converged | held 1 s | median steps to tol (IQR) | median s "
         f"to tol | median final px (IQR) | median J error | steps / {ref.upper()} (p) | "
         "wall min |",
         "|---|---|---|---|---|---|---|---|---|---|",

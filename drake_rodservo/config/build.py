@@ -126,6 +126,9 @@ RANGES = {
     "recovery.covariance_inflation": (1.0, 1e6),
     "recovery.stall_steps": (0, 10000),
     "recovery.probe_radius": (0.0, 0.2),
+    "twin.command_lag_s": (0.0, 2.0),
+    "twin.command_rate_hz": (1.0, 1000.0),
+    "twin.seed": (0, 2**32 - 1),
     "hardware.rate_hz": (1.0, 1000.0),
     "hardware.lookahead_s": (0.03, 0.2),
     "hardware.servo_gain": (100.0, 2000.0),
@@ -161,6 +164,7 @@ LISTS = {  # key: (length, allowed range of each entry)
     "perception.marker_hsv_lower": (3, None),
     "perception.marker_hsv_upper": (3, None),
     "task.target": (3, None),
+    "twin.frame_delay": (2, (0, 10)),
     "hardware.base_pose": (3, (-360.0, 360.0)),
     "hardware.tool_rotation": (3, (-7.0, 7.0)),
     "hardware.workspace": (4, (-3.0, 3.0)),
@@ -203,6 +207,12 @@ def validate(s: Scenario) -> Scenario:
            "must lie in [0, rod.length / 2]", b.stretch_margin)  # fmt: skip
     _check(b.min_clamp_distance < r.length - b.stretch_margin, "robot.min_clamp_distance",
            "must be less than rod.length - robot.stretch_margin", b.min_clamp_distance)  # fmt: skip
+    d = s.twin.frame_delay
+    _check(all(float(x).is_integer() for x in d) and d[0] <= d[1], "twin.frame_delay",
+           "must be two whole numbers of periods, the first <= the second", d)  # fmt: skip
+    hw = s.hardware.workspace
+    _check(hw[0] < hw[1] and hw[2] < hw[3], "hardware.workspace",
+           "must be x_min < x_max, y_min < y_max", hw)  # fmt: skip
     p = s.plant
     _check(p.diff_ik_time_step >= p.time_step, "plant.diff_ik_time_step",
            "must be >= plant.time_step", p.diff_ik_time_step)  # fmt: skip

@@ -426,6 +426,24 @@ class PlantConfig:
 
 
 @dataclass
+class TwinConfig:
+    """The rig's latency in the simulation (sim.twin; ``benchmark --twin`` turns it on)."""
+
+    enabled: bool = False
+    """Off: the ideal simulation (the newest frame, the arm on the command)."""
+    frame_delay: list[int] = field(default_factory=lambda: [1, 3])
+    """Frames arrive this many camera periods old (each frame's drawn from the range; a
+    Logitech C270 through OpenCV: 1-3), never older than the last one delivered."""
+    command_lag_s: float = 0.1
+    """Time constant (s) of the arm's first-order lag behind the command (servoL's
+    lookahead)."""
+    command_rate_hz: float = 125.0
+    """The robot's command rate (CB3: 125 Hz): the lag is updated at it."""
+    seed: int = 0
+    """Seed of the frames' delays."""
+
+
+@dataclass
 class HardwareConfig:
     """The real rig (``rodservo run --hardware``, docs/HARDWARE.md): a UR arm through ur_rtde
     and a camera through OpenCV. Unused in simulation."""
@@ -492,6 +510,8 @@ class Scenario:
     """The target grip pose (TaskConfig)."""
     occluders: list[OccluderConfig] = field(default_factory=list)
     """Boxes above the table that hide parts of the rod from the camera (none by default)."""
+    twin: TwinConfig = field(default_factory=TwinConfig)
+    """The rig's latency in the simulation (TwinConfig), off by default."""
     hardware: HardwareConfig = field(default_factory=HardwareConfig)
     """The real rig (HardwareConfig); unused in simulation."""
 

@@ -336,7 +336,15 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
     builder.Connect(diff_ik.get_output_port(), desired.get_input_port(0))
     builder.Connect(zero_speed.get_output_port(), desired.get_input_port(1))
     builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(ur5))
-    builder.ExportInput(command.command_port, "command")
+    if s.twin.enabled:  # the rig's arm: a first-order lag at the robot's rate
+        from drake_rodservo.sim.twin import CommandLag
+
+        lag = builder.AddSystem(CommandLag(start_command(s), s.twin.command_lag_s,
+                                           s.twin.command_rate_hz))  # fmt: skip
+        builder.Connect(lag.GetOutputPort("command"), command.command_port)
+        builder.ExportInput(lag.command_port, "command")
+    else:
+        builder.ExportInput(command.command_port, "command")
     builder.ExportOutput(command.GetOutputPort("clipped"), "command_clipped")
 
     truth = builder.AddSystem(GroundTruth(plant, rod, grip))
@@ -372,6 +380,14 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
             noise = builder.AddSystem(CameraNoise(s.camera.noise_std, s.camera.noise_seed))
             builder.Connect(color, noise.image_port)
             color = noise.GetOutputPort("color_image")
+        if s.twin.enabled:  # the rig's camera: frames 1-3 periods old
+            from drake_rodservo.sim.twin import FrameDelay
+
+            delay = builder.AddSystem(FrameDelay(1.0 / s.camera.rate_hz,
+                                                 tuple(s.twin.frame_delay), s.twin.seed,
+                                                 s.camera.width, s.camera.height))  # fmt: skip
+            builder.Connect(color, delay.image_port)
+            color = delay.GetOutputPort("color_image")
         builder.ExportOutput(color, "color_image")
         builder.ExportOutput(camera.label_image_output_port(), "label_image")
     if meshcat is not None:

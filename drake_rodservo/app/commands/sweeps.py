@@ -33,7 +33,7 @@ EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
 
 def cmd_benchmark(args) -> int:
     """Seeded random reachable tasks per class, in parallel; summary.json, table, plots."""
-    from drake_rodservo.app.benchmark import benchmark, compare, comparison_table, table
+    from drake_rodservo.app.benchmark import benchmark, compare, comparison_table, table, twin
     from drake_rodservo.app.executor import check_dask
 
     check_dask(args.dask)
@@ -41,6 +41,16 @@ def cmd_benchmark(args) -> int:
     unique(args.classes, "--class")
     kinds = unique(args.estimator or [s.estimator.kind], "--estimator")
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
+    if args.twin:
+        if len(kinds) > 1:
+            raise OutputError("--twin: one --estimator at a time (the ideal and the twin)")
+        s.estimator.kind = kinds[0]
+        data = twin(s, args.classes, args.tasks, args.seed, out, args.workers, args.dask,
+                    atlas_path(args, s))  # fmt: skip
+        print(comparison_table(data))
+        print(f"results in {out}/ (comparison.md: the ideal simulation and the twin; "
+              f"{out}/ideal/, {out}/twin/)")  # fmt: skip
+        return 0
     if len(kinds) > 1:
         data = compare(s, kinds, args.classes, args.tasks, args.seed, out, args.workers,
                        args.dask, atlas_path(args, s))  # fmt: skip
@@ -198,6 +208,10 @@ def register(sub) -> None:
                     help="estimator.kind (default: the scenario's); several: each on the same "
                     "tasks, side by side (comparison.md), paired against the first or ukf; "
                     "oracle: the simulated rod's true Jacobian, the ceiling")  # fmt: skip
+    bm.add_argument("--twin", action="store_true",
+                    help="also run the rig's latency twin (frames 1-3 periods old, the arm "
+                    "lagging 0.1 s at 125 Hz: the twin section) on the same tasks, side by "
+                    "side with the ideal simulation")  # fmt: skip
     bm.add_argument("--tasks", type=whole(1, MAX_TASKS), default=30,
                     help=f"tasks per class (at most {MAX_TASKS})")  # fmt: skip
     bm.add_argument(
