@@ -22,10 +22,9 @@ from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.rig import RigError
 from drake_rodservo.io import signals
 from drake_rodservo.run.metrics import run_metrics
-from drake_rodservo.run.servo import ServoResult, frame_history
+from drake_rodservo.run.servo import ServoResult, frame_history, frame_reporter
 from drake_rodservo.run.target import Target
 from drake_rodservo.sim.closed_loop import build_closed_loop
-from drake_rodservo.sim.scene import rgb_frame
 
 
 def check_start(s: Scenario, station) -> None:
@@ -61,13 +60,7 @@ def run_hardware(s: Scenario, target: Target, station, on_step=None, on_frame=No
         simulator.Initialize()
         reason, message, exit_code = None, "", None
 
-        def save_frame():  # frame k at k T, as the extractor saw it (as run.servo does)
-            if on_frame is not None:
-                k = supervisor.frames(context)
-                if abs(context.get_time() - k * loop.period) < 1e-9:
-                    image = loop.diagram.GetOutputPort("color_image").Eval(context)
-                    on_frame(k, np.asarray(rgb_frame(image)))
-
+        save_frame = frame_reporter(loop, context, on_frame)
         save_frame()
         wall0 = time.perf_counter()
         try:

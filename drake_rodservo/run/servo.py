@@ -78,6 +78,20 @@ def frame_saver(frames_dir: Path | None, on_frame=None):
     return save
 
 
+def frame_reporter(loop: ClosedLoop, context, on_frame):
+    """A function that gives on_frame(k, rgb) frame k at k T as the extractor saw it (the
+    cached image of that instant), when the Context stands at a frame's time."""
+
+    def report():
+        if on_frame is not None:
+            k = loop.supervisor.frames(context)
+            if abs(context.get_time() - k * loop.period) < 1e-9:
+                image = loop.diagram.GetOutputPort("color_image").Eval(context)
+                on_frame(k, np.asarray(rgb_frame(image)))
+
+    return report
+
+
 def start_simulator(loop: ClosedLoop, context, resume: bool = False) -> Simulator:
     """A Simulator of the closed loop whose monitor ends it at the supervisor's end.
     `resume`: the Context holds a run's state; no initialisation event may reset it (the
@@ -96,13 +110,7 @@ def _finish(s, target, loop, context, before: History | None = None, on_step=Non
     supervisor = loop.supervisor
     reason, message, exit_code = None, "", None
 
-    def save_frame():  # frame k at k T, as the extractor saw it (the logger's cached image)
-        if on_frame is not None:
-            k = supervisor.frames(context)
-            if abs(context.get_time() - k * loop.period) < 1e-9:
-                image = loop.diagram.GetOutputPort("color_image").Eval(context)
-                on_frame(k, np.asarray(rgb_frame(image)))
-
+    save_frame = frame_reporter(loop, context, on_frame)
     save_frame()
     wall0 = time.perf_counter()
     try:
