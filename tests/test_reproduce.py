@@ -116,3 +116,18 @@ def test_a_ranking_of_runs_that_never_settled_is_not_made():
     status, _ = _settle_rank({"ISE": np.arange(100.0, 110.0), "FIX": capped["FIX"]}, "ISE",
                              ["FIX"], runs)  # fmt: skip
     assert status == REPRODUCED
+
+
+def test_the_report_carries_the_peers_table_when_given():
+    import json
+    from pathlib import Path
+
+    from drake_rodservo.app.reproduction_report import _peers_section
+
+    assert _peers_section(None) == []
+    peers = json.loads((Path(__file__).parents[1] / "docs" / "benchmark" / "peers_seed11"
+                        / "comparison.json").read_text())  # fmt: skip
+    text = "\n".join(_peers_section(peers))
+    assert "## The estimators beside their peers and the ceiling" in text
+    for kind in ("ukf", "broyden", "window", "oracle"):
+        assert f"| small | {kind} | 30/30 |" in text
