@@ -20,7 +20,7 @@ import time
 from collections import defaultdict
 
 from drake_rodservo.config.build import load_scenario
-from drake_rodservo.sim import systems
+from drake_rodservo.sim import oracle, systems
 from drake_rodservo.sim.motion import SceneRun
 from drake_rodservo.sim.scene import build_scene
 
@@ -60,6 +60,7 @@ def _instrument() -> None:
                        (systems.ShapeController, ("_calc_frame", "_update"))):  # fmt: skip
         for name in names:
             _timed(cls, name, "servo")
+    _timed(oracle.TrueJacobian, "_update", "oracle")  # the truth for J's error (sim only)
 
 
 def scene_rtf(seconds: float) -> float:
@@ -93,7 +94,8 @@ def main() -> None:
     plant_rtf = scene_rtf(min(sim, 6.0))
     render = SECONDS["extractor"] - SECONDS["perception"]
     parts = {"render (image, noise, copies)": render, "perception (observe)": SECONDS[
-        "perception"], "servo systems (4)": SECONDS["servo"]}  # fmt: skip
+        "perception"], "servo systems (4)": SECONDS["servo"],
+        f"oracle (true J every {s.estimator.oracle_every} frames)": SECONDS["oracle"]}  # fmt: skip
     rest = wall - sum(parts.values())
     per_frame_plant = wall / frames - sum(parts.values()) / frames
     how = "full render" if args.full_render else "cropped render"
