@@ -469,3 +469,24 @@ def test_true_jacobian_system_evaluates_every_k_frames_and_feeds_the_oracle(scen
              true_jacobian=expected.reshape(-1), dr=np.zeros(expected.shape[1]))  # fmt: skip
         J = estimator.GetOutputPort("jacobian").Eval(c)
         assert np.array_equal(J, expected.reshape(-1)) == takes
+
+
+def test_a_required_input_left_open_is_named_at_build_time(scenario):
+    from pydrake.systems.framework import DiagramBuilder
+
+    from drake_rodservo.sim.closed_loop import ServoSystems, connect_servo
+    from drake_rodservo.sim.systems import WiringError, check_wiring, required_inputs
+
+    assert required_inputs(JacobianEstimator.from_scenario(scenario)) == [
+        "features", "valid", "dr"]  # fmt: skip
+    builder = DiagramBuilder()
+    systems = ServoSystems.from_scenario(scenario)
+    for system in systems.all():
+        builder.AddSystem(system)
+    connect_servo(builder, systems)  # the five to each other, nothing from outside
+    with pytest.raises(WiringError, match=r"nothing: feature_extractor\.color_image, "
+                       r"servo_supervisor\.target \("):  # fmt: skip
+        check_wiring(builder, systems.all())
+    builder.ExportInput(systems.extractor.image_port, "color_image")
+    builder.ExportInput(systems.supervisor.GetInputPort("target"), "target")
+    check_wiring(builder, systems.all())  # now nothing required is open

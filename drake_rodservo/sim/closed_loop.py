@@ -42,6 +42,7 @@ from drake_rodservo.sim.systems import (
     JacobianEstimator,
     ServoSupervisor,
     ShapeController,
+    check_wiring,
 )
 
 # Exported output -> (system, its port): what a run's history is made of.
@@ -185,6 +186,7 @@ def build_closed_loop(s: Scenario, meshcat=None, log: bool = True, station=None)
             loggers[name].set_name(f"log_{name}")
     builder.ExportOutput(systems.extractor.GetOutputPort("observation"), "observation")
     builder.ExportOutput(world.GetOutputPort("color_image"), "color_image")
+    check_wiring(builder, systems.all())  # a required input left open: named, not defaulted
     diagram = builder.Build()
     diagram.set_name("rodservo_closed_loop")
     return ClosedLoop(s, diagram, scene, systems, period, loggers, oracle)

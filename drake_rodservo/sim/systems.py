@@ -74,6 +74,31 @@ def _frame_features(features_port, valid_port, context) -> np.ndarray | None:
     return np.array(s_k) if usable else None
 
 
+class WiringError(ValueError):
+    """A system's required input is connected to nothing; the message names it."""
+
+
+def required_inputs(system: LeafSystem) -> list[str]:
+    """The input ports of a system that its ``pydrake_system`` docstring does not mark
+    (optional): an unconnected one would silently read its model value."""
+    doc = type(system).__doc__ or ""
+    if "input_ports:" not in doc:
+        return []
+    block = doc.split("input_ports:", 1)[1].split("output_ports:", 1)[0]
+    names = [line.strip()[2:] for line in block.splitlines() if line.strip().startswith("- ")]
+    return [n for n in names if not n.endswith("(optional)")]
+
+
+def check_wiring(builder, systems) -> None:
+    """Raise WiringError naming every required input of `systems` that is neither connected
+    nor exported in `builder` (call it before ``builder.Build()``)."""
+    missing = [f"{s.get_name()}.{name}" for s in systems for name in required_inputs(s)
+               if not builder.IsConnectedOrExported(s.GetInputPort(name))]  # fmt: skip
+    if missing:
+        raise WiringError(f"required inputs connected to nothing: {', '.join(missing)} "
+                          "(connect them, or export them as the diagram's inputs)")  # fmt: skip
+
+
 def _value(port, context) -> np.ndarray:
     """An optional input's value: its model value (``Allocate()``) when not connected."""
     if port.HasValue(context):
