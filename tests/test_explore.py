@@ -31,14 +31,18 @@ def test_an_interrupted_exploration_resumes_and_gives_the_same_atlas(tmp_path, m
     atlas = open_atlas(s, tmp_path / "a.npz")  # made for this scenario
     assert atlas.header["entries"] + atlas.header["skipped"] == len(lattice(s, 0.12)[0])
     other = load_scenario(text=SMALL + "rod: {length: 0.45}\n")
-    with pytest.raises(AtlasError, match="its rod differ"):
+    with pytest.raises(
+        AtlasError,
+        match=r"its rod differs: rod\.length: atlas 0\.5, this "
+        r"scenario 0\.45 \(",
+    ):  # the setting named, with both values
         open_atlas(other, tmp_path / "a.npz")
     moved = load_scenario(text=SMALL + "robot: {start: [0.52, 0.05, 90.0]}\n")
     open_atlas(moved, tmp_path / "a.npz")  # another start: the same scene
     from drake_rodservo.run import atlas as run_atlas
 
     monkeypatch.setattr(run_atlas, "MODEL_FILES", ("clamp.sdf",))  # other models drawn
-    with pytest.raises(AtlasError, match="its models differ"):
+    with pytest.raises(AtlasError, match="its models differ "):
         open_atlas(s, tmp_path / "a.npz")
 
 

@@ -584,13 +584,38 @@ def section_hashes(sections: dict[str, str]) -> dict[str, str]:
     return {k: hashlib.sha256(v.encode()).hexdigest()[:16] for k, v in sections.items()}
 
 
-def check_made_for(atlas: Atlas, hashes: dict[str, str], path) -> None:
-    """Raise AtlasError naming the sections in which the atlas' scenario differs."""
+def _differences(made, mine, prefix: str) -> list[str]:
+    """'key: atlas A, here B' for each key whose value differs (nested, dotted)."""
+    if isinstance(made, dict) and isinstance(mine, dict):
+        out = []
+        for key in sorted(set(made) | set(mine)):
+            out += _differences(made.get(key), mine.get(key), f"{prefix}.{key}")
+        return out
+    return [] if made == mine else [f"{prefix}: atlas {made!r}, this scenario {mine!r}"]
+
+
+def check_made_for(atlas: Atlas, hashes: dict[str, str], path, sections: dict | None = None):
+    """Raise AtlasError naming the sections in which the atlas' scenario differs and, where
+    the atlas keeps their values (``sections`` in its header, and given here), each setting
+    that differs with both values. Every one of them matters: each changes the shapes the
+    camera sees at a pose (rod, camera, perception, features, plant, occluders, the robot
+    but its start, the models drawn)."""
     made = atlas.header.get("hashes", {})
     differ = [k for k in hashes if made.get(k) != hashes[k]]
-    if differ:
-        raise AtlasError(f"atlas {path}: made for another scenario: its {', '.join(differ)} "
-                         "differ (explore this scenario again)")  # fmt: skip
+    if not differ:
+        return
+    kept = atlas.header.get("sections") or {}
+    detail = []
+    for k in differ:
+        if k in kept and sections is not None and k in sections:
+            detail += _differences(kept[k], sections[k], k)
+    what = ", ".join(differ[:-1]) + (" and " if len(differ) > 1 else "") + differ[-1]
+    verb = (
+        "differs" if len(differ) == 1 and not what.endswith("s") else "differ"
+    )  # models, occluders
+    named = f": {'; '.join(detail[:6])}" + (" ..." if len(detail) > 6 else "") if detail else ""
+    raise AtlasError(f"atlas {path}: made for another scenario: its {what} {verb}{named} "
+                     "(explore this scenario: rodservo explore --scenario FILE)")  # fmt: skip
 
 
 def explore(poses, see, spacing: float, yaw_spacing: float, motion_units, basis_matrix,

@@ -54,13 +54,19 @@ HALF_ANGLE = 1.8  # rad about the clamp's tangent, each way; each sweep turns ba
 INNER_MARGIN, OUTER_MARGIN = 0.04, 0.01  # m inside the workspace (as the benchmark's tasks)
 
 
-def scene_hashes(s: Scenario) -> dict[str, str]:
-    """A hash per section the rod's shapes in the image depend on (robot: but its start),
-    and of the models drawn ("models": the arm's looks change what it hides of the rod)."""
+def scene_sections(s: Scenario) -> dict:
+    """The values of the sections the rod's shapes in the image depend on (robot: but its
+    start and q), as an atlas keeps them to name what differs."""
     data = yaml.safe_load(dump_scenario(s))
     for key in ROBOT_FREE:
         data.get("robot", {}).pop(key, None)
-    sections = {k: json.dumps(data.get(k), sort_keys=True) for k in ATLAS_SECTIONS}
+    return {k: data.get(k) for k in ATLAS_SECTIONS}
+
+
+def scene_hashes(s: Scenario) -> dict[str, str]:
+    """A hash per section the rod's shapes in the image depend on (robot: but its start),
+    and of the models drawn ("models": the arm's looks change what it hides of the rod)."""
+    sections = {k: json.dumps(v, sort_keys=True) for k, v in scene_sections(s).items()}
     sections["models"] = "".join((MODELS_DIR / f).read_text() for f in MODEL_FILES)
     return section_hashes(sections)
 
@@ -160,7 +166,8 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_
                 progress(k, len(poses))
             check_signal()  # a signal noted during the stop: raised here, the stop kept
 
-        header = {"hashes": scene_hashes(s), "speed": speed, "settle": settle,
+        header = {"hashes": scene_hashes(s), "sections": scene_sections(s), "speed": speed,
+                  "settle": settle,
                   "yaw_offsets_deg": list(map(float, yaw_offsets_deg))}  # fmt: skip
         resumed = len(seen)
         layers = sorted(set(map(float, yaw_offsets_deg)))
@@ -209,7 +216,7 @@ def _save_partial(partial: Path, key: str, seen: list) -> None:
 def open_atlas(s: Scenario, path: Path) -> Atlas:
     """The atlas at `path`, checked to be made for this scenario's scene."""
     atlas = load_atlas(path)
-    check_made_for(atlas, scene_hashes(s), path)
+    check_made_for(atlas, scene_hashes(s), path, scene_sections(s))
     p = feature_basis(s.features).size
     if atlas.features.shape[1] != p:  # the hashes match, the arrays do not: an edited file
         mine = f"this scenario's {s.features.basis} n = {s.features.order} has {p}"
