@@ -56,7 +56,7 @@ def _run(tmp_path, capsys, text, *extra):
         ("perception: {max_gap: 1.0e+6}", "perception.max_gap"),
         ("perception: {rod_hsv_upper: [130, 255, 300]}", "perception.rod_hsv_upper"),
         (
-            "perception: {rod_hsv_lower: [130, 0, 0], rod_hsv_upper: [100, 255, 255]}",
+            "perception: {rod_hsv_lower: [100, 200, 0], rod_hsv_upper: [130, 100, 255]}",
             "perception.rod_hsv_upper",
         ),  # fmt: skip
     ],

@@ -241,10 +241,34 @@ def test_reddish_rods_are_learned_across_the_hue_circle(color, hue):
     assert np.sqrt(np.mean(distance_to_polyline(c.points, truth) ** 2)) < 1.5
 
 
-def test_a_red_rod_whose_hues_straddle_zero_is_refused_by_name():
+def test_a_red_rod_whose_hues_straddle_zero_is_learned_as_a_wrapping_range(tmp_path):
+    """Hues on both sides of 0 = 180: the learned range wraps (lower H > upper H, read as
+    [lower, 180] or [0, upper]) and the rod is found end to end, by extract --color auto."""
+    import json
+
+    import cv2
+
+    from drake_rodservo.app.cli import main
+
     rgb, truth, _ = draw_rod(thickness=7, noise=4.0, color=(230, 20, 5), marker=False, rng=RNG)
-    with pytest.raises(PerceptionError, match="run across 0 / 180"):
-        rod_colors(rgb, truth[len(truth) // 3])
+    colors = rod_colors(rgb, truth[len(truth) // 3])
+    assert colors.lower[0] > colors.upper[0]  # it wraps through red
+    base = perception_params(load_scenario().perception)
+    params = dataclasses.replace(base, rod_hsv_lower=colors.lower, rod_hsv_upper=colors.upper)
+    c = extract_centerline(rgb, params, start=truth[0])
+    assert np.sqrt(np.mean(distance_to_polyline(c.points, truth) ** 2)) < 1.5
+    image, out = tmp_path / "red.png", tmp_path / "red.json"
+    cv2.imwrite(str(image), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    u, v = truth[0]
+    assert main(["extract", str(image), "--color", "auto", "--start", str(u), str(v),
+                 "--out", str(out)]) == 0  # fmt: skip
+    record = json.loads(out.read_text())
+    assert record["rod_hsv_lower"][0] > record["rod_hsv_upper"][0]
+    assert len(record["centerline"]) == 50
+    # the same range is a scenario's: a wrapping hue is accepted by validate
+    s = load_scenario(text=f"perception: {{rod_hsv_lower: {list(colors.lower)}, "
+                      f"rod_hsv_upper: {list(colors.upper)}}}")  # fmt: skip
+    assert tuple(s.perception.rod_hsv_lower) == tuple(colors.lower)
 
 
 SEEDED_KINDS = ["plain", "orange_rod", "highlights", "braid", "uneven", "blur", "jpeg",

@@ -26,7 +26,7 @@ from drake_rodservo.core.estimators import make_estimator as _make_estimator
 from drake_rodservo.core.features import FeatureBasis
 from drake_rodservo.core.gains import CRITERIA, SCALINGS, GainAdapter
 from drake_rodservo.core.oracle import OracleParams
-from drake_rodservo.core.perception import PerceptionParams
+from drake_rodservo.core.perception import PerceptionParams, hsv_inside
 from drake_rodservo.core.rod_statics import RodGeometry
 from drake_rodservo.core.servo import ServoParams
 from drake_rodservo.core.workspace import WorkspaceGuard
@@ -228,9 +228,10 @@ def validate(s: Scenario) -> Scenario:
         ):
             ok = _in(bound[0], 0, 180) and _in(bound[1], 0, 255) and _in(bound[2], 0, 255)
             _check(ok, key, "must be H in [0, 180], S and V in [0, 255] (OpenCV units)", bound)
-        _check(all(lo <= hi for lo, hi in zip(lower, upper, strict=True)),
-               f"perception.{name}_upper", f"must be >= perception.{name}_lower in every "
-               "channel", upper)  # fmt: skip
+        _check(all(lo <= hi for lo, hi in zip(lower[1:], upper[1:], strict=True)),
+               f"perception.{name}_upper", f"must be >= perception.{name}_lower in S and V "
+               "(a hue range may wrap through 0 = 180: lower H > upper H reads as [lower, "
+               "180] or [0, upper], a red)", upper)  # fmt: skip
     at = c.color_at
     w, h = s.camera.width, s.camera.height
     _check(len(at) == 0 or (len(at) == 2 and _in(at[0], 0, w - 1) and _in(at[1], 0, h - 1)),
@@ -286,7 +287,7 @@ def _check_occluder(s: Scenario, key: str, box) -> None:
     c = s.perception
     for name in ("rod", "marker"):
         lower, upper = getattr(c, f"{name}_hsv_lower"), getattr(c, f"{name}_hsv_upper")
-        inside = all(lo <= v <= hi for v, lo, hi in zip(hsv, lower, upper, strict=True))
+        inside = hsv_inside(hsv, lower, upper)
         _check(not inside, f"{key}.color", f"is inside the {name}'s HSV range "
                f"(HSV {tuple(int(v) for v in hsv)}): the camera would take the box for the "
                f"{name}", box.color)  # fmt: skip

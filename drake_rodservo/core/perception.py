@@ -125,7 +125,20 @@ def as_rgb(image: np.ndarray) -> np.ndarray:
 
 
 def _in_range(hsv: np.ndarray, lower, upper) -> np.ndarray:
-    return cv2.inRange(hsv, np.array(lower, np.uint8), np.array(upper, np.uint8))
+    """The pixels within [lower, upper] in H, S and V; a hue range whose lower bound is
+    above its upper one wraps through 0 = 180 (red): [lower, 180] or [0, upper]."""
+    if lower[0] <= upper[0]:
+        return cv2.inRange(hsv, np.array(lower, np.uint8), np.array(upper, np.uint8))
+    high = cv2.inRange(hsv, np.array(lower, np.uint8), np.array([180, *upper[1:]], np.uint8))
+    low = cv2.inRange(hsv, np.array([0, *lower[1:]], np.uint8), np.array(upper, np.uint8))
+    return cv2.bitwise_or(high, low)
+
+
+def hsv_inside(hsv, lower, upper) -> bool:
+    """One HSV colour within [lower, upper] (a hue range may wrap, as in _in_range)."""
+    h, s, v = (int(x) for x in hsv)
+    hue = lower[0] <= h <= upper[0] if lower[0] <= upper[0] else (h >= lower[0] or h <= upper[0])
+    return hue and lower[1] <= s <= upper[1] and lower[2] <= v <= upper[2]
 
 
 def _hsv(rgb: np.ndarray) -> np.ndarray:
@@ -755,12 +768,8 @@ def rod_colors(image: np.ndarray, seed, tolerance=COLOR_TOLERANCE) -> RodColors:
     upper[0] = min(upper[0], 180)
     if turn and not grey:  # back to OpenCV's hue; one box cannot hold a range across 0
         lower[0], upper[0] = lower[0] - turn, upper[0] - turn
-        if lower[0] < 0 <= upper[0]:
-            raise PerceptionError(
-                f"color seed ({u}, {v}): the rod's hues run across 0 / 180 (red: "
-                f"{lower[0] % 180} to {upper[0]}), which one HSV range cannot hold; give "
-                "--hsv-lower and --hsv-upper by hand for one side of it"
-            )
+        # A red rod's hues run across 0 / 180: lower[0] % 180 > upper[0], a range that
+        # wraps (perception's thresholds read it so: [lower, 180] or [0, upper])
         lower[0], upper[0] = lower[0] % 180, upper[0] % 180
         seed_hsv = ((seed_hsv[0] - turn) % 180, seed_hsv[1], seed_hsv[2])
     if grey:
