@@ -17,6 +17,7 @@ from pydrake.systems.analysis import Simulator
 
 from drake_rodservo.config.build import load_scenario
 from drake_rodservo.core.perception import PerceptionError
+from drake_rodservo.hw.recording import frames
 from drake_rodservo.hw.replay import build_replay_station
 from drake_rodservo.run.history import History
 from drake_rodservo.run.servo import frame_history
@@ -28,8 +29,6 @@ class ReplayError(ValueError):
 
 
 def _frames(run_dir: Path) -> list:
-    from drake_rodservo.app.video import frames
-
     for source in (run_dir / "camera.mkv", run_dir / "frames"):
         if source.exists():
             try:
