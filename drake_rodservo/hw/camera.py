@@ -20,8 +20,7 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from drake_rodservo.core.rig import RigError
-
-OPEN_TIMEOUT_MS = 5000
+from drake_rodservo.hw.recording import OPEN_TIMEOUT_MS
 
 
 class VideoCamera(LeafSystem):

@@ -64,16 +64,6 @@ def jacobian_errors(h: History) -> np.ndarray:
     return errors
 
 
-def _held_for(below: np.ndarray, frames: int) -> bool:
-    """Whether `below` (bool per frame) holds for `frames` consecutive frames somewhere."""
-    run = 0
-    for b in below:
-        run = run + 1 if b else 0
-        if run >= frames:
-            return True
-    return False
-
-
 def run_metrics(
     s: Scenario,
     history: History,
@@ -95,7 +85,8 @@ def run_metrics(
         settling = int(above[-1] + 1) if len(above) else 0
     below = np.r_[err_px < tol, False].astype(int)  # runs of frames below the tolerance
     run_lengths = np.diff(np.nonzero(np.diff(np.r_[0, below]))[0])[::2] if below.any() else []
-    reached_tolerance = bool(len(run_lengths) and max(run_lengths) >= s.controller.settle_steps)
+    longest_below = int(max(run_lengths)) if len(run_lengths) else 0  # frames in a row
+    reached_tolerance = longest_below >= s.controller.settle_steps
     reached = np.nonzero(err_px < tol)[0]
     approach = int(reached[0]) if len(reached) else len(err_px)  # servo steps before tol
     approach_saturated = h.saturated[servo][:approach]
@@ -168,7 +159,7 @@ def run_metrics(
         "T2_posterior_mean_px": _nanmean(h.posterior_error),
         # the field's protocol (Yu et al., T-RO 2023): success = below the tolerance held
         # for 1 s; time to the tolerance; and the estimate's error against the true J
-        "held_1s": _held_for(err_px < tol, int(round(rate))),
+        "held_1s": longest_below >= int(round(rate)),
         "time_to_threshold_s": approach / rate if len(reached) else None,
         "jacobian_error_median": float(np.median(j_servo)) if len(j_servo) else None,
         "jacobian_error_final": float(j_servo[-1]) if len(j_servo) else None,
