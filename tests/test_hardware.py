@@ -110,11 +110,12 @@ def rig_files(tmp_path_factory):
     return folder
 
 
-def _rig_scenario(folder: Path, max_steps: int) -> Path:
-    path = folder / f"rig_{max_steps}.yaml"
+def _rig_scenario(folder: Path, max_steps: int, timeout: float = 10.0,
+                  box: str = "[0.3, 0.7, -0.3, 0.35]") -> Path:  # fmt: skip
+    path = folder / f"rig_{max_steps}_{timeout}_{len(box)}.yaml"
     path.write_text(
         f"hardware: {{robot_host: fake-ur, camera: {folder / 'camera.mkv'}, "
-        "workspace: [0.3, 0.7, -0.3, 0.35], max_step_m: 0.005, camera_timeout_s: 10.0}\n"
+        f"workspace: {box}, max_step_m: 0.005, camera_timeout_s: {timeout}}}\n"
         f"task: {{target_image: {folder / 'target.png'}}}\n"
         "babbling: {steps: 6}\n"
         f"controller: {{max_steps: {max_steps}, hold_steps: 0, settle_steps: 1, "
@@ -228,3 +229,29 @@ def test_a_rig_run_replays_to_its_own_commands(rig_files):
     r = replay(rig_files / "out_replayed")
     assert r["frames_replayed"] >= 10
     assert r["max_command_difference_m"] <= 1e-9, r
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("name", "timeout", "box", "reason"),
+    [
+        # the recorded camera's 5 s end: no frame for 0.5 s, the camera is lost
+        ("lost", 0.5, "[0.3, 0.7, -0.3, 0.35]", "camera_lost"),
+        # babbling leaves a box 0.3 mm past the start: that command is refused, never sent
+        ("refused", 10.0, "[0.3, 0.5003, -0.3, 0.35]", "command_refused"),
+    ],
+)
+def test_a_lost_camera_or_a_refused_command_ends_the_run_and_stops_the_arm(
+    rig_files, name, timeout, box, reason
+):
+    log = rig_files / f"{name}.jsonl"
+    proc = _start(rig_files, _rig_scenario(rig_files, 5000, timeout, box), log)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-3000:]
+    metrics = json.loads((rig_files / f"out_{name}" / "metrics.json").read_text())
+    assert metrics["end_reason"] == reason, metrics["message"]
+    calls = _calls(log)
+    names = [c[1] for c in calls]
+    assert names[-2:] == ["servoStop", "stopScript"]
+    x0, x1 = (float(v) for v in box.strip("[]").split(",")[:2])
+    assert all(x0 <= c[2][0][0] <= x1 for c in calls if c[1] == "servoL")  # none outside
