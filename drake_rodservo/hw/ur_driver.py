@@ -80,9 +80,10 @@ class _Streamer:
                     if time.perf_counter() - handed > p.stale_command_s:
                         why = f"no new command for {p.stale_command_s} s (the loop stalled)"
                         return self.set_fault("stale_command", why)
-                    if not c.servoL(target, 0.0, 0.0, 1.0 / p.rate_hz, p.lookahead_s, p.gain):
-                        continue  # the next round names the cause (a stop, the connection)
-                    self.sent += 1
+                    # a refused servoL: the next round names the cause (a stop, the
+                    # connection), after the period like any other (no unpaced retry)
+                    if c.servoL(target, 0.0, 0.0, 1.0 / p.rate_hz, p.lookahead_s, p.gain):
+                        self.sent += 1
                 pose = r.getActualTCPPose()
                 with self.lock:
                     self.pose = pose
