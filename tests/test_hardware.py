@@ -37,6 +37,10 @@ def test_a_command_outside_the_box_or_too_far_is_refused_by_name():
     assert "exceeds 2.00 mm" in check_command(limits, [0.5, 0.0], [0.5, 0.003])
     assert check_command(limits, [0.5, 0.0], [0.5, 0.0019]) is None
     assert "not finite" in check_command(limits, None, [np.nan, 0.0])
+    turning = CommandLimits((0.3, 0.7, -0.3, 0.3), 0.002, math.radians(1.0))
+    assert check_command(turning, [0.5, 0.0, 1.0], [0.5, 0.0, 1.0 + math.radians(0.9)]) is None
+    why = check_command(turning, [0.5, 0.0, 1.0], [0.5, 0.0, 1.0 - math.radians(1.5)])
+    assert "turn 1.500 deg exceeds 1.000 deg" in why and "hardware.max_step_deg" in why
 
 
 @pytest.fixture
@@ -83,6 +87,120 @@ def test_the_driver_alone_streams_the_checked_command_and_stops_the_arm(fake_rtd
     names = [c[1] for c in rtde_control.CALLS]
     assert names[-2:] == ["servoStop", "stopScript"]
     assert all(c[2][0][0] <= 0.7 for c in rtde_control.CALLS if c[1] == "servoL")
+
+
+def _driver(fake_rtde, scenario, **changes):
+    import dataclasses
+
+    from drake_rodservo.hw.station import driver_params
+    from drake_rodservo.hw.ur_driver import URDriver
+
+    rtde_control, rtde_receive = fake_rtde
+    control = rtde_control.RTDEControlInterface("ur", 125.0)
+    params = dataclasses.replace(driver_params(scenario), **changes)
+    driver = URDriver(control, rtde_receive.RTDEReceiveInterface("ur"), params)
+    return driver, driver.CreateDefaultContext(), control
+
+
+def _wait(condition, seconds: float = 2.0) -> float:
+    """Seconds until condition() held (inf: it never did within `seconds`)."""
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        if condition():
+            return time.perf_counter() - t0
+        time.sleep(0.002)
+    return math.inf
+
+
+def _hand(driver, context, r) -> None:
+    driver.command_port.FixValue(context, r)
+    driver.ForcedPublish(context)
+
+
+def _stopped_after(calls, last_sent: str = "servoL", stop: str = "servoStop") -> bool:
+    names = [c[1] for c in calls]
+    sent = [i for i, n in enumerate(names) if n == last_sent]
+    return names[-2:] == [stop, "stopScript"] and (not sent or names.index(stop) > sent[-1])
+
+
+@pytest.mark.parametrize(
+    ("fault", "message", "make"),
+    [
+        ("emergency_stop", "emergency stop",
+         lambda arm, control: setattr(arm, "emergency_stop", True)),
+        ("connection_lost", "connection is lost",
+         lambda arm, control: setattr(control, "_connected", False)),
+        ("connection_lost", "RuntimeError: RTDE timeout", lambda arm, control: setattr(
+            control, "servoL", lambda *a: (_ for _ in ()).throw(RuntimeError("RTDE timeout")))),
+    ],
+    ids=["emergency_stop", "disconnected", "servoL_raises"],
+)  # fmt: skip
+def test_an_emergency_stop_or_a_lost_connection_is_a_named_fault_within_a_period(
+    fake_rtde, scenario, fault, message, make
+):
+    from drake_rodservo.hw.ur_driver import FAULTS
+
+    rtde_control, rtde_receive = fake_rtde
+    driver, context, control = _driver(fake_rtde, scenario)
+    try:
+        _hand(driver, context, [0.5005, 0.06])
+        assert _wait(lambda: driver.commands_sent >= 3) < 2.0
+        make(rtde_receive.ARM, control)
+        # the streaming thread's round is 8 ms; one camera period is 33 ms
+        assert _wait(lambda: driver.fault != "none") < driver.params.period
+        assert driver.fault == fault and message in driver.fault_message
+        assert FAULTS[int(driver.GetOutputPort("status").Eval(context)[0])] == fault
+        sent = driver.commands_sent
+        time.sleep(0.05)
+        assert driver.commands_sent == sent  # the streaming stopped with the fault
+    finally:
+        driver.stop()
+    assert _stopped_after(rtde_control.CALLS)
+
+
+def test_the_watchdog_faults_a_stale_command_and_nothing_is_streamed_after_it(fake_rtde, scenario):
+    rtde_control, _ = fake_rtde
+    driver, context, _ = _driver(fake_rtde, scenario, stale_command_s=0.05)
+    try:
+        _hand(driver, context, [0.5005, 0.06])  # then no new command: the loop "stalled"
+        assert _wait(lambda: driver.fault != "none") < 1.0
+        assert driver.fault == "stale_command" and "0.05 s" in driver.fault_message
+        sent = driver.commands_sent
+        assert 1 <= sent <= 0.05 * 125 + 2  # streamed until the watchdog, then not
+        _hand(driver, context, [0.5006, 0.06])  # a later command is not handed over
+        time.sleep(0.03)
+        assert driver.commands_sent == sent
+    finally:
+        driver.stop()
+    assert _stopped_after(rtde_control.CALLS)
+
+
+def test_speedl_mode_drives_the_arm_to_the_command_and_stops_with_speedstop(fake_rtde, scenario):
+    from drake_rodservo.hw.ur_driver import speed_toward
+
+    rtde_control, _ = fake_rtde
+    driver, context, _ = _driver(fake_rtde, scenario, mode="speedL", speed_gain=20.0)
+    try:
+        _hand(driver, context, [0.502, 0.061])
+        for _ in range(25):  # keep handing it over, as the servo does each period
+            time.sleep(driver.params.period / 2)
+            _hand(driver, context, [0.502, 0.061])
+        pose = driver.GetOutputPort("gripper_pose").Eval(context)
+        np.testing.assert_allclose(pose[:2], [0.502, 0.061], atol=2e-4)
+    finally:
+        driver.stop()
+    calls = rtde_control.CALLS
+    assert not any(c[1] == "servoL" for c in calls)
+    speeds = np.array([c[2][0] for c in calls if c[1] == "speedL"])
+    assert len(speeds) >= 10 and np.all(np.linalg.norm(speeds[:, :3], axis=1) <= 0.05 + 1e-12)
+    assert np.all(speeds[:, 2] == 0.0)  # planar: no speed in z at the tool's height
+    assert _stopped_after(calls, "speedL", "speedStop")
+    # the law alone: a far target is capped at max_speed, a near one is gain * error
+    p = driver.params
+    far = speed_toward(p, [0.5, 0.0, 0.2, math.pi, 0, 0], [0.6, 0.0, 0.2, math.pi, 0, 0])
+    np.testing.assert_allclose(far[:3], [0.05, 0.0, 0.0], atol=1e-12)
+    near = speed_toward(p, [0.5, 0.0, 0.2, math.pi, 0, 0], [0.5, 0.001, 0.2, math.pi, 0, 0])
+    np.testing.assert_allclose(near[:3], [0.0, 0.02, 0.0], atol=1e-12)
 
 
 # --- the command line, end to end -------------------------------------------------------
@@ -255,3 +373,29 @@ def test_a_lost_camera_or_a_refused_command_ends_the_run_and_stops_the_arm(
     assert names[-2:] == ["servoStop", "stopScript"]
     x0, x1 = (float(v) for v in box.strip("[]").split(",")[:2])
     assert all(x0 <= c[2][0][0] <= x1 for c in calls if c[1] == "servoL")  # none outside
+
+
+@pytest.mark.slow
+def test_an_exception_inside_the_run_stops_the_arm_and_reaches_the_caller(rig_files, fake_rtde):
+    from drake_rodservo.config.build import load_scenario
+    from drake_rodservo.hw.station import build_hardware_station
+    from drake_rodservo.run.hardware import run_hardware
+    from drake_rodservo.run.target import target_from_image
+
+    rtde_control, rtde_receive = fake_rtde
+    s = load_scenario(_rig_scenario(rig_files, 5000))
+    target = target_from_image(s, Path(s.task.target_image))
+    station = build_hardware_station(
+        s, rtde_control.RTDEControlInterface("fake-ur", 125.0),
+        rtde_receive.RTDEReceiveInterface("fake-ur"),
+    )  # fmt: skip
+
+    def fail_at_frame_12(k, values):
+        if k == 12:
+            raise RuntimeError("a bug in the caller's logging")
+
+    with pytest.raises(RuntimeError, match="caller's logging"):
+        run_hardware(s, target, station, on_step=fail_at_frame_12)
+    assert sum(c[1] == "servoL" for c in rtde_control.CALLS) >= 10
+    assert _stopped_after(rtde_control.CALLS)
+    assert not station.driver._streamer.thread.is_alive()

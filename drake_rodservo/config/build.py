@@ -134,6 +134,9 @@ RANGES = {
     "hardware.servo_gain": (100.0, 2000.0),
     "hardware.tool_height": (-2.0, 2.0),
     "hardware.max_step_m": (1e-5, 0.05),
+    "hardware.max_step_deg": (1e-3, 30.0),
+    "hardware.speed_gain": (0.1, 100.0),
+    "hardware.max_speed_m_s": (1e-3, 0.5),
     "hardware.start_tolerance_m": (1e-4, 0.1),
     "hardware.stale_command_s": (0.01, 10.0),
     "hardware.camera_timeout_s": (0.05, 60.0),
@@ -149,6 +152,7 @@ CHOICES = {
     "gain.scaling": SCALINGS,
     "controller.law": ("qp", "clip"),
     "robot.num_commands": (2, 3),
+    "hardware.mode": ("servoL", "speedL"),
 }
 LISTS = {  # key: (length, allowed range of each entry)
     "rod.clamp_position": (2, (-5.0, 5.0)),

@@ -453,12 +453,20 @@ class HardwareConfig:
     camera: str = "0"
     """The camera: a device index ("0"), a video file (played at its own rate, standing in
     for the camera) or a URL."""
+    mode: str = "servoL"
+    """How the arm is driven: ``servoL`` (each period the pose, the robot's own tracking
+    with lookahead_s and servo_gain) or ``speedL`` (each period a TCP velocity toward the
+    commanded pose: speed_gain times the pose error, at most max_speed_m_s)."""
     rate_hz: float = 125.0
-    """servoL commands per second (CB3: 125, e-Series up to 500)."""
+    """servoL/speedL commands per second (CB3: 125, e-Series up to 500)."""
     lookahead_s: float = 0.1
     """servoL's lookahead time (0.03-0.2 s: smoother, and about that much lag)."""
     servo_gain: float = 300.0
     """servoL's proportional gain (100-2000)."""
+    speed_gain: float = 5.0
+    """speedL: 1/s, the velocity toward the commanded pose per unit of pose error."""
+    max_speed_m_s: float = 0.05
+    """speedL: the largest TCP speed commanded (m/s); the yaw rate is at most 1 rad/s."""
     base_pose: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     """x, y (m) and yaw (deg) of the robot's base frame (ur_rtde's, the DH base) in the
     world frame of the scenario's poses."""
@@ -471,6 +479,8 @@ class HardwareConfig:
     """x_min, x_max, y_min, y_max (m, world): a command outside is never sent."""
     max_step_m: float = 0.002
     """A command may move the tool at most this far from the previous one (m)."""
+    max_step_deg: float = 2.0
+    """A command may turn the tool at most this far from the previous one (deg; q = 3)."""
     start_tolerance_m: float = 0.005
     """The arm must stand within this of robot.start (and at tool_height) to begin."""
     stale_command_s: float = 0.5

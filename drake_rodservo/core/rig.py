@@ -6,7 +6,8 @@ vector) in its base frame B (ur_rtde's: the DH base), placed at (x_B, y_B, yaw_B
 world. The task is planar: every pose keeps the tool at ``tool_height`` and at the
 orientation ``tool_rotation`` turned about z by the command's yaw (relative to the
 start's). ``check_command`` refuses, before anything is sent, a command outside the
-workspace box or farther than ``max_step_m`` from the previous one.
+workspace box, farther than ``max_step_m`` from the previous one or turned more than
+``max_step_rad`` from it.
 """
 
 from __future__ import annotations
@@ -53,11 +54,13 @@ class RigFrames:
 class CommandLimits:
     workspace: tuple[float, float, float, float]  # x_min, x_max, y_min, y_max (m, world)
     max_step_m: float  # largest move between two commands (m)
+    max_step_rad: float = math.radians(2.0)  # largest turn between two commands (q = 3)
 
 
 def check_command(limits: CommandLimits, previous, r) -> str | None:
     """Why the command r may not be sent (None: it may): not finite, outside the workspace
-    box, or farther than max_step_m from `previous` (None: the first)."""
+        box, farther than max_step_m from `previous` (None: the first) or, with a yaw, turned
+    more than max_step_rad from it."""
     r = np.asarray(r, dtype=float)
     if not np.all(np.isfinite(r)):
         return f"command {r.tolist()} is not finite"
@@ -70,4 +73,10 @@ def check_command(limits: CommandLimits, previous, r) -> str | None:
         if step > limits.max_step_m:
             return (f"command step {step * 1e3:.2f} mm exceeds {limits.max_step_m * 1e3:.2f} mm "
                     "(hardware.max_step_m)")  # fmt: skip
+        if len(r) > 2 and len(previous) > 2:
+            turn = abs(float(r[2]) - float(previous[2]))
+            if turn > limits.max_step_rad:
+                return (f"command turn {math.degrees(turn):.3f} deg exceeds "
+                        f"{math.degrees(limits.max_step_rad):.3f} deg "
+                        "(hardware.max_step_deg)")  # fmt: skip
     return None

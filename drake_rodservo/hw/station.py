@@ -31,13 +31,16 @@ def driver_params(s: Scenario) -> URDriverParams:
     h = s.hardware
     return URDriverParams(
         frames=rig_frames(s),
-        limits=CommandLimits(tuple(h.workspace), h.max_step_m),
+        limits=CommandLimits(tuple(h.workspace), h.max_step_m, math.radians(h.max_step_deg)),
         num_commands=s.robot.num_commands,
         period=1.0 / s.camera.rate_hz,
         rate_hz=h.rate_hz,
         lookahead_s=h.lookahead_s,
         gain=h.servo_gain,
         stale_command_s=h.stale_command_s,
+        mode=h.mode,
+        speed_gain=h.speed_gain,
+        max_speed=h.max_speed_m_s,
     )
 
 

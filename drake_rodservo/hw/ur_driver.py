@@ -1,13 +1,16 @@
-"""A UR arm as a LeafSystem, on ur_rtde: servoL streamed by a thread, faults on a port.
+"""A UR arm as a LeafSystem, on ur_rtde: servoL or speedL streamed by a thread, faults on
+a port.
 
-The thread streams ``servoL`` at the robot's rate (hardware.rate_hz) from the latest
-command it was handed, reads the actual TCP pose, and turns a protective stop, an
+The thread streams, at the robot's rate (hardware.rate_hz), either ``servoL`` to the
+latest command it was handed (hardware.mode servoL: the robot's own tracking) or
+``speedL`` toward it (speedL: a TCP velocity, ``speed_toward``); it reads the actual TCP
+pose, and turns a protective stop, an
 emergency stop, a lost connection or a stale command (none for stale_command_s: the
 watchdog) into a fault; then it stops streaming. Every command is checked before it is
 handed over (core.rig.check_command): a refused one is never sent, and is a fault that
 names it. ``stop()`` (idempotent; the runner calls it on every way out: the end, an
-exception, a signal, a fault) ends the thread and stops the arm: servoStop, then
-stopScript.
+exception, a signal, a fault) ends the thread and stops the arm: servoStop (speedStop in
+speedL mode), then stopScript.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from scipy.spatial.transform import Rotation
 
 from drake_rodservo.core.rig import CommandLimits, RigFrames, check_command
 
@@ -35,6 +39,25 @@ class URDriverParams:
     lookahead_s: float = 0.1
     gain: float = 300.0
     stale_command_s: float = 0.5
+    mode: str = "servoL"  # or "speedL"
+    speed_gain: float = 5.0  # 1/s (speedL)
+    max_speed: float = 0.05  # m/s (speedL)
+    max_yaw_rate: float = 1.0  # rad/s (speedL)
+    acceleration: float = 0.5  # m/s^2 (speedL's)
+
+
+def speed_toward(p: URDriverParams, pose, target) -> list[float]:
+    """speedL's TCP velocity [vx, vy, vz, wx, wy, wz] (base frame) from the actual pose
+    toward the target: speed_gain times the error, the linear part at most max_speed, the
+    angular at most max_yaw_rate (a proportional law, like servoL's, without lookahead)."""
+    v = p.speed_gain * (np.asarray(target[:3], dtype=float) - np.asarray(pose[:3], dtype=float))
+    turn = Rotation.from_rotvec(target[3:6]) * Rotation.from_rotvec(pose[3:6]).inv()
+    w = p.speed_gain * turn.as_rotvec()
+    for part, cap in ((v, p.max_speed), (w, p.max_yaw_rate)):
+        norm = float(np.linalg.norm(part))
+        if norm > cap:
+            part *= cap / norm
+    return [*v.tolist(), *w.tolist()]
 
 
 class _Streamer:
@@ -48,7 +71,7 @@ class _Streamer:
         self.fault, self.fault_message = "none", ""
         self.sent = 0
         self.done = threading.Event()
-        self.thread = threading.Thread(target=self._run, name="ur_servoL", daemon=True)
+        self.thread = threading.Thread(target=self._run, name=f"ur_{p.mode}", daemon=True)
         self.thread.start()
 
     def hand(self, pose) -> None:
@@ -82,7 +105,7 @@ class _Streamer:
                         return self.set_fault("stale_command", why)
                     # a refused servoL: the next round names the cause (a stop, the
                     # connection), after the period like any other (no unpaced retry)
-                    if c.servoL(target, 0.0, 0.0, 1.0 / p.rate_hz, p.lookahead_s, p.gain):
+                    if self._send(target):
                         self.sent += 1
                 pose = r.getActualTCPPose()
                 with self.lock:
@@ -91,6 +114,24 @@ class _Streamer:
         except Exception as e:  # the driver library failed: the connection, for the run
             self.set_fault("connection_lost", f"ur_rtde: {type(e).__name__}: {e}")
         return None
+
+    def _send(self, target) -> bool:
+        p, c = self.p, self.control
+        if p.mode == "speedL":
+            with self.lock:
+                pose = self.pose
+            return c.speedL(speed_toward(p, pose, target), p.acceleration, 1.0 / p.rate_hz)
+        return c.servoL(target, 0.0, 0.0, 1.0 / p.rate_hz, p.lookahead_s, p.gain)
+
+    def stop_arm(self) -> None:
+        """servoStop (speedStop in speedL mode), then stopScript, even if the first fails."""
+        try:
+            if self.p.mode == "speedL":
+                self.control.speedStop(2.0)
+            else:
+                self.control.servoStop(2.0)
+        finally:
+            self.control.stopScript()
 
 
 class URDriver(LeafSystem):
@@ -146,17 +187,15 @@ class URDriver(LeafSystem):
         return self.params.frames.to_world(pose)
 
     def stop(self) -> None:
-        """End the streaming and stop the arm (servoStop, then stopScript); idempotent."""
+        """End the streaming and stop the arm (servoStop or speedStop, then stopScript);
+        idempotent."""
         if self._stopped:
             return
         self._stopped = True
         s = self._streamer
         s.done.set()
         s.thread.join(timeout=2.0)
-        try:
-            s.control.servoStop(2.0)
-        finally:
-            s.control.stopScript()
+        s.stop_arm()
 
     # -- the system ---------------------------------------------------------------------
     def _publish(self, context):

@@ -54,7 +54,8 @@ class RTDEControlInterface:
 
     def speedL(self, xd, acceleration=0.25, time_=0.0) -> bool:
         _log("speedL", list(xd), acceleration, time_)
-        return True
+        self._arm.speed(list(xd))
+        return self._connected and not self._arm.protective_stop
 
     def servoStop(self, a: float = 10.0) -> bool:
         _log("servoStop", a)

@@ -20,11 +20,18 @@ class _Arm:
         self.last = time.perf_counter()
         self.commands = 0
         self.protective_stop = False
+        self.emergency_stop = False
+        self.velocity = None  # speedL's [vx, vy, vz, wx, wy, wz], base frame
         self.stop_after = int(os.environ.get("FAKE_RTDE_PROTECTIVE_STOP_AFTER", "0") or 0)
 
     def _advance(self):
         now = time.perf_counter()
-        if self.pose is not None and self.target is not None and not self.protective_stop:
+        halted = self.protective_stop or self.emergency_stop
+        if self.pose is not None and self.velocity is not None and not halted:
+            dt = now - self.last  # speedL: the linear part only (a planar tool)
+            self.pose = [p + dt * v for p, v in zip(self.pose[:3], self.velocity[:3],
+                                                    strict=True)] + self.pose[3:]  # fmt: skip
+        elif self.pose is not None and self.target is not None and not halted:
             a = min(1.0, (now - self.last) / max(self.tau, 1e-3))
             self.pose = [p + a * (t - p) for p, t in zip(self.pose, self.target, strict=True)]
         self.last = now
@@ -41,10 +48,17 @@ class _Arm:
             if self.stop_after and self.commands >= self.stop_after:
                 self.protective_stop = True
 
+    def speed(self, xd):
+        with self.lock:
+            self._advance()
+            if not (self.protective_stop or self.emergency_stop):
+                self.velocity = list(xd)
+                self.commands += 1
+
     def stop(self):
         with self.lock:
             self._advance()
-            self.target = self.pose
+            self.target, self.velocity = self.pose, None
 
     def read(self):
         with self.lock:
@@ -76,7 +90,7 @@ class RTDEReceiveInterface:
         return ARM.protective_stop
 
     def isEmergencyStopped(self) -> bool:
-        return False
+        return ARM.emergency_stop
 
     def getSafetyMode(self) -> int:
         return 3 if ARM.protective_stop else 1  # 1 NORMAL, 3 PROTECTIVE_STOP

@@ -277,11 +277,15 @@ def _run_on_the_rig(s, args) -> int:
     control_module, receive_module = _rig_modules()
     target = target_from_image(s, Path(s.task.target_image))  # named before any motion
     x0, x1, y0, y1 = h.workspace
+    turn = f", {h.max_step_deg:g} deg" if s.robot.num_commands > 2 else ""
+    speed = (f" (speedL at most {h.max_speed_m_s * 1e3:.0f} mm/s)" if h.mode == "speedL"
+             else "")  # fmt: skip
     print(f"rig: {h.robot_host}, camera {h.camera}; commands at {s.camera.rate_hz:g} Hz streamed "
-          f"as servoL at {h.rate_hz:g} Hz; workspace x [{x0}, {x1}] m, y [{y0}, {y1}] m; tool "
-          f"at z {h.tool_height} m (base frame); at most {h.max_step_m * 1e3:.1f} mm a command, "
-          f"{s.controller.v_max * 1e3:.0f} mm/s; start at robot.start {s.robot.start[:2]}; "
-          "keep the speed slider low for a first run", file=sys.stderr)  # fmt: skip
+          f"as {h.mode} at {h.rate_hz:g} Hz{speed}; workspace x [{x0}, {x1}] m, y [{y0}, {y1}] "
+          f"m; tool at z {h.tool_height} m (base frame); at most {h.max_step_m * 1e3:.1f} mm"
+          f"{turn} a command, {s.controller.v_max * 1e3:.0f} mm/s; start at robot.start "
+          f"{s.robot.start[:2]}; keep the speed slider low for a first run",
+          file=sys.stderr)  # fmt: skip
     if not args.yes:
         if not sys.stdin.isatty():
             raise OutputError("--hardware: no terminal to confirm on: pass --yes")
@@ -294,7 +298,10 @@ def _run_on_the_rig(s, args) -> int:
         receive = receive_module.RTDEReceiveInterface(h.robot_host)
         station = build_hardware_station(s, control, receive)
     except BaseException:
-        control.servoStop(2.0)
+        if h.mode == "speedL":
+            control.speedStop(2.0)
+        else:
+            control.servoStop(2.0)
         control.stopScript()
         raise
     video = VideoSink(out / "camera.mkv", s.camera.rate_hz)  # every frame, for a replay
