@@ -26,16 +26,22 @@ from drake_rodservo import (
     load_scenario,
     record_target,
 )
+from drake_rodservo.config.build import end_rule_params, perception_params, servo_params
 
 
 def build(s, target_features):
     builder = DiagramBuilder()
     scene = builder.AddSystem(build_scene(s).diagram)  # UR5, rod, camera: "rodservo_scene"
-    extractor = builder.AddSystem(FeatureExtractor.from_scenario(s))
-    estimator = builder.AddSystem(JacobianEstimator.from_scenario(s))
-    supervisor = builder.AddSystem(ServoSupervisor.from_scenario(s))
-    adapter = builder.AddSystem(GainAdapter.from_scenario(s))
-    controller = builder.AddSystem(ShapeController.from_scenario(s))
+    # each system from its own settings (the cores' dataclasses); the scenario maps onto them
+    p = servo_params(s)
+    extractor = builder.AddSystem(FeatureExtractor(perception_params(s.perception), p.basis,
+                                                   p.period))  # fmt: skip
+    estimator = builder.AddSystem(JacobianEstimator(p.estimator, p.J0, p.period,
+                                                    p.min_visible_fraction))  # fmt: skip
+    supervisor = builder.AddSystem(ServoSupervisor(p.supervisor(), end_rule_params(s.controller),
+                                                   p.r0))  # fmt: skip
+    adapter = builder.AddSystem(GainAdapter(p.adapter, p.p, p.q, p.period))
+    controller = builder.AddSystem(ShapeController(p.control(), p.p))
     s_star = builder.AddSystem(ConstantVectorSource(target_features))
 
     def connect(a, out, b, into):

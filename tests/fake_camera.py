@@ -11,6 +11,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
+from drake_rodservo.config.build import end_rule_params
 from drake_rodservo.core.control import ERROR_POINTS
 from drake_rodservo.sim.closed_loop import ServoSystems, connect_servo
 from drake_rodservo.sim.systems import (
@@ -90,7 +91,7 @@ def servo_diagram(params, controller_config, rod, target, spoil=None):
     builder = DiagramBuilder()
     estimator = JacobianEstimator(params.estimator, params.J0, params.period,
                                   params.min_visible_fraction)  # fmt: skip
-    supervisor = ServoSupervisor(params.supervisor(), controller_config, params.r0)
+    supervisor = ServoSupervisor(params.supervisor(), end_rule_params(controller_config), params.r0)
     adapter = GainAdapter(params.adapter, params.p, params.q, params.period)
     controller = ShapeController(params.control(), params.p)
     systems = [estimator, supervisor, adapter, controller]

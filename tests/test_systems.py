@@ -14,15 +14,20 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageRgba8U
 from synthetic import draw_rod
 
-from drake_rodservo.config.build import feature_basis, perception_params, servo_params
+from drake_rodservo.config.build import (
+    end_rule_params,
+    feature_basis,
+    perception_params,
+    servo_params,
+)
 from drake_rodservo.core import gains, supervisor
 from drake_rodservo.core.control import HOLD, SCRIPTED, SERVO, bound_command, damped_command
 from drake_rodservo.core.servo import Observation, observe
 from drake_rodservo.sim.camera_noise import CameraNoise
+from drake_rodservo.sim.closed_loop import ServoSystems
 from drake_rodservo.sim.oracle import TrueJacobian
 from drake_rodservo.sim.scene import PlanarMotionCommand
 from drake_rodservo.sim.systems import (
-    FeatureExtractor,
     GainAdapter,
     JacobianEstimator,
     ServoSupervisor,
@@ -58,7 +63,7 @@ def params(scenario):
 
 
 def test_feature_extractor_is_observe(scenario):
-    extractor = FeatureExtractor.from_scenario(scenario)
+    extractor = ServoSystems.from_scenario(scenario).extractor
     context = extractor.CreateDefaultContext()
     rgb, _, _ = draw_rod(thickness=5)
     extractor.image_port.FixValue(context, _rgba(rgb))
@@ -79,7 +84,7 @@ def test_feature_extractor_is_observe(scenario):
 
 
 def test_feature_extractor_latches_the_frame_for_late_readers(scenario):
-    extractor = FeatureExtractor.from_scenario(scenario)
+    extractor = ServoSystems.from_scenario(scenario).extractor
     context = extractor.CreateDefaultContext()
     assert extractor.GetOutputPort("last_observation").Eval(context).message == "no frame yet"
     extractor.image_port.FixValue(context, _rgba(draw_rod(thickness=5)[0]))
@@ -99,7 +104,7 @@ def test_estimator_alone_recovers_the_jacobian_of_a_linear_rod(scenario, kind, r
     scenario.estimator.kind = kind
     scenario.estimator.window_min_excitation = 0.3  # these motions are small: 20 x 0.17 units
     params = servo_params(scenario)
-    estimator = JacobianEstimator.from_scenario(scenario)
+    estimator = ServoSystems.from_scenario(scenario).estimator
     assert estimator.get_name() == "jacobian_estimator"
     context = estimator.CreateDefaultContext()
     rod = LinearRod(params, rng)
@@ -222,12 +227,12 @@ def test_controller_runs_scripted_motions_bounded_and_holds(params):
 
 def _supervisor(params, scenario, **changes):
     p = dataclasses.replace(params, **changes)
-    system = ServoSupervisor(p.supervisor(), scenario.controller, p.r0)
+    system = ServoSupervisor(p.supervisor(), end_rule_params(scenario.controller), p.r0)
     return system, system.CreateDefaultContext(), p
 
 
 def _frame(system, context, s, target, J=None, command=None):
-    p, q = system._params.p, system._params.q
+    p, q = system.settings.settings.p, system.settings.settings.q
     _fix(system, context, features=s, valid=1.0, target=target,
          jacobian=np.zeros(p * q) if J is None else J, command=command)  # fmt: skip
     status = system.GetOutputPort("status").Eval(context).copy()
@@ -361,7 +366,7 @@ def test_every_system_gives_a_used_context_the_outputs_of_a_fresh_one(params, sc
     s = [rng.normal(200, 30, p) for _ in range(3)]
     images = [_rgba(draw_rod(thickness=5, curve=_curve(b))[0]) for b in (40, 60)]
     _assert_cache_consistent(
-        FeatureExtractor.from_scenario(scenario),
+        ServoSystems.from_scenario(scenario).extractor,
         {"color_image": images, "target": s[:2], "prior": [np.full(p, np.nan), s[2]]},
     )
     _assert_cache_consistent(CameraNoise(8.0, 3), {"color_image": images})
@@ -372,7 +377,7 @@ def test_every_system_gives_a_used_context_the_outputs_of_a_fresh_one(params, sc
     for kind in ("ukf", "broyden", "window", "oracle"):
         scenario.estimator.kind = kind
         _assert_cache_consistent(
-            JacobianEstimator.from_scenario(scenario),
+            ServoSystems.from_scenario(scenario).estimator,
             {
                 "features": s,
                 "valid": [1.0, 0.0, 1.0],
@@ -392,11 +397,11 @@ def test_every_system_gives_a_used_context_the_outputs_of_a_fresh_one(params, sc
     )
     scenario.gain.criterion = "ise"
     _assert_cache_consistent(
-        GainAdapter.from_scenario(scenario),
+        ServoSystems.from_scenario(scenario).adapter,
         {"jacobian": J, "error": [x - s[0] for x in s[1:]], "active": [1.0, 0.0, 1.0]},
     )
     _assert_cache_consistent(
-        ShapeController.from_scenario(scenario),
+        ServoSystems.from_scenario(scenario).controller,
         {
             "jacobian": J,
             "error": [10 * (x - s[0]) for x in s[1:]],
@@ -405,7 +410,7 @@ def test_every_system_gives_a_used_context_the_outputs_of_a_fresh_one(params, sc
         },
     )
     _assert_cache_consistent(
-        ServoSupervisor.from_scenario(scenario),
+        ServoSystems.from_scenario(scenario).supervisor,
         {
             "features": s,
             "valid": [1.0, 0.0, 1.0],
@@ -463,7 +468,7 @@ def test_true_jacobian_system_evaluates_every_k_frames_and_feeds_the_oracle(scen
     # the oracle estimator takes it as J; the UKF ignores it
     for kind, takes in (("oracle", True), ("ukf", False)):
         scenario.estimator.kind = kind
-        estimator = JacobianEstimator.from_scenario(scenario)
+        estimator = ServoSystems.from_scenario(scenario).estimator
         c = estimator.CreateDefaultContext()
         _fix(estimator, c, features=np.zeros(expected.shape[0]), valid=1.0,
              true_jacobian=expected.reshape(-1), dr=np.zeros(expected.shape[1]))  # fmt: skip
@@ -474,10 +479,10 @@ def test_true_jacobian_system_evaluates_every_k_frames_and_feeds_the_oracle(scen
 def test_a_required_input_left_open_is_named_at_build_time(scenario):
     from pydrake.systems.framework import DiagramBuilder
 
-    from drake_rodservo.sim.closed_loop import ServoSystems, connect_servo
+    from drake_rodservo.sim.closed_loop import connect_servo
     from drake_rodservo.sim.systems import WiringError, check_wiring, required_inputs
 
-    assert required_inputs(JacobianEstimator.from_scenario(scenario)) == [
+    assert required_inputs(ServoSystems.from_scenario(scenario).estimator) == [
         "features", "valid", "dr"]  # fmt: skip
     builder = DiagramBuilder()
     systems = ServoSystems.from_scenario(scenario)
@@ -490,3 +495,68 @@ def test_a_required_input_left_open_is_named_at_build_time(scenario):
     builder.ExportInput(systems.extractor.image_port, "color_image")
     builder.ExportInput(systems.supervisor.GetInputPort("target"), "target")
     check_wiring(builder, systems.all())  # now nothing required is open
+
+
+# --- Parameters and named state ----------------------------------------------------------
+
+
+def test_a_systems_numbers_are_parameters_a_context_changes_without_a_rebuild(params, rng):
+    core = gains.GainAdapter(criterion="ise", lambda0=2.0, d=0.5)
+    adapter = GainAdapter(core, params.p, params.q, params.period)
+    default, changed = adapter.CreateDefaultContext(), adapter.CreateDefaultContext()
+    assert adapter.settings.of(default) is core  # the default Context: the object itself
+    J, e = rng.normal(0, 2, (params.p, params.q)), rng.normal(0, 5, params.p)
+    for context in (default, changed):
+        _fix(adapter, context, jacobian=J.reshape(-1), error=e, active=1.0)
+    adapter.settings.set(changed, d=0.1)
+    grad = gains.ise_gradient(J, e, 2.0)
+    assert adapter.GetOutputPort("gain").Eval(default)[0] == max(core.eps, 2.0 - 0.5 * grad)
+    assert adapter.GetOutputPort("gain").Eval(changed)[0] == max(core.eps, 2.0 - 0.1 * grad)
+    with pytest.raises(gains.GainError, match="w1"):  # the core's own check, at once
+        adapter.settings.set(changed, w1=2.0)
+    with pytest.raises(KeyError, match="not a numeric setting: criterion"):
+        adapter.settings.set(changed, criterion="iae")
+    # a vector setting: the controller's bound, per coordinate
+    controller = ShapeController(dataclasses.replace(params.control(), law="clip"), params.p)
+    context = controller.CreateDefaultContext()
+    _fix(controller, context, jacobian=J.reshape(-1), error=10 * e, gain=2.8)
+    assert controller.settings.labels() == ["bound[0]", "bound[1]"]
+    controller.settings.set(context, bound=0.5 * params.bound)
+    dr = controller.GetOutputPort("dr").Eval(context)
+    assert np.all(np.abs(dr) <= 0.5 * params.bound + 1e-15) and np.any(
+        np.abs(np.abs(dr) - 0.5 * params.bound) < 1e-15)  # fmt: skip
+    # the estimator's noises: another W, another estimate from the same frame
+    estimator = JacobianEstimator(params.estimator, params.J0, params.period)
+    assert "W" in estimator.settings.names and "U" in estimator.settings.names
+    a, b = estimator.CreateDefaultContext(), estimator.CreateDefaultContext()
+    for c in (a, b):
+        estimator.set_state(c, estimator.estimator.initial_state(J), rng.normal(0, 1, params.p)
+                            if c is a else None, np.ones(params.q))  # fmt: skip
+    s_prev = estimator.get_state(a)[1]
+    for c in (a, b):
+        estimator.set_state(c, estimator.estimator.initial_state(J), s_prev, np.ones(params.q))
+        _fix(estimator, c, features=s_prev + J @ np.ones(params.q) + rng.normal(0, 1, params.p),
+             valid=1.0, dr=np.zeros(params.q))  # fmt: skip
+    estimator.settings.set(b, W=100.0)
+    ja = estimator.GetOutputPort("jacobian").Eval(a)
+    jb = estimator.GetOutputPort("jacobian").Eval(b)
+    assert not np.allclose(ja, jb)
+
+
+def test_the_supervisors_state_is_named_and_its_thresholds_are_parameters(params, scenario):
+    system = ServoSupervisor(params.supervisor(), end_rule_params(scenario.controller), params.r0)
+    context = system.CreateDefaultContext()
+    for name in ("kind", "best_px", "best_command", "s_ref", "end_code", "end_recent",
+                 "frames_done", "last_pixel_error"):  # fmt: skip
+        system.state_index(name)
+    best = context.get_discrete_state(system.state_index("best_command")).get_value()
+    np.testing.assert_array_equal(best, params.r0)
+    assert context.get_discrete_state(system.state_index("end_code")).get_value()[0] == -1
+    assert len(context.get_discrete_state(system.state_index("end_recent")).get_value()) == (
+        scenario.controller.stall_window)  # fmt: skip
+    with pytest.raises(KeyError, match="no state 'best'; it has: kind, pos"):
+        system.state_index("best")
+    system.end_settings.set(context, tolerance_px=7.5)
+    assert system._rules(context).k.tolerance_px == 7.5
+    with pytest.raises(TypeError, match="EndRuleParams"):
+        ServoSupervisor(params.supervisor(), scenario.controller, params.r0)

@@ -7,6 +7,7 @@ explicitly; no core module holds a default of its own.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -14,6 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from drake_rodservo.config.scenario import (
+    ControllerConfig,
     FeatureConfig,
     PerceptionConfig,
     RodConfig,
@@ -22,6 +24,7 @@ from drake_rodservo.config.scenario import (
     parse_scenario,
 )
 from drake_rodservo.core.babbling import babbling_increments
+from drake_rodservo.core.end_rules import EndRuleParams
 from drake_rodservo.core.estimators import make_estimator as _make_estimator
 from drake_rodservo.core.features import FeatureBasis
 from drake_rodservo.core.gains import CRITERIA, SCALINGS, GainAdapter
@@ -491,6 +494,11 @@ def servo_params(s: Scenario) -> ServoParams:
         min_visible_fraction=s.estimator.min_visible_fraction,
         hidden_weight=s.controller.hidden_weight,
     )
+
+
+def end_rule_params(c: ControllerConfig) -> EndRuleParams:
+    """The end rules' thresholds of a scenario's controller section."""
+    return EndRuleParams(**{f.name: getattr(c, f.name) for f in dataclasses.fields(EndRuleParams)})
 
 
 def project_to_image(s: Scenario, p_W: np.ndarray) -> np.ndarray:

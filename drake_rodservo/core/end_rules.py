@@ -25,6 +25,8 @@ Drake supervisor keeps them as discrete state; no pydrake here.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 END_REASONS = ("converged", "drifted", "diverged", "workspace", "lost_rod", "stalled",
@@ -34,8 +36,27 @@ NOT_ENDED = -1
 _WORKSPACE_MESSAGE = "the workspace guard clipped a command (rod stretch or clamp)"
 
 
+@dataclass(frozen=True)
+class EndRuleParams:
+    """The end rules' thresholds: the scenario's ``controller`` keys of the same names
+    (docs/CONFIG.md), mapped by ``config.build.end_rule_params``."""
+
+    tolerance_px: float
+    settle_steps: int
+    hold_steps: int
+    hold_resumes: int
+    stall_window: int
+    stall_improvement: float
+    max_steps: int
+    diverged_ratio: float
+    diverged_px: float
+    lost_rod_frames: int
+    stop_on_clip: bool
+
+
 class EndRules:
-    """The end rules over a run for the controller settings `k` (a ControllerConfig).
+    """The end rules over a run for the thresholds `k` (an EndRuleParams, or any object
+    with its fields, such as a scenario's ControllerConfig).
 
     State layout: steps, first error, steps below tolerance in a row, frames without a rod
     in a row, the least error before the stall window, holding, holding steps, the worst
@@ -46,6 +67,13 @@ class EndRules:
 
     NAMES = ("steps", "first", "below", "lost", "min_before", "holding", "hold_count",
              "hold_worst", "resumes", "code", "a", "b")  # fmt: skip
+    RING = "recent"  # the name of the last stall_window errors, after NAMES
+
+    def slices(self) -> dict[str, slice]:
+        """Each named part of the flat state: one entry per NAMES, then the ring."""
+        parts = {name: slice(i, i + 1) for i, name in enumerate(self.NAMES)}
+        parts[self.RING] = slice(len(self.NAMES), self.size)
+        return parts
 
     def __init__(self, k):
         self.k = k

@@ -192,6 +192,8 @@ class GainAdapter:
             if self.scaling == "bound" and not was_active:
                 lam = max(lam, self.lambda0 * bound_gain(J, e_prev, self.bound, self.eps))
                 d = self.d * bound_rate(J, self.bound)
+            elif self.scaling == "fixed":
+                d = self.d  # the settings' (the state's copy is the same unless they changed)
             lam = self.step(lam, J, e_prev, d)
         except ValueError:  # GainError and SingularMatrixError are ValueErrors
             pass

@@ -31,7 +31,12 @@ from dataclasses import dataclass, field
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from drake_rodservo.config.build import oracle_frames
+from drake_rodservo.config.build import (
+    end_rule_params,
+    oracle_frames,
+    perception_params,
+    servo_params,
+)
 from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.servo import ServoState
 from drake_rodservo.sim.oracle import TrueJacobian
@@ -79,12 +84,18 @@ class ServoSystems:
 
     @classmethod
     def from_scenario(cls, s: Scenario) -> ServoSystems:
+        """The five systems of scenario s: the scenario's sections mapped onto each
+        system's own settings (config.build), the one place a Scenario is read."""
+        params = servo_params(s)
+        period = params.period
         return cls(
-            FeatureExtractor.from_scenario(s),
-            JacobianEstimator.from_scenario(s),
-            ServoSupervisor.from_scenario(s),
-            GainAdapter.from_scenario(s),
-            ShapeController.from_scenario(s),
+            FeatureExtractor(perception_params(s.perception), params.basis, period),
+            JacobianEstimator(
+                params.estimator, params.J0, period, params.min_visible_fraction
+            ),  # fmt: skip
+            ServoSupervisor(params.supervisor(), end_rule_params(s.controller), params.r0),
+            GainAdapter(params.adapter, params.p, params.q, period),
+            ShapeController(params.control(), params.p),
         )
 
     def all(self) -> list:

@@ -17,11 +17,20 @@ Numeric state is discrete state and every output declares its real dependencies,
 system can be tested alone with ``FixValue`` and ``EvalUniquePeriodicDiscreteUpdate`` and
 logged with Drake's loggers (at publish_period T: a logger without a period evaluates its
 port at every plant step, and a perception output then re-runs perception each time). A
-log at k T records frame k. ``from_scenario(s)`` builds a system from a scenario; the
-constructors take the cores' parameter objects, whose fields have documented defaults.
+log at k T records frame k.
+
+Each constructor takes the cores' small settings objects (never a Scenario: the scenario is
+mapped onto them by ``sim.closed_loop.ServoSystems.from_scenario``, through config.build).
+A system's numbers are Drake numeric Parameters (``system.settings``, a NumericSettings:
+``settings.set(context, lambda0=...)`` changes them in one Context, no rebuild); sizes,
+kinds and the period shape ports and state and stay constructor arguments. A state made
+of several parts is kept as one named group per part (NamedState).
 """
 
 from __future__ import annotations
+
+import dataclasses
+import functools
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -30,7 +39,7 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from drake_rodservo.core import gains, supervisor
 from drake_rodservo.core.control import ERROR_POINTS, SERVO, ControlParams, frame_command
-from drake_rodservo.core.end_rules import EndRules
+from drake_rodservo.core.end_rules import EndRuleParams, EndRules
 from drake_rodservo.core.estimators import estimate_frame, latch_motion, predicted_features
 from drake_rodservo.core.features import FeatureBasis
 from drake_rodservo.core.perception import PerceptionParams
@@ -72,6 +81,99 @@ def _frame_features(features_port, valid_port, context) -> np.ndarray | None:
     s_k = features_port.Eval(context)
     usable = valid_port.Eval(context)[0] > 0.5 and np.all(np.isfinite(s_k))
     return np.array(s_k) if usable else None
+
+
+class NumericSettings:
+    """Numbers of a settings dataclass (a core's) held as one numeric Parameter of a
+    system, so that a Context can change them without a rebuild (Drake's Parameters).
+
+    `names`: the dataclass's fields kept (floats, or float vectors of a fixed size; default
+    every float field). ``of(context)`` is the dataclass with the Context's values
+    (``dataclasses.replace``, so its own checks run: a bad value raises the core's error);
+    the default Context gives back the constructor's object itself. Sizes, kinds and
+    periods stay constructor arguments: they shape ports and state.
+    """
+
+    def __init__(self, system: LeafSystem, settings, names: tuple[str, ...] | None = None):
+        if names is None:
+            names = tuple(
+                f.name for f in dataclasses.fields(settings) if f.type in ("float", float)
+            )
+        self.settings, self.names = settings, tuple(names)
+        parts = [np.atleast_1d(np.asarray(getattr(settings, n), dtype=float)) for n in self.names]
+        self._sizes = [len(v) for v in parts]
+        default = np.concatenate(parts) if parts else np.zeros(0)
+        self.index = system.DeclareNumericParameter(BasicVector(default))
+        self._memo = (default.tobytes(), settings)
+
+    def labels(self) -> list[str]:
+        """One label per entry of the parameter vector: "name" or "name[i]"."""
+        return [n if size == 1 and np.ndim(getattr(self.settings, n)) == 0 else f"{n}[{i}]"
+                for n, size in zip(self.names, self._sizes, strict=True)
+                for i in range(size)]  # fmt: skip
+
+    def of(self, context):
+        v = context.get_numeric_parameter(self.index).get_value()
+        key = v.tobytes()
+        if key != self._memo[0]:
+            values, start = {}, 0
+            for name, size in zip(self.names, self._sizes, strict=True):
+                part, start = np.array(v[start : start + size]), start + size
+                old = getattr(self.settings, name)
+                values[name] = float(part[0]) if np.ndim(old) == 0 else type(old)(part) if (
+                    isinstance(old, tuple)) else part  # fmt: skip
+            self._memo = (key, dataclasses.replace(self.settings, **values))
+        return self._memo[1]
+
+    def set(self, context, **values) -> None:
+        """Set named settings in a Context (this system's or a containing one's)."""
+        unknown = sorted(set(values) - set(self.names))
+        if unknown:
+            raise KeyError(f"not a numeric setting: {', '.join(unknown)} (these are: "
+                           f"{', '.join(self.names)})")  # fmt: skip
+        vector = context.get_mutable_numeric_parameter(self.index)
+        start = 0
+        for name, size in zip(self.names, self._sizes, strict=True):
+            if name in values:
+                vector.get_mutable_value()[start : start + size] = np.atleast_1d(values[name])
+            start += size
+        self.of(context)  # the core's checks, now: a bad value is named at once
+
+
+class NamedState:
+    """A core's flat state vector kept as one discrete state group per named part: the
+    Context shows each part by name (``index(name)``), the core still sees one vector."""
+
+    def __init__(self, system: LeafSystem, slices: dict[str, slice], initial: np.ndarray,
+                 prefix: str = ""):  # fmt: skip
+        initial = np.asarray(initial, dtype=float)
+        self.slices = dict(slices)
+        self.groups = {f"{prefix}{name}": system.DeclareDiscreteState(initial[part])
+                       for name, part in self.slices.items()}  # fmt: skip
+        self._order = list(self.groups.values())
+        self.size = len(initial)
+
+    def index(self, name: str):
+        return self.groups[name]
+
+    def get(self, context) -> np.ndarray:
+        return np.concatenate([context.get_discrete_state(i).get_value() for i in self._order])
+
+    def write(self, state, x) -> None:
+        """Into a DiscreteValues (an update's `state`)."""
+        for i, part in zip(self._order, self.slices.values(), strict=True):
+            state.get_mutable_vector(i).SetFromVector(x[part])
+
+    def set(self, context, x) -> None:
+        """Into a (mutable) Context."""
+        x = np.asarray(x, dtype=float)
+        for i, part in zip(self._order, self.slices.values(), strict=True):
+            context.SetDiscreteState(int(i), x[part])
+
+
+@dataclasses.dataclass(frozen=True)
+class _Visibility:
+    min_visible_fraction: float  # no estimator update from a view showing less of the rod
 
 
 class WiringError(ValueError):
@@ -141,8 +243,12 @@ class FeatureExtractor(LeafSystem):
         """`perception`, `basis`: the cores' settings; `period`: the camera's (s)."""
         super().__init__()
         self.set_name("feature_extractor")
-        self._perception, self._basis = perception, basis
+        self._basis = basis
         p, n = basis.size, perception.num_points
+        # the perception's tolerances as Parameters; sizes, kernels and colours stay fixed
+        self.settings = NumericSettings(self, perception, (
+            "max_gap", "smoothing", "max_gap_fraction", "min_visible_fraction",
+            "prior_std_px", "point_std_px"))  # fmt: skip
         self.image_port = self.DeclareAbstractInputPort(
             "color_image", AbstractValue.Make(ImageRgba8U())
         )
@@ -175,12 +281,6 @@ class FeatureExtractor(LeafSystem):
         self.DeclareStateOutputPort("last_observation", self._latched)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._latch)
 
-    @classmethod
-    def from_scenario(cls, s) -> FeatureExtractor:
-        from drake_rodservo.config.build import feature_basis, perception_params
-
-        return cls(perception_params(s.perception), feature_basis(s.features), 1 / s.camera.rate_hz)
-
     def _calc_observation(self, context, output):
         image = self.image_port.Eval(context)
         if not isinstance(image, ImageRgba8U):
@@ -190,7 +290,8 @@ class FeatureExtractor(LeafSystem):
         target = _value(self.target_port, context)
         length = curve_length(target, self._basis) if np.all(np.isfinite(target)) else None
         prior = prior if np.all(np.isfinite(prior)) else None
-        output.set_value(observe(image.data, self._perception, self._basis, prior, length))
+        perception = self.settings.of(context)
+        output.set_value(observe(image.data, perception, self._basis, prior, length))
 
     def _latch(self, context, state):
         obs = self.observation_port.Eval(context)
@@ -240,7 +341,13 @@ class JacobianEstimator(LeafSystem):
         super().__init__()
         self.set_name("jacobian_estimator")
         p, q = estimator.p, estimator.q
-        self._est, self._min_visible = estimator, float(min_visible_fraction)
+        self._est = estimator
+        # the estimator's float settings (noises, scaling, floors) as Parameters, and the
+        # least visible fraction that updates it
+        self.settings = NumericSettings(self, estimator)
+        self.visibility = NumericSettings(
+            self, _Visibility(float(min_visible_fraction)), ("min_visible_fraction",)
+        )
         J0 = np.zeros((p, q)) if J0 is None else np.asarray(J0, dtype=float)
         self.features_port = _vector_input(self, "features", np.zeros(p))
         self.valid_port = _vector_input(self, "valid", [0.0])
@@ -255,23 +362,18 @@ class JacobianEstimator(LeafSystem):
                         self.directive_port, self.true_jacobian_port]  # fmt: skip
         self._estimate = _cache(
             self, "estimate", self._calc_estimate,
-            {port.ticket() for port in frame_inputs} | {self.xd_ticket()},
+            {port.ticket() for port in frame_inputs} | {self.xd_ticket(),
+                                                         self.all_parameters_ticket()},
         )  # fmt: skip
         ticket = {self._estimate.ticket()}
         self.DeclareVectorOutputPort("jacobian", p * q, self._calc_jacobian,
                                      prerequisites_of_calc=ticket)  # fmt: skip
         self.DeclareVectorOutputPort("diagnostics", 3, self._calc_diagnostics,
                                      prerequisites_of_calc=ticket)  # fmt: skip
+        state_and_settings = {self.xd_ticket(), self.all_parameters_ticket()}
         self.DeclareVectorOutputPort("prediction", p, self._calc_prediction,
-                                     prerequisites_of_calc={self.xd_ticket()})  # fmt: skip
+                                     prerequisites_of_calc=state_and_settings)  # fmt: skip
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-
-    @classmethod
-    def from_scenario(cls, s) -> JacobianEstimator:
-        from drake_rodservo.config.build import estimator_of, initial_jacobian
-
-        return cls(estimator_of(s), initial_jacobian(s), 1 / s.camera.rate_hz,
-                   s.estimator.min_visible_fraction)  # fmt: skip
 
     @property
     def estimator(self):
@@ -305,13 +407,13 @@ class JacobianEstimator(LeafSystem):
     def _calc_estimate(self, context):
         skip, inflation = _value(self.directive_port, context)
         return estimate_frame(
-            self._est,
+            self.settings.of(context),
             np.array(context.get_discrete_state(self._x).get_value()),
             self._last_valid(context),
             np.array(context.get_discrete_state(self._dr_since).get_value()),
             self._frame_features(context),
             float(_value(self.visible_port, context)[0]),
-            self._min_visible,
+            self.visibility.of(context).min_visible_fraction,
             skip=bool(skip > 0.5),
             inflation=float(inflation),
             true_jacobian=_value(self.true_jacobian_port, context),
@@ -325,7 +427,8 @@ class JacobianEstimator(LeafSystem):
         output.SetFromVector([float(e.updated), e.prediction_error, e.posterior_error])
 
     def _calc_prediction(self, context, output):
-        s = predicted_features(self._est, context.get_discrete_state(self._x).get_value(),
+        s = predicted_features(self.settings.of(context),
+                               context.get_discrete_state(self._x).get_value(),
                                self._last_valid(context),
                                context.get_discrete_state(self._dr_since).get_value())  # fmt: skip
         output.SetFromVector(np.full(self._est.p, np.nan) if s is None else s)
@@ -367,28 +470,25 @@ class GainAdapter(LeafSystem):
         features and q motion coordinates."""
         super().__init__()
         self.set_name("gain_adapter")
-        self._adapter, self._p, self._q = adapter, p, q
+        self._p, self._q = p, q
+        # eq. (33)'s numbers as Parameters (the criterion and the scaling stay fixed);
+        # lambda0 and d are read where they enter the state (the first active frame
+        # under scaling "bound"; the initial state under "fixed")
+        self.settings = NumericSettings(self, adapter, ("lambda0", "d", "eps", "w1", "w2"))
         self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q))
         self.error_port = _vector_input(self, "error", np.zeros(p))
         self.active_port = _vector_input(self, "active", [1.0])
-        self._lam = self.DeclareDiscreteState(adapter.initial_state())
+        self._lam = self.DeclareDiscreteState(adapter.initial_state())  # [lambda, d, active]
         self._gain = _cache(
             self, "gain", self._calc_gain,
             {self.jacobian_port.ticket(), self.error_port.ticket(), self.active_port.ticket(),
-             self.xd_ticket()},
+             self.xd_ticket(), self.all_parameters_ticket()},
         )  # fmt: skip
         self.DeclareVectorOutputPort(
             "gain", 1, lambda c, o: o.SetAtIndex(0, self._gain.Eval(c)[0]),
             prerequisites_of_calc={self._gain.ticket()},
         )  # fmt: skip
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-
-    @classmethod
-    def from_scenario(cls, s) -> GainAdapter:
-        from drake_rodservo.config.build import feature_basis, gain_adapter
-
-        return cls(gain_adapter(s), feature_basis(s.features).size,
-                   s.robot.num_commands, 1 / s.camera.rate_hz)  # fmt: skip
 
     def set_state(self, root_context, x) -> None:
         """Set the state [lambda_k-1, d, active_k-1]."""
@@ -407,7 +507,8 @@ class GainAdapter(LeafSystem):
         J = self.jacobian_port.Eval(context).reshape(self._p, self._q)
         active = _value(self.active_port, context)[0] > 0.5
         x = np.array(context.get_discrete_state(self._lam).get_value())
-        return self._adapter.frame(x, J, self.error_port.Eval(context), active)  # (33)
+        adapter = self.settings.of(context)
+        return adapter.frame(x, J, self.error_port.Eval(context), active)  # (33)
 
     def _update(self, context, state):
         state.get_mutable_vector(self._lam).SetFromVector(self._gain.Eval(context))
@@ -443,8 +544,9 @@ class ShapeController(LeafSystem):
         law, workspace), for p features."""
         super().__init__()
         self.set_name("shape_controller")
-        self._params, self._p = params, p
+        self._p = p
         q = self._q = len(params.bound)
+        self.settings = NumericSettings(self, params, ("bound",))  # |dr_i| <= bound_i
         self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q))
         self.error_port = _vector_input(self, "error", np.zeros(p))
         self.gain_port = _vector_input(self, "gain", [1.0])
@@ -452,7 +554,8 @@ class ShapeController(LeafSystem):
         self._command = self.DeclareDiscreteState(np.asarray(params.r0, dtype=float))
         inputs = {port.ticket() for port in (self.jacobian_port, self.error_port,
                                              self.gain_port, self.motion_port)}  # fmt: skip
-        self._frame = _cache(self, "frame command", self._calc_frame, inputs | {self.xd_ticket()})
+        self._frame = _cache(self, "frame command", self._calc_frame,
+                             inputs | {self.xd_ticket(), self.all_parameters_ticket()})  # fmt: skip
         ticket = {self._frame.ticket()}
         self.DeclareVectorOutputPort("dr", q, lambda c, o: o.SetFromVector(
             self._frame.Eval(c).dr), prerequisites_of_calc=ticket)  # fmt: skip
@@ -460,16 +563,10 @@ class ShapeController(LeafSystem):
         self.DeclareStateOutputPort("command", self._command)
         self.DeclarePeriodicDiscreteUpdateEvent(params.period, 0.0, self._update)
 
-    @classmethod
-    def from_scenario(cls, s) -> ShapeController:
-        from drake_rodservo.config.build import servo_params
-
-        params = servo_params(s)
-        return cls(params.control(), params.p)
-
     @property
     def params(self) -> ControlParams:
-        return self._params
+        """The settings it was built with (a Context's: ``settings.of(context)``)."""
+        return self.settings.settings
 
     def set_command(self, root_context, r) -> None:
         """Set the held command r (metres, radians)."""
@@ -483,7 +580,7 @@ class ShapeController(LeafSystem):
     def _calc_frame(self, context):
         motion = _value(self.motion_port, context)
         return frame_command(
-            self._params,
+            self.settings.of(context),
             np.array(context.get_discrete_state(self._command).get_value()),
             self.jacobian_port.Eval(context).reshape(self._p, self._q),
             self.error_port.Eval(context),
@@ -512,8 +609,12 @@ class ServoSupervisor(LeafSystem):
     -1 while running; a run ends at the frame whose update sets it). Inputs ``jacobian``
     (J_k) and ``command`` (r_k-1, the controller's state) serve the motion plan only;
     ``command_clipped`` (the scene's workspace guard; default 0) the end rules only.
-    Discrete state: the supervisor's flat state, the end rules', and [frames done, the
-    last frame's pixel error].
+    Discrete state, one group per named part (``state_index(name)``): the supervisor's
+    (core.supervisor.SupervisorLayout: kind, pos, ..., s_ref), the end rules' (prefixed
+    ``end_``: end_steps, ..., end_code, end_recent) and ``frames_done``,
+    ``last_pixel_error``. Numeric Parameters: ``settings`` (the recovery's and the probe's
+    numbers) and ``end_settings`` (tolerance_px, stall_improvement, diverged_ratio,
+    diverged_px).
     ``monitor`` ends a simulation at the end (``Simulator.set_monitor``).
 
     .. pydrake_system::
@@ -536,15 +637,24 @@ class ServoSupervisor(LeafSystem):
         - status
     """
 
-    def __init__(self, params: supervisor.SupervisorParams, controller_config, r0):
-        """`params`: the core's settings; `controller_config`: the end rules' thresholds
-        (a scenario's ``controller`` section, config.scenario.ControllerConfig); `r0`: the
-        start command (the first best pose)."""
+    def __init__(self, params: supervisor.SupervisorParams, end_rules: EndRuleParams, r0):
+        """`params`: the core's settings; `end_rules`: the end rules' thresholds
+        (``config.build.end_rule_params`` of a scenario); `r0`: the start command (the first
+        best pose)."""
         super().__init__()
         self.set_name("servo_supervisor")
-        self._params, p, q = params, params.p, params.q
+        if not isinstance(end_rules, EndRuleParams):
+            raise TypeError(f"servo_supervisor: end_rules must be a core.end_rules."
+                            f"EndRuleParams (config.build.end_rule_params maps a scenario's "
+                            f"controller section), got {type(end_rules).__name__}")  # fmt: skip
+        p, q = params.p, params.q
         self._layout = supervisor.SupervisorLayout(p, q)
-        self._rules = EndRules(controller_config)
+        rules = EndRules(end_rules)
+        self.settings = NumericSettings(self, params, (
+            "recovery_ratio", "recovery_px", "covariance_inflation", "floor_px",
+            "probe_radius", "hidden_weight"))  # fmt: skip
+        self.end_settings = NumericSettings(self, end_rules, (
+            "tolerance_px", "stall_improvement", "diverged_ratio", "diverged_px"))  # fmt: skip
         self.features_port = _vector_input(self, "features", np.zeros(p))
         self.valid_port = _vector_input(self, "valid", [0.0])
         self.target_port = _vector_input(self, "target", np.zeros(p))
@@ -552,20 +662,28 @@ class ServoSupervisor(LeafSystem):
         self.command_port = _vector_input(self, "command", r0)
         self.clipped_port = _vector_input(self, "command_clipped", [0.0])
         self.seen_port = _vector_input(self, "seen", np.ones(ERROR_POINTS))
-        self._x = self.DeclareDiscreteState(
-            self._layout.initial(params, np.asarray(r0, dtype=float))
+        self._x = NamedState(
+            self, self._layout.slices, self._layout.initial(params, np.asarray(r0, dtype=float))
         )
-        self._end = self.DeclareDiscreteState(self._rules.initial())
-        self._frames = self.DeclareDiscreteState([0.0, np.nan])  # count, last pixel error
+        self._end = NamedState(self, rules.slices(), rules.initial(), prefix="end_")
+        self._frames = self.DeclareDiscreteState([0.0])
+        self._last_px = self.DeclareDiscreteState([np.nan])
+        self._named = {**self._x.groups, **self._end.groups, "frames_done": self._frames,
+                       "last_pixel_error": self._last_px}  # fmt: skip
         frame = {port.ticket() for port in (self.features_port, self.valid_port,
                                             self.target_port, self.seen_port)} | {
-            self.xd_ticket()}  # fmt: skip
+            self.xd_ticket(), self.all_parameters_ticket()}  # fmt: skip
         self._assessment = _cache(self, "assessment", self._calc_assessment, frame)
         self._plan = _cache(
             self,
             "plan",
             self._calc_plan,
-            {self._assessment.ticket(), self.jacobian_port.ticket(), self.command_port.ticket()},
+            {
+                self._assessment.ticket(),
+                self.jacobian_port.ticket(),
+                self.command_port.ticket(),
+                self.all_parameters_ticket(),
+            },
         )
         seen, planned = {self._assessment.ticket()}, {self._plan.ticket()}
         for name, size, calc, ticket in (
@@ -582,61 +700,66 @@ class ServoSupervisor(LeafSystem):
                                      prerequisites_of_calc=planned)  # fmt: skip
         self.DeclarePeriodicDiscreteUpdateEvent(params.period, 0.0, self._update)
 
-    @classmethod
-    def from_scenario(cls, s) -> ServoSupervisor:
-        from drake_rodservo.config.build import servo_params
+    def state_index(self, name: str):
+        """The discrete state group of a named part (the class docstring lists them)."""
+        if name not in self._named:
+            raise KeyError(f"servo_supervisor has no state {name!r}; it has: "
+                           f"{', '.join(self._named)}")  # fmt: skip
+        return self._named[name]
 
-        params = servo_params(s)
-        return cls(params.supervisor(), s.controller, params.r0)
+    def _rules(self, context) -> EndRules:
+        return _end_rules(self.end_settings.of(context))
 
     def _frame_features(self, context):
         return _frame_features(self.features_port, self.valid_port, context)
 
     def _calc_assessment(self, context):
-        x = context.get_discrete_state(self._x).get_value()
-        return supervisor.assess(self._params, self._layout, x, self._frame_features(context),
-                                 self.target_port.Eval(context),
+        x = self._x.get(context)
+        return supervisor.assess(self.settings.of(context), self._layout, x,
+                                 self._frame_features(context), self.target_port.Eval(context),
                                  _value(self.seen_port, context))  # fmt: skip
 
     def _calc_plan(self, context):
         a = self._assessment.Eval(context)
-        x = context.get_discrete_state(self._x).get_value()
-        J = self.jacobian_port.Eval(context).reshape(self._params.p, self._params.q)
+        x = self._x.get(context)
+        params = self.settings.of(context)
+        J = self.jacobian_port.Eval(context).reshape(params.p, params.q)
         s_k = self._frame_features(context) if a.valid else None
-        return supervisor.plan(self._params, self._layout, x, a, J,
+        return supervisor.plan(params, self._layout, x, a, J,
                                np.array(self.command_port.Eval(context)), s_k)  # fmt: skip
 
     def _calc_status(self, context, output):
         plan = self._plan.Eval(context)[1]
-        end = context.get_discrete_state(self._end).get_value()
-        holding, code = float(self._rules.holding(end)), self._rules.get(end, "code")
+        end, rules = self._end.get(context), self._rules(context)
+        holding, code = float(rules.holding(end)), rules.get(end, "code")
         output.SetFromVector([plan.babbling, plan.recovering, plan.probing, holding, code])
 
     def _update(self, context, state):
         x, plan = self._plan.Eval(context)
         a = self._assessment.Eval(context)
-        end = context.get_discrete_state(self._end).get_value()
+        end = self._end.get(context)
         if not plan.babbling:
             clipped = _value(self.clipped_port, context)[0] > 0.5
-            end = self._rules.update(end, a.pixel_error, a.valid, clipped, plan.probing)
-        state.get_mutable_vector(self._x).SetFromVector(x)
-        state.get_mutable_vector(self._end).SetFromVector(end)
+            end = self._rules(context).update(end, a.pixel_error, a.valid, clipped, plan.probing)
+        self._x.write(state, x)
+        self._end.write(state, end)
         frames = context.get_discrete_state(self._frames).get_value()[0]
-        state.get_mutable_vector(self._frames).SetFromVector([frames + 1, a.pixel_error])
+        state.get_mutable_vector(self._frames).SetFromVector([frames + 1])
+        state.get_mutable_vector(self._last_px).SetFromVector([a.pixel_error])
 
     def set_state(self, root_context, x, end=None, frames: int = 0,
                   last_pixel_error: float = np.nan) -> None:  # fmt: skip
         """Set the supervisor's flat state x (core.supervisor.SupervisorLayout), the end
         rules' (default: initial) and the count of frames done."""
         context = self.GetMyMutableContextFromRoot(root_context)
-        context.SetDiscreteState(int(self._x), np.asarray(x, dtype=float))
-        context.SetDiscreteState(int(self._end), self._rules.initial() if end is None else end)
-        context.SetDiscreteState(int(self._frames), [float(frames), last_pixel_error])
+        self._x.set(context, x)
+        self._end.set(context, self._rules(context).initial() if end is None else end)
+        context.SetDiscreteState(int(self._frames), [float(frames)])
+        context.SetDiscreteState(int(self._last_px), [last_pixel_error])
 
     def get_state(self, root_context) -> np.ndarray:
         """The supervisor's flat state x of a Context."""
-        context = self.GetMyContextFromRoot(root_context)
-        return np.array(context.get_discrete_state(self._x).get_value())
+        return self._x.get(self.GetMyContextFromRoot(root_context))
 
     # The run's end, read from a Context (this system's own or a containing one's).
     def frames(self, root_context) -> int:
@@ -647,16 +770,16 @@ class ServoSupervisor(LeafSystem):
     def last_pixel_error(self, root_context) -> float:
         """The pixel error of the last frame whose update ran (NaN before any)."""
         context = self.GetMyContextFromRoot(root_context)
-        return float(context.get_discrete_state(self._frames).get_value()[1])
+        return float(context.get_discrete_state(self._last_px).get_value()[0])
 
     def end_reason(self, root_context) -> str | None:
         """Why the run ended (core.end_rules.END_REASONS), or None while it goes on."""
         context = self.GetMyContextFromRoot(root_context)
-        return self._rules.reason(context.get_discrete_state(self._end).get_value())
+        return self._rules(context).reason(self._end.get(context))
 
     def end_message(self, root_context) -> str:
         context = self.GetMyContextFromRoot(root_context)
-        return self._rules.message(context.get_discrete_state(self._end).get_value())
+        return self._rules(context).message(self._end.get(context))
 
     def monitor(self, root_context) -> EventStatus:
         """For ``Simulator.set_monitor``: ends the simulation once an end rule fired."""
@@ -664,3 +787,8 @@ class ServoSupervisor(LeafSystem):
         if reason is None:
             return EventStatus.Succeeded()
         return EventStatus.ReachedTermination(self, f"{reason}: {self.end_message(root_context)}")
+
+
+@functools.lru_cache(maxsize=8)
+def _end_rules(params: EndRuleParams) -> EndRules:
+    return EndRules(params)
