@@ -18,13 +18,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from pydrake.common.schema import Transform
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     Box,
-    ClippingRange,
-    ColorRenderCamera,
-    DepthRange,
-    DepthRenderCamera,
     MakeRenderEngineGl,
     MakeRenderEngineVtk,
     RenderCameraCore,
@@ -42,7 +39,7 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, Multibody
 from pydrake.multibody.tree import JacobianWrtVariable, PdControllerGains
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, Multiplexer
-from pydrake.systems.sensors import CameraInfo, RgbdSensor
+from pydrake.systems.sensors import CameraConfig, RgbdSensor
 
 from drake_rodservo.config.build import rod_geometry, start_command, workspace_guard
 from drake_rodservo.config.scenario import MODELS_DIR, Scenario
@@ -235,13 +232,30 @@ def _add_ur5_controller_plant(s: Scenario) -> MultibodyPlant:
 RENDERER = "rodservo_renderer"
 
 
+def camera_config(s: Scenario) -> CameraConfig:
+    """The scenario's camera as Drake's CameraConfig (intrinsics, clipping, depth range,
+    pose X_PB in the world, frame rate, renderer): the one place its settings are read.
+    The scene builds its sensor from ``MakeCameras()`` of it; ``ApplyCameraConfig`` is not
+    used because the scene adds its own renderer (the table as background) and a cropped
+    render, and publishes nothing on LCM."""
+    c = s.camera
+    return CameraConfig(
+        name="camera", width=c.width, height=c.height,
+        focal=CameraConfig.FovDegrees(y=c.fov_y_deg),
+        clipping_near=0.05, clipping_far=5.0, z_near=0.06, z_far=4.9,
+        X_PB=Transform(RigidTransform(RollPitchYaw(np.radians(c.rpy_deg)), c.position)),
+        renderer_name=RENDERER,
+        renderer_class="RenderEngineGl" if c.renderer == "gl" else "RenderEngineVtk",
+        fps=c.rate_hz, rgb=True, depth=False,
+    )  # fmt: skip
+
+
 def _camera_core(s: Scenario) -> RenderCameraCore:
-    info = CameraInfo(s.camera.width, s.camera.height, np.radians(s.camera.fov_y_deg))
-    return RenderCameraCore(RENDERER, info, ClippingRange(0.05, 5.0), RigidTransform())
+    return camera_config(s).MakeCameras()[0].core()
 
 
 def X_W_camera(s: Scenario) -> RigidTransform:
-    return RigidTransform(RollPitchYaw(np.radians(s.camera.rpy_deg)), s.camera.position)
+    return camera_config(s).X_PB.GetDeterministicValue()
 
 
 def _make_camera(s: Scenario, scene_graph, clear_color=None) -> RgbdSensor:
@@ -254,13 +268,10 @@ def _make_camera(s: Scenario, scene_graph, clear_color=None) -> RgbdSensor:
         scene_graph.AddRenderer(RENDERER, MakeRenderEngineGl(params))
     else:
         scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(params))
-    core = _camera_core(s)
-    camera = RgbdSensor(
-        scene_graph.world_frame_id(),
-        X_W_camera(s),
-        ColorRenderCamera(core, False),
-        DepthRenderCamera(core, DepthRange(0.06, 4.9)),
-    )
+    config = camera_config(s)
+    color, depth = config.MakeCameras()
+    camera = RgbdSensor(scene_graph.world_frame_id(), config.X_PB.GetDeterministicValue(),
+                        color, depth)  # fmt: skip
     camera.set_name("camera")
     return camera
 
