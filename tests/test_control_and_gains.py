@@ -235,11 +235,33 @@ def test_trust_keeps_every_step_inside_the_bound_and_tends_to_gauss_newton():
     assert x[0] == adapter.eps  # a small error: the undamped step fits
     twice = _adapter("trust", scaling="bound", bound=bound, lambda0=2.0)
     x = twice.frame(twice.initial_state(), J, 10 * e, active=True)
-    assert x[0] == pytest.approx(2.0 * bound_gain(J, 10 * e, bound, twice.eps))
+    inside = 0.95 * np.asarray(bound)  # the default margin 0.05
+    assert x[0] == pytest.approx(2.0 * bound_gain(J, 10 * e, inside, twice.eps))
     with pytest.raises(GainError, match="scaling"):
         _adapter("trust")
     with pytest.raises(GainError, match="bound"):
         _adapter("ise", scaling="bound")
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_trusts_margin_keeps_a_jittered_lambda0_clear_of_the_bound(seed):
+    """Issue 34.8: lambda0 drawn +-1 % about 1 (the reproduction's jitter). Without a
+    margin a lambda0 under 1 gives a step beyond the bound (clipped); with the default
+    margin every step stays inside it, and the largest entry is (1 - margin) b to 1 %."""
+    J, e, _ = _random_case(seed)
+    e = 100 * e  # far from the target: the bound binds
+    bound = (0.2, 0.2)
+    for lambda0 in (0.99, 1.0, 1.01):
+        exact = _adapter("trust", scaling="bound", bound=bound, lambda0=lambda0, margin=0.0)
+        kept = _adapter("trust", scaling="bound", bound=bound, lambda0=lambda0)
+        step = {}
+        for name, adapter in (("exact", exact), ("kept", kept)):
+            lam = adapter.frame(adapter.initial_state(), J, e, active=True)[0]
+            step[name] = np.max(np.abs(damped_command(J, e, lam)))
+        if lambda0 < 1:
+            assert step["exact"] > 0.2  # past the bound: a clipped step
+        assert step["kept"] < 0.2 * (1 - 0.05 * 0.5)  # clear of it
+        assert step["kept"] == pytest.approx(0.95 * 0.2, rel=0.012)
 
 
 def test_bound_rate_is_the_mean_eigenvalue_over_the_bound_squared():

@@ -35,10 +35,12 @@ def test_babbling_comes_first_closes_its_loop_and_then_eq_30_takes_over(params, 
     np.testing.assert_allclose([o.dr for o in outs[:nb]], params.babbling)
     np.testing.assert_allclose(outs[nb - 1].command, params.r0, atol=1e-12)  # closed loop
     # Frame nb: lambda from the updated J (the default "trust": the smallest lambda whose
-    # step fits the bound), then dr by eq. (30), inside the bound, not clipped.
+    # step fits the bound less the margin), then dr by eq. (30), inside the bound, not
+    # clipped.
     J, e = outs[nb].jacobian, outs[nb].error
-    assert params.adapter.criterion == "trust"
-    lam = max(params.adapter.eps, bound_gain(J, e, params.bound, params.adapter.eps))
+    assert params.adapter.criterion == "trust" and params.adapter.margin == 0.05
+    inside = (1 - params.adapter.margin) * params.bound
+    lam = max(params.adapter.eps, bound_gain(J, e, inside, params.adapter.eps))
     assert outs[nb].gain == pytest.approx(lam)
     expected = damped_command(J, e, outs[nb].gain)
     assert np.all(np.abs(expected) <= params.bound * (1 + 1e-9)) and not outs[nb].saturated

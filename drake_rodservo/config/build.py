@@ -108,6 +108,7 @@ RANGES = {
     "gain.eps": (1e-9, 1e4),
     "gain.w1": (0.0, 1.0),
     "gain.w2": (0.0, 1.0),
+    "gain.trust_margin": (0.0, 0.5),
     "controller.v_max": (1e-4, 0.2),
     "controller.v_max_yaw": (1e-3, 2.0),
     "controller.motion_unit": (1e-5, 0.1),
@@ -372,7 +373,7 @@ def gain_adapter(s: Scenario) -> GainAdapter:
     scaling "bound")."""
     c = s.gain
     return GainAdapter(criterion=c.criterion, lambda0=c.lambda0, d=c.d, eps=c.eps, w1=c.w1,
-                       w2=c.w2, scaling=c.scaling,
+                       w2=c.w2, scaling=c.scaling, margin=c.trust_margin,
                        bound=tuple(float(b) for b in command_bound(s)))  # fmt: skip
 
 

@@ -316,6 +316,9 @@ class GainConfig:
     bound; core.gains). The paper's numbers hold only in its units; the rule is unit-free."""
     eps: float = 0.01
     """lambda never drops below eps > 0 (eq. 33)."""
+    trust_margin: float = 0.05
+    """trust: each approach step aims at (1 - trust_margin) of the bound, so that the step
+    keeps clear of the bound (a lambda0 1 % low still fits; 0: exactly at the bound)."""
     w1: float = 0.5
     """JEU's weight of the error (w1 + w2 = 1)."""
     w2: float = 0.5

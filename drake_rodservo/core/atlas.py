@@ -47,6 +47,9 @@ OUT_OF_VIEW_STOPS = 3  # a sweep turns back after this many stops out of view (V
 FIT_STEPS = 2.5  # a local plane is fitted on the entries this near with no fold between
 # (two rings: in a band of hysteresis the rings alternate branches)
 FORMAT = "drake_rodservo atlas 1"
+DEFAULT_YAWS_DEG = (-30.0, -15.0, 0.0, 15.0, 30.0)  # explore's default layers: the turns
+# the benchmark's yaw class makes (5-30 deg), so a turned tool's shape is told apart
+FINE_SPACING_M = 0.03  # explore's default lattice step; a coarser atlas says so
 
 
 class AtlasError(ValueError):
@@ -383,14 +386,31 @@ class Atlas:
                              "other tool yaws")  # fmt: skip
         q = 2 if yaw is not None or self.yaw_spacing == 0 else 3
         ok, distance, entry, threshold, pose = self._judge(target_curve, candidates, q)
+        caveat = self.coarseness(q)
         if ok:
-            return Verdict("reachable", distance, entry, threshold, pose=pose)
+            return Verdict("reachable", distance, entry, threshold, pose=pose, caveat=caveat)
         if q == 2 and yaw is not None and self.yaw_spacing > 0:
             turned = self._turned(target_curve, yaw)
             if turned is not None and turned[0] <= distance / 2:
                 _, entry3, turn = turned
                 return Verdict("unreachable", distance, entry3, threshold, turn)
-        return Verdict("unknown", distance, entry, threshold)
+        return Verdict("unknown", distance, entry, threshold, caveat=caveat)
+
+    def coarseness(self, q: int) -> str:
+        """What this atlas cannot tell that a finer one can (empty: nothing): with one yaw
+        layer, an x, y servo's target made by a turned tool is never refused (a 35 deg turn
+        was judged reachable by the yaw-0 atlas and stalled at 7.5 px; four layers refused
+        it); a lattice coarser than FINE_SPACING_M has a larger threshold."""
+        notes = []
+        if q == 2 and self.yaw_spacing == 0:
+            notes.append("one yaw layer: a shape made by turning the tool is not told apart "
+                         "(explore with --yaw layers, the default "
+                         f"{' '.join(f'{y:g}' for y in DEFAULT_YAWS_DEG)})")  # fmt: skip
+        if self.spacing > FINE_SPACING_M * (1 + 1e-9):
+            notes.append(f"a coarse lattice ({self.spacing:g} m against {FINE_SPACING_M:g}): "
+                         f"its threshold {self.threshold_px(q):.1f} px lets through shapes "
+                         "a finer atlas may refuse")  # fmt: skip
+        return "; ".join(notes)
 
     def _turned(self, curve: np.ndarray, yaw: float, nearest: int = 20):
         """(residual, entry, turn) of the best explanation of a curve among the shapes of
@@ -481,6 +501,8 @@ class Verdict:
     threshold_px: float
     turn: float = 0.0  # rad: the tool's turn that makes the shape (unreachable)
     pose: np.ndarray | None = None  # where the entry's plane puts the target (reachable)
+    caveat: str = ""  # why a "reachable" or "unknown" of this atlas may be one a finer
+    # atlas refuses (one yaw layer, a coarse lattice); empty when none
 
     @property
     def reachable(self) -> bool:

@@ -25,9 +25,11 @@ multiples of values read from the estimate J and the error when the control law 
   lambda follow the bound down as the error shrinks (``bound_rate``).
 
 This project's criterion ``trust`` (not the paper's) needs the scaling "bound": every
-active frame it sets lambda_k = lambda0 x lambda_b(J_k, e_k-1), the smallest damping whose
-step fits the bound (a trust region of radius b, as in Levenberg-Marquardt): far from the
-target the step just fits the bound, near it lambda falls to eps and eq. (30) takes the
+active frame it sets lambda_k = lambda0 x lambda_b(J_k, e_k-1; (1 - margin) b), the
+smallest damping whose step fits the bound less a margin (a trust region of radius
+(1 - margin) b, as in Levenberg-Marquardt): far from the target the step fits inside the
+bound with the margin to spare, so a lambda0 a little under 1 (the reproduction's +-1 %
+jitter) does not reach the bound; near it lambda falls to eps and eq. (30) takes the
 Gauss-Newton step.
 
 Both are free of the motion unit: scaling the unit by u scales J by u, b by 1/u, lambda_b
@@ -133,6 +135,7 @@ class GainAdapter:
     w2: float = 0.5  # JEU's weight of the motion
     scaling: str = "fixed"  # fixed or bound (module docstring)
     bound: tuple = ()  # (q,) the control law's |dr_i| <= bound_i, for scaling "bound"
+    margin: float = 0.05  # trust: each step aims at (1 - margin) of the bound
 
     def __post_init__(self):
         if self.criterion not in CRITERIA:
@@ -149,6 +152,8 @@ class GainAdapter:
             raise GainError(f"lambda0: need lambda0 >= eps > 0, got {self.lambda0}, {self.eps}")
         if self.d < 0:
             raise GainError(f"d: the learning rate must be >= 0, got {self.d}")
+        if not 0.0 <= self.margin < 1.0:
+            raise GainError(f"margin: must lie in [0, 1), got {self.margin}")
         if min(self.w1, self.w2) < 0 or abs(self.w1 + self.w2 - 1) > 1e-9:
             raise GainError(f"w1: need w1, w2 >= 0 with w1 + w2 = 1, got {self.w1}, {self.w2}")
 
@@ -187,7 +192,8 @@ class GainAdapter:
             return np.array([lam, d, 0.0])
         try:
             if self.criterion == "trust":
-                lam = max(self.eps, self.lambda0 * bound_gain(J, e_prev, self.bound, self.eps))
+                inside = (1.0 - self.margin) * np.asarray(self.bound, dtype=float)
+                lam = max(self.eps, self.lambda0 * bound_gain(J, e_prev, inside, self.eps))
                 return np.array([lam, d, 1.0])
             if self.scaling == "bound" and not was_active:
                 lam = max(lam, self.lambda0 * bound_gain(J, e_prev, self.bound, self.eps))

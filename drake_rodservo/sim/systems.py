@@ -474,7 +474,8 @@ class GainAdapter(LeafSystem):
         # eq. (33)'s numbers as Parameters (the criterion and the scaling stay fixed);
         # lambda0 and d are read where they enter the state (the first active frame
         # under scaling "bound"; the initial state under "fixed")
-        self.settings = NumericSettings(self, adapter, ("lambda0", "d", "eps", "w1", "w2"))
+        self.settings = NumericSettings(self, adapter, ("lambda0", "d", "eps", "w1", "w2",
+                                                       "margin"))  # fmt: skip
         self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q))
         self.error_port = _vector_input(self, "error", np.zeros(p))
         self.active_port = _vector_input(self, "active", [1.0])
