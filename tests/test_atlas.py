@@ -141,6 +141,26 @@ def test_an_x_y_servo_is_judged_only_on_its_own_yaw():
     assert v.kind == "unreachable" and np.isclose(np.degrees(v.turn), 20.0)
 
 
+def test_a_coarse_atlas_says_what_it_cannot_tell(monkeypatch):
+    """Issue 34.7: the same turned-tool target, judged by a one-layer atlas and by one with
+    a turned layer: the first cannot refuse it and must say so with its verdict."""
+    layered, rod = _atlas(yaws=np.radians([0.0, 20.0]))
+    flat, _ = _atlas()
+    turned = layered.poses[np.flatnonzero(np.isclose(layered.poses[:, 2], np.radians(20)))[40]]
+    target = curves(rod.on(turned, rod.snapped)[None], B)[0]
+    refused = layered.verdict(target, yaw=0.0)
+    assert refused.kind == "unreachable" and refused.caveat == ""
+    coarse = flat.verdict(target, yaw=0.0)
+    assert coarse.kind != "unreachable"  # one layer: no turned shape to explain it
+    assert coarse.caveat.startswith("one yaw layer: a shape made by turning the tool")
+    assert "-30 -15 0 15 30" in coarse.caveat
+    # a lattice coarser than explore's default says so too, with its threshold
+    sparse, _ = _atlas(yaws=np.radians([0.0, 20.0]), spacing=0.04)
+    at_start = sparse.verdict(sparse.curves[int(np.flatnonzero(sparse.valid)[3])], yaw=0.0)
+    assert at_start.reachable and at_start.caveat.startswith(
+        "a coarse lattice (0.04 m against 0.03): its threshold")  # fmt: skip
+
+
 def test_an_atlas_file_round_trips_and_bad_files_are_named(tmp_path):
     atlas, _ = _atlas()
     atlas.header["hashes"] = {"rod": "aa", "camera": "bb"}

@@ -13,23 +13,25 @@ SMALL = "camera: {width: 320, height: 240, render_robot: false}\nperception: {op
 
 def test_an_interrupted_exploration_resumes_and_gives_the_same_atlas(tmp_path, monkeypatch):
     s = load_scenario(text=SMALL)
-    assert len(lattice(s, 0.12)[0]) >= 6
+    assert len(lattice(s, 0.12, (0.0,))[0]) >= 6
 
     def stop_after_three(k, n):
         if k == 2:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        explore_scenario(s, tmp_path / "a.npz", spacing=0.12, progress=stop_after_three)
+        explore_scenario(
+            s, tmp_path / "a.npz", spacing=0.12, yaw_offsets_deg=(0.0,), progress=stop_after_three
+        )
     assert not (tmp_path / "a.npz").exists() and (tmp_path / ".a.partial.npz").exists()
-    resumed = explore_scenario(s, tmp_path / "a.npz", spacing=0.12)
+    resumed = explore_scenario(s, tmp_path / "a.npz", spacing=0.12, yaw_offsets_deg=(0.0,))
     assert resumed.header["resumed_entries"] == 3
     assert not (tmp_path / ".a.partial.npz").exists()
-    whole = explore_scenario(s, tmp_path / "b.npz", spacing=0.12)
+    whole = explore_scenario(s, tmp_path / "b.npz", spacing=0.12, yaw_offsets_deg=(0.0,))
     assert np.allclose(np.nan_to_num(resumed.features), np.nan_to_num(whole.features), atol=0.05)
     assert resumed.valid.sum() >= 3
     atlas = open_atlas(s, tmp_path / "a.npz")  # made for this scenario
-    assert atlas.header["entries"] + atlas.header["skipped"] == len(lattice(s, 0.12)[0])
+    assert atlas.header["entries"] + atlas.header["skipped"] == len(lattice(s, 0.12, (0.0,))[0])
     other = load_scenario(text=SMALL + "rod: {length: 0.45}\n")
     with pytest.raises(
         AtlasError,
@@ -54,7 +56,7 @@ def test_a_run_with_an_atlas_keeps_the_frames_it_was_asked_to(tmp_path):
     from drake_rodservo.app.cli import main
 
     s = load_scenario(text=SMALL)
-    explore_scenario(s, tmp_path / "a.npz", spacing=0.12)
+    explore_scenario(s, tmp_path / "a.npz", spacing=0.12, yaw_offsets_deg=(0.0,))
     scenario = tmp_path / "s.yaml"
     scenario.write_text(SMALL + "controller: {max_steps: 40, hold_steps: 0}\n")
     out = tmp_path / "run"
@@ -98,7 +100,7 @@ def test_a_stalled_run_on_an_unknown_target_is_guided_along_the_atlas_and_servoe
 
     s = load_scenario(text=SMALL + "controller: {max_steps: 30, hold_steps: 0, stall_window: 4, "
                       "stall_improvement: 0.99}\nrecovery: {max_attempts: 0}\n")  # fmt: skip
-    atlas = explore_scenario(s, tmp_path / "a.npz", spacing=0.12)
+    atlas = explore_scenario(s, tmp_path / "a.npz", spacing=0.12, yaw_offsets_deg=(0.0,))
     entry = int(np.flatnonzero(atlas.valid)[-1])
     monkeypatch.setattr(run_atlas, "judge", lambda s, a, f: Verdict("unknown", 9.0, entry, 1.0))
     target = record_target(s)

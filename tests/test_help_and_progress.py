@@ -12,7 +12,14 @@ from drake_rodservo.app.cli import build_parser
 @pytest.mark.parametrize(
     ("command", "shown"),
     [
-        ("explore", ["(default: 0.03)", "(default: [0.0])", "(default: out/atlas.npz)"]),
+        (
+            "explore",
+            [
+                "(default: 0.03)",
+                "(default: [-30.0, -15.0, 0.0, 15.0, 30.0])",
+                "(default: out/atlas.npz)",
+            ],
+        ),
         ("benchmark", ["(default: 30)", "(default: 0)", "(default: ['small', 'large', 'yaw'])"]),
         ("run", ["(default: out/run)"]),
     ],

@@ -29,6 +29,7 @@ from drake_rodservo.config.build import (
 )
 from drake_rodservo.config.scenario import MODELS_DIR, Scenario, dump_scenario
 from drake_rodservo.core.atlas import (
+    DEFAULT_YAWS_DEG,
     Atlas,
     AtlasError,
     check_made_for,
@@ -75,7 +76,7 @@ def basis_matrix(s: Scenario) -> np.ndarray:
     return feature_basis(s.features).matrix(np.linspace(0.0, 1.0, ERROR_POINTS))
 
 
-def lattice(s: Scenario, spacing: float, yaw_offsets_deg=(0.0,)):
+def lattice(s: Scenario, spacing: float, yaw_offsets_deg=DEFAULT_YAWS_DEG):
     """The exploration's stops, their segments and offsets: ``core.atlas.ring_sweeps`` over the
     annulus sector the rod allows (with the benchmark's margins), HALF_ANGLE about the
     clamp's tangent, at the start's yaw plus each offset (``core.atlas.sweep_order``)."""
@@ -86,8 +87,9 @@ def lattice(s: Scenario, spacing: float, yaw_offsets_deg=(0.0,)):
                        HALF_ANGLE, spacing, yaws)  # fmt: skip
 
 
-def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03, yaw_offsets_deg=(0.0,),
-                     speed: float = 0.05, settle: float = 0.3, progress=None) -> Atlas:  # fmt: skip
+def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03,
+                     yaw_offsets_deg=DEFAULT_YAWS_DEG, speed: float = 0.05, settle: float = 0.3,
+                     progress=None) -> Atlas:  # fmt: skip
     """Explore the scenario's workspace and write the atlas to `out` (see the module
     docstring). Progress is kept in `out`'s ``.partial.npz`` sibling every stop; a later
     call with the same arguments resumes from it (driving the path up to where it
@@ -283,7 +285,8 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
     if verdict.kind == "unreachable":
         raise UnreachableTargetError(verdict)
     metrics = {"atlas_verdict": verdict.kind, "atlas_distance_px": verdict.distance_px,
-               "atlas_threshold_px": verdict.threshold_px}  # fmt: skip
+               "atlas_threshold_px": verdict.threshold_px,
+               "atlas_caveat": verdict.caveat}  # fmt: skip
     saver = frame_saver(frames_dir, on_frame)
     with threadpool_limits(limits=1, user_api="blas"):
         if verdict.kind == "reachable":

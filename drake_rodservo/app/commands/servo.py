@@ -207,7 +207,8 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
         verdict = judge(s, atlas, target.features)
         print(f"atlas: {verdict.kind}: the target is {verdict.distance_px:.1f} px from the "
               f"shapes this servo can make (reachable within {verdict.threshold_px:.1f} px)"
-              + (": servoing as without an atlas" if verdict.kind == "unknown" else ""),
+              + (": servoing as without an atlas" if verdict.kind == "unknown" else "")
+              + (f"\n  (this atlas is coarse: {verdict.caveat})" if verdict.caveat else ""),
               file=sys.stderr)  # fmt: skip
     progress = _Progress(s)
     video = VideoSink(out / "camera.mkv", s.camera.rate_hz) if save_video else None

@@ -18,6 +18,7 @@ from drake_rodservo.app.commands.common import (
     whole,
 )
 from drake_rodservo.config.build import load_scenario
+from drake_rodservo.core.atlas import DEFAULT_YAWS_DEG
 from drake_rodservo.io.outputs import (
     OutputError,
     check_output_file,
@@ -187,9 +188,13 @@ def register(sub) -> None:
                     help="atlas file (.npz); an interrupted call resumes")  # fmt: skip
     xp.add_argument("--spacing", type=number("positive", 0.005, 0.2), default=0.03,
                     help="lattice step (m), in [0.005, 0.2]")  # fmt: skip
-    xp.add_argument("--yaw", type=number("any", -90.0, 90.0), nargs="+", default=[0.0],
-                    help="tool yaws explored, in degrees from the start's (for q = 3, e.g. "
-                    "-30 -15 0 15 30)")  # fmt: skip
+    xp.add_argument("--yaw", type=number("any", -90.0, 90.0), nargs="+",
+                    default=list(DEFAULT_YAWS_DEG),
+                    help="tool yaws explored, in degrees from the start's; the layers below "
+                    "cover the turns of the benchmark's yaw class, so that a target made by "
+                    "a turned tool is refused for an x, y servo; each layer costs about as "
+                    "much as yaw 0 alone (about 70 s here for the shipped scenario, 5 "
+                    "layers about 6 min); `--yaw 0` is the quick, coarse atlas")  # fmt: skip
     xp.add_argument("--force", action="store_true", help="replace an existing atlas")
     xp.set_defaults(func=cmd_explore)
 
