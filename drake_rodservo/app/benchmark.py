@@ -222,6 +222,7 @@ def run_task(job: dict) -> dict:
         "time_to_threshold_s": m["time_to_threshold_s"],
         "jacobian_error_median": m["jacobian_error_median"],
         "jacobian_error_final": m["jacobian_error_final"],
+        "simulation_retries": m.get("simulation_retries", 0),
         "wall_time_s": time.perf_counter() - t0,
         **{
             k: m[k]
@@ -326,6 +327,8 @@ def summarize(results: list[dict]) -> dict:
             "median_time_to_threshold_s": _median([r.get("time_to_threshold_s") for r in rows]),
             "final_error_px_iqr": _iqr([r.get("final_error_px") for r in rows]),
             "median_jacobian_error": _median([r.get("jacobian_error_median") for r in rows]),
+            # failed plant steps retried with a finer step (run.servo), over the class
+            "simulation_retries": sum(r.get("simulation_retries", 0) for r in rows),
         }
     return summary
 
@@ -433,6 +436,9 @@ def table(summary: dict) -> str:
         lo, hi = c["success_rate_ci95"]
         others = ", ".join(f"{k} {v}" for k, v in c["end_reasons"].items()
                            if k not in ("converged", "unreachable"))  # fmt: skip
+        if c.get("simulation_retries"):  # failed plant steps the run survived (run.servo)
+            others = (others + ", " if others else "") + (
+                f"{c['simulation_retries']} plant step(s) retried")  # fmt: skip
         lines.append(
             f"| {cls} | {c['converged']}/{c['tasks']} | {c.get('refused', 0)}/{c['tasks']} | "
             f"{c['success_rate']:.2f} "

@@ -130,6 +130,8 @@ RANGES = {
     "recovery.covariance_inflation": (1.0, 1e6),
     "recovery.stall_steps": (0, 10000),
     "recovery.probe_radius": (0.0, 0.2),
+    "plant.retries": (0, 100),
+    "plant.retry_factor": (2, 64),
     "twin.command_lag_s": (0.0, 2.0),
     "twin.command_rate_hz": (1.0, 1000.0),
     "twin.seed": (0, 2**32 - 1),

@@ -426,6 +426,12 @@ class PlantConfig:
     """Plant step (s); the rod's implicit PD stiffness keeps SAP stable up to about 1e-2."""
     diff_ik_time_step: float = 0.01
     """Period (s) of the differential IK integrator that turns grip poses into joint targets."""
+    retries: int = 3
+    """A failed plant step (SAP did not converge) is retried this many times per run, each
+    over the rest of its interval with the step divided by retry_factor; then the run ends
+    as simulation_failed."""
+    retry_factor: int = 4
+    """The retry's plant step is time_step / retry_factor."""
 
 
 @dataclass

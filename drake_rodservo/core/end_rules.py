@@ -15,7 +15,8 @@
   tell feasible shapes);
 - ``max_steps``: max_steps servo steps without any of the above;
 - ``interrupted``: the user pressed Ctrl-C (what was computed is kept);
-- ``simulation_failed``: Drake's physics solver failed (the message says when);
+- ``simulation_failed``: Drake's physics solver failed, and failed again when retried with
+  a finer plant step (plant.retries, run.servo; the message says when);
 - ``target_refused`` (a sweep's task, not a run): its target could not be recorded or
   seen (the message says why); the sweep goes on with the other tasks.
 

@@ -31,7 +31,7 @@ from drake_rodservo.run.target import (  # noqa: F401 (record_target: re-export)
     with_learned_colors,
 )
 from drake_rodservo.sim.closed_loop import ClosedLoop, build_closed_loop
-from drake_rodservo.sim.motion import SimulationError, advance_to
+from drake_rodservo.sim.motion import FinerStepRetry, SimulationError, advance_to
 from drake_rodservo.sim.scene import rgb_frame
 
 
@@ -109,13 +109,15 @@ def _finish(s, target, loop, context, before: History | None = None, on_step=Non
     simulator = start_simulator(loop, context, resume=before is not None)
     supervisor = loop.supervisor
     reason, message, exit_code = None, "", None
+    retry = FinerStepRetry(s, loop.rebuild)  # a failed plant step: retried, counted
 
     save_frame = frame_reporter(loop, context, on_frame)
     save_frame()
     wall0 = time.perf_counter()
     try:
         with signals.deferred() as check_signal:
-            _run_frames(loop, context, simulator, on_step, share, save_frame, check_signal)
+            _run_frames(loop, context, simulator, on_step, share, save_frame, check_signal,
+                        retry)  # fmt: skip
     except KeyboardInterrupt as e:  # Ctrl-C, SIGTERM, SIGHUP (io.signals)
         reason, exit_code = "interrupted", signals.exit_code(e)
         message = f"interrupted ({signals.describe(e)}) after {supervisor.frames(context)} frames"
@@ -132,16 +134,19 @@ def _finish(s, target, loop, context, before: History | None = None, on_step=Non
         raise SimulationError(message) if reason == "simulation_failed" else KeyboardInterrupt
     basis = feature_basis(s.features)
     metrics = run_metrics(s, history, reason, message, target.true_centerline, wall, basis)
+    metrics["simulation_retries"] = retry.used
+    metrics["simulation_retry_times_s"] = [round(t, 6) for t, _ in retry.events]
     return ServoResult(reason, message, history, metrics, exit_code)
 
 
-def _run_frames(loop, context, simulator, on_step, share, save_frame, check_signal) -> None:
+def _run_frames(loop, context, simulator, on_step, share, save_frame, check_signal,
+                retry=None) -> None:  # fmt: skip
     """Advance frame by frame until the supervisor's end rules end the run; a signal noted
     meanwhile is raised between frames (``io.signals.deferred``)."""
     supervisor = loop.supervisor
     while True:
         frame = supervisor.frames(context)
-        advance_to(simulator, (frame + 1) * loop.period, f"servoing (frame {frame})")
+        advance_to(simulator, (frame + 1) * loop.period, f"servoing (frame {frame})", retry)
         if on_step is not None:
             on_step(frame, {"pixel_error": supervisor.last_pixel_error(context)})
         if share is not None and supervisor.frames(context) == share.frames:

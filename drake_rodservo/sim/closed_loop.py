@@ -128,6 +128,7 @@ class ClosedLoop:
     period: float
     loggers: dict = field(default_factory=dict)  # LOGGED name -> VectorLogSink
     oracle: TrueJacobian | None = None  # the true Jacobian, where the scenario asks for it
+    rebuild: object = None  # s -> the Diagram of scenario s built like this one's (None: rig)
 
     @property
     def supervisor(self) -> ServoSupervisor:
@@ -200,4 +201,6 @@ def build_closed_loop(s: Scenario, meshcat=None, log: bool = True, station=None)
     check_wiring(builder, systems.all())  # a required input left open: named, not defaulted
     diagram = builder.Build()
     diagram.set_name("rodservo_closed_loop")
-    return ClosedLoop(s, diagram, scene, systems, period, loggers, oracle)
+    rebuild = None if station is not None else (
+        lambda s2: build_closed_loop(s2, meshcat=meshcat, log=log).diagram)  # fmt: skip
+    return ClosedLoop(s, diagram, scene, systems, period, loggers, oracle, rebuild)

@@ -6,10 +6,11 @@ in small steps while the ``command`` input follows a straight line at a bounded 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import copy
+from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import InitializeParams, Simulator
 
 from drake_rodservo.config.build import start_command, workspace_guard
 from drake_rodservo.sim.scene import Scene
@@ -23,10 +24,17 @@ class SimulationError(RuntimeError):
     """The physics failed (Drake's solver did not converge); the message says where."""
 
 
-def advance_to(simulator, time: float, what: str) -> None:
-    """simulator.AdvanceTo(time), its solver failures raised as SimulationError."""
+def _step_to(simulator, time: float) -> None:
+    simulator.AdvanceTo(time)  # (the one call a test replaces to inject a solver failure)
+
+
+def advance_to(simulator, time: float, what: str, retry: FinerStepRetry | None = None) -> None:
+    """simulator.AdvanceTo(time), its solver failures raised as SimulationError; with
+    `retry`, a failure is first retried with a finer plant step (FinerStepRetry)."""
+    if retry is not None:
+        return retry.advance(simulator, time, what)
     try:
-        simulator.AdvanceTo(time)
+        _step_to(simulator, time)
     except RuntimeError as e:
         first = str(e).strip().splitlines()[0]
         t = simulator.get_context().get_time()
@@ -36,12 +44,100 @@ def advance_to(simulator, time: float, what: str) -> None:
         ) from e
 
 
+class FinerStepRetry:
+    """A failed plant step retried with a finer one (SAP does not converge when a step
+    is too long for the motion it meets; Drake's pydrake exposes no SAP tolerances to
+    loosen instead): the Context, as it stands after the last step that succeeded, is
+    copied into the same Diagram built with plant.time_step / plant.retry_factor (built
+    once, on the first failure), which advances over the rest of the interval; its state
+    is copied back and the run goes on with the plant's own step. At most plant.retries
+    per run; ``used`` counts them and ``events`` says when. A retry that fails too, or a
+    failure past the budget, raises SimulationError with the count.
+
+    `build(s)`: the Diagram of scenario s with the failing one's structure (the same
+    systems: a closed loop's or a scene's ``rebuild``)."""
+
+    def __init__(self, s, build):
+        self.s, self._build = s, build
+        self.retries, self.factor = int(s.plant.retries), int(s.plant.retry_factor)
+        self.used, self.events = 0, []
+        self._fine = None
+
+    @property
+    def fine_step(self) -> float:
+        return self.s.plant.time_step / self.factor
+
+    def advance(self, simulator, time: float, what: str) -> None:
+        try:
+            advance_to(simulator, time, what)
+        except SimulationError as e:
+            if self.used >= self.retries or self._build is None:
+                raise SimulationError(f"{e} [after {self.used} of plant.retries = {self.retries} "
+                                      "retries with a finer plant step]") from e  # fmt: skip
+            self.used += 1
+            self.events.append((simulator.get_context().get_time(), str(e)))
+            self._retry(simulator, time, what)
+
+    def _retry(self, simulator, time: float, what: str) -> None:
+        context = simulator.get_mutable_context()
+        if self._fine is None:
+            s = copy.deepcopy(self.s)
+            s.plant.time_step = self.fine_step
+            self._fine = self._build(s)
+        diagram = simulator.get_system()
+        fine_context = self._fine.CreateDefaultContext()
+        copy_state(diagram, context, self._fine, fine_context)
+        for i in range(diagram.num_input_ports()):  # the fixed inputs (target, command)
+            port = diagram.get_input_port(i)
+            if port.HasValue(context):
+                self._fine.get_input_port(i).FixValue(fine_context, port.Eval(context))
+        fine = Simulator(self._fine, fine_context)
+        fine.Initialize(InitializeParams(suppress_initialization_events=True))
+        advance_to(fine, time, f"{what}, retried with a plant step of {self.fine_step:g} s")
+        copy_state(self._fine, fine_context, diagram, context)
+        # the run's own simulator from there: its events at `time` (a frame's logs) now
+        simulator.Initialize(InitializeParams(suppress_initialization_events=True))
+
+
+def copy_state(source, source_context, target, target_context) -> None:
+    """Time, state and parameters of one Diagram's Context into another's built the same
+    way (systems paired in the order they were added, recursively), but SceneGraph's: its
+    state names the geometry of its own diagram, which the target's SceneGraph holds, and
+    of a MultibodyPlant its discrete state alone (q, v; the same by build otherwise)."""
+    from pydrake.geometry import SceneGraph
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.systems.framework import Diagram
+
+    target_context.SetTime(source_context.get_time())
+
+    def pair(a, b):
+        if isinstance(a, SceneGraph):
+            return
+        if isinstance(a, Diagram):
+            for x, y in zip(a.GetSystems(), b.GetSystems(), strict=True):
+                if type(x) is not type(y):
+                    raise TypeError(f"copy_state: {x.get_name()} is a {type(x).__name__}, its "
+                                    f"pair a {type(y).__name__}: not the same diagram")  # fmt: skip
+                pair(x, y)
+            return
+        into = b.GetMyMutableContextFromRoot(target_context)
+        out_of = a.GetMyContextFromRoot(source_context)
+        if isinstance(a, MultibodyPlant):  # q, v alone: its other state and its parameters
+            for i in range(out_of.num_discrete_state_groups()):  # name geometry too
+                into.SetDiscreteState(i, out_of.get_discrete_state(i).get_value())
+            return
+        into.SetStateAndParametersFrom(out_of)
+
+    pair(source, target)
+
+
 @dataclass
 class SceneRun:
     """A scene with its simulator and context; the command is the context's fixed input."""
 
     scene: Scene
     simulator: Simulator
+    retry: FinerStepRetry | None = field(default=None)
 
     @staticmethod
     def start(scene: Scene) -> SceneRun:
@@ -51,7 +147,7 @@ class SceneRun:
         scene.diagram.GetInputPort("command").FixValue(context, r0)
         simulator = Simulator(scene.diagram, context)
         simulator.Initialize()
-        return SceneRun(scene, simulator)
+        return SceneRun(scene, simulator, FinerStepRetry(scene.scenario, scene.rebuild))
 
     @property
     def context(self):
@@ -74,7 +170,8 @@ class SceneRun:
 
     def advance(self, duration: float) -> None:
         r = self.command
-        advance_to(self.simulator, self.time + duration, f"commanding the grip pose {r.round(4)}")
+        advance_to(self.simulator, self.time + duration, f"commanding the grip pose {r.round(4)}",
+                   self.retry)  # fmt: skip
 
     def move_to(self, r_goal, speed: float = 0.05, step: float = 0.02, on_step=None) -> None:
         """Move the command along a straight line to r_goal at `speed` (m/s, rad/s)."""

@@ -160,6 +160,7 @@ class Scene:
     camera: RgbdSensor
     q_ur5_start: np.ndarray  # UR5 joint angles at robot.start (also the plant's default)
     rod_angles_start: np.ndarray  # rod joint angles at robot.start (the plant's default)
+    rebuild: object = None  # s -> the Diagram of scenario s built like this one's
 
     def set_start_state(self, context) -> None:
         """Put robot, rod and IK at the scenario's start pose with the rod at equilibrium.
@@ -409,7 +410,8 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
     diagram.set_name("rodservo_scene")
     if cropped is not None:
         cropped.calibrate(diagram.CreateDefaultContext())
-    return Scene(s, diagram, plant, controller_plant, rod, ur5, diff_ik, camera, q_ur5, rod_angles)
+    return Scene(s, diagram, plant, controller_plant, rod, ur5, diff_ik, camera, q_ur5, rod_angles,
+                 lambda s2: build_scene(s2, with_camera, meshcat).diagram)  # fmt: skip
 
 
 def start_positions(s: Scenario, controller_plant, rod: RodHandles):
