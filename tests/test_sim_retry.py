@@ -17,14 +17,14 @@ SCENARIO = (
 FAIL_AT_FRAME = 10
 
 
-def _failing(monkeypatch, times: int):
-    """AdvanceTo to frame FAIL_AT_FRAME fails `times` times: it stops halfway through the
-    interval (the last good step there) and raises SAP's kind of error."""
-    real, seen = motion._step_to, {"failures": 0, "retried_to": []}
+def _failing(monkeypatch, times: int, when=lambda t: abs(t - FAIL_AT_FRAME / 30.0) < 1e-9):
+    """AdvanceTo to a time `when` picks (default: frame FAIL_AT_FRAME's) fails `times`
+    times: it stops halfway through the interval (the last good step there) and raises
+    SAP's kind of error."""
+    real, seen = motion._step_to, {"failures": 0}
 
     def step_to(simulator, time):
-        period = 1.0 / 30.0
-        if abs(time - FAIL_AT_FRAME * period) < 1e-9 and seen["failures"] < times:
+        if when(time) and seen["failures"] < times:
             seen["failures"] += 1
             t = simulator.get_context().get_time()
             real(simulator, t + 0.5 * (time - t))
@@ -76,3 +76,13 @@ def test_past_its_retries_a_failed_step_ends_the_run_as_simulation_failed(
     assert result.end_reason == "simulation_failed"
     assert says in result.message and "injected" in result.message
     assert len(result.history) >= FAIL_AT_FRAME - 1  # what ran before is kept
+
+
+def test_an_open_loop_motion_retries_too_so_a_target_is_recorded(plain, monkeypatch):
+    from drake_rodservo.run.target import record_target
+
+    s, target, _ = plain
+    seen = _failing(monkeypatch, times=1, when=lambda t: t > 0.3)
+    again = record_target(s)  # the motion to the target pose meets the failure once
+    assert seen["failures"] == 1
+    np.testing.assert_allclose(again.features, target.features, atol=0.3)  # px, of ~100
