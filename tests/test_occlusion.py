@@ -92,6 +92,41 @@ def test_without_a_prior_a_hidden_held_end_is_refused():
     assert not obs.valid and "held end looks hidden" in obs.message
 
 
+@pytest.mark.parametrize("fraction", [0.01, 0.02])
+def test_a_held_end_hidden_by_less_than_the_full_view_margin_is_still_partial(prior, fraction):
+    """Issue 34.1: one piece FULL_VIEW long that starts short of the held end (the arm
+    over it) is a partial view placed along the prior, not the whole rod stretched (which
+    it was: visible error 7.6 and 10.4 px for these bands, against 0.8 now)."""
+    img, hidden = _banded(fraction, "start")
+    obs = observe(img, PARAMS, BASIS, prior)
+    assert obs.valid and obs.guided and obs.visible_fraction < 1.0, obs.message
+    visible, occluded = _errors(obs, hidden)  # the hidden tip: from a prior 2 px off
+    assert visible < 2.0 and occluded < 6.0, (visible, occluded)
+
+
+@pytest.mark.parametrize("fraction", [0.05, 0.1, 0.2])
+def test_a_first_view_with_its_held_end_hidden_is_completed_from_the_grip_pose(fraction):
+    """Issue 34.1: no prior, the held end's pixel and direction known (the grip pose): the
+    hidden stretch is completed by a smooth curve from there; within a few px of the truth."""
+    from drake_rodservo.core.servo import observe_held
+
+    img, hidden = _banded(fraction, "start")
+    pts, _ = _by_arc_length(wave)
+    held, into = pts[0], pts[40] - pts[0]
+    obs = observe_held(img, PARAMS, BASIS, held, into)
+    assert obs.valid and "completed from the grip pose" in obs.message, obs.message
+    visible, occluded = _errors(obs, hidden)
+    assert visible < 2.0 and occluded < 5.0, (visible, occluded)
+    assert 1 - fraction - 0.06 < obs.visible_fraction < 1 - fraction + 0.02
+    whole, _, _ = draw_rod()  # seen to the held end: observe's own, from that end
+    np.testing.assert_array_equal(observe_held(whole, PARAMS, BASIS, held, into).features,
+                                  observe(whole, PARAMS, BASIS, start=held).features)  # fmt: skip
+    img, _ = _banded(0.45, "start")  # more hidden than max_gap_fraction: refused by name
+    obs = observe_held(img, PARAMS, BASIS, held, into)
+    assert not obs.valid and "held end is hidden over" in obs.message
+    assert "max_gap_fraction" in obs.message
+
+
 def test_too_wide_a_gap_and_too_little_rod_are_no_usable_rod(prior):
     img, _ = _banded(0.45, "middle")
     obs = observe(img, PARAMS, BASIS, prior)
@@ -195,3 +230,25 @@ def test_with_the_marker_hidden_the_prior_tells_the_held_end(prior):
     assert np.linalg.norm(guided.centerline[0] - wave(np.zeros(1))[0]) < 5  # the held end
     blind = observe(img, PARAMS, BASIS)
     assert not blind.valid and "which end of the rod is held is unknown" in blind.message
+
+
+@pytest.mark.slow
+def test_a_target_whose_held_end_the_wrist_hides_is_recorded_and_reached():
+    """Issue 34.1, the benchmark's small 27 of seed 11: in the target image the arm covers
+    the held end (refused before: "the rod's held end looks hidden"). Its features now come
+    from what is seen, the held end placed by the grip pose; the servo reaches it."""
+    from drake_rodservo.run.servo import run_servo
+    from drake_rodservo.run.target import record_target
+
+    pair = ("robot: {start: [0.594752385851097, 0.009154157894259163, 90.0]}\n"
+            "task: {target: [0.6372328968004976, 0.020511893693372276, 90.0]}\n")  # fmt: skip
+    s = load_scenario(text=pair)
+    target = record_target(s)
+    truth = record_target(load_scenario(text=pair + "camera: {render_robot: false}\n"))
+    r = np.linspace(0, 1, 101)
+    d = np.linalg.norm(reconstruct(target.features, r, BASIS)
+                       - reconstruct(truth.features, r, BASIS), axis=1)  # fmt: skip
+    assert np.sqrt(np.mean(d**2)) < 2.5  # px from the same shape seen without the arm
+    result = run_servo(s, target)
+    assert result.end_reason == "converged", result.message
+    assert result.metrics["true_shape_error_m"] < 2e-3

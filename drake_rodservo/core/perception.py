@@ -394,7 +394,8 @@ def extract_centerline(
     else:
         pieces = None if one_piece and guide is None else _pieces(pixels, graph)
     whole = pieces is None or (
-        len(pieces) == 1 and (guide is None or _arc(pieces[0])[-1] >= FULL_VIEW * length)
+        len(pieces) == 1
+        and (guide is None or _reaches_both_ends(pieces[0] + offset, guide, length))  # fmt: skip
     )
     if not whole:
         held = (marker, marker_radius) if start is None else (None, 0.0)
@@ -433,6 +434,18 @@ def extract_centerline(
         raise PerceptionError("farthest point sampling did not reach both rod ends")
     return Centerline(path[idx], arc[idx] / arc[-1], marker, path, rm.dropped_px,
                       coverage_known=known, length_px=float(arc[-1]))  # fmt: skip
+
+
+def _reaches_both_ends(path: np.ndarray, guide: np.ndarray, length: float) -> bool:
+    """One piece is the whole rod when it is FULL_VIEW of the rod's length long and its ends
+    lie where the guide's do (within END_ANCHOR of the length): a piece as long, but that
+    starts short of the held end (the arm over it) and runs on, is a partial view."""
+    if _arc(path)[-1] < FULL_VIEW * length:
+        return False
+    near = END_ANCHOR * length
+    ends = (path[0], path[-1])
+    return any(np.linalg.norm(a - guide[0]) < near and np.linalg.norm(b - guide[-1]) < near
+               for a, b in (ends, ends[::-1]))  # fmt: skip
 
 
 def _partial_centerline(pieces, rm: RodMask, held, anchor, guide, length, params) -> Centerline:

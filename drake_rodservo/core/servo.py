@@ -132,6 +132,66 @@ def observe(
     )  # fmt: skip
 
 
+HELD_SEEN_PX = 3.0  # the visible rod starts this near the held end's pixel: seen to it
+HIDDEN_WEIGHT = 0.25  # fit weight of the completed stretch of a hidden held end
+
+
+def observe_held(
+    image: np.ndarray,
+    perception: PerceptionParams,
+    basis: FeatureBasis,
+    held_px: np.ndarray,
+    into_rod: np.ndarray,
+) -> Observation:
+    """A first view (no prior) whose held end may be hidden, the arm over it, with the held
+    end's pixel `held_px` and the rod's direction there `into_rod` (image, from the held
+    end into the rod) known from the grip pose: the visible rod from its end nearest the
+    held end, and the hidden stretch between them completed by a cubic Hermite curve that
+    leaves the held end along `into_rod` and meets the visible rod along its own tangent
+    (the same smooth continuation as a partial view's bridges). Refused when that stretch
+    is longer than perception.max_gap_fraction of the rod; a view seen to the held end is
+    observe's (the held end as its start)."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    held_px, into_rod = np.asarray(held_px, dtype=float), np.asarray(into_rod, dtype=float)
+    try:
+        c = extract_centerline(image, perception, start=held_px)
+    except PerceptionError as e:
+        return Observation.invalid(basis.size, perception.num_points, str(e))
+    gap = float(np.linalg.norm(c.path[0] - held_px))
+    if c.partial or gap <= HELD_SEEN_PX:
+        return observe(image, perception, basis, start=held_px)
+    k = min(8, len(c.path) - 1)
+    along = c.path[k] - c.path[0]
+    along /= max(np.linalg.norm(along), 1e-9)
+    into_rod = into_rod / max(np.linalg.norm(into_rod), 1e-9)
+    bridge = CubicHermiteSpline([0.0, 1.0], np.vstack([held_px, c.path[0]]),
+                                np.vstack([into_rod * gap, along * gap]))  # fmt: skip
+    full = np.vstack([bridge(np.linspace(0.0, 1.0, max(int(gap), 2) + 1))[:-1], c.path])
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(full, axis=0), axis=1))]
+    start = int(len(full) - len(c.path))
+    hidden = float(arc[start] / arc[-1])
+    if hidden > perception.max_gap_fraction:
+        return Observation.invalid(basis.size, perception.num_points, (
+            f"the rod's held end is hidden over {100 * hidden:.0f} % of its length (from the "
+            f"grip pose's pixel to the nearest rod end, {gap:.0f} px), more than "
+            f"perception.max_gap_fraction = {perception.max_gap_fraction}"))  # fmt: skip
+    rho = np.linspace(0.0, 1.0, perception.num_points)
+    points = np.c_[np.interp(rho * arc[-1], arc, full[:, 0]),
+                   np.interp(rho * arc[-1], arc, full[:, 1])]  # fmt: skip
+    weights = np.where(rho < hidden, HIDDEN_WEIGHT, 1.0)
+    try:
+        f = fit(points, rho, basis)
+    except FeatureError as e:
+        return Observation.invalid(basis.size, perception.num_points, str(e))
+    extraction = Centerline(points, rho, c.marker, full, c.dropped_px, 1.0 - hidden, 1,
+                            False, weights, True, float(arc[-1] - arc[start]))  # fmt: skip
+    note = (f"the held end hidden: {100 * hidden:.0f} % of the rod ({gap:.0f} px) completed "
+            "from the grip pose")  # fmt: skip
+    return Observation(True, f.features, points, rho, float(f.residual), note, 1.0 - hidden,
+                       points[weights > BRIDGED], False, extraction)  # fmt: skip
+
+
 GUIDE_SAMPLES = 400  # points of the prior's curve that a partial view is placed along
 
 

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from drake_rodservo.config.build import feature_basis, perception_params
+from drake_rodservo.config.build import feature_basis, perception_params, project_to_image
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core.perception import PerceptionError, held_end_seed, rod_colors
 from drake_rodservo.core.rod_statics import wrap_angle
-from drake_rodservo.core.servo import observe
+from drake_rodservo.core.servo import observe, observe_held
 from drake_rodservo.sim.motion import SceneRun, SimulationError
 from drake_rodservo.sim.scene import build_scene, rgb_frame
 
@@ -118,6 +118,16 @@ def target_from_image(s: Scenario, path: Path) -> Target:
     return Target(unknown, obs.features, obs.centerline, obs.rho, None, image, unknown)
 
 
+def held_end_in_image(s: Scenario, grip) -> tuple[np.ndarray, np.ndarray]:
+    """The held end's pixel and the rod's direction there (into the rod, image units) for a
+    grip pose (x, y, yaw rad): the held end sits at the grip point at rod.height, the rod
+    leaving it against the yaw (the yaw is the held end's tangent, toward the grip)."""
+    x, y, yaw = (float(v) for v in grip)
+    away = np.array([x - 0.01 * np.cos(yaw), y - 0.01 * np.sin(yaw)])
+    uv = project_to_image(s, np.array([[x, y, s.rod.height], [*away, s.rod.height]]))
+    return uv[0], uv[1] - uv[0]
+
+
 def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1.0) -> Target:
     """Drive from robot.start to a grip pose (default: task.target) and record s* there.
 
@@ -153,6 +163,9 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
                                           f"m/s, after {i} slower tries)") from e  # fmt: skip
         image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
         obs = observe(image, perception_params(s.perception), feature_basis(s.features))
+        if not obs.valid and "held end looks hidden" in obs.message:  # the arm over it
+            obs = observe_held(image, perception_params(s.perception), feature_basis(s.features),
+                               *held_end_in_image(s, [x, y, np.radians(yaw_deg)]))  # fmt: skip
     true = np.asarray(run.output("true_centerline")).reshape(-1, 2)
     reached = np.array(run.output("gripper_pose"))
     goal = np.array([x, y, np.radians(yaw_deg)])
