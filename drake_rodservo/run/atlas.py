@@ -47,6 +47,7 @@ from drake_rodservo.io.outputs import atomic_path
 
 ATLAS_SECTIONS = ("rod", "camera", "perception", "features", "plant", "occluders", "robot")
 ROBOT_FREE = ("start", "num_commands")  # robot keys an atlas does not depend on
+PLANT_FREE = ("retries", "retry_factor")  # nor these: they act only on a failed step
 MODEL_FILES = ("ur5/ur5.sdf", "clamp.sdf", "table.sdf", "scene.dmd.yaml")  # what is drawn
 HALF_ANGLE = 1.8  # rad about the clamp's tangent, each way; each sweep turns back where the
 # rod leaves the view (core.atlas.ViewCut). At 0.9 (the last atlas) the sector missed the
@@ -57,10 +58,11 @@ INNER_MARGIN, OUTER_MARGIN = 0.04, 0.01  # m inside the workspace (as the benchm
 
 def scene_sections(s: Scenario) -> dict:
     """The values of the sections the rod's shapes in the image depend on (robot: but its
-    start and q), as an atlas keeps them to name what differs."""
+    start and q; plant: but its retries), as an atlas keeps them to name what differs."""
     data = yaml.safe_load(dump_scenario(s))
-    for key in ROBOT_FREE:
-        data.get("robot", {}).pop(key, None)
+    for section, keys in (("robot", ROBOT_FREE), ("plant", PLANT_FREE)):
+        for key in keys:
+            data.get(section, {}).pop(key, None)
     return {k: data.get(k) for k in ATLAS_SECTIONS}
 
 
