@@ -349,3 +349,40 @@ def test_bad_color_keys_are_named(text, key):
 
     with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
         load_scenario(text=text)
+
+
+def test_a_seed_on_the_rods_shaded_rim_still_learns_the_rod():
+    """Issue 34.6: seeds just outside the rod's learned mask, on the rendered tube's shaded
+    rim (a blend of rod and table), grew a few pixels and were refused ("is it on the
+    rod?"): 171 of 330 here. Retried at their neighbours, they learn the rod: the whole rod
+    is found from (nearly) every one; the rest are named, never a background's range."""
+    from drake_rodservo.core.perception import held_end_seed
+    from drake_rodservo.sim.motion import SceneRun
+    from drake_rodservo.sim.scene import build_scene, rgb_frame
+
+    s = load_scenario()
+    rgb = np.array(rgb_frame(SceneRun.start(build_scene(s)).output("color_image")))[..., :3]
+    params = perception_params(s.perception)
+    good = rod_colors(rgb, held_end_seed(rgb, params))
+
+    def learned(colors):
+        return dataclasses.replace(params, rod_hsv_lower=colors.lower, rod_hsv_upper=colors.upper,
+                                   closing_kernel=colors.closing_kernel)  # fmt: skip
+
+    whole = extract_centerline(rgb, learned(good)).length_px
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    mask = cv2.inRange(hsv, np.array(good.lower, np.uint8), np.array(good.upper, np.uint8))
+    rim = (cv2.dilate(mask, np.ones((5, 5), np.uint8)) > 0) & (mask == 0)
+    vs, us = np.nonzero(rim)
+    found = 0
+    seeds = list(zip(us[::20], vs[::20], strict=True))
+    for u, v in seeds:
+        colors = rod_colors(rgb, (u, v))
+        assert colors.seed is not None or np.count_nonzero(colors.region) >= 30
+        try:
+            c = extract_centerline(rgb, learned(colors))
+        except PerceptionError as e:  # another object's colour (the clamp): named
+            assert "several rod-coloured blobs" in str(e) or "rod skeleton" in str(e), str(e)
+            continue
+        found += c.length_px >= 0.98 * whole
+    assert len(seeds) >= 20 and found >= 0.9 * len(seeds), (found, len(seeds))

@@ -14,7 +14,7 @@ Pixel coordinates are (u, v) = (column, row).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -707,6 +707,8 @@ class RodColors:
     region: np.ndarray  # uint8 mask (255) of the pixels grown from the seed
     seed_hsv: tuple[int, int, int]  # median HSV around the seed
     closing_kernel: int = 5  # the closing suggested with them (fills highlight streaks)
+    seed: tuple[int, int] | None = None  # the pixel they were learned at (None: the one
+    # given; else a neighbour of it, the given one being on the rod's shaded rim)
 
 
 COLOR_TOLERANCE = (10, 70, 120)  # H, S, V: how far from the seed's colour the region grows
@@ -734,14 +736,46 @@ def _seed_colour(hsv: np.ndarray, u: int, v: int, half: int = 4) -> tuple[int, i
     return tuple(int(x) for x in np.median(chosen, axis=0))
 
 
+SEED_NEIGHBOURHOOD_PX = 12  # a seed whose colour grows no rod is retried this near it
+
+
 def rod_colors(image: np.ndarray, seed, tolerance=COLOR_TOLERANCE) -> RodColors:
     """The rod's HSV thresholds learned from the image: the region of similar colour grown
     from `seed` (a pixel on the rod, (u, v)), then the 2-98 % range of its hue, saturation
     and value, widened by COLOR_MARGIN (any hue for a grey or black rod, whose hue is
     noise; for a coloured rod, down to HIGHLIGHT_SATURATION and up to full value, so that
-    its highlights belong to it).
-    Raises PerceptionError when the seed is off the image, the region is tiny (the seed is
-    not on a rod) or fills much of the image (the seed is on the background)."""
+    its highlights belong to it). A range whose mask swallows the background (more than
+    MAX_MASK_FRACTION of the image) is refused like a region that does.
+
+    A seed on the rod's shaded rim (a blend of rod and background: its colour grows a
+    region of a few pixels, or leaks into the background) is retried at its neighbours,
+    nearest first, within SEED_NEIGHBOURHOOD_PX: the first whose region and range are a
+    rod's gives the thresholds (``seed`` says which).
+    Raises PerceptionError when the seed is off the image, or when neither it nor any
+    neighbour grows a rod-sized region (the seed is not on a rod, or on the background)."""
+    try:
+        return _rod_colors_at(image, seed, tolerance)
+    except PerceptionError as first:
+        if "outside the" in str(first):
+            raise
+        u, v = (int(round(x)) for x in np.asarray(seed, dtype=float))
+        h, w = as_rgb(image).shape[:2]
+        r = SEED_NEIGHBOURHOOD_PX
+        du, dv = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1))
+        ring = (du**2 + dv**2 <= r * r) & ((du != 0) | (dv != 0))
+        order = np.argsort((du**2 + dv**2)[ring], kind="stable")
+        for a, b in zip(du[ring][order], dv[ring][order], strict=True):
+            if 0 <= u + a < w and 0 <= v + b < h:
+                try:
+                    found = _rod_colors_at(image, (u + a, v + b), tolerance)
+                except PerceptionError:
+                    continue
+                return replace(found, seed=(int(u + a), int(v + b)))
+        raise PerceptionError(f"{first}; nor does any pixel within {r} px of it") from first
+
+
+def _rod_colors_at(image: np.ndarray, seed, tolerance) -> RodColors:
+    """rod_colors at exactly `seed`."""
     rgb = as_rgb(image)
     h, w = rgb.shape[:2]
     u, v = (int(round(x)) for x in np.asarray(seed, dtype=float))
@@ -789,6 +823,13 @@ def rod_colors(image: np.ndarray, seed, tolerance=COLOR_TOLERANCE) -> RodColors:
         lower[0], upper[0] = 0, 180
     else:  # a coloured rod: its highlights are bright and paler (less saturated)
         lower[1], upper[2] = min(lower[1], HIGHLIGHT_SATURATION), 255
+    inside = int(np.count_nonzero(_in_range(_hsv(rgb), lower, upper)))
+    if inside > MAX_MASK_FRACTION * h * w:
+        raise PerceptionError(
+            f"color seed ({u}, {v}): the colours learned there, H {lower[0]}-{upper[0]}, S "
+            f"{lower[1]}-{upper[1]}, V {lower[2]}-{upper[2]}, cover {100 * inside / (h * w):.0f} "
+            "% of the image: they swallow the background"
+        )
     return RodColors(tuple(lower), tuple(upper), region, seed_hsv)
 
 

@@ -194,7 +194,8 @@ def register(sub) -> None:
                     "cover the turns of the benchmark's yaw class, so that a target made by "
                     "a turned tool is refused for an x, y servo; each layer costs about as "
                     "much as yaw 0 alone (for the shipped scenario 69 s idle; the 5 layers "
-                    "took 528 s here beside other work); `--yaw 0` is the quick, coarse atlas")  # fmt: skip
+                    "took 528 s here beside other work); `--yaw 0` is the quick, coarse "
+                    "atlas")  # fmt: skip
     xp.add_argument("--force", action="store_true", help="replace an existing atlas")
     xp.set_defaults(func=cmd_explore)
 
