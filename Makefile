@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 LOCK ?= requirements/py311.lock
 PIP_VERSION := 26.3.1
 
-.PHONY: demo test bench lint lock clean
+.PHONY: demo test bench docs-check lint lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,6 +23,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
+
+# The docs' expensive commands (sweeps, explore, an atlas), as written, in a fresh folder
+# (tests/doc_commands.py; the cheap ones run in the tests): about an hour here.
+docs-check: $(STAMP)
+	$(BIN)/python tests/doc_commands.py
 
 lint: $(STAMP)
 	$(BIN)/ruff format --check .
