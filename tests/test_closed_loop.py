@@ -45,12 +45,13 @@ def test_easy_target_converges_below_2_px(easy_run):
     steps = (metrics["steps"],)
     assert history["T1"].shape == history["prediction_error"].shape == steps
     assert metrics["T2_posterior_mean_px"] <= metrics["T2_prior_mean_px"]
-    # the default gain (trust) sets the motion: no approach step clipped, lambda falls
-    assert metrics["approach_saturated_fraction"] <= 0.2
+    # the default gain (trust) sets the motion: no approach step clipped (its margin keeps
+    # each 5 % inside the bound), lambda falls
+    assert metrics["approach_saturated_fraction"] == 0.0
     assert metrics["approach_gain_last"] < 0.5 * metrics["approach_gain_first"]
     assert metrics["reached_tolerance"]
-    for name in ("error.png", "dr.png", "gain.png", "shapes.png", "world_shapes.png",
-                 "estimator.png"):  # fmt: skip
+    for name in ("summary.png", "error.png", "dr.png", "gain.png", "shapes.png",
+                 "world_shapes.png", "estimator.png"):  # fmt: skip
         assert (out / name).stat().st_size > 1000
 
 

@@ -77,32 +77,81 @@ def plot_error(history, path, tolerance_px=None, title="Shape error") -> Path:
     return _save(fig, path)
 
 
-def plot_motion(history, path, motion_units, bound_m=None) -> Path:
+def plot_motion(history, path, motion_units, bound_m=None, title=None, why=None) -> Path:
     """The motion command dr_k per coordinate (mm, mrad for yaw); motion_units: metres
-    (radians) per controller unit of each coordinate."""
-    fig, ax = plt.subplots(figsize=(6, 3.2))
+    (radians) per controller unit of each coordinate. The bound |dr| <= v_max T is drawn
+    and named, with the share of servo steps it clipped; `why`: what sets the step's size
+    (the gain's rule), said under the title, so that steps on the bound's line are read
+    right (at the bound by design, or clipped)."""
+    import textwrap
+
+    fig, ax = plt.subplots(figsize=(6, 3.8))
     _servo_span(ax, history)
     dr_mm = history.dr * np.asarray(motion_units) * 1e3
     for i, name in enumerate(["dx", "dy", "dyaw [mrad]"][: dr_mm.shape[1]]):
         ax.plot(dr_mm[:, i], label=name)
     if bound_m is not None:
         for sign in (-1, 1):
-            ax.axhline(sign * bound_m * 1e3, color="r", ls="--", lw=0.8)
+            ax.axhline(
+                sign * bound_m * 1e3,
+                color="r",
+                ls="--",
+                lw=0.8,
+                label=f"bound +-{bound_m * 1e3:.2f} mm (v_max T)" if sign > 0 else None,
+            )
+    servo = history.babbling < 0.5
+    clipped = int(np.count_nonzero(history.saturated[servo]))
+    heading = f"{clipped} of {int(servo.sum())} servo steps clipped by the bound"
+    lines = [title, heading, *textwrap.wrap(why or "", 100)]
+    ax.set_title("\n".join(x for x in lines if x), fontsize=7)
     ax.set_xlabel("step k")
     ax.set_ylabel("dr_k [mm]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=3)
+    ax.legend(fontsize=7, ncol=4)
     return _save(fig, path)
 
 
-def plot_gain(history, path) -> Path:
+def plot_gain(history, path, title=None) -> Path:
     """The gain lambda_k of eq. (30) per step."""
     fig, ax = plt.subplots(figsize=(6, 3))
     _servo_span(ax, history)
-    ax.plot(history.gain, "m")
+    ax.semilogy(np.maximum(history.gain, 1e-12), "m")
     ax.set_xlabel("step k")
-    ax.set_ylabel("lambda_k")
+    ax.set_ylabel("lambda_k (eq. 30)")
+    if title:
+        ax.set_title(title, fontsize=8)
     ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_summary(history, metrics: dict, path, title: str, tolerance_px: float,
+                 bound_m: float, motion_unit: float) -> Path:  # fmt: skip
+    """One run at a glance: the error against the tolerance, lambda, each step's size
+    against the bound (clipped steps marked), and the end reason with its message."""
+    import textwrap
+
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(6.4, 6.4), sharex=True)
+    steps = np.arange(len(history.pixel_error))
+    for ax in (a1, a2, a3):
+        _servo_span(ax, history)
+        ax.grid(alpha=0.3)
+    a1.semilogy(steps, np.maximum(history.pixel_error, 1e-3), "k", lw=1)
+    a1.axhline(tolerance_px, color="r", ls="--", lw=0.8, label=f"tolerance {tolerance_px} px")
+    a1.set_ylabel("shape error [px]")
+    a1.legend(fontsize=7)
+    a2.semilogy(steps, np.maximum(history.gain, 1e-12), "m", lw=1)
+    a2.set_ylabel("lambda_k")
+    size = np.abs(history.dr[:, :2] * motion_unit).max(axis=1) * 1e3
+    a3.plot(steps, size, "b", lw=1, label="largest |dr_i|")
+    a3.axhline(bound_m * 1e3, color="r", ls="--", lw=0.8, label=f"bound {bound_m * 1e3:.2f} mm")
+    hit = np.flatnonzero(history.saturated & (history.babbling < 0.5))
+    if len(hit):
+        a3.plot(hit, size[hit], "rx", ms=4, label=f"clipped ({len(hit)})")
+    a3.set_ylabel("step [mm]")
+    a3.set_xlabel("step k")
+    a3.legend(fontsize=7, ncol=3)
+    end = f"{metrics['end_reason']}: {metrics.get('message', '')}"
+    fig.suptitle(title + "\n" + "\n".join(textwrap.wrap(end, 90)[:3]), fontsize=8)
     return _save(fig, path)
 
 

@@ -16,6 +16,31 @@ from drake_rodservo.run.servo import ServoResult, run_servo
 from drake_rodservo.run.target import Target, record_target
 
 
+def run_title(s: Scenario) -> str:
+    """A plot's title from the run's own settings."""
+    g = s.gain
+    gain = g.criterion.upper() + (f" (margin {g.trust_margin:g})" if g.criterion == "trust"
+                                  else f" (lambda0 {g.lambda0:g}, {g.scaling})")  # fmt: skip
+    return (
+        f"{s.task.name}: {s.estimator.kind.upper()}, {gain}, {s.features.basis} "
+        f"n={s.features.order}, law {s.controller.law}"
+    )
+
+
+def step_rule(s: Scenario) -> str:
+    """What sets a step's size, in words (for dr.png)."""
+    g = s.gain
+    if g.criterion == "trust":
+        return (
+            f"trust: lambda puts each approach step at {100 * (1 - g.trust_margin):.0f} % "
+            "of the bound (by design, not clipped); near the target lambda falls to eps"
+        )
+    return (
+        f"{g.criterion.upper()}: lambda from eq. (33); a step eq. (30) puts past the bound "
+        "is clipped to it"
+    )
+
+
 def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> dict:
     """Write metrics.json, history.npz, scenario.yaml and the plots of a run into out/."""
     out.mkdir(parents=True, exist_ok=True)
@@ -31,10 +56,13 @@ def save_result(s: Scenario, target: Target, result: ServoResult, out: Path) -> 
     )
     unit = s.controller.motion_unit
     bound = command_bound(s)[0] * unit  # the x, y bound of one period (m)
-    title = f"{s.task.name}: {s.estimator.kind.upper()}, {s.gain.criterion.upper()}"
+    title = run_title(s)
     plots.plot_error(result.history, out / "error.png", s.controller.tolerance_px, title)
-    plots.plot_motion(result.history, out / "dr.png", motion_units(s), bound)
-    plots.plot_gain(result.history, out / "gain.png")
+    plots.plot_motion(result.history, out / "dr.png", motion_units(s), bound, title,
+                      step_rule(s))  # fmt: skip
+    plots.plot_gain(result.history, out / "gain.png", title)
+    plots.plot_summary(result.history, result.metrics, out / "summary.png", title,
+                       s.controller.tolerance_px, bound, unit)  # fmt: skip
     plots.plot_image_shapes(result.history, target.centerline, out / "shapes.png", title=title)
     plots.plot_estimator_metrics(
         {s.estimator.kind.upper(): (result.history.T1, result.history.prediction_error)},

@@ -120,8 +120,8 @@ def _summary(metrics: dict, out: Path) -> str:
         f"{'-' if initial is None else format(initial, '.1f')} px), true shape error "
         f"{_mm(m['true_shape_error_m'])}, real-time factor "
         f"{m['real_time_factor'] or 0:.2f}\n"
-        f"  results in {out}/ (metrics.json, history.npz, error.png, dr.png, gain.png, "
-        "shapes.png, world_shapes.png, estimator.png)"
+        f"  results in {out}/ (summary.png: the run at a glance; metrics.json, history.npz, "
+        "error.png, dr.png, gain.png, shapes.png, world_shapes.png, estimator.png)"
     )
 
 
