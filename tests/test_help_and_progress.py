@@ -1,5 +1,6 @@
 """What a newcomer sees: defaults in every --help, progress off a terminal."""
 
+import re
 import subprocess
 import sys
 import time
@@ -32,6 +33,9 @@ def test_help_shows_the_defaults(command, shown, capsys):
         assert default in text
 
 
+LINE = r"explore: \d+/\d+ stops, \d+ s"  # io.progress's plain line
+
+
 @pytest.mark.slow
 def test_explore_writes_progress_to_a_log_file_within_15_s(tmp_path):
     log = tmp_path / "explore.log"
@@ -42,9 +46,28 @@ def test_explore_writes_progress_to_a_log_file_within_15_s(tmp_path):
         )  # fmt: skip
         try:
             deadline = time.time() + 15
-            while time.time() < deadline and "stops of the lattice," not in log.read_text():
+            while time.time() < deadline and not re.search(
+                r"explore: \d+/\d+ stops, \d+ s", log.read_text()
+            ):
                 time.sleep(0.5)
         finally:
             proc.kill()
             proc.wait()
-    assert "stops of the lattice," in log.read_text()
+    assert re.search(LINE, log.read_text())
+
+
+def test_progress_off_a_terminal_is_a_line_at_a_steady_rate_and_one_at_the_end():
+    import io
+
+    from drake_rodservo.io.progress import Progress
+
+    now = [0.0]
+    out = io.StringIO()  # not a terminal
+    bar = Progress(100, "benchmark", "run", every=5.0, stream=out, clock=lambda: now[0])
+    for _ in range(99):
+        now[0] += 0.5  # a run every half second: a line every 10 runs, not every run
+        bar.update(1)
+    bar.close()  # the last one: said at the end
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "benchmark: 10/100 runs, 5 s" and len(lines) == 10
+    assert lines[-1] == "benchmark: 99/100 runs, 50 s"

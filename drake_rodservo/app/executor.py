@@ -27,10 +27,9 @@ from collections.abc import Callable, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-from tqdm import tqdm
-
 from drake_rodservo import __version__
 from drake_rodservo.io.outputs import write_text
+from drake_rodservo.io.progress import Progress
 from drake_rodservo.io.signals import worker_init
 
 
@@ -235,9 +234,7 @@ def map_tasks(
         stats["cached"] = len(tasks) - len(todo)
     if cost is not None:
         todo.sort(key=lambda item: -cost(tasks[item[0]]))
-    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, unit="run",
-               disable=not sys.stderr.isatty(), file=sys.stderr)  # fmt: skip
-    t0, done = time.perf_counter(), len(tasks) - len(todo)
+    bar = Progress(len(tasks), desc, "run", initial=len(tasks) - len(todo))
     if todo:
         if cache is not None:
             cache.mkdir(parents=True, exist_ok=True)
@@ -249,12 +246,7 @@ def map_tasks(
                 if path is not None:
                     write_text(path.with_suffix(".seconds"), f"{times[i]:.3f}")
                     write_text(path, json.dumps(results[i]))
-                done += 1
                 bar.update(1)
-                if bar.disable:
-                    elapsed = time.perf_counter() - t0
-                    print(f"{desc}: {done}/{len(tasks)} done, {elapsed:.0f} s", file=sys.stderr,
-                          flush=True)  # fmt: skip
     bar.close()
     if seconds is not None:
         seconds[:] = times

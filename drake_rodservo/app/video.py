@@ -10,7 +10,6 @@ stream without a frame, or frames of changing size get a clear message.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import cv2
@@ -42,10 +41,10 @@ def extract_stream(  # noqa: C901 (one loop over frames, its checks inline)
 ) -> dict:
     """Perception on every frame of a stream (see the module docstring); returns counts.
     `prior`: the features the first frame is completed with (then each frame's own)."""
-    from tqdm import tqdm
+    from drake_rodservo.io.progress import Progress
 
     size, writer, counts = None, None, {"frames": 0, "valid": 0}
-    bar = tqdm(desc="frames", unit="frame", disable=not sys.stderr.isatty(), file=sys.stderr)
+    bar = Progress(None, "extract", "frame")
     shown_tmp = (
         None if overlay is None else overlay.with_name(f".{overlay.stem}.tmp{overlay.suffix}")
     )

@@ -25,7 +25,6 @@ from drake_rodservo.io.outputs import (
     prepare_run_folder,
 )
 
-PLAIN_PROGRESS_S = 5.0  # off a terminal: a line of progress at most this often
 MAX_TASKS = 1000  # benchmark tasks per class
 
 
@@ -73,8 +72,7 @@ def cmd_benchmark(args) -> int:
 
 def cmd_explore(args) -> int:
     """Explore the workspace from images (run.atlas.explore_scenario); write the atlas."""
-    from tqdm import tqdm
-
+    from drake_rodservo.io.progress import Progress
     from drake_rodservo.run.atlas import explore_scenario, lattice
 
     if args.out.suffix != ".npz":
@@ -86,19 +84,12 @@ def cmd_explore(args) -> int:
     s = load_scenario(args.scenario)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     total = len(lattice(s, args.spacing, args.yaw)[0])
-    bar = tqdm(total=total, unit="stop", disable=not sys.stderr.isatty(), file=sys.stderr)
-    clock = {"start": time.perf_counter(), "last": time.perf_counter(), "done": 0}
+    bar = Progress(total, "explore", "stop")  # off a terminal: a line every 5 s
 
     def progress(k, n):
         bar.update(1)
-        clock["done"] += 1
-        now = time.perf_counter()
-        if bar.disable and now - clock["last"] >= PLAIN_PROGRESS_S:  # a log file, CI, nohup
-            clock["last"] = now
-            print(f"explore: {clock['done']}/{total} stops of the lattice, "
-                  f"{now - clock['start']:.0f} s", file=sys.stderr, flush=True)  # fmt: skip
 
-    if bar.disable:
+    if not bar.tty:
         print(f"explore: {total} stops of the lattice to visit or skip", file=sys.stderr,
               flush=True)  # fmt: skip
     try:
