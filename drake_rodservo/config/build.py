@@ -213,6 +213,16 @@ def validate(s: Scenario) -> Scenario:
         "must bend the rod by less than 180 degrees",
         r.rest_curvature,
     )
+    _check_profile(r.stiffness_profile, "rod.stiffness_profile", (0.01, 100.0))
+    _check_profile(r.rest_curvature_profile, "rod.rest_curvature_profile", (-100.0, 100.0))
+    _check(not (r.rest_curvature_profile and r.rest_curvature), "rod.rest_curvature_profile",
+           "give one of rod.rest_curvature (uniform) and rod.rest_curvature_profile, not both",
+           r.rest_curvature_profile)  # fmt: skip
+    if r.rest_curvature_profile:
+        turn = float(np.sum(rod_geometry(r).rest_angles))
+        _check(abs(turn) < math.pi, "rod.rest_curvature_profile",
+               f"must bend the rod by less than 180 degrees in all (it bends it by "
+               f"{math.degrees(turn):.0f})", r.rest_curvature_profile)  # fmt: skip
     _check(0 <= b.stretch_margin <= r.length / 2, "robot.stretch_margin",
            "must lie in [0, rod.length / 2]", b.stretch_margin)  # fmt: skip
     _check(b.min_clamp_distance < r.length - b.stretch_margin, "robot.min_clamp_distance",
@@ -273,6 +283,21 @@ def validate(s: Scenario) -> Scenario:
     for i, box in enumerate(s.occluders):
         _check_occluder(s, f"occluders[{i}]", box)
     return s
+
+
+def _check_profile(knots, key: str, values: tuple[float, float]) -> None:
+    """[s / L, value] knots: pairs, s in [0, 1] non-decreasing, values in range."""
+    if not knots:
+        return
+    _check(all(len(k) == 2 for k in knots), key, "each knot must be [s / L, value]", knots)
+    s = [k[0] for k in knots]
+    _check(all(0.0 <= x <= 1.0 for x in s), key, "every s / L must lie in [0, 1]", knots)
+    _check(all(a <= b for a, b in zip(s, s[1:], strict=False)), key,
+           "the knots' s / L must be sorted (non-decreasing; two at one s make a step)",
+           knots)  # fmt: skip
+    low, high = values
+    _check(all(low <= k[1] <= high for k in knots), key,
+           f"every value must lie in [{low:g}, {high:g}]", knots)  # fmt: skip
 
 
 def _check_occluder(s: Scenario, key: str, box) -> None:
@@ -435,6 +460,8 @@ def rod_geometry(r: RodConfig) -> RodGeometry:
         density=r.density,
         num_links=r.num_links,
         rest_curvature=r.rest_curvature,
+        stiffness_profile=r.stiffness_profile,
+        rest_curvature_profile=r.rest_curvature_profile,
     )
 
 

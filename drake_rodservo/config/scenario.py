@@ -53,7 +53,15 @@ class RodConfig:
     damping: float = 0.02
     """Joint damping (N m s / rad) of every rod joint."""
     rest_curvature: float = 0.0
-    """Curvature (1/m) of the unloaded rod; 0 is straight."""
+    """Curvature (1/m) of the unloaded rod; 0 is straight (uniform; see
+    rest_curvature_profile)."""
+    stiffness_profile: list[list[float]] = field(default_factory=list)
+    """E I along the rod: [s / L, factor] knots, s / L in [0, 1] non-decreasing (two at one
+    s make a step), factors > 0, linear between them, times the E I of youngs_modulus and
+    diameter; empty: uniform. docs/RODS.md has a taper and a stiff section."""
+    rest_curvature_profile: list[list[float]] = field(default_factory=list)
+    """The unloaded rod's curvature along it: [s / L, kappa (1/m)] knots as
+    stiffness_profile's; empty: the uniform rest_curvature."""
     clamp_position: list[float] = field(default_factory=lambda: [0.55, -0.30])
     """Fixed end (x, y) in the world frame."""
     clamp_angle_deg: float = 90.0

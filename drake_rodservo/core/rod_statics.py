@@ -4,6 +4,13 @@ The rod of length L is cut into N links of length l = L / N; the joints sit at t
 midpoints, so the chain is a half-length link at each end with N - 1 full links between
 (N + 1 bodies, N revolute joints about world z). A joint of stiffness k = E I / l then
 reproduces the cantilever deflection P L^3 / (3 E I) to O(1 / (4 N^2)) (midpoint rule).
+
+A rod need not be uniform (docs/RODS.md): E I(s) = E I f(s) with f a profile of (s / L,
+factor) knots, linear between them, and a rest curvature kappa0(s) likewise. Joint j
+stands for the span of length l about it, [s_j - l / 2, s_j + l / 2]: its stiffness is
+that span's bending compliance inverted, k_j = 1 / int ds / E I(s) (exact for a moment
+constant over the span, so a step of E I between joints is kept where it is), and its
+rest angle the span's rest turn, int kappa0(s) ds.
 The stiffness is an in-plant PD actuator per joint (implicit in SAP, stable at large time
 steps) whose target is the rest angle (``sim.rod``). Body j's frame sits at its proximal
 end with x along the rod and z along world z.
@@ -22,7 +29,7 @@ class RodGeometry:
     """Lengths and stiffness of the discretised rod (no pydrake)."""
 
     link_lengths: np.ndarray  # (N + 1,) lengths of the bodies, half links at both ends
-    stiffness: float  # k = E I / l (N m / rad)
+    stiffness: np.ndarray  # (N,) k_j = 1 / int_span ds / E I(s) (N m / rad); E I / l uniform
     rest_angles: np.ndarray  # (N,) joint angles of the unloaded rod
     link_masses: np.ndarray  # (N + 1,)
 
@@ -35,24 +42,54 @@ class RodGeometry:
         density: float,
         num_links: int,
         rest_curvature: float,
+        stiffness_profile=(),
+        rest_curvature_profile=(),
     ) -> RodGeometry:
-        """The chain of a round rod cut into num_links links (half links at both ends)."""
+        """The chain of a round rod cut into num_links links (half links at both ends).
+        `stiffness_profile`: (s / L, factor of E I) knots, `rest_curvature_profile`: (s / L,
+        kappa0 in 1/m) knots, both linear between knots (``profile``); empty: uniform (E I,
+        rest_curvature)."""
         n = num_links
         seg = length / n
         lengths = np.full(n + 1, seg)
         lengths[0] = lengths[-1] = seg / 2
         area = np.pi * diameter**2 / 4
         second_moment = np.pi * diameter**4 / 64
+        stiffness = np.full(n, youngs_modulus * second_moment / seg)
+        rest = np.full(n, rest_curvature * seg)
+        if len(stiffness_profile):
+            compliance = span_integrals(lambda s: 1.0 / profile(stiffness_profile, s), n)
+            stiffness = youngs_modulus * second_moment / (length * compliance)  # 1 / int ds/EI
+        if len(rest_curvature_profile):
+            rest = length * span_integrals(lambda s: profile(rest_curvature_profile, s), n)
         return RodGeometry(
             link_lengths=lengths,
-            stiffness=youngs_modulus * second_moment / seg,
-            rest_angles=np.full(n, rest_curvature * seg),
+            stiffness=stiffness,
+            rest_angles=rest,
             link_masses=density * area * lengths,
         )
 
     @property
     def num_joints(self) -> int:
         return len(self.rest_angles)
+
+
+def profile(knots, s) -> np.ndarray:
+    """A profile's value at s / L (knots (s / L, value), sorted; linear between them,
+    constant past the ends; two knots at one s make a step)."""
+    knots = np.asarray(knots, dtype=float).reshape(-1, 2)
+    return np.interp(s, knots[:, 0], knots[:, 1])
+
+
+SPAN_SAMPLES = 64  # quadrature points per joint span (midpoint rule)
+
+
+def span_integrals(f, n: int) -> np.ndarray:
+    """(n,) the mean of f(s / L) over each joint's span [(j - 1) / n, j / n] (j = 1..n):
+    times the span's length, its integral."""
+    u = (np.arange(SPAN_SAMPLES) + 0.5) / SPAN_SAMPLES
+    s = (np.arange(n)[:, None] + u[None, :]) / n
+    return f(s).mean(axis=1) / n
 
 
 def chain_points(
@@ -80,7 +117,7 @@ def static_equilibrium(
 ) -> np.ndarray:
     """Joint angles of a least-bending-energy shape with both ends held (discrete elastica).
 
-    Minimises sum k / 2 (theta - theta_rest)^2 subject to the held end's position and
+    Minimises sum k_j / 2 (theta_j - theta_rest_j)^2 subject to the held end's position and
     tangent angle; the total turn is taken on the branch nearest the rest shape.
 
     Many held poses have two stable shapes that are nearly mirror images (a rod shortened
@@ -94,6 +131,8 @@ def static_equilibrium(
     """
     p_W_fixed, p_W_held = np.asarray(p_W_fixed, float), np.asarray(p_W_held, float)
     rest = geometry.rest_angles
+    stiffness = np.broadcast_to(np.asarray(geometry.stiffness, dtype=float), rest.shape)
+    weight = stiffness / stiffness.max()  # k_j relative: all 1.0 for a uniform rod
     turn = rest.sum() + wrap_angle(end_angle - base_angle - rest.sum())
 
     def end_error(theta):
@@ -107,9 +146,9 @@ def static_equilibrium(
 
     def solve(x0):
         return minimize(
-            lambda th: 0.5 * np.sum((th - rest) ** 2),
+            lambda th: 0.5 * np.sum(weight * (th - rest) ** 2),
             x0,
-            jac=lambda th: th - rest,
+            jac=lambda th: weight * (th - rest),
             constraints=[
                 {"type": "eq", "fun": end_error, "jac": end_jacobian},
                 {

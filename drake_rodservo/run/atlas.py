@@ -48,6 +48,9 @@ from drake_rodservo.io.outputs import atomic_path
 ATLAS_SECTIONS = ("rod", "camera", "perception", "features", "plant", "occluders", "robot")
 ROBOT_FREE = ("start", "num_commands")  # robot keys an atlas does not depend on
 PLANT_FREE = ("retries", "retry_factor")  # nor these: they act only on a failed step
+# Keys added after atlases were first made: left out while at these values (the shapes
+# then are those of the rod before the key), so an atlas made before them still serves
+ADDED_KEYS = {"rod": {"stiffness_profile": [], "rest_curvature_profile": []}}
 MODEL_FILES = ("ur5/ur5.sdf", "clamp.sdf", "table.sdf", "scene.dmd.yaml")  # what is drawn
 HALF_ANGLE = 1.8  # rad about the clamp's tangent, each way; each sweep turns back where the
 # rod leaves the view (core.atlas.ViewCut). At 0.9 (the last atlas) the sector missed the
@@ -63,6 +66,10 @@ def scene_sections(s: Scenario) -> dict:
     for section, keys in (("robot", ROBOT_FREE), ("plant", PLANT_FREE)):
         for key in keys:
             data.get(section, {}).pop(key, None)
+    for section, added in ADDED_KEYS.items():
+        for key, unset in added.items():
+            if data.get(section, {}).get(key, unset) == unset:
+                data.get(section, {}).pop(key, None)
     return {k: data.get(k) for k in ATLAS_SECTIONS}
 
 

@@ -67,7 +67,8 @@ def add_elastic_rod(plant, rod, geo: RodGeometry, X_W_clamp) -> RodHandles:
             RevoluteJoint(f"rod_joint_{j}", joint_frame, bodies[j].body_frame(), [0, 0, 1])
         )
         actuator = plant.AddJointActuator(f"rod_stiffness_{j}", joint)
-        actuator.set_controller_gains(PdControllerGains(p=geo.stiffness, d=rod.damping))
+        k = float(np.broadcast_to(geo.stiffness, (geo.num_joints,))[j - 1])
+        actuator.set_controller_gains(PdControllerGains(p=k, d=rod.damping))
     return RodHandles(instance=instance, bodies=bodies, geometry=geo)
 
 
