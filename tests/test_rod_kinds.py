@@ -132,3 +132,82 @@ def test_an_atlas_made_before_the_profiles_serves_the_uniform_rod_not_a_profiled
     tapered = load_scenario(text=f"rod: {{{KINDS['taper']}}}")
     assert scene_sections(tapered)["rod"]["stiffness_profile"] == [[0.0, 1.0], [1.0, 0.3]]
     assert scene_hashes(tapered)["rod"] != scene_hashes(s)["rod"]
+
+
+# --- plastic bending ----------------------------------------------------------------------
+
+
+def test_a_joint_loaded_past_its_yield_moment_keeps_the_laws_residual_bend():
+    from drake_rodservo.core.plasticity import plastic_step, residual_bend
+
+    k, m_y, h = 1.5, 0.05, 0.05
+    for theta_max in (0.02, 0.05, 0.1, -0.08):  # k theta: 0.03 (below M_y), 0.075, 0.15, -0.12
+        theta_p, alpha = np.zeros(1), np.zeros(1)
+        for theta in np.linspace(0.0, theta_max, 400):  # loaded monotonically
+            theta_p, alpha = plastic_step([theta], theta_p, alpha, k, m_y, h)
+        kept = theta_p.copy()
+        theta_p, alpha = plastic_step(kept, theta_p, alpha, k, m_y, h)  # released: m = 0
+        np.testing.assert_allclose(theta_p, kept)
+        expected = residual_bend(theta_max, 0.0, k, m_y, h)
+        assert theta_p[0] == pytest.approx(expected, abs=1e-12)
+        if abs(k * theta_max) <= m_y:
+            assert theta_p[0] == 0.0  # below yield: none
+        else:
+            assert abs(theta_p[0]) > 0 and np.sign(theta_p[0]) == np.sign(theta_max)
+
+
+def test_the_plastic_rod_system_moves_its_rest_angles_by_the_law():
+    from drake_rodservo.core.plasticity import residual_bend
+    from drake_rodservo.sim.plastic import PlasticRod
+
+    k = np.array([1.5, 1.5, 3.0])
+    system = PlasticRod(k, np.zeros(3), yield_moment=0.05, hardening=0.05, period=0.002)
+    context = system.CreateDefaultContext()
+    theta = np.array([0.02, 0.1, -0.1])  # joint 0 below yield, 1 and 2 past it
+    system.state_port.FixValue(context, np.r_[theta, np.zeros(3)])
+    update = system.EvalUniquePeriodicDiscreteUpdate(context)
+    rest = np.array(update.get_vector(0).get_value())
+    expected = [residual_bend(t, 0.0, kj, 0.05, 0.05) for t, kj in zip(theta, k, strict=True)]
+    np.testing.assert_allclose(rest, expected, atol=1e-12)  # one step: the closed form
+    assert rest[0] == 0.0
+    context.SetDiscreteState(0, rest)
+    np.testing.assert_allclose(system.get_output_port().Eval(context), np.r_[rest, np.zeros(3)])
+
+
+@pytest.mark.slow
+def test_a_plastic_rod_bent_and_brought_back_keeps_a_bend_an_elastic_one_does_not():
+    from drake_rodservo.sim.motion import SceneRun
+    from drake_rodservo.sim.scene import build_scene
+
+    shapes = {}
+    for name, extra in (("elastic", ""), ("plastic", ", yield_stress: 2.4e6")):
+        s = load_scenario(text=f"rod: {{num_links: 20{extra}}}\ncamera: {{render_robot: "
+                          "false}\nrobot: {num_commands: 3}\n")  # fmt: skip
+        run = SceneRun.start(build_scene(s, with_camera=False))
+        start = np.array([*s.robot.start[:2], math.radians(s.robot.start[2])])
+        shapes[name, "start"] = np.asarray(run.output("true_centerline")).reshape(-1, 2)
+        run.move_to([0.42, 0.02, math.radians(120)], speed=0.05)  # bent hard
+        run.settle(0.5)
+        run.move_to(start, speed=0.05)  # and back
+        run.settle(1.0)
+        shapes[name, "back"] = np.asarray(run.output("true_centerline")).reshape(-1, 2)
+    elastic = np.linalg.norm(shapes["elastic", "back"] - shapes["elastic", "start"], axis=1)
+    plastic = np.linalg.norm(shapes["plastic", "back"] - shapes["plastic", "start"], axis=1)
+    assert elastic.max() < 1e-3, elastic.max()  # the elastic rod returns to its shape
+    assert plastic.max() > 5e-3, plastic.max()  # the plastic one keeps millimetres of it
+
+
+def test_the_rod_classes_draw_a_rod_per_task_and_leave_the_other_classes_as_they_were():
+    from drake_rodservo.app.benchmark import sample_tasks, task_scenario
+
+    s = load_scenario()
+    for cls, key in (("nonuniform", "stiffness_profile"), ("precurved", "rest_curvature_profile"),
+                     ("plastic", "yield_stress")):  # fmt: skip
+        tasks = sample_tasks(s, cls, 2, 21)
+        assert tasks == sample_tasks(s, cls, 2, 21)  # seeded
+        for task in tasks:
+            rod = task_scenario(s, task).rod
+            assert getattr(rod, key) == task["rod"][key] != getattr(s.rod, key)
+    # small's draws are untouched by the new classes (seed 13: the tasks before them)
+    assert sample_tasks(s, "small", 1, 13)[0]["start"] == (
+        0.47072087310026633, -0.1314297205029316, 90.0)  # fmt: skip

@@ -4,7 +4,17 @@ Task classes (grip moves of the held end, from a start to a target grip pose):
 
 - ``small``: 2-8 cm moves at the start's yaw (q = 2);
 - ``large``: 8-16 cm moves at the start's yaw (q = 2);
-- ``yaw``: 2-8 cm moves with the tool turned by 5-30 degrees (q = 3).
+- ``yaw``: 2-8 cm moves with the tool turned by 5-30 degrees (q = 3);
+- ``far``: 16-30 cm moves across folds; ``unreachable``: the tool turned for an x, y servo;
+- ``nonuniform`` and ``precurved`` (docs/RODS.md): small's moves on a rod drawn per task,
+  a taper of E I to a factor 0.3-0.7 at the held end or a section 2-5 x stiffer (its
+  centre at s / L 0.3-0.7, 0.15-0.25 long), or a rest curvature linear along the rod from
+  kappa_0 to kappa_1, each in [-6, 6] 1/m (``draw_rod``); ``plastic``: the same moves on
+  a rod that yields (rod.yield_stress 2-6 MPa, hardening 0.05). A plastic rod changes under
+  the servo: its target is recorded on a fresh rod driven straight from the start, and the
+  servo starts from a fresh rod at the start, so what it measures is whether the servo
+  reaches the shape that path left, along its own path (a rod bent otherwise may keep
+  another rest shape there: reached or not is the measurement, not a guarantee).
 
 Start and target lie in the workspace the rod allows (with margins: 1 cm inside the
 stretch limit, 4 cm outside the clamp clearance), the rod's static shape at both is in
@@ -56,7 +66,43 @@ CLASSES = {
     # the tool turned for an x, y servo (q = 2): a shape it cannot reach (fault case 2);
     # a success is a refusal before servoing (with an atlas), never a convergence
     "unreachable": dict(move=(0.02, 0.08), yaw_deg=(20.0, 40.0), servo_yaw=False),
+    # rods the paper left out, drawn per task (draw_rod; docs/RODS.md)
+    "nonuniform": dict(move=(0.02, 0.08), yaw_deg=(0.0, 0.0), rod="nonuniform"),
+    "precurved": dict(move=(0.02, 0.08), yaw_deg=(0.0, 0.0), rod="precurved"),
+    "plastic": dict(move=(0.02, 0.08), yaw_deg=(0.0, 0.0), rod="plastic"),
 }
+
+
+def draw_rod(kind: str, rng: np.random.Generator) -> dict:
+    """A rod's profile keys for a task of class `kind` (the module docstring's ranges)."""
+    if kind == "nonuniform":
+        if rng.uniform() < 0.5:
+            end = float(rng.uniform(0.3, 0.7))
+            return {"stiffness_profile": [[0.0, 1.0], [1.0, round(end, 4)]]}
+        factor, centre, width = (
+            rng.uniform(2.0, 5.0),
+            rng.uniform(0.3, 0.7),
+            rng.uniform(0.15, 0.25),
+        )
+        a, b = round(centre - width / 2, 4), round(centre + width / 2, 4)
+        f = round(float(factor), 4)
+        return {"stiffness_profile": [[0.0, 1.0], [a, 1.0], [a, f], [b, f], [b, 1.0], [1.0, 1.0]]}
+    if kind == "plastic":
+        return {"yield_stress": round(float(rng.uniform(2.0e6, 6.0e6)), 1)}
+    k0, k1 = (round(float(k), 4) for k in rng.uniform(-6.0, 6.0, 2))
+    return {"rest_curvature_profile": [[0.0, k0], [1.0, k1]]}
+
+
+def with_rod(s: Scenario, rod: dict | None) -> Scenario:
+    """s with a task's rod keys (None: s itself)."""
+    if not rod:
+        return s
+    s = copy.deepcopy(s)
+    for key, value in rod.items():
+        setattr(s.rod, key, value)
+    return validate(s)
+
+
 REFUSE = ("unreachable",)  # classes whose success is the refusal
 MAX_VOID_FRACTION = 0.2  # void tasks of a class replaced, at most this share of --tasks
 VIEW_MARGIN_PX = 20.0
@@ -91,12 +137,15 @@ class FullView:
         self.context = self.scene.diagram.CreateDefaultContext()
         self.params, self.basis = perception_params(s.perception), feature_basis(s.features)
 
-    def __call__(self, grip: tuple[float, float, float]) -> bool:
+    def __call__(self, grip: tuple[float, float, float], rod=None) -> bool:
+        """`rod`: another RodConfig of the same length and links (a task's profile)."""
         from drake_rodservo.core.servo import observe
         from drake_rodservo.sim.scene import rgb_frame, start_positions
 
         posed = copy.deepcopy(self.s)
         posed.robot.start = list(grip)
+        if rod is not None:
+            posed.rod = rod
         try:
             q_ur5, angles = start_positions(posed, self.scene.controller_plant, self.scene.rod)
         except ValueError:  # the arm cannot reach it, or the rod cannot take it
@@ -109,7 +158,7 @@ class FullView:
         obs = observe(rgb_frame(image), self.params, self.basis)
         if not obs.valid or obs.visible_fraction < 1.0:
             return False
-        geo = rod_geometry(self.s.rod)
+        geo = rod_geometry(posed.rod)
         base = np.array(self.s.rod.clamp_position)
         pts = chain_points(geo, angles, base, math.radians(self.s.rod.clamp_angle_deg))
         uv = project_to_image(self.s, np.c_[pts, np.full(len(pts), self.s.rod.height)])
@@ -132,6 +181,8 @@ def sample_tasks(s: Scenario, cls: str, count: int, seed: int) -> list[dict]:
     tangent = math.radians(s.rod.clamp_angle_deg)
     tasks, seen = [], FullView(s)
     while len(tasks) < count:
+        rod = draw_rod(spec["rod"], rng) if "rod" in spec else None
+        on = with_rod(s, rod)
         d = rng.uniform(0.15, s.rod.length - s.robot.stretch_margin - 0.01)
         a = tangent + rng.uniform(-0.7, 0.7)
         start_xy = clamp + d * np.array([math.cos(a), math.sin(a)])
@@ -148,11 +199,12 @@ def sample_tasks(s: Scenario, cls: str, count: int, seed: int) -> list[dict]:
             _inside(s, start_xy + f * (target_xy - start_xy)) for f in np.linspace(0, 1, 11)
         ):
             continue
-        if not (rod_in_view(s, start) and rod_in_view(s, target)):
+        if not (rod_in_view(on, start) and rod_in_view(on, target)):
             continue
-        if not (seen(start) and seen(target)):
+        if not (seen(start, on.rod) and seen(target, on.rod)):
             continue
-        tasks.append({"class": cls, "index": len(tasks), "start": start, "target": target})
+        task = {"class": cls, "index": len(tasks), "start": start, "target": target}
+        tasks.append({**task, "rod": rod} if rod else task)
     return tasks
 
 
@@ -161,6 +213,8 @@ def task_scenario(base: Scenario, task: dict) -> Scenario:
     s.robot.start = list(task["start"])
     s.task.target = list(task["target"])
     s.task.name = f"{task['class']}_{task['index']:03d}"
+    for key, value in (task.get("rod") or {}).items():  # the task's own rod
+        setattr(s.rod, key, value)
     if CLASSES[task["class"]]["yaw_deg"][1] > 0 and CLASSES[task["class"]].get("servo_yaw", True):
         s.robot.num_commands = 3
     return validate(s)
@@ -183,7 +237,8 @@ def run_task(job: dict) -> dict:
         end = _failed_end(e)
         return {**result, **end, "void": end["end_reason"] != "task_failed"}
     try:
-        if job.get("atlas") is not None:
+        if job.get("atlas") is not None and not job["task"].get("rod"):  # (an atlas is of
+            # the scenario's rod: a task on a rod of its own servos without it)
             from drake_rodservo.run.atlas import UnreachableTargetError, guided_servo
 
             try:

@@ -103,6 +103,8 @@ RANGES = {
     "babbling.steps": (0, 1000),
     "babbling.amplitude": (0.0, 0.02),
     "babbling.yaw_amplitude_deg": (0.0, 10.0),
+    "rod.yield_stress": (0.0, 1e10),
+    "rod.hardening": (0.0, 10.0),
     "gain.lambda0": (1e-6, 1e4),
     "gain.d": (0.0, 10.0),
     "gain.eps": (1e-9, 1e4),

@@ -62,6 +62,12 @@ class RodConfig:
     rest_curvature_profile: list[list[float]] = field(default_factory=list)
     """The unloaded rod's curvature along it: [s / L, kappa (1/m)] knots as
     stiffness_profile's; empty: the uniform rest_curvature."""
+    yield_stress: float = 0.0
+    """Pa; > 0 makes the rod plastic (sim.plastic, core.plasticity): a joint whose moment
+    passes the yield moment sigma_y I / c keeps part of its bend; 0: elastic."""
+    hardening: float = 0.05
+    """A plastic rod's linear hardening: the yield moment grows by this times k per radian
+    of plastic rotation."""
     clamp_position: list[float] = field(default_factory=lambda: [0.55, -0.30])
     """Fixed end (x, y) in the world frame."""
     clamp_angle_deg: float = 90.0

@@ -320,9 +320,21 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
     plant.SetDefaultPositions(ur5, q_ur5)
     plant.SetDefaultPositions(rod.instance, rod_angles)
 
-    rest = np.concatenate([rod.geometry.rest_angles, np.zeros(rod.geometry.num_joints)])
-    rod_target = builder.AddSystem(ConstantVectorSource(rest))
-    builder.Connect(rod_target.get_output_port(), plant.get_desired_state_input_port(rod.instance))
+    if s.rod.yield_stress > 0:  # a plastic rod: its rest angles move (sim.plastic)
+        from drake_rodservo.core.plasticity import yield_moment
+        from drake_rodservo.sim.plastic import PlasticRod
+
+        plastic = builder.AddSystem(PlasticRod(
+            rod.geometry.stiffness, rod.geometry.rest_angles,
+            yield_moment(s.rod.yield_stress, s.rod.diameter), s.rod.hardening,
+            s.plant.time_step))  # fmt: skip
+        builder.Connect(plant.get_state_output_port(rod.instance), plastic.state_port)
+        builder.Connect(plastic.get_output_port(), plant.get_desired_state_input_port(rod.instance))
+    else:
+        rest = np.concatenate([rod.geometry.rest_angles, np.zeros(rod.geometry.num_joints)])
+        rod_target = builder.AddSystem(ConstantVectorSource(rest))
+        builder.Connect(rod_target.get_output_port(),
+                        plant.get_desired_state_input_port(rod.instance))  # fmt: skip
 
     diff_ik = builder.AddSystem(
         DifferentialInverseKinematicsIntegrator(

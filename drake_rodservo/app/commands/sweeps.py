@@ -195,9 +195,12 @@ def register(sub) -> None:
     )
     bm.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: default)")
     bm.add_argument("--class", dest="classes", nargs="+", default=["small", "large", "yaw"],
-                    choices=["small", "large", "yaw", "far", "unreachable"],
+                    choices=["small", "large", "yaw", "far", "unreachable", "nonuniform",
+                             "precurved", "plastic"],
                     help="task classes (far: 16-30 cm moves; unreachable: the tool turned "
-                    "20-40 deg for the x, y servo, a success is a refusal)")  # fmt: skip
+                    "20-40 deg for the x, y servo, a success is a refusal; nonuniform, "
+                    "precurved, plastic: small's moves on a rod drawn per task, "
+                    "docs/RODS.md, without an atlas)")  # fmt: skip
     bm.add_argument("--atlas", type=Path, default=None,
                     help="an atlas (`rodservo explore`): judge each target before servoing, "
                     "guide the reachable ones")  # fmt: skip
