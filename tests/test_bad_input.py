@@ -179,7 +179,10 @@ def test_a_robot_too_weak_to_reach_the_target_is_reported_not_servoed(tmp_path, 
 )
 def test_a_signal_keeps_the_results_and_exits_128_plus_its_number(tmp_path, signum, code, name):
     scenario = tmp_path / "s.yaml"
-    scenario.write_text("camera: {width: 320, height: 240}\nperception: {opening_kernel: 1}\n")
+    # a hold far longer than the wait for the first progress line: under load the run
+    # once ended (converged) before the signal was sent
+    scenario.write_text("camera: {width: 320, height: 240}\nperception: {opening_kernel: 1}\n"
+                        "controller: {hold_steps: 3000}\n")  # fmt: skip
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     # SIGINT at its default in the child: a test runner started in the background by a

@@ -41,7 +41,8 @@ def sessions():
                 pass
 
 
-def _start_benchmark(tmp_path, sessions):
+def _start_benchmark(tmp_path, sessions, computing: float = 2.0):
+    tmp_path.mkdir(parents=True, exist_ok=True)
     scenario = tmp_path / "s.yaml"
     scenario.write_text(SMALL)
     proc = subprocess.Popen(
@@ -55,8 +56,18 @@ def _start_benchmark(tmp_path, sessions):
     deadline = time.time() + 60
     while len(_session(proc.pid)) < 3 and time.time() < deadline:  # parent and 2 workers
         time.sleep(0.2)
-    time.sleep(2.0)  # the workers are computing
+    time.sleep(computing)  # the workers are computing (0: still starting)
     return proc
+
+
+def test_ctrl_c_while_the_workers_start_gives_no_traceback(tmp_path, sessions):
+    """A Ctrl-C as soon as the workers exist, before they import anything: 2 of 4 such
+    runs printed a worker's KeyboardInterrupt traceback (io.signals.spawning fixed it)."""
+    for trial in range(3):
+        proc = _start_benchmark(tmp_path / str(trial), sessions, computing=0.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, stderr = proc.communicate(timeout=60)
+        assert proc.returncode == 130 and "Traceback" not in stderr, stderr[-2000:]
 
 
 def _gone(sid: int, seconds: float = 10.0) -> bool:

@@ -30,7 +30,7 @@ from pathlib import Path
 from drake_rodservo import __version__
 from drake_rodservo.io.outputs import write_text
 from drake_rodservo.io.progress import Progress
-from drake_rodservo.io.signals import worker_init
+from drake_rodservo.io.signals import spawning, worker_init
 
 
 def default_workers() -> int:
@@ -239,7 +239,8 @@ def map_tasks(
         if cache is not None:
             cache.mkdir(parents=True, exist_ok=True)
         with executor(workers, dask) as pool:
-            futures = {pool.submit(_timed, fn, tasks[i]): (i, path) for i, path in todo}
+            with spawning():  # a Ctrl-C while the workers start: to the parent alone
+                futures = {pool.submit(_timed, fn, tasks[i]): (i, path) for i, path in todo}
             for future in cf.as_completed(futures):
                 i, path = futures[future]
                 results[i], times[i] = future.result()

@@ -96,6 +96,22 @@ def check() -> None:
         raise Interrupted(signum)
 
 
+@contextmanager
+def spawning():
+    """Start worker processes inside this block: SIGINT and SIGHUP are blocked in the
+    calling thread meanwhile, and a child inherits that mask through fork and exec, so a
+    Ctrl-C that reaches the process group while a worker is still starting (before
+    worker_init ignores it) no longer raises KeyboardInterrupt in its bootstrap (a
+    traceback on stderr, measured under load). The parent gets a signal that arrived
+    meanwhile when the block ends: none is lost."""
+    which = {signal.SIGINT, signal.SIGHUP}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, which)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 def worker_init() -> None:
     """For a worker process of a pool: leave SIGINT and SIGHUP to the parent (a terminal
     sends them to the whole process group) and die when the parent dies (Linux)."""
