@@ -169,6 +169,11 @@ def test_a_robot_too_weak_to_reach_the_target_is_reported_not_servoed(tmp_path, 
 
 
 @pytest.mark.slow
+def _default_signals() -> None:
+    for which in (signal.SIGINT, signal.SIGHUP):
+        signal.signal(which, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize(
     ("signum", "code", "name"),
     [
@@ -179,18 +184,20 @@ def test_a_robot_too_weak_to_reach_the_target_is_reported_not_servoed(tmp_path, 
 )
 def test_a_signal_keeps_the_results_and_exits_128_plus_its_number(tmp_path, signum, code, name):
     scenario = tmp_path / "s.yaml"
-    # a hold far longer than the wait for the first progress line: under load the run
-    # once ended (converged) before the signal was sent
+    # a hold far longer than the wait for the first progress line, so the run is still
+    # going when the signal comes
     scenario.write_text("camera: {width: 320, height: 240}\nperception: {opening_kernel: 1}\n"
                         "controller: {hold_steps: 3000}\n")  # fmt: skip
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    # SIGINT at its default in the child: a test runner started in the background by a
-    # shell without job control inherits it ignored, and so would the run (measured)
+    # SIGINT and SIGHUP at their defaults in the child: a test runner started in the
+    # background by a shell without job control inherits SIGINT ignored, one under nohup
+    # SIGHUP, and so would the run (both measured: the run then ignores the signal, as a
+    # nohup'd run should)
     proc = subprocess.Popen(
         [sys.executable, "-m", "drake_rodservo.app.cli", "run", str(scenario), "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        preexec_fn=_default_signals,
     )  # fmt: skip
     deadline = time.time() + 120
     for line in proc.stderr:  # progress lines once a second while servoing
