@@ -95,8 +95,12 @@ class EndRules:
         return self.get(x, "holding") > 0
 
     def reason(self, x) -> str | None:
-        code = int(self.get(x, "code"))
-        return None if code == NOT_ENDED else END_REASONS[code]
+        return self.reason_of(self.get(x, "code"))
+
+    @staticmethod
+    def reason_of(code: float) -> str | None:
+        """The end reason of an end code (None: not ended)."""
+        return None if int(code) == NOT_ENDED else END_REASONS[int(code)]
 
     def update(
         self, x, error_px: float, valid: bool, clipped: bool, probing: bool = False

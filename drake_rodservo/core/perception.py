@@ -753,8 +753,9 @@ def rod_colors(image: np.ndarray, seed, tolerance=COLOR_TOLERANCE) -> RodColors:
     rod's gives the thresholds (``seed`` says which).
     Raises PerceptionError when the seed is off the image, or when neither it nor any
     neighbour grows a rod-sized region (the seed is not on a rod, or on the background)."""
+    raw = _hsv(as_rgb(image))  # once: a neighbour's try would convert the image again
     try:
-        return _rod_colors_at(image, seed, tolerance)
+        return _rod_colors_at(image, seed, tolerance, raw)
     except PerceptionError as first:
         if "outside the" in str(first):
             raise
@@ -767,21 +768,21 @@ def rod_colors(image: np.ndarray, seed, tolerance=COLOR_TOLERANCE) -> RodColors:
         for a, b in zip(du[ring][order], dv[ring][order], strict=True):
             if 0 <= u + a < w and 0 <= v + b < h:
                 try:
-                    found = _rod_colors_at(image, (u + a, v + b), tolerance)
+                    found = _rod_colors_at(image, (u + a, v + b), tolerance, raw)
                 except PerceptionError:
                     continue
                 return replace(found, seed=(int(u + a), int(v + b)))
         raise PerceptionError(f"{first}; nor does any pixel within {r} px of it") from first
 
 
-def _rod_colors_at(image: np.ndarray, seed, tolerance) -> RodColors:
-    """rod_colors at exactly `seed`."""
+def _rod_colors_at(image: np.ndarray, seed, tolerance, raw: np.ndarray) -> RodColors:
+    """rod_colors at exactly `seed`; `raw`: the image's HSV (_hsv)."""
     rgb = as_rgb(image)
     h, w = rgb.shape[:2]
     u, v = (int(round(x)) for x in np.asarray(seed, dtype=float))
     if not (0 <= u < w and 0 <= v < h):
         raise PerceptionError(f"color seed ({u}, {v}) is outside the {w} x {h} image")
-    hsv = _hsv(rgb)
+    hsv = raw
     # Hue is a circle (0 = 180, red): grow and measure it turned by half a turn when the
     # seed is reddish, so that a red rod's hues do not split across 0 / 180.
     turn = 90 if min(_seed_colour(hsv, u, v)[0], 180 - _seed_colour(hsv, u, v)[0]) < 30 else 0
@@ -823,7 +824,7 @@ def _rod_colors_at(image: np.ndarray, seed, tolerance) -> RodColors:
         lower[0], upper[0] = 0, 180
     else:  # a coloured rod: its highlights are bright and paler (less saturated)
         lower[1], upper[2] = min(lower[1], HIGHLIGHT_SATURATION), 255
-    inside = int(np.count_nonzero(_in_range(_hsv(rgb), lower, upper)))
+    inside = int(np.count_nonzero(_in_range(raw, lower, upper)))
     if inside > MAX_MASK_FRACTION * h * w:
         raise PerceptionError(
             f"color seed ({u}, {v}): the colours learned there, H {lower[0]}-{upper[0]}, S "

@@ -776,7 +776,10 @@ class ServoSupervisor(LeafSystem):
     def end_reason(self, root_context) -> str | None:
         """Why the run ended (core.end_rules.END_REASONS), or None while it goes on."""
         context = self.GetMyContextFromRoot(root_context)
-        return self._rules(context).reason(self._end.get(context))
+        # the monitor asks at every plant step: the end code's own group, not the whole
+        return EndRules.reason_of(
+            context.get_discrete_state(self._end.index("end_code")).get_value()[0]
+        )
 
     def end_message(self, root_context) -> str:
         context = self.GetMyContextFromRoot(root_context)
