@@ -399,3 +399,23 @@ def test_an_exception_inside_the_run_stops_the_arm_and_reaches_the_caller(rig_fi
     assert sum(c[1] == "servoL" for c in rtde_control.CALLS) >= 10
     assert _stopped_after(rtde_control.CALLS)
     assert not station.driver._streamer.thread.is_alive()
+
+
+def test_in_speedl_mode_a_fault_stops_the_velocity_from_the_thread_at_once(fake_rtde, scenario):
+    """A speedL velocity persists (servoL's target only holds): on a fault the streaming
+    thread sends speedStop itself, before the runner's stop()."""
+    rtde_control, rtde_receive = fake_rtde
+    driver, context, _ = _driver(fake_rtde, scenario, mode="speedL")
+    try:
+        _hand(driver, context, [0.502, 0.061])
+        assert _wait(lambda: driver.commands_sent >= 3) < 2.0
+        rtde_receive.ARM.emergency_stop = True
+        assert _wait(lambda: driver.fault == "emergency_stop") < driver.params.period
+        assert _wait(lambda: not driver._streamer.thread.is_alive()) < 1.0
+        names = [c[1] for c in rtde_control.CALLS]
+        assert "speedStop" in names and "stopScript" not in names  # the thread's, alone
+        last_speed = max(i for i, n in enumerate(names) if n == "speedL")
+        assert names.index("speedStop") > last_speed
+    finally:
+        driver.stop()
+    assert _stopped_after(rtde_control.CALLS, "speedL", "speedStop")

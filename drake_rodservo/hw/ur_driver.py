@@ -113,6 +113,12 @@ class _Streamer:
                 c.waitPeriod(t0)
         except Exception as e:  # the driver library failed: the connection, for the run
             self.set_fault("connection_lost", f"ur_rtde: {type(e).__name__}: {e}")
+        finally:
+            if p.mode == "speedL" and self.fault != "none":
+                try:  # a velocity persists: stop it now, not at the runner's stop()
+                    c.speedStop(2.0)
+                except Exception:  # noqa: BLE001 (the connection may be gone; stop() tries again)
+                    pass
         return None
 
     def _send(self, target) -> bool:
