@@ -107,6 +107,12 @@ class Centerline:
 
 def as_rgb(image: np.ndarray) -> np.ndarray:
     """Validate an (H, W, 3 or 4) uint8 RGB(A) image and return its RGB view."""
+    return as_pixels(image)[:, :, :3]
+
+
+def as_pixels(image: np.ndarray) -> np.ndarray:
+    """Validate an (H, W, 3 or 4) uint8 RGB(A) image and return it as it is (RGBA kept:
+    OpenCV converts its colour without the copy an RGB view of it would cost)."""
     if not isinstance(image, np.ndarray):
         raise PerceptionError(f"image: expected a numpy array, got {type(image).__name__}")
     if image.dtype != np.uint8:
@@ -121,7 +127,7 @@ def as_rgb(image: np.ndarray) -> np.ndarray:
             f"image: {w} x {h} is {h * w / 1e6:.1f} megapixels, more than the "
             f"{MAX_PIXELS / 1e6:.0f} allowed; downscale it first"
         )
-    return image[:, :, :3]
+    return image
 
 
 def _in_range(hsv: np.ndarray, lower, upper) -> np.ndarray:
@@ -141,8 +147,20 @@ def hsv_inside(hsv, lower, upper) -> bool:
     return hue and lower[1] <= s <= upper[1] and lower[2] <= v <= upper[2]
 
 
-def _hsv(rgb: np.ndarray) -> np.ndarray:
-    return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
+def _hsv(pixels: np.ndarray) -> np.ndarray:
+    """HSV of RGB or RGBA pixels (alpha ignored); a window of an image is read in place."""
+    if pixels.strides[-1] != 1 or pixels.strides[-2] != pixels.shape[-1]:
+        pixels = np.ascontiguousarray(pixels)  # an RGB view of RGBA, or a strided view
+    return cv2.cvtColor(pixels, cv2.COLOR_RGB2HSV)
+
+
+def _coarse_hsv(pixels: np.ndarray) -> np.ndarray:
+    """HSV of every COARSE-th pixel of each COARSE-th row. RGBA pixels are gathered as one
+    32-bit word each (a tenth of the cost of gathering their three colour bytes)."""
+    if pixels.shape[2] == 4 and pixels.strides[1:] == (4, 1) and pixels.strides[0] % 4 == 0:
+        words = pixels.view(np.uint32)[::COARSE, ::COARSE]
+        return cv2.cvtColor(words.copy().view(np.uint8), cv2.COLOR_RGB2HSV)
+    return _hsv(pixels[::COARSE, ::COARSE])
 
 
 COARSE = 4  # the region of interest and the marker are found on a 1/4-scale image
@@ -215,19 +233,20 @@ class RodMask:
 def rod_mask(rgb: np.ndarray, coarse_hsv: np.ndarray, params: PerceptionParams) -> RodMask:
     """Binary rod mask over the rod's region of interest, its blobs and what was dropped."""
     coarse = _in_range(coarse_hsv, params.rod_hsv_lower, params.rod_hsv_upper)
-    if not coarse.any():
+    found = cv2.countNonZero(coarse)
+    if not found:
         raise PerceptionError("no rod-coloured pixels in the image (check the HSV thresholds)")
-    fraction = np.count_nonzero(coarse) / coarse.size
+    fraction = found / coarse.size
     if fraction > MAX_MASK_FRACTION:
         raise PerceptionError(
             f"{100 * fraction:.0f} % of the image is rod-coloured: that is not a rod (check the "
             "HSV thresholds, or other objects of the rod's colour in view, such as a rendered "
             "robot arm)"
         )
-    rows, cols = np.nonzero(coarse)
+    x, y, w, h = cv2.boundingRect(coarse)  # of the rod-coloured pixels
     m = params.roi_margin
-    v0, v1 = max(COARSE * rows.min() - m, 0), min(COARSE * rows.max() + m, rgb.shape[0])
-    u0, u1 = max(COARSE * cols.min() - m, 0), min(COARSE * cols.max() + m, rgb.shape[1])
+    v0, v1 = max(COARSE * y - m, 0), min(COARSE * (y + h - 1) + m, rgb.shape[0])
+    u0, u1 = max(COARSE * x - m, 0), min(COARSE * (x + w - 1) + m, rgb.shape[1])
     mask = _in_range(_hsv(rgb[v0:v1, u0:u1]), params.rod_hsv_lower, params.rod_hsv_upper)
     if params.closing_kernel > 1:  # fill a highlight's streak before specks are removed
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (params.closing_kernel,) * 2)
@@ -236,19 +255,20 @@ def rod_mask(rgb: np.ndarray, coarse_hsv: np.ndarray, params: PerceptionParams) 
     if k > 1:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    count, labels = cv2.connectedComponents(mask, connectivity=8)  # stats: 6x the cost
     if count < 2:
         raise PerceptionError("the rod mask is empty after the morphological opening")
     # Keep the largest blob and those nearly as large (a rod cut by a small gap).
-    areas = stats[:, cv2.CC_STAT_AREA].copy()
+    areas = np.bincount(labels.reshape(-1), minlength=count)
     areas[0] = 0
     kept = np.nonzero(areas >= 0.05 * areas.max())[0]
     kept = kept[kept > 0]
     dropped = int(areas[1:].sum() - areas[kept].sum())
-    keep = np.zeros(count, np.uint8)
-    keep[kept] = 255
-    return RodMask(keep[labels], np.array([u0, v0], float),
-                   labels, kept, areas, dropped)  # fmt: skip
+    if len(kept) < count - 1:  # else every blob is kept: the mask as it is
+        keep = np.zeros(count, np.uint8)
+        keep[kept] = 255
+        mask = keep[labels]
+    return RodMask(mask, np.array([u0, v0], float), labels, kept, areas, dropped)
 
 
 def _skeleton_graph(mask: np.ndarray, max_gap: float):
@@ -259,10 +279,10 @@ def _skeleton_graph(mask: np.ndarray, max_gap: float):
     x, y, w, h = cv2.boundingRect(mask)
     x0, y0 = max(x - 1, 0), max(y - 1, 0)
     box = np.s_[y0 : min(y + h + 1, mask.shape[0]), x0 : min(x + w + 1, mask.shape[1])]
-    rows, cols = np.nonzero(cv2.ximgproc.thinning(mask[box]))
-    pixels = np.c_[cols + x0, rows + y0].astype(float)
-    if len(pixels) < 2:
+    skeleton = cv2.findNonZero(cv2.ximgproc.thinning(mask[box]))  # (K, 1, 2) u, v; row-major
+    if skeleton is None or len(skeleton) < 2:
         raise PerceptionError("the rod skeleton has fewer than 2 pixels")
+    pixels = (skeleton.reshape(-1, 2) + (x0, y0)).astype(float)
     tree = cKDTree(pixels)
     pairs = tree.query_pairs(max_gap, output_type="ndarray")  # max_gap >= 1.5
     weights = np.linalg.norm(pixels[pairs[:, 0]] - pixels[pairs[:, 1]], axis=1)
@@ -365,8 +385,8 @@ def extract_centerline(
     measured over it; without it, over the guide's own length, which would let a
     completion's error in the hidden length feed back into the next frame's rho.
     """
-    rgb = as_rgb(image)
-    coarse_hsv = _hsv(rgb[::COARSE, ::COARSE])
+    rgb = as_pixels(image)
+    coarse_hsv = _coarse_hsv(rgb)
     rm = rod_mask(rgb, coarse_hsv, params)
     mask, offset = rm.mask, rm.offset
     pixels, tree, graph = _skeleton_graph(mask, params.max_gap)
@@ -845,8 +865,8 @@ def held_end_seed(image: np.ndarray, params: PerceptionParams) -> np.ndarray:
     radius farther along its blob (off the rod's very end). A grey or black rod, beside a
     grey gripper, cannot be told this way: give the pixel (``perception.color_at``).
     Raises PerceptionError when there is no marker or no such pixel."""
-    rgb = as_rgb(image)
-    candidates = marker_candidates(rgb, _hsv(rgb[::COARSE, ::COARSE]), params)
+    rgb = as_pixels(image)
+    candidates = marker_candidates(rgb, _coarse_hsv(rgb), params)
     if not candidates:
         raise PerceptionError(
             "color auto: no marker in view to find the rod's held end next to; give a pixel "
@@ -917,7 +937,7 @@ def view_check(image: np.ndarray, params: PerceptionParams, path: np.ndarray) ->
     """Whether the rod whose skeleton path (M, 2, pixels) was extracted from `image` is all
     there: an end of the path at the image's edge (within BORDER_PX), or skeleton pixels of
     the rod off the path (a self-crossing: the path short-cuts the loop)."""
-    rgb = as_rgb(image)
+    rgb = as_pixels(image)
     h, w = rgb.shape[:2]
     path = np.asarray(path, dtype=float)
     border = None
@@ -925,7 +945,7 @@ def view_check(image: np.ndarray, params: PerceptionParams, path: np.ndarray) ->
         if min(end[0], end[1], w - 1 - end[0], h - 1 - end[1]) <= BORDER_PX:
             border = end
             break
-    rm = rod_mask(rgb, _hsv(rgb[::COARSE, ::COARSE]), params)
+    rm = rod_mask(rgb, _coarse_hsv(rgb), params)
     pixels, tree, _ = _skeleton_graph(rm.mask, params.max_gap)
     near = cKDTree(path - rm.offset).query(pixels)[0]
     return ViewCheck(border, int(np.count_nonzero(near > 2.0)))
