@@ -236,6 +236,7 @@ def run_task(job: dict) -> dict:
     except Exception as e:  # not posed: void, unless a bug
         end = _failed_end(e)
         return {**result, **end, "void": end["end_reason"] != "task_failed"}
+    result["target_settle_s"] = target.settled_s  # until the rod rested at the target pose
     try:
         if job.get("atlas") is not None and not job["task"].get("rod"):  # (an atlas is of
             # the scenario's rod: a task on a rod of its own servos without it)

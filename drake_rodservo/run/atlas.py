@@ -286,7 +286,7 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
         with_learned_colors,
     )
     from drake_rodservo.sim.closed_loop import build_closed_loop
-    from drake_rodservo.sim.motion import SceneRun, UnreachableGripError
+    from drake_rodservo.sim.motion import RodNotAtRestError, SceneRun, UnreachableGripError
     from drake_rodservo.sim.scene import build_scene, rgb_frame
 
     s = with_learned_colors(s)
@@ -337,7 +337,10 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
                     run.move_to(end[:q], speed=0.05)
             except UnreachableGripError:  # outside the workspace or the arm's reach
                 pass
-        run.settle(0.5)
+        try:  # the servo starts from rest (the estimator's model is quasi-static)
+            run.settle_to_rest(0.5)
+        except RodNotAtRestError:
+            pass  # still moving after the longest settle: servo from where it is
         guided = copy.deepcopy(s)
         x, y, yaw = end
         guided.robot.start = [float(x), float(y), math.degrees(yaw)]

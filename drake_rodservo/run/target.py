@@ -28,6 +28,7 @@ class Target:
     # a target from an image (task.target_image: no grip pose made it here)
     image: np.ndarray  # RGB frame
     reached: np.ndarray  # x, y (m), yaw (rad) the gripper actually reached
+    settled_s: float | None = None  # s held at the grip pose until the rod came to rest
 
 
 class GripNotReachedError(ValueError):
@@ -134,7 +135,9 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
     The tool turns to the target's yaw even when the servo commands only x, y, so a target
     of another yaw is a shape the servo cannot reach (fault case 2). The rod follows the
     motion in the simulation, so the target shape is the one the rod reaches from its start
-    shape. Raises UnreachableGripError (sim.motion) for a pose the rod does not allow,
+    shape, kept once the rod is at rest there (``SceneRun.settle_to_rest``, at least
+    `settle` s; RodNotAtRestError, a SimulationError, if it never is). Raises
+    UnreachableGripError (sim.motion) for a pose the rod does not allow,
     GripNotReachedError when the gripper did not get there (1 mm, 1 degree) and
     PerceptionError when the target image holds no usable rod.
 
@@ -155,7 +158,7 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
             try:
                 run = SceneRun.start(build_scene(recorder))
                 run.move_to([x, y, np.radians(yaw_deg)], speed=factor * speed)
-                run.settle(settle)
+                settled = run.settle_to_rest(settle)  # s*: a shape the pose holds
                 break
             except SimulationError as e:
                 if i + 1 == len(RETRY_SPEEDS):
@@ -172,4 +175,4 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
     check_reached(goal, reached)
     if not obs.valid:
         raise PerceptionError(f"the target image holds no usable rod: {obs.message}")
-    return Target(goal, obs.features, obs.centerline, obs.rho, true, image, reached)
+    return Target(goal, obs.features, obs.centerline, obs.rho, true, image, reached, settled)

@@ -24,6 +24,15 @@ class SimulationError(RuntimeError):
     """The physics failed (Drake's solver did not converge); the message says where."""
 
 
+class RodNotAtRestError(SimulationError):
+    """The rod still moved after the longest settle (``SceneRun.settle_to_rest``)."""
+
+
+REST_STEP_S = 0.25  # the rod is at rest when no point of it moved farther than
+REST_TOLERANCE_M = 5e-5  # this over the last REST_STEP_S (0.2 mm/s)
+MAX_REST_S = 20.0  # the longest settle: a rod still moving then is not at rest
+
+
 def _step_to(simulator, time: float) -> None:
     simulator.AdvanceTo(time)  # (the one call a test replaces to inject a solver failure)
 
@@ -188,6 +197,39 @@ class SceneRun:
 
     def settle(self, duration: float = 1.0) -> None:
         self.advance(duration)
+
+    def settle_to_rest(self, duration: float = 1.0, tolerance_m: float = REST_TOLERANCE_M,
+                       max_duration: float = MAX_REST_S) -> float:  # fmt: skip
+        """Hold the command `duration` s and on, in REST_STEP_S steps, until no point of the
+        rod's true centerline moved farther than `tolerance_m` over the last step (the last
+        step of `duration` counts: a rod at rest by then is held exactly `duration`).
+        Returns the seconds held. Near a fold the rod's slowest mode takes seconds to die
+        out (seed 13's far 18 still moved 10 mm after 1 s, 36 mm in all): a shape kept
+        before is one no grip pose holds. Raises RodNotAtRestError when the rod still
+        moves after `max_duration` s."""
+        t0 = self.time
+        t_end = t0 + max(duration, REST_STEP_S)
+
+        def shape():
+            return np.asarray(self.output("true_centerline"), dtype=float).reshape(-1, 2)
+
+        self._advance_until(t_end - REST_STEP_S)
+        before = shape()
+        self._advance_until(t_end)
+        while (moved := float(np.linalg.norm(shape() - before, axis=1).max())) > tolerance_m:
+            if self.time - t0 >= max_duration:
+                raise RodNotAtRestError(
+                    f"the rod still moves {1e3 * moved:.2f} mm per {REST_STEP_S} s after "
+                    f"{self.time - t0:.1f} s at the grip pose {self.command.round(4)} (more "
+                    f"than {1e3 * tolerance_m:.2f} mm): it does not come to rest there"
+                )
+            before = shape()
+            self._advance_until(self.time + REST_STEP_S)
+        return self.time - t0
+
+    def _advance_until(self, time: float) -> None:
+        advance_to(self.simulator, time, f"commanding the grip pose {self.command.round(4)}",
+                   self.retry)  # fmt: skip
 
 
 def check_reachable(scene: Scene, r: np.ndarray) -> None:
