@@ -329,7 +329,8 @@ def _pieces(pixels: np.ndarray, graph, min_pixels: int = 8) -> list[np.ndarray]:
 
 
 def _arc(path: np.ndarray) -> np.ndarray:
-    return np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    return np.concatenate(([0.0], np.cumsum(steps)))
 
 
 def farthest_point_sampling(path: np.ndarray, count: int) -> np.ndarray:
@@ -444,9 +445,9 @@ def extract_centerline(
     known = length is not None  # given, or the guide's
     if params.sampling == "uniform":
         rho = np.linspace(0.0, 1.0, params.num_points)
-        points = np.c_[
-            np.interp(rho * arc[-1], arc, path[:, 0]), np.interp(rho * arc[-1], arc, path[:, 1])
-        ]
+        points = np.column_stack(
+            (np.interp(rho * arc[-1], arc, path[:, 0]), np.interp(rho * arc[-1], arc, path[:, 1]))
+        )
         return Centerline(points, rho, marker, path, rm.dropped_px, coverage_known=known,
                           length_px=float(arc[-1]))  # fmt: skip
     idx = farthest_point_sampling(path, params.num_points)
@@ -689,17 +690,20 @@ def refine_ends(
     width of the axis) divided by the rod width is a sub-pixel estimate of the missing
     length, far steadier than the skeleton's last pixel.
     """
-    rows, cols = np.nonzero(mask)
-    pixels = np.c_[cols, rows] + offset
     if width is None:
-        width = len(pixels) / max(_arc(path)[-1], 1.0)
+        width = cv2.countNonZero(mask) / max(_arc(path)[-1], 1.0)
+    reach = int(np.ceil(3.2 * width)) + 1  # the pixels that count lie within 3.2 widths
     out = []
     for end, at_end, wanted in ((path[0], False, ends[0]), (path[-1], True, ends[1])):
         if not wanted:
             out.append(np.empty((0, 2)))
             continue
         t = _tangent(path, at_end)
-        rel = pixels - end
+        u, v = (int(np.floor(c)) for c in end - offset)
+        u0, v0 = max(u - reach, 0), max(v - reach, 0)
+        found = cv2.findNonZero(mask[v0 : max(v + reach + 1, 0), u0 : max(u + reach + 1, 0)])
+        near = np.zeros((0, 2)) if found is None else found.reshape(-1, 2) + (u0, v0)
+        rel = (near + offset) - end
         along, across = rel @ t, rel @ np.array([-t[1], t[0]])
         beyond = (along > 0) & (along < 3 * width) & (np.abs(across) <= width)
         out.append((end + t * (np.count_nonzero(beyond) / width))[None, :])
@@ -714,7 +718,7 @@ def smooth_path(path: np.ndarray, sigma: float) -> np.ndarray:
     """
     arc = _arc(path)
     s = np.linspace(0.0, arc[-1], max(int(np.ceil(arc[-1])) + 1, 2))
-    dense = np.c_[np.interp(s, arc, path[:, 0]), np.interp(s, arc, path[:, 1])]
+    dense = np.column_stack((np.interp(s, arc, path[:, 0]), np.interp(s, arc, path[:, 1])))
     return gaussian_filter1d(dense, sigma, axis=0, mode="nearest")
 
 
