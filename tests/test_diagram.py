@@ -83,13 +83,13 @@ def test_a_default_context_starts_the_loop_as_the_explicit_start_state_does():
     np.testing.assert_allclose(logs[0], logs[1], atol=1e-6)
 
 
-def test_the_readme_snippet_builds_the_systems():
-    """The README's 'Build your own diagram' code runs as written."""
+def test_the_method_snippet_builds_the_systems():
+    """METHOD.md's 'Build your own diagram' code runs as written."""
     import re
     from pathlib import Path
 
-    readme = (Path(__file__).parents[1] / "README.md").read_text()
-    section = readme[readme.index("## Build your own diagram") :]
+    method = (Path(__file__).parents[1] / "docs" / "METHOD.md").read_text()
+    section = method[method.index("### Build your own diagram") :]
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     namespace = {}
     exec(code.replace('load_scenario("my.yaml")', "load_scenario()"), namespace)
