@@ -119,3 +119,18 @@ def test_a_stall_message_claims_no_more_than_its_errors():
         reason, rules, x = _feed(k, errors)
         assert reason == "stalled"
         assert says in rules.message(x) and never not in rules.message(x)
+
+
+def test_a_stall_after_holds_that_were_lost_says_so():
+    """The paper's configuration settled (47 frames below the tolerance), lost each hold
+    and stalled: its message said the error never stayed below for settle_steps."""
+    k = load_scenario(text="controller: {tolerance_px: 2.0, settle_steps: 5, stall_window: 10, "
+                      "max_steps: 1000, hold_steps: 20, hold_resumes: 2}").controller  # fmt: skip
+    settle_then_lose = [1.0] * 5 + [1.0] * 3 + [2.5]  # settles, holds 3 frames, leaves
+    errors = [30.0, 10.0] + settle_then_lose * 2 + [1.5, 2.5] * 20
+    reason, rules, x = _feed(k, errors)
+    assert reason == "stalled" and rules.get(x, "resumes") == 2
+    message = rules.message(x)
+    assert "settled below the tolerance (2.0 px for 5 steps) 2 times" in message
+    assert "each hold was lost" in message
+    assert "did not stay below it" not in message and "unreachable" not in message

@@ -163,14 +163,20 @@ class EndRules:
                 return end("stalled", recent, before)
         return end("max_steps") if n >= k.max_steps else x
 
-    def _stall_text(self, best: float, before: float) -> str:
+    def _stall_text(self, best: float, before: float, resumes: int = 0) -> str:
         """A stall's message, claiming no more than its errors say: at the tolerance (the
-        target reached, not kept for settle_steps), near it (under twice it), or far from
-        it (then the target is probably unreachable, or J poor)."""
+        target reached; settled there and each hold lost, or never kept for settle_steps),
+        near it (under twice it), or far from it (then the target is probably unreachable,
+        or J poor)."""
         k = self.k
         what = (
             f"no progress in {k.stall_window} steps (best {best:.2f} px vs {before:.2f} px before)"
         )
+        if resumes:
+            return (f"{what}: the servo settled below the tolerance ({k.tolerance_px} px for "
+                    f"{k.settle_steps} steps) {resumes} time{'s' if resumes > 1 else ''}, "
+                    "and each hold was lost (the error rose above it while holding); the "
+                    "target is reachable, the shape was not kept")  # fmt: skip
         if best < k.tolerance_px:
             return (f"{what}: the tolerance was reached ({best:.2f} px < {k.tolerance_px} px) "
                     f"but the error did not stay below it for {k.settle_steps} steps in a row; "
@@ -199,7 +205,7 @@ class EndRules:
             "drives the rod the wrong way (was babbling skipped?)",
             "workspace": _WORKSPACE_MESSAGE,
             "lost_rod": f"no rod found in {a:.0f} consecutive frames",
-            "stalled": self._stall_text(a, b),
+            "stalled": self._stall_text(a, b, n),
             "max_steps": f"{k.max_steps} servo steps without converging",
         }  # fmt: skip
         return texts.get(reason, "")
