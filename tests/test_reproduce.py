@@ -131,3 +131,17 @@ def test_the_report_carries_the_peers_table_when_given():
     assert "## The estimators beside their peers and the ceiling" in text
     for kind in ("ukf", "broyden", "window", "oracle"):
         assert f"| small | {kind} | 30/30 |" in text
+
+
+def test_a_reproduction_unit_spares_the_true_jacobian(monkeypatch):
+    """No claim reads J*: a unit's servo runs without the oracle's evaluations."""
+    from drake_rodservo.app.reproduce import run_unit
+    from drake_rodservo.sim import oracle
+
+    def never(*args):
+        raise AssertionError("the reproduction evaluated the true Jacobian")
+
+    monkeypatch.setattr(oracle.TrueJacobian, "_update", never)
+    unit = next(u for u in plan_units("tiny") if u["exp"] == "gains")
+    runs = run_unit(unit)["runs"]
+    assert runs and all(m["servo_steps"] > 0 for m in runs.values())

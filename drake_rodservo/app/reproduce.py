@@ -173,6 +173,10 @@ def _run_unit(unit: dict) -> dict:
     if unit["exp"] == "features":
         return _features(unit)
     s = regime_scenario(unit["regime"], unit["tiny"])
+    # No claim of Section IV reads the simulated rod's true Jacobian: its evaluations (a
+    # static equilibrium every 10 frames, 1.3 ms a frame on average) are spared; the servo
+    # runs bit for bit the same without them.
+    s.estimator.oracle_every = 0
     if unit["exp"] == "circle":
         s = perturbed(s, ("circle", unit["regime"]), unit["rep"])
         return {"estimators": ex.jacobian_circle_rows(s, unit["steps"])}
