@@ -14,7 +14,7 @@ from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core.perception import PerceptionError, held_end_seed, rod_colors
 from drake_rodservo.core.rod_statics import wrap_angle
 from drake_rodservo.core.servo import observe, observe_held
-from drake_rodservo.sim.motion import SceneRun, SimulationError
+from drake_rodservo.sim.motion import RodNotAtRestError, SceneRun, SimulationError
 from drake_rodservo.sim.scene import build_scene, rgb_frame
 
 
@@ -154,25 +154,31 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
     recorder = copy.deepcopy(s)
     recorder.robot.num_commands = 3
     with threadpool_limits(limits=1, user_api="blas"):  # as in run_servo: same round-off
+        moving = None  # a RodNotAtRestError: said after whether the grip got there
         for i, factor in enumerate(RETRY_SPEEDS):
             try:
                 run = SceneRun.start(build_scene(recorder))
                 run.move_to([x, y, np.radians(yaw_deg)], speed=factor * speed)
                 settled = run.settle_to_rest(settle)  # s*: a shape the pose holds
                 break
+            except RodNotAtRestError as e:  # not the solver's: a slower path would not help
+                moving = e
+                break
             except SimulationError as e:
                 if i + 1 == len(RETRY_SPEEDS):
                     raise SimulationError(f"{e} (recording the target at {factor * speed:.3g} "
                                           f"m/s, after {i} slower tries)") from e  # fmt: skip
+        reached = np.array(run.output("gripper_pose"))
+        goal = np.array([x, y, np.radians(yaw_deg)])
+        check_reached(goal, reached)  # a gripper short of the pose moves the rod on
+        if moving is not None:
+            raise moving
         image = np.array(rgb_frame(run.output("color_image")))[:, :, :3]
         obs = observe(image, perception_params(s.perception), feature_basis(s.features))
         if not obs.valid and "held end looks hidden" in obs.message:  # the arm over it
             obs = observe_held(image, perception_params(s.perception), feature_basis(s.features),
                                *held_end_in_image(s, [x, y, np.radians(yaw_deg)]))  # fmt: skip
     true = np.asarray(run.output("true_centerline")).reshape(-1, 2)
-    reached = np.array(run.output("gripper_pose"))
-    goal = np.array([x, y, np.radians(yaw_deg)])
-    check_reached(goal, reached)
     if not obs.valid:
         raise PerceptionError(f"the target image holds no usable rod: {obs.message}")
     return Target(goal, obs.features, obs.centerline, obs.rho, true, image, reached, settled)
