@@ -36,7 +36,7 @@ EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
 ESTIMATORS = ("rls", "lkf", "ukf")
 PLANS = {
     "full": {"reps": 10, "feature_frames": 10000, "circle_steps": 600},
-    # quick: a look at every claim in about 10 minutes (with 2 or 3 pairs no Wilcoxon p
+    # quick: a look at every claim in 15 minutes here, 2 cores (with 2 or 3 pairs no Wilcoxon p
     # reaches 0.05: the statuses that need one come from the full plan)
     "quick": {"reps": 2, "feature_frames": 600, "circle_steps": 300},
     # a few short runs, for the test of the executors and the report

@@ -246,7 +246,10 @@ def register(sub) -> None:
         "reproduce", help="every experiment of Section IV, repeated, with statistics"
     )
     rp.add_argument(
-        "--quick", action="store_true", help="2 repetitions instead of 10 (about 10 minutes)"
+        "--quick",
+        action="store_true",
+        help="2 repetitions instead of 10 (2026-12-20: 15 min on 2 idle cores; the full plan "
+        "took 54 min on 2026-12-15)",
     )
     rp.add_argument("--only", nargs="+", choices=EXPERIMENTS, default=None)
     rp.add_argument("--workers", type=positive_int, default=None, help="default: one per core")
