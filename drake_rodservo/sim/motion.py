@@ -178,9 +178,7 @@ class SceneRun:
         self.scene.diagram.GetInputPort("command").FixValue(self.context, np.asarray(r, float))
 
     def advance(self, duration: float) -> None:
-        r = self.command
-        advance_to(self.simulator, self.time + duration, f"commanding the grip pose {r.round(4)}",
-                   self.retry)  # fmt: skip
+        self._advance_until(self.time + duration)
 
     def move_to(self, r_goal, speed: float = 0.05, step: float = 0.02, on_step=None) -> None:
         """Move the command along a straight line to r_goal at `speed` (m/s, rad/s)."""
