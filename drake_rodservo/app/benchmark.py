@@ -98,9 +98,14 @@ def with_rod(s: Scenario, rod: dict | None) -> Scenario:
     if not rod:
         return s
     s = copy.deepcopy(s)
-    for key, value in rod.items():
-        setattr(s.rod, key, value)
+    _set_rod(s, rod)
     return validate(s)
+
+
+def _set_rod(s: Scenario, rod: dict | None) -> None:
+    """Set a task's rod keys (draw_rod's) on s in place."""
+    for key, value in (rod or {}).items():
+        setattr(s.rod, key, value)
 
 
 REFUSE = ("unreachable",)  # classes whose success is the refusal
@@ -213,8 +218,7 @@ def task_scenario(base: Scenario, task: dict) -> Scenario:
     s.robot.start = list(task["start"])
     s.task.target = list(task["target"])
     s.task.name = f"{task['class']}_{task['index']:03d}"
-    for key, value in (task.get("rod") or {}).items():  # the task's own rod
-        setattr(s.rod, key, value)
+    _set_rod(s, task.get("rod"))  # the task's own rod
     if CLASSES[task["class"]]["yaw_deg"][1] > 0 and CLASSES[task["class"]].get("servo_yaw", True):
         s.robot.num_commands = 3
     return validate(s)

@@ -777,7 +777,7 @@ def rod_colors(image: np.ndarray, seed, tolerance=COLOR_TOLERANCE) -> RodColors:
     rod's gives the thresholds (``seed`` says which).
     Raises PerceptionError when the seed is off the image, or when neither it nor any
     neighbour grows a rod-sized region (the seed is not on a rod, or on the background)."""
-    raw = _hsv(as_rgb(image))  # once: a neighbour's try would convert the image again
+    raw = _hsv(as_pixels(image))  # once: a neighbour's try would convert it again
     try:
         return _rod_colors_at(image, seed, tolerance, raw)
     except PerceptionError as first:

@@ -214,15 +214,17 @@ class SceneRun:
         self._advance_until(t_end - REST_STEP_S)
         before = shape()
         self._advance_until(t_end)
-        while (moved := float(np.linalg.norm(shape() - before, axis=1).max())) > tolerance_m:
+        now = shape()
+        while (moved := float(np.linalg.norm(now - before, axis=1).max())) > tolerance_m:
             if self.time - t0 >= max_duration:
                 raise RodNotAtRestError(
                     f"the rod still moves {1e3 * moved:.2f} mm per {REST_STEP_S} s after "
                     f"{self.time - t0:.1f} s at the grip pose {self.command.round(4)} (more "
                     f"than {1e3 * tolerance_m:.2f} mm): it does not come to rest there"
                 )
-            before = shape()
+            before = now
             self._advance_until(self.time + REST_STEP_S)
+            now = shape()
         return self.time - t0
 
     def _advance_until(self, time: float) -> None:
