@@ -182,3 +182,29 @@ def test_the_skeleton_of_the_masks_bounding_box_is_the_whole_masks():
         except PerceptionError:  # a ring: no ends
             continue
         np.testing.assert_array_equal(pixels, np.c_[cols, rows])
+
+
+def test_skeleton_pixels_are_opencvs_thinning():
+    """skeleton_pixels (Zhang-Suen on the mask's pixels only) keeps exactly the pixels that
+    cv2.ximgproc.thinning keeps: on drawn rods of every width, on speckled and blobby
+    masks (spurs, holes, touching borders), and on masks that are not 0/255 (OpenCV
+    rounds mask / 255: 127 is off, 128 on)."""
+    import cv2
+
+    from drake_rodservo.core.perception import skeleton_pixels
+
+    rng = np.random.default_rng(11)
+    masks = []
+    for width in (1, 2, 3, 5, 8, 13):
+        image, _, _ = draw_rod(thickness=width)
+        masks.append(np.where(image[:, :, 2] > 200, 255, 0).astype(np.uint8))
+    for k in range(300):
+        h, w = rng.integers(3, 70, 2)
+        mask = (rng.random((h, w)) < rng.uniform(0.2, 0.95)).astype(np.uint8) * 255
+        if k % 3 == 0:
+            mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
+        masks.append(mask)
+    masks.append(rng.choice(np.array([0, 100, 127, 128, 200, 255], np.uint8), (40, 50)))
+    for mask in masks:
+        rows, cols = np.nonzero(cv2.ximgproc.thinning(mask))
+        np.testing.assert_array_equal(skeleton_pixels(mask), np.c_[cols, rows])

@@ -560,3 +560,20 @@ def test_the_supervisors_state_is_named_and_its_thresholds_are_parameters(params
     assert system._rules(context).k.tolerance_px == 7.5
     with pytest.raises(TypeError, match="EndRuleParams"):
         ServoSupervisor(params.supervisor(), scenario.controller, params.r0)
+
+
+def test_camera_noise_writes_the_noisy_frame_into_its_output_and_leaves_the_input():
+    """CameraNoise adds the noise into its output image in place: the frame noisy_frame
+    gives alone, and the rendered image it reads is left as it was."""
+    from drake_rodservo.sim.camera_noise import noisy_frame
+
+    image = _rgba(draw_rod(thickness=5)[0])
+    before = np.array(image.data)
+    system = CameraNoise(8.0, 3)
+    context = system.CreateDefaultContext()
+    context.SetTime(0.4)
+    system.get_input_port(0).FixValue(context, image)
+    out = np.array(system.get_output_port(0).Eval(context).data)
+    np.testing.assert_array_equal(out, noisy_frame(before, 8.0, 3, 0.4))
+    assert np.any(out != before)
+    np.testing.assert_array_equal(np.asarray(image.data), before)

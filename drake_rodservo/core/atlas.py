@@ -579,7 +579,7 @@ def check_schema(path, header, arrays: dict, segments) -> None:
         raise bad("it holds no entry")
     if poses.shape[1] != 3:
         raise bad(f"poses has shape {poses.shape}, expected ({k}, 3): x, y, yaw")
-    if not np.all(np.isfinite(poses)):
+    if not np.isfinite(poses).all():
         raise bad(
             f"poses holds NaN or infinite values (row {np.nonzero(~np.isfinite(poses))[0][0]})"
         )
@@ -590,12 +590,12 @@ def check_schema(path, header, arrays: dict, segments) -> None:
     if features.shape[1] < 2:
         raise bad(f"features has {features.shape[1]} columns, expected 2 (n + 1) >= 2")
     valid = np.all(np.isfinite(features), axis=1)
-    if not np.all(np.isfinite(curves_[valid])):
+    if not np.isfinite(curves_[valid]).all():
         raise bad("curves holds NaN or infinite values where the features are usable")
     if units.shape not in ((2,), (3,)) or not np.all(np.isfinite(units) & (units > 0)):
         raise bad(f"motion_units is {units.tolist()}, expected 2 or 3 positive numbers")
     if segments is not None:
-        if segments.shape != (k,) or not np.all(np.isfinite(segments)):
+        if segments.shape != (k,) or not np.isfinite(segments).all():
             raise bad(f"segments has shape {segments.shape}, expected ({k},), one per pose")
         if np.any(segments != np.round(segments)) or np.any(segments < 0):
             raise bad("segments holds values that are not whole numbers >= 0")

@@ -39,7 +39,7 @@ def damped_command(J: np.ndarray, e: np.ndarray, lam: float) -> np.ndarray:
     J, e = np.asarray(J, dtype=float), np.asarray(e, dtype=float)
     if J.ndim != 2 or e.shape != (J.shape[0],):
         raise ControlError(f"J {J.shape} and e {e.shape} do not match")
-    if not (np.all(np.isfinite(J)) and np.all(np.isfinite(e)) and np.isfinite(lam)):
+    if not (np.isfinite(J).all() and np.isfinite(e).all() and np.isfinite(lam)):
         raise ControlError("J, e or lambda is not finite")
     phi = lam * np.eye(J.shape[1]) + J.T @ J  # eq. (30)
     try:

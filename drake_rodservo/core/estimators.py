@@ -108,9 +108,9 @@ class _EstimatorBase:
             raise EstimatorError(f"ds: expected shape ({self.p},), got {ds.shape}")
         if dr.shape != (self.q,):
             raise EstimatorError(f"dr: expected shape ({self.q},), got {dr.shape}")
-        if not np.all(np.isfinite(ds)):
+        if not np.isfinite(ds).all():
             raise EstimatorError(f"ds: feature change is not finite: {ds}")
-        if not np.all(np.isfinite(dr)):
+        if not np.isfinite(dr).all():
             raise EstimatorError(f"dr: motion is not finite: {dr}")
         return ds, dr
 
@@ -413,7 +413,7 @@ def estimate_frame(
     t2_prior = t2_post = float("nan")
     updated = False
     truth = None if true_jacobian is None else np.asarray(true_jacobian, dtype=float)
-    if getattr(estimator, "uses_truth", False) and truth is not None and np.all(np.isfinite(truth)):
+    if getattr(estimator, "uses_truth", False) and truth is not None and np.isfinite(truth).all():
         x = np.array(state, dtype=float)
         x[: estimator.n] = truth.reshape(-1)
         updated = True

@@ -207,7 +207,7 @@ def fit_partial(
     """
     points, rho = _check_centerline(points, rho, basis)
     w = np.ones(len(rho)) if weights is None else np.asarray(weights, dtype=float)
-    if w.shape != rho.shape or not np.all(np.isfinite(w)) or np.any(w < 0):
+    if w.shape != rho.shape or not np.isfinite(w).all() or np.any(w < 0):
         raise FeatureError(f"weights: expected {rho.shape} finite non-negative values")
     b = basis.matrix(rho)
     if prior is None:
@@ -215,7 +215,7 @@ def fit_partial(
         control = _solve(b * root, points * root, basis)
     else:
         prior = np.asarray(prior, dtype=float)
-        if prior.shape != (basis.size,) or not np.all(np.isfinite(prior)):
+        if prior.shape != (basis.size,) or not np.isfinite(prior).all():
             raise FeatureError(f"prior: expected {basis.size} finite features, got {prior.shape}")
         g = basis.matrix(np.linspace(0.0, 1.0, prior_points))
         info_prior = g.T @ g / prior_std**2

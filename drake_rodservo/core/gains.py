@@ -100,10 +100,11 @@ def bound_gain(J, e, bound, eps: float) -> float:
     J, e = np.asarray(J, dtype=float), np.asarray(e, dtype=float)
     bound = np.broadcast_to(np.asarray(bound, dtype=float), (J.shape[1],))
     S, V = np.linalg.eigh(J.T @ J)
+    S = np.maximum(S, 0.0)
     g = V.T @ (J.T @ e)
 
     def fits(lam):
-        return bool(np.all(np.abs(V @ (g / (lam + np.maximum(S, 0.0)))) <= bound))
+        return bool((np.abs(V @ (g / (lam + S))) <= bound).all())
 
     if fits(eps):
         return float(eps)
@@ -169,7 +170,7 @@ class GainAdapter:
     def step(self, lam_prev: float, J, e_prev, d: float | None = None) -> float:
         """One update of eq. (33) (learning rate d, default self.d); NaN input raises
         GainError."""
-        if not (np.all(np.isfinite(J)) and np.all(np.isfinite(e_prev))):
+        if not (np.isfinite(J).all() and np.isfinite(e_prev).all()):
             raise GainError("J or e is not finite")
         d = self.d if d is None else d
         return max(self.eps, lam_prev - d * self.gradient(J, e_prev, lam_prev))

@@ -33,7 +33,7 @@ def condition_number(A: np.ndarray) -> np.ndarray:
     """The 2-norm condition number of A (or of each matrix of a stack): inf where singular
     or not finite."""
     A = np.asarray(A, dtype=float)
-    if not np.all(np.isfinite(A)):
+    if not np.isfinite(A).all():
         return np.full(A.shape[:-2], np.inf)[()]
     s = np.linalg.svd(A, compute_uv=False)
     with np.errstate(divide="ignore", invalid="ignore"):

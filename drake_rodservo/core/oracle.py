@@ -108,6 +108,6 @@ def true_jacobian(
 def relative_error(J_estimate: np.ndarray, J_true: np.ndarray) -> float:
     """||J_estimate - J_true||_F / ||J_true||_F (NaN where the truth is not finite)."""
     J_estimate, J_true = np.asarray(J_estimate, float), np.asarray(J_true, float)
-    if not (np.all(np.isfinite(J_true)) and np.all(np.isfinite(J_estimate))):
+    if not (np.isfinite(J_true).all() and np.isfinite(J_estimate).all()):
         return float("nan")
     return float(np.linalg.norm(J_estimate - J_true) / max(np.linalg.norm(J_true), 1e-300))

@@ -2,7 +2,8 @@
 
 Steps: colour threshold in HSV; region of interest found on a 1/4-scale mask so the
 full-resolution work covers only the rod's bounding box; morphological opening; the
-largest blob; thinning (``cv2.ximgproc.thinning``, as the paper); the skeleton's pixels
+largest blob; thinning (Zhang-Suen, as the paper: ``cv2.ximgproc.thinning``'s result,
+computed on the rod's pixels only, ``skeleton_pixels``); the skeleton's pixels
 become a graph (neighbours within ``max_gap`` pixels, which bridges one-pixel gaps) and the
 geodesic path from the skeleton end nearest the gripper's marker to the farthest pixel is
 the rod (spurs drop out); N points are taken on that path, ordered from the marker end,
@@ -271,6 +272,58 @@ def rod_mask(rgb: np.ndarray, coarse_hsv: np.ndarray, params: PerceptionParams) 
     return RodMask(mask, np.array([u0, v0], float), labels, kept, areas, dropped)
 
 
+def _zhang_suen_tables() -> tuple[np.ndarray, np.ndarray]:
+    """Zhang-Suen's deletion rule for each 8-neighbourhood (code: bit k set when neighbour
+    P(k+2) is on, P2 = north, then clockwise), for its first and its second sub-iteration:
+    one 0 -> 1 transition around the pixel, 2 to 6 neighbours on, and P2 P4 P6 = P4 P6 P8 =
+    0 (first) or P2 P4 P8 = P2 P6 P8 = 0 (second)."""
+    code = np.arange(256)
+    p2, p3, p4, p5, p6, p7, p8, p9 = ((code >> k) & 1 for k in range(8))
+    ring = (p2, p3, p4, p5, p6, p7, p8, p9, p2)
+    transitions = sum((a == 0) & (b == 1) for a, b in zip(ring[:-1], ring[1:], strict=True))
+    on = p2 + p3 + p4 + p5 + p6 + p7 + p8 + p9
+    base = (transitions == 1) & (on >= 2) & (on <= 6)
+    first = base & (p2 * p4 * p6 == 0) & (p4 * p6 * p8 == 0)
+    second = base & (p2 * p4 * p8 == 0) & (p2 * p6 * p8 == 0)
+    return first, second
+
+
+_THINNING_TABLES = _zhang_suen_tables()
+_NEIGHBOURS = ((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1))  # P2..P9
+_NEIGHBOUR_BITS = (1 << np.arange(8)).astype(np.int32)
+
+
+def skeleton_pixels(mask: np.ndarray) -> np.ndarray:
+    """The pixels (K, 2; u, v, row-major order) that ``cv2.ximgproc.thinning(mask)`` keeps
+    (Zhang-Suen, the paper's thinning; the default THINNING_ZHANGSUEN), computed on the
+    mask's pixels only: each sub-iteration tests the pixels still on, in parallel, with
+    the rule as a lookup table of their 8-neighbourhood, until a pass removes none. The
+    image's border pixels are never removed, as in OpenCV. OpenCV passes over every pixel
+    of the image each sub-iteration, and a rod's box is mostly background (the default
+    rod's: 1500 of 36 000 pixels; 0.26 ms here against OpenCV's 0.41 at best, 0.39
+    against 0.80 typically). Tests check that both give the same skeleton."""
+    on = (np.asarray(mask) >= 128).astype(np.uint8)  # OpenCV's mask / 255, rounded
+    h, w = on.shape
+    flat = on.reshape(-1)
+    candidates = np.flatnonzero(flat)  # the interior pixels on, row-major
+    rows, cols = np.divmod(candidates, w)
+    candidates = candidates[(rows > 0) & (rows < h - 1) & (cols > 0) & (cols < w - 1)]
+    steps = np.array([dv * w + du for dv, du in _NEIGHBOURS])
+    while len(candidates):
+        removed = False
+        for table in _THINNING_TABLES:
+            codes = flat[candidates[:, None] + steps] @ _NEIGHBOUR_BITS
+            gone = candidates[table[codes]]
+            if len(gone):
+                flat[gone] = 0
+                candidates = candidates[flat[candidates] == 1]
+                removed = True
+        if not removed:
+            break
+    kept = np.flatnonzero(flat)
+    return np.column_stack((kept % w, kept // w))
+
+
 def _skeleton_graph(mask: np.ndarray, max_gap: float):
     """The skeleton's pixels (K, 2), their KD-tree and the graph joining pixels nearer than
     max_gap (edge weight: distance)."""
@@ -279,10 +332,10 @@ def _skeleton_graph(mask: np.ndarray, max_gap: float):
     x, y, w, h = cv2.boundingRect(mask)
     x0, y0 = max(x - 1, 0), max(y - 1, 0)
     box = np.s_[y0 : min(y + h + 1, mask.shape[0]), x0 : min(x + w + 1, mask.shape[1])]
-    skeleton = cv2.findNonZero(cv2.ximgproc.thinning(mask[box]))  # (K, 1, 2) u, v; row-major
-    if skeleton is None or len(skeleton) < 2:
+    skeleton = skeleton_pixels(mask[box])  # (K, 2) u, v; row-major
+    if len(skeleton) < 2:
         raise PerceptionError("the rod skeleton has fewer than 2 pixels")
-    pixels = (skeleton.reshape(-1, 2) + (x0, y0)).astype(float)
+    pixels = (skeleton + (x0, y0)).astype(float)
     tree = cKDTree(pixels)
     pairs = tree.query_pairs(max_gap, output_type="ndarray")  # max_gap >= 1.5
     weights = np.linalg.norm(pixels[pairs[:, 0]] - pixels[pairs[:, 1]], axis=1)

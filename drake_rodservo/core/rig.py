@@ -62,7 +62,7 @@ def check_command(limits: CommandLimits, previous, r) -> str | None:
         box, farther than max_step_m from `previous` (None: the first) or, with a yaw, turned
     more than max_step_rad from it."""
     r = np.asarray(r, dtype=float)
-    if not np.all(np.isfinite(r)):
+    if not np.isfinite(r).all():
         return f"command {r.tolist()} is not finite"
     x0, x1, y0, y1 = limits.workspace
     if not (x0 <= r[0] <= x1 and y0 <= r[1] <= y1):

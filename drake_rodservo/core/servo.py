@@ -100,7 +100,7 @@ def observe(
     `start`: the pixel the held end is nearest (default: the marker).
     """
     guide = None
-    if prior is not None and np.all(np.isfinite(prior)):
+    if prior is not None and np.isfinite(prior).all():
         guide = reconstruct(prior, np.linspace(0.0, 1.0, GUIDE_SAMPLES), basis)
     else:
         prior = None

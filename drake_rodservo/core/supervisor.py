@@ -132,7 +132,7 @@ class Plan:
 
 def usable(s_k) -> bool:
     """A frame's features are a measurement: given and finite."""
-    return s_k is not None and bool(np.all(np.isfinite(s_k)))
+    return s_k is not None and bool(np.isfinite(s_k).all())
 
 
 def assess(
@@ -151,7 +151,7 @@ def assess(
     rules and the recovery read, stays that of the whole curve."""
     valid = usable(s_k)
     s_ref = np.asarray(s_k, dtype=float) if valid else layout.get(x, "s_ref")
-    has_ref = bool(np.all(np.isfinite(s_ref)))
+    has_ref = bool(np.isfinite(s_ref).all())
     err_px = pixel_error(params.basis, s_ref, s_target) if has_ref else np.inf
     e = (s_ref - s_target) if has_ref else np.zeros(layout.p)  # eq. (26)
     if valid and seen is not None and params.hidden_weight != 1.0:

@@ -20,7 +20,7 @@ class WorkspaceGuard:
     def clip(self, r: np.ndarray) -> tuple[np.ndarray, bool]:
         """Return (r with its x, y moved into the allowed annulus, whether it moved)."""
         r = np.array(r, dtype=float)
-        if not np.all(np.isfinite(r)):
+        if not np.isfinite(r).all():
             raise ValueError(f"motion command is not finite: {r}")
         offset = r[:2] - self.clamp_xy
         dist = float(np.hypot(*offset))

@@ -35,9 +35,11 @@ def _noise_field(std: float, seed: int, height: int, width: int, channels: int):
     return np.maximum(field, 0).astype(np.uint8), np.maximum(-field, 0).astype(np.uint8)
 
 
-def noisy_frame(image: np.ndarray, std: float, seed: int, time: float) -> np.ndarray:
+def noisy_frame(image: np.ndarray, std: float, seed: int, time: float,
+                out: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """An RGB or RGBA uint8 image plus `std` grey levels of the noise of the frame at
-    `time` (seconds); the image itself when std <= 0."""
+    `time` (seconds); the image itself when std <= 0. `out` (an array of the image's
+    shape and type, contiguous): written in place and returned."""
     image = np.asarray(image)
     if std <= 0:
         return image
@@ -45,7 +47,8 @@ def noisy_frame(image: np.ndarray, std: float, seed: int, time: float) -> np.nda
     up, down = _noise_field(float(std), int(seed), h, w, channels)
     dy, dx = np.random.default_rng([seed, int(round(time * 1e6))]).integers(0, NOISE_MARGIN, 2)
     window = np.s_[dy : dy + h, dx : dx + w]
-    return cv2.subtract(cv2.add(np.ascontiguousarray(image), up[window]), down[window])
+    noisy = cv2.add(np.ascontiguousarray(image), up[window], dst=out)
+    return cv2.subtract(noisy, down[window], dst=noisy)
 
 
 class CameraNoise(LeafSystem):
@@ -77,8 +80,7 @@ class CameraNoise(LeafSystem):
 
     def _calc(self, context, output):
         image = self.image_port.Eval(context)
-        data = noisy_frame(image.data, self._std, self._seed, context.get_time())
         out = output.get_mutable_value()
         if out.width() != image.width() or out.height() != image.height():
             out.resize(image.width(), image.height())
-        out.mutable_data[:] = data
+        noisy_frame(image.data, self._std, self._seed, context.get_time(), out=out.mutable_data)

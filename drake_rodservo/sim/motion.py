@@ -234,7 +234,7 @@ class SceneRun:
 
 def check_reachable(scene: Scene, r: np.ndarray) -> None:
     """Raise UnreachableGripError if the workspace guard would move r."""
-    if not np.all(np.isfinite(r)):
+    if not np.isfinite(r).all():
         raise UnreachableGripError(f"grip pose {r} is not finite")
     guard = workspace_guard(scene.scenario)
     if not guard.allows(r):

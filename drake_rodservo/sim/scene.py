@@ -104,10 +104,15 @@ class PlanarMotionCommand(LeafSystem):
         self.command_port = self.DeclareVectorInputPort(
             "command", BasicVector(start_command(scenario))
         )
+        # Both depend on the command alone (not on time): the differential IK reads the
+        # pose at each of its steps, and it is computed once per new command.
+        only_command = {self.command_port.ticket()}
         self.DeclareAbstractOutputPort(
-            "X_WG_desired", lambda: AbstractValue.Make(RigidTransform()), self._calc_pose
-        )
-        self.DeclareVectorOutputPort("clipped", 1, self._calc_clipped)
+            "X_WG_desired", lambda: AbstractValue.Make(RigidTransform()), self._calc_pose,
+            prerequisites_of_calc=only_command,
+        )  # fmt: skip
+        self.DeclareVectorOutputPort("clipped", 1, self._calc_clipped,
+                                     prerequisites_of_calc=only_command)  # fmt: skip
 
     def _calc_pose(self, context, output):
         r, _ = self._guard.clip(self.command_port.Eval(context))

@@ -79,7 +79,7 @@ def _frame_features(features_port, valid_port, context) -> np.ndarray | None:
     """This frame's features, or None when the frame gave no usable rod (not valid, or
     not finite)."""
     s_k = features_port.Eval(context)
-    usable = valid_port.Eval(context)[0] > 0.5 and np.all(np.isfinite(s_k))
+    usable = valid_port.Eval(context)[0] > 0.5 and np.isfinite(s_k).all()
     return np.array(s_k) if usable else None
 
 
@@ -244,6 +244,7 @@ class FeatureExtractor(LeafSystem):
         super().__init__()
         self.set_name("feature_extractor")
         self._basis = basis
+        self._length_memo = (None, None)  # (s* bytes, its curve's length)
         p, n = basis.size, perception.num_points
         # the perception's tolerances as Parameters; sizes, kernels and colours stay fixed
         self.settings = NumericSettings(self, perception, (
@@ -287,11 +288,18 @@ class FeatureExtractor(LeafSystem):
             raise TypeError(f"feature_extractor: color_image must be an ImageRgba8U, got "
                             f"{type(image).__name__}")  # fmt: skip
         prior = _value(self.prior_port, context)
-        target = _value(self.target_port, context)
-        length = curve_length(target, self._basis) if np.all(np.isfinite(target)) else None
-        prior = prior if np.all(np.isfinite(prior)) else None
+        length = self._target_length(_value(self.target_port, context))
+        prior = prior if np.isfinite(prior).all() else None
         perception = self.settings.of(context)
         output.set_value(observe(image.data, perception, self._basis, prior, length))
+
+    def _target_length(self, target) -> float | None:
+        """The target curve's length (px; None without a target), computed once per s*."""
+        key = np.asarray(target).tobytes()
+        if self._length_memo[0] != key:
+            finite = np.isfinite(target).all()
+            self._length_memo = (key, curve_length(target, self._basis) if finite else None)
+        return self._length_memo[1]
 
     def _latch(self, context, state):
         obs = self.observation_port.Eval(context)
@@ -402,7 +410,7 @@ class JacobianEstimator(LeafSystem):
 
     def _last_valid(self, context) -> np.ndarray | None:
         s = context.get_discrete_state(self._s_prev).get_value()
-        return np.array(s) if np.all(np.isfinite(s)) else None
+        return np.array(s) if np.isfinite(s).all() else None
 
     def _calc_estimate(self, context):
         skip, inflation = _value(self.directive_port, context)
@@ -667,6 +675,7 @@ class ServoSupervisor(LeafSystem):
             self, self._layout.slices, self._layout.initial(params, np.asarray(r0, dtype=float))
         )
         self._end = NamedState(self, rules.slices(), rules.initial(), prefix="end_")
+        self._end_code = self._end.index("end_code")
         self._frames = self.DeclareDiscreteState([0.0])
         self._last_px = self.DeclareDiscreteState([np.nan])
         self._named = {**self._x.groups, **self._end.groups, "frames_done": self._frames,
@@ -777,9 +786,7 @@ class ServoSupervisor(LeafSystem):
         """Why the run ended (core.end_rules.END_REASONS), or None while it goes on."""
         context = self.GetMyContextFromRoot(root_context)
         # the monitor asks at every plant step: the end code's own group, not the whole
-        return EndRules.reason_of(
-            context.get_discrete_state(self._end.index("end_code")).get_value()[0]
-        )
+        return EndRules.reason_of(context.get_discrete_state(self._end_code).get_value()[0])
 
     def end_message(self, root_context) -> str:
         context = self.GetMyContextFromRoot(root_context)
