@@ -6,7 +6,11 @@ the differential IK only), their ratio (issue 19's figure: 1 would mean the fram
 nothing beyond the physics), and a per-frame profile of the loop: the render (the camera
 image, noise and copies included), the perception (``core.servo.observe``), the servo's
 four numeric systems, and the rest (plant, IK, loggers, the Simulator). The parts are timed
-by wrapping the systems' own calculations; each wrap costs about a microsecond.
+by wrapping the systems' own calculations; each wrap costs about a microsecond. The
+plant is also timed alone on the loop's own commands (the same motion, replayed frame by
+frame without a camera): the rest less that is the loop's glue (Drake's events, the
+loggers, the Python systems of the scene), and perception + servo + glue is issue 34's
+figure.
 
     .venv/bin/python benchmarks/bench_frame.py [--full-render]
 
@@ -73,6 +77,22 @@ def scene_rtf(seconds: float) -> float:
     return run.time / (time.perf_counter() - t0)
 
 
+def replayed_plant_ms(s, commands) -> float:
+    """ms per frame of the scene without a camera (plant, differential IK) driven by the
+    loop's own commands, frame by frame: the physics of the very motion the loop made,
+    the baseline its "rest" is measured against."""
+    from threadpoolctl import threadpool_limits
+
+    period = 1.0 / s.camera.rate_hz
+    with threadpool_limits(limits=1, user_api="blas"):  # as run_servo
+        run = SceneRun.start(build_scene(s, with_camera=False))
+        t0 = time.perf_counter()
+        for k, command in enumerate(commands):
+            run.set_command(command)
+            run.simulator.AdvanceTo((k + 1) * period)
+        return 1e3 * (time.perf_counter() - t0) / len(commands)
+
+
 def main() -> None:
     import argparse
 
@@ -92,6 +112,7 @@ def main() -> None:
     sim = result.metrics["sim_time_s"]
     loop_rtf = sim / wall
     plant_rtf = scene_rtf(min(sim, 6.0))
+    plant_ms = replayed_plant_ms(s, result.history.command)
     render = SECONDS["extractor"] - SECONDS["perception"]
     parts = {"render (image, noise, copies)": render, "perception (observe)": SECONDS[
         "perception"], "servo systems (4)": SECONDS["servo"],
@@ -109,10 +130,15 @@ def main() -> None:
     print(f"  {'rest (plant, IK, loggers, ...)':32s} {1e3 * rest / frames:6.2f}")
     period = 1.0 / s.camera.rate_hz
     print(f"  {'the plant alone would take':32s} {1e3 * period / plant_rtf:6.2f}")
+    print(f"  {'the plant on the loop commands':32s} {plant_ms:6.2f}")
     print(
         f"  frame work / plant: {(sum(parts.values()) / frames) / (period / plant_rtf):.2f}"
         f" (issue 19: bar 2.5, goal 1); rest per frame {1e3 * per_frame_plant:.2f} ms"
     )
+    own = (SECONDS["perception"] + SECONDS["servo"]) / frames * 1e3
+    glue = 1e3 * rest / frames - plant_ms
+    print(f"  perception + servo + (rest - the plant on the loop's commands): {own:.2f} + "
+          f"{glue:.2f} = {own + glue:.2f} ms (issue 34: goal 3)")  # fmt: skip
 
 
 if __name__ == "__main__":

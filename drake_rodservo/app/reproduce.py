@@ -1,6 +1,7 @@
 """``rodservo reproduce``: every experiment of Section IV, repeated, as distributions.
 
-Each configuration runs ``reps`` times (10 in the full plan, 2 in ``--quick``) under seeded
+Each configuration runs ``reps`` times (10 in the full plan; in ``--quick`` each servo
+configuration once and the circle twice: see PLANS) under seeded
 perturbations: the start grip pose jittered within 3 mm, lambda (lambda0) by up to +-1 %,
 and the camera's pixel noise (1 grey level) seeded per repetition; a run ends as
 max_steps after 900 servo steps (converging runs take 100-500). The perturbation of a
@@ -35,12 +36,14 @@ from drake_rodservo.app.regimes import REGIMES, perturbed, regime_scenario
 EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
 ESTIMATORS = ("rls", "lkf", "ukf")
 PLANS = {
-    "full": {"reps": 10, "feature_frames": 10000, "circle_steps": 600},
-    # quick: a look at every claim in 15 minutes here, 2 cores (with 2 or 3 pairs no Wilcoxon p
-    # reaches 0.05: the statuses that need one come from the full plan)
-    "quick": {"reps": 2, "feature_frames": 600, "circle_steps": 300},
+    "full": {"reps": 10, "circle_reps": 10, "feature_frames": 10000, "circle_steps": 600},
+    # quick: a look at every claim, each servo configuration once (six tasks per estimator
+    # and regime: six pairs), the circle twice (a claim of one circle run flipped). Claims
+    # decided by few pairs read "not distinguishable" more often: the statuses that need
+    # many come from the full plan.
+    "quick": {"reps": 1, "circle_reps": 2, "feature_frames": 600, "circle_steps": 300},
     # a few short runs, for the test of the executors and the report
-    "tiny": {"reps": 1, "feature_frames": 6, "circle_steps": 8},
+    "tiny": {"reps": 1, "circle_reps": 1, "feature_frames": 6, "circle_steps": 8},
 }
 
 
@@ -66,7 +69,7 @@ def plan_units(plan: str, only=EXPERIMENTS) -> list[dict]:
                     "steps": p["circle_steps"],
                     "tiny": tiny,
                 }
-                for r in reps
+                for r in range(p["circle_reps"])
             ]
         if "tasks" in only:
             units += [
