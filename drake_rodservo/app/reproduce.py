@@ -38,9 +38,9 @@ ESTIMATORS = ("rls", "lkf", "ukf")
 PLANS = {
     "full": {"reps": 10, "circle_reps": 10, "feature_frames": 10000, "circle_steps": 600},
     # quick: a look at every claim, each servo configuration once (six tasks per estimator
-    # and regime: six pairs), the circle twice (a claim of one circle run flipped). Claims
-    # decided by few pairs read "not distinguishable" more often: the statuses that need
-    # many come from the full plan.
+    # and regime: six pairs), the circle twice (a claim of one circle run flipped): 8.6 min
+    # on 2 cores (2026-12-20; two repetitions took 14.8). Claims decided by few pairs read
+    # "not distinguishable" more often: the statuses that need many come from the full plan.
     "quick": {"reps": 1, "circle_reps": 2, "feature_frames": 600, "circle_steps": 300},
     # a few short runs, for the test of the executors and the report
     "tiny": {"reps": 1, "circle_reps": 1, "feature_frames": 6, "circle_steps": 8},

@@ -248,8 +248,8 @@ def register(sub) -> None:
     rp.add_argument(
         "--quick",
         action="store_true",
-        help="2 repetitions instead of 10 (2026-12-20: 15 min on 2 idle cores; the full plan "
-        "took 54 min on 2026-12-15)",
+        help="each servo configuration once and the circle twice, instead of 10 times "
+        "(2026-12-20: 8.6 min on 2 cores, 31 runs; the full plan took 54 min on 2026-12-15)",
     )
     rp.add_argument("--only", nargs="+", choices=EXPERIMENTS, default=None)
     rp.add_argument("--workers", type=positive_int, default=None, help="default: one per core")
