@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from threadpoolctl import threadpool_limits
 
 from drake_rodservo.config.build import (
     feature_basis,
@@ -44,6 +43,7 @@ from drake_rodservo.core.atlas import (
 from drake_rodservo.core.control import ERROR_POINTS
 from drake_rodservo.io import signals
 from drake_rodservo.io.outputs import atomic_path
+from drake_rodservo.run.threads import single_threaded
 
 ATLAS_SECTIONS = ("rod", "camera", "perception", "features", "plant", "occluders", "robot")
 ROBOT_FREE = ("start", "num_commands")  # robot keys an atlas does not depend on
@@ -119,7 +119,7 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03,
                       "speed": speed, "settle": settle})  # fmt: skip
     seen = _resume(partial, key)
     t0, sim = time.perf_counter(), {"time": 0.0, "frames": 0, "unreached": 0, "failed": 0}
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_threaded():
         scene = {"run": None, "segment": None}
         at = {"k": 0}  # the next stop
 
@@ -297,7 +297,7 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
                "atlas_threshold_px": verdict.threshold_px,
                "atlas_caveat": verdict.caveat}  # fmt: skip
     saver = frame_saver(frames_dir, on_frame)
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_threaded():
         if verdict.kind == "reachable":
             run, before = SceneRun.start(build_scene(s)), None
         else:

@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import yaml
 from pydrake.systems.analysis import InitializeParams, Simulator
-from threadpoolctl import threadpool_limits
 
 from drake_rodservo.config.build import feature_basis, motion_units, servo_params
 from drake_rodservo.config.scenario import Scenario, dump_scenario
@@ -30,6 +29,7 @@ from drake_rodservo.run.target import (  # noqa: F401 (record_target: re-export)
     record_target,
     with_learned_colors,
 )
+from drake_rodservo.run.threads import single_threaded
 from drake_rodservo.sim.closed_loop import ClosedLoop, build_closed_loop
 from drake_rodservo.sim.motion import FinerStepRetry, SimulationError, advance_to
 from drake_rodservo.sim.scene import rgb_frame
@@ -50,12 +50,12 @@ def run_servo(s: Scenario, target: Target, meshcat=None, on_step=None,
 
     `on_step(frame, {"pixel_error": px})` is called after each frame; `on_frame(k, rgb)`
     with every camera frame the servo saw (frame k, an RGB uint8 array) as the extractor
-    saw it; with `frames_dir`, those frames are saved there (frame_00000.png, ...). BLAS runs
-    single-threaded meanwhile: the loop's matrices are tiny, and idle OpenBLAS threads
-    spinning on the second core slowed the CPU renderer from 13 to 20 ms a frame.
+    saw it; with `frames_dir`, those frames are saved there (frame_00000.png, ...). BLAS and
+    OpenCV run on this thread meanwhile (``run.threads.single_threaded``: their pools' idle
+    threads slowed the renderer and the perception).
     """
     s = with_learned_colors(s)
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_threaded():
         loop = build_closed_loop(s, meshcat=meshcat)
         context = loop.diagram.CreateDefaultContext()
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
@@ -184,7 +184,7 @@ def run_servos(scenarios: list[Scenario], target: Target, shared: list | None = 
     the scenarios that shared. Wall times (real_time_factor) of the later runs leave out
     the shared babbling."""
     scenarios = [with_learned_colors(s) for s in scenarios]
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_threaded():
         first = scenarios[0]
         share = _Shared(len(servo_params(first).babbling))
         loop = build_closed_loop(first)

@@ -7,13 +7,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from drake_rodservo.config.build import feature_basis, perception_params, project_to_image
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core.perception import PerceptionError, held_end_seed, rod_colors
 from drake_rodservo.core.rod_statics import wrap_angle
 from drake_rodservo.core.servo import observe, observe_held
+from drake_rodservo.run.threads import single_threaded
 from drake_rodservo.sim.motion import RodNotAtRestError, SceneRun, SimulationError
 from drake_rodservo.sim.scene import build_scene, rgb_frame
 
@@ -71,7 +71,7 @@ def with_learned_colors(s: Scenario) -> Scenario:
         setattr(unlearned.perception, name, None)
     key = dump_scenario(unlearned)
     if key not in _LEARNED:
-        with threadpool_limits(limits=1, user_api="blas"):
+        with single_threaded():
             image = np.array(rgb_frame(SceneRun.start(build_scene(s)).output("color_image")))
         params = perception_params(c)
         try:
@@ -153,7 +153,7 @@ def record_target(s: Scenario, grip=None, speed: float = 0.05, settle: float = 1
     x, y, yaw_deg = s.task.target if grip is None else grip
     recorder = copy.deepcopy(s)
     recorder.robot.num_commands = 3
-    with threadpool_limits(limits=1, user_api="blas"):  # as in run_servo: same round-off
+    with single_threaded():  # as in run_servo: same round-off
         moving = None  # a RodNotAtRestError: said after whether the grip got there
         for i, factor in enumerate(RETRY_SPEEDS):
             try:
