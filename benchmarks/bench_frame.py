@@ -81,10 +81,10 @@ def replayed_plant_ms(s, commands) -> float:
     """ms per frame of the scene without a camera (plant, differential IK) driven by the
     loop's own commands, frame by frame: the physics of the very motion the loop made,
     the baseline its "rest" is measured against."""
-    from threadpoolctl import threadpool_limits
+    from drake_rodservo.run.threads import single_threaded
 
     period = 1.0 / s.camera.rate_hz
-    with threadpool_limits(limits=1, user_api="blas"):  # as run_servo
+    with single_threaded():  # as run_servo
         run = SceneRun.start(build_scene(s, with_camera=False))
         t0 = time.perf_counter()
         for k, command in enumerate(commands):

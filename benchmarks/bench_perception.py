@@ -54,9 +54,9 @@ def rendered_frame(occluded: bool = False) -> np.ndarray:
 
 
 def main() -> None:
-    from threadpoolctl import threadpool_limits
+    from drake_rodservo.run.threads import single_threaded
 
-    with threadpool_limits(limits=1, user_api="blas"):  # as the servo loop runs
+    with single_threaded():  # as the servo loop runs
         _measure()
 
 

@@ -11,16 +11,16 @@ import os
 import timeit
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from drake_rodservo.config.build import estimator_of, load_scenario
 from drake_rodservo.run.servo import run_servo
 from drake_rodservo.run.target import record_target
+from drake_rodservo.run.threads import single_threaded
 
 
 def update_time(est) -> float:
     """Median time of one update, with single-threaded BLAS as in the servo loop."""
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_threaded():
         return _update_time(est)
 
 
@@ -53,7 +53,7 @@ def step_time(law: str, q: int) -> float:
     )
     s_k, target = rng.normal(200, 30, params.p), rng.normal(200, 30, params.p)
     state, _ = servo.step(params, state, s_k, target)  # now s_prev is set
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_threaded():
         runs = timeit.repeat(lambda: servo.step(params, state, s_k, target), number=200, repeat=7)
     return float(np.median(runs) / 200)
 
