@@ -1,6 +1,7 @@
 """The Section IV experiment functions on tiny sizes (the full runs live in examples/)."""
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -53,7 +54,9 @@ def test_gain_map_plot_marks_each_cell(tmp_path):
               "approach_saturated_fraction": 0.5}
              for c in ("ISE", "JEU-1") for f in (0.5, 1.0)
              for d, end in ((0.1, "converged"), (1.0, "max_steps"))]  # fmt: skip
-    path = plot_gain_map(rows, tmp_path / "map.png")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no layout warning
+        path = plot_gain_map(rows, tmp_path / "map.png")
     assert path.stat().st_size > 1000
 
 

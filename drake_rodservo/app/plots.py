@@ -16,7 +16,8 @@ from drake_rodservo.io.outputs import atomic_path  # noqa: E402
 def _save(fig, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:  # a figure laid out its own way keeps it
+        fig.tight_layout()
     try:
         with atomic_path(path) as tmp:
             fig.savefig(tmp, dpi=110)
@@ -319,7 +320,9 @@ def plot_gain_map(rows: list[dict], path) -> Path:
     fix = {r["lambda0_factor"]: r["settling_step"] for r in rows if r["criterion"] == "FIX"}
     steps = [r["settling_step"] for r in rows if r["settling_step"] is not None]
     vmax = max(steps, default=1)
-    fig, axes = plt.subplots(1, len(criteria), figsize=(3.6 * len(criteria), 3.4), squeeze=False)
+    # constrained: tight_layout cannot place a colour bar shared by the axes
+    fig, axes = plt.subplots(1, len(criteria), figsize=(3.6 * len(criteria), 3.4), squeeze=False,
+                             layout="constrained")  # fmt: skip
     for ax, c in zip(axes[0], criteria, strict=True):
         grid = np.full((len(lam0), len(ds)), np.nan)
         for r in rows:
