@@ -1,18 +1,19 @@
 """What a camera frame costs beside the physics: the default loop against the scene alone.
 
-One call prints the real-time factor of the default closed loop (``run_servo`` on the
-default task), that of the scene without a camera on the same motion budget (the plant and
-the differential IK only), their ratio (issue 19's figure: 1 would mean the frame costs
-nothing beyond the physics), and a per-frame profile of the loop: the render (the camera
-image, noise and copies included), the perception (``core.servo.observe``), the servo's
-four numeric systems, and the rest (plant, IK, loggers, the Simulator). The parts are timed
-by wrapping the systems' own calculations; each wrap costs about a microsecond. The
-plant is also timed alone on the loop's own commands (the same motion, replayed frame by
-frame without a camera): the rest less that is the loop's glue (Drake's events, the
-loggers, the Python systems of the scene), and perception + servo + glue is issue 34's
-figure.
+Each of ``--repeat`` calls (default 3; the machine's speed varies by up to 2x from call to
+call, so every figure is given as min / median over them) measures the real-time factor
+of the default closed loop (``run_servo`` on the default task), that of the scene without
+a camera on the same motion budget (the plant and the differential IK only), their ratio
+(issue 19's figure: 1 would mean the frame costs nothing beyond the physics), and a
+per-frame profile of the loop: the render (the camera image, noise and copies included),
+the perception (``core.servo.observe``), the servo's four numeric systems, and the rest
+(plant, IK, loggers, the Simulator). The parts are timed by wrapping the systems' own
+calculations; each wrap costs about a microsecond. The plant is also timed alone on the
+loop's own commands (the same motion, replayed frame by frame without a camera): the rest
+less that is the loop's glue (Drake's events, the loggers, the Python systems of the
+scene), and perception + servo + glue is issue 34's figure.
 
-    .venv/bin/python benchmarks/bench_frame.py [--full-render]
+    .venv/bin/python benchmarks/bench_frame.py [--full-render] [--repeat N]
 
 ``--full-render`` renders every frame whole (camera.crop_render false), the figure before
 the cropped render with the arm drawn.
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
+from statistics import median
 
 from drake_rodservo.config.build import load_scenario
 from drake_rodservo.sim import oracle, systems
@@ -93,6 +95,40 @@ def replayed_plant_ms(s, commands) -> float:
         return 1e3 * (time.perf_counter() - t0) / len(commands)
 
 
+def measure(s, target, run_servo) -> dict:
+    """One call: the loop's real-time factor, the scene's, and the per-frame ms of each
+    part (the wrapped systems, the rest, the plant on the loop's commands, the glue)."""
+    SECONDS.clear()
+    result = run_servo(s, target)
+    frames, wall = len(result.history), result.metrics["wall_time_s"]
+    sim = result.metrics["sim_time_s"]
+    plant_rtf = scene_rtf(min(sim, 6.0))
+    plant_ms = replayed_plant_ms(s, result.history.command)
+    ms = {name: 1e3 * SECONDS[key] / frames for name, key in (
+        ("perception", "perception"), ("servo", "servo"), ("oracle", "oracle"))}  # fmt: skip
+    ms["render"] = 1e3 * (SECONDS["extractor"] - SECONDS["perception"]) / frames
+    ms["rest"] = 1e3 * wall / frames - sum(ms.values())
+    ms["plant_alone"] = 1e3 / s.camera.rate_hz / plant_rtf
+    ms["plant_replayed"] = plant_ms
+    ms["glue"] = ms["rest"] - plant_ms
+    ms["goal_sum"] = ms["perception"] + ms["servo"] + ms["glue"]
+    return {"loop_rtf": sim / wall, "scene_rtf": plant_rtf, "ms": ms, "frames": frames,
+            "end": result.end_reason}  # fmt: skip
+
+
+ROWS = (
+    ("render", "render (image, noise, copies)"),
+    ("perception", "perception (observe)"),
+    ("servo", "servo systems (4)"),
+    ("oracle", "oracle (true J, sim only)"),
+    ("rest", "rest (plant, IK, loggers, ...)"),
+    ("plant_alone", "the plant alone would take"),
+    ("plant_replayed", "the plant on the loop commands"),
+    ("glue", "glue (rest - that)"),
+    ("goal_sum", "perception + servo + glue"),
+)
+
+
 def main() -> None:
     import argparse
 
@@ -102,43 +138,33 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--full-render", action="store_true",
                         help="render every frame whole (camera.crop_render false)")  # fmt: skip
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="calls of the loop (default 3): the machine's spread from call "
+                        "to call is up to 2x, so each part is given as min / median")  # fmt: skip
     args = parser.parse_args()
     s = load_scenario()
     s.camera.crop_render = not args.full_render
     target = record_target(s)
     _instrument()
-    result = run_servo(s, target)
-    frames, wall = len(result.history), result.metrics["wall_time_s"]
-    sim = result.metrics["sim_time_s"]
-    loop_rtf = sim / wall
-    plant_rtf = scene_rtf(min(sim, 6.0))
-    plant_ms = replayed_plant_ms(s, result.history.command)
-    render = SECONDS["extractor"] - SECONDS["perception"]
-    parts = {"render (image, noise, copies)": render, "perception (observe)": SECONDS[
-        "perception"], "servo systems (4)": SECONDS["servo"],
-        f"oracle (true J every {s.estimator.oracle_every} frames)": SECONDS["oracle"]}  # fmt: skip
-    rest = wall - sum(parts.values())
-    per_frame_plant = wall / frames - sum(parts.values()) / frames
+    calls = [measure(s, target, run_servo) for _ in range(max(args.repeat, 1))]
     how = "full render" if args.full_render else "cropped render"
-    print(f"default loop ({how}), {frames} frames ({result.end_reason}): {loop_rtf:.2f}x "
-          "real time")  # fmt: skip
-    print(f"scene without a camera (plant + IK): {plant_rtf:.2f}x real time")
-    print(f"ratio loop / scene: {loop_rtf / plant_rtf:.3f} (issue 19: bar 0.28, goal 0.5)")
-    print("per frame (ms):")
-    for name, value in parts.items():
-        print(f"  {name:32s} {1e3 * value / frames:6.2f}")
-    print(f"  {'rest (plant, IK, loggers, ...)':32s} {1e3 * rest / frames:6.2f}")
-    period = 1.0 / s.camera.rate_hz
-    print(f"  {'the plant alone would take':32s} {1e3 * period / plant_rtf:6.2f}")
-    print(f"  {'the plant on the loop commands':32s} {plant_ms:6.2f}")
-    print(
-        f"  frame work / plant: {(sum(parts.values()) / frames) / (period / plant_rtf):.2f}"
-        f" (issue 19: bar 2.5, goal 1); rest per frame {1e3 * per_frame_plant:.2f} ms"
-    )
-    own = (SECONDS["perception"] + SECONDS["servo"]) / frames * 1e3
-    glue = 1e3 * rest / frames - plant_ms
-    print(f"  perception + servo + (rest - the plant on the loop's commands): {own:.2f} + "
-          f"{glue:.2f} = {own + glue:.2f} ms (issue 34: goal 3)")  # fmt: skip
+    first = calls[0]
+
+    def spread(values) -> str:
+        return f"{min(values):6.2f} / {median(values):6.2f}"
+
+    loop = [c["loop_rtf"] for c in calls]
+    scene = [c["scene_rtf"] for c in calls]
+    ratio = [c["loop_rtf"] / c["scene_rtf"] for c in calls]
+    print(f"default loop ({how}), {first['frames']} frames ({first['end']}), {len(calls)} "
+          "calls; min / median:")  # fmt: skip
+    print(f"  loop real-time factor {spread(loop)} x; scene without a camera (plant + IK) "
+          f"{spread(scene)} x")  # fmt: skip
+    print(f"  ratio loop / scene {spread(ratio)} (issue 19: bar 0.28, goal 0.5)")
+    print("per frame (ms), min / median:")
+    for key, label in ROWS:
+        print(f"  {label:32s} {spread([c['ms'][key] for c in calls])}")
+    print("  (issue 34's goal: perception + servo + glue <= 3 ms)")
 
 
 if __name__ == "__main__":
