@@ -108,9 +108,21 @@ def test_a_stalled_run_on_an_unknown_target_is_guided_along_the_atlas_and_servoe
     result = run_atlas.guided_servo(s, target, atlas, on_frame=lambda k, rgb: saved.append(k))
     m, h = result.metrics, result.history
     assert m["atlas_verdict"] == "unknown" and m["after_stall"] and m["guidance_stops"] >= 1
+    assert m["guidance_at_rest"] and m["guidance_rest_s"] >= 0.5  # the servo starts at rest
     assert result.end_reason == "stalled"  # the second servo stalls too (stall_improvement)
     assert m["steps"] == len(h) and np.all(np.diff(h.time) > 0)
     assert saved == list(range(len(h)))  # each frame once, the second run's numbered on
     # babbling and 5 steps to the stall (window 4), then the guided run: the atlas' J, no
     # babbling, 5 steps to its own stall
     assert h.babbling.sum() == s.babbling.steps and len(h) == s.babbling.steps + 5 + 5
+
+    # a rod that never comes to rest at the guided start: servoed from where it is, said
+    def never_at_rest(self, *args, **kwargs):
+        raise RodNotAtRestError("the rod still moves")
+
+    from drake_rodservo.sim.motion import RodNotAtRestError, SceneRun
+
+    monkeypatch.setattr(SceneRun, "settle_to_rest", never_at_rest)
+    restless = run_atlas.guided_servo(s, target, atlas).metrics
+    assert restless["guidance_at_rest"] is False and restless["guidance_rest_s"] is None
+    assert restless["steps"] == s.babbling.steps + 5 + 5

@@ -291,6 +291,8 @@ def run_task(job: dict) -> dict:
                 "atlas_distance_px",
                 "guidance_stops",
                 "guidance_time_s",
+                "guidance_at_rest",
+                "guidance_rest_s",
                 "after_stall",
             )
             if k in m

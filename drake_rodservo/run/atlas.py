@@ -338,9 +338,9 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
             except UnreachableGripError:  # outside the workspace or the arm's reach
                 pass
         try:  # the servo starts from rest (the estimator's model is quasi-static)
-            run.settle_to_rest(0.5)
-        except RodNotAtRestError:
-            pass  # still moving after the longest settle: servo from where it is
+            rest_s = run.settle_to_rest(0.5)
+        except RodNotAtRestError:  # still moving after the longest settle: servo from
+            rest_s = None  # where it is, and say so (guidance_at_rest false)
         guided = copy.deepcopy(s)
         x, y, yaw = end
         guided.robot.start = [float(x), float(y), math.degrees(yaw)]
@@ -371,7 +371,8 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
                                      result.message, target.true_centerline, wall,
                                      feature_basis(s.features))  # fmt: skip
     result.metrics.update(metrics, guidance_stops=len(route), guidance_time_s=run.time - t_sim,
-                          guidance_wall_s=guidance_wall, atlas_jacobian=J0 is not None,
+                          guidance_wall_s=guidance_wall, guidance_at_rest=rest_s is not None,
+                          guidance_rest_s=rest_s, atlas_jacobian=J0 is not None,
                           guided_to_plane_pose=end is verdict.pose,
                           located_by_image=seen is not None)  # fmt: skip
     return result
