@@ -89,9 +89,9 @@ def replayed_plant_ms(s, commands) -> float:
     with single_threaded():  # as run_servo
         run = SceneRun.start(build_scene(s, with_camera=False))
         t0 = time.perf_counter()
-        for k, command in enumerate(commands):
+        for command in commands:
             run.set_command(command)
-            run.simulator.AdvanceTo((k + 1) * period)
+            run.advance(period)
         return 1e3 * (time.perf_counter() - t0) / len(commands)
 
 
@@ -104,8 +104,7 @@ def measure(s, target, run_servo) -> dict:
     sim = result.metrics["sim_time_s"]
     plant_rtf = scene_rtf(min(sim, 6.0))
     plant_ms = replayed_plant_ms(s, result.history.command)
-    ms = {name: 1e3 * SECONDS[key] / frames for name, key in (
-        ("perception", "perception"), ("servo", "servo"), ("oracle", "oracle"))}  # fmt: skip
+    ms = {part: 1e3 * SECONDS[part] / frames for part in ("perception", "servo", "oracle")}
     ms["render"] = 1e3 * (SECONDS["extractor"] - SECONDS["perception"]) / frames
     ms["rest"] = 1e3 * wall / frames - sum(ms.values())
     ms["plant_alone"] = 1e3 / s.camera.rate_hz / plant_rtf
