@@ -26,7 +26,8 @@ from collections import defaultdict
 from statistics import median
 
 from drake_rodservo.config.build import load_scenario
-from drake_rodservo.sim import oracle, systems
+from drake_rodservo.servo import systems
+from drake_rodservo.sim import oracle
 from drake_rodservo.sim.motion import SceneRun
 from drake_rodservo.sim.scene import build_scene
 

@@ -1,8 +1,8 @@
 """The servo on a real UR5 and camera: the hardware station and the same Diagram.
 
-No loop of its own: ``hw.station.build_hardware_station`` puts the arm (ur_rtde) and the
-camera (OpenCV) behind the simulated scene's port names, ``run.hardware.run_hardware``
-wires the five servo systems to it (``sim.closed_loop.build_closed_loop(station=...)``)
+No loop of its own: ``run.station.make_station(s, hardware=...)`` puts the arm (ur_rtde)
+and the camera (OpenCV) behind the simulated station's port names, ``run.hardware.run_hardware``
+wires the five servo systems to it (``servo.loop.build_closed_loop(s, station, systems)``)
 and runs Drake's Simulator at real time; the arm is stopped on every way out. What
 ``rodservo run SCENARIO --hardware`` does, without its checks and outputs: read
 docs/HARDWARE.md before a first run.
@@ -23,8 +23,8 @@ import rtde_control
 import rtde_receive
 
 from drake_rodservo.config.build import load_scenario
-from drake_rodservo.hw.station import build_hardware_station
 from drake_rodservo.run.hardware import run_hardware
+from drake_rodservo.run.station import make_station
 from drake_rodservo.run.target import target_from_image
 
 
@@ -34,7 +34,7 @@ def main(path: str) -> int:
     h = s.hardware
     control = rtde_control.RTDEControlInterface(h.robot_host, h.rate_hz)
     receive = rtde_receive.RTDEReceiveInterface(h.robot_host)
-    station = build_hardware_station(s, control, receive)
+    station = make_station(s, hardware=(control, receive))
     result = run_hardware(s, target, station)  # stops the arm however it ends
     print(f"{result.end_reason}: {result.message}")
     print(f"final error {result.metrics['final_error_px']:.2f} px after "

@@ -56,12 +56,23 @@ features:
   weights: []
   degree: 3
   frequency_scale: 1.0
-estimator: {kind: ukf, initial_covariance: 1.0, min_motion: 0.02, min_visible_fraction: 0.6,
-  deadzone: 0.0, ukf_a: 1.0,
-  ukf_U: 0.0001, ukf_dU: 0.0001, ukf_W: 0.0714, lkf_Q: 0.0001, lkf_R: 0.0714, rls_forgetting: 0.95,
-  rls_max_covariance: 10.0, broyden_alpha: 0.1, window_size: 20, window_min_excitation: 1.0,
-  oracle_every: 10, oracle_step: 1.0, initial_jacobian: zeros, initial_jacobian_scale: 1.0,
-  seed: 0}
+estimator:
+  kind: ukf
+  initial_covariance: 1.0
+  min_motion: 0.02
+  min_visible_fraction: 0.6
+  deadzone: 0.0
+  oracle_every: 10
+  oracle_step: 1.0
+  initial_jacobian: zeros
+  initial_jacobian_scale: 1.0
+  seed: 0
+  # each kind's own settings (core.estimators)
+  ukf: {a: 1.0, U: 0.0001, dU: 0.0001, W: 0.0714}
+  lkf: {Q: 0.0001, R: 0.0714}
+  rls: {forgetting: 0.95, max_covariance: 10.0}
+  broyden: {alpha: 0.1}
+  window: {size: 20, min_excitation: 1.0}
 babbling: {steps: 48, amplitude: 0.002, yaw_amplitude_deg: 1.0}
 gain: {criterion: trust, scaling: bound, lambda0: 1.0, d: 1.0, eps: 0.01, w1: 0.5, w2: 0.5}
 controller: {v_max: 0.01, v_max_yaw: 0.1, motion_unit: 0.001, yaw_unit: 0.01, tolerance_px: 2.0,

@@ -8,7 +8,7 @@
 camera: {render_robot: false}
 perception: {sampling: fps, smoothing: 0.0, refine_ends: false}
 features: {basis: nurbs, order: 8}
-estimator: {ukf_W: 20.7, lkf_R: 20.7, rls_max_covariance: 0.0}
+estimator: {ukf: {W: 20.7}, lkf: {R: 20.7}, rls: {max_covariance: 0.0}}
 gain: {criterion: fix, scaling: fixed, lambda0: 2.8, d: 0.001}
 controller: {law: clip, hidden_weight: 1.0}
 recovery: {max_attempts: 0}

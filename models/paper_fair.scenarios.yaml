@@ -11,4 +11,4 @@
 # reached, 2/5 converged and held (literal: 2/5, 1/5). The baselines' own settings (LKF's Q,
 # RLS) are not tuned: only the paper's method is given its best chance.
 perception: {num_points: 150}
-estimator: {ukf_U: 0.01, ukf_dU: 0.01, ukf_W: 9.55, lkf_R: 9.55}
+estimator: {ukf: {U: 0.01, dU: 0.01, W: 9.55}, lkf: {R: 9.55}}

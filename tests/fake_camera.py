@@ -13,8 +13,8 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from drake_rodservo.config.build import end_rule_params
 from drake_rodservo.core.control import ERROR_POINTS
-from drake_rodservo.sim.closed_loop import ServoSystems, connect_servo
-from drake_rodservo.sim.systems import (
+from drake_rodservo.servo.loop import ServoSystems, connect_servo
+from drake_rodservo.servo.systems import (
     GainAdapter,
     JacobianEstimator,
     ServoSupervisor,

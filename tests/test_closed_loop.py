@@ -8,9 +8,8 @@ import pytest
 from drake_rodservo.app.cli import main
 from drake_rodservo.config.build import feature_basis, load_scenario
 from drake_rodservo.core.control import pixel_error
-from drake_rodservo.run.servo import run_servo
+from drake_rodservo.run.servo import build_loop, run_servo
 from drake_rodservo.run.target import record_target
-from drake_rodservo.sim.closed_loop import build_closed_loop
 
 pytestmark = pytest.mark.slow
 
@@ -58,17 +57,19 @@ def test_easy_target_converges_below_2_px(easy_run):
 def test_loop_never_reads_the_plant(easy_run):
     """The servo's inputs come only from the camera image (and s*)."""
     s, _ = easy_run
-    loop = build_closed_loop(s)
-    scene = loop.diagram.GetSubsystemByName("rodservo_scene")
-    for name in ("true_centerline", "gripper_pose", "label_image"):
-        port = scene.GetOutputPort(name)
+    loop = build_loop(s)
+    station = loop.diagram.GetSubsystemByName("rodservo_station")
+    assert station is loop.station.diagram
+    assert not station.HasOutputPort("label_image")  # the scene's, not the station's
+    for name in ("true_centerline", "gripper_pose"):
+        port = station.GetOutputPort(name)
         # exported and logged for evaluation, but wired to no system of the servo
         for system in loop.systems.all():
             for i in range(system.num_input_ports()):
                 assert loop.diagram.AreConnected(port, system.get_input_port(i)) is False
     # the true Jacobian (for J's error) is logged, and fed to no servo system
-    assert loop.oracle is not None and "true_jacobian" in loop.loggers
-    truth = loop.oracle.GetOutputPort("true_jacobian")
+    assert loop.station.oracle is not None and "true_jacobian" in loop.loggers
+    truth = station.GetOutputPort("true_jacobian")
     for system in loop.systems.all():
         for i in range(system.num_input_ports()):
             assert loop.diagram.AreConnected(truth, system.get_input_port(i)) is False

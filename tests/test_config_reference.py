@@ -21,6 +21,8 @@ def test_every_key_has_a_meaning():
         cls = getattr(module, top.type, None) if isinstance(top.type, str) else top.type
         if cls is None or not dataclasses.is_dataclass(cls):
             cls = module.OccluderConfig
+        if cls is module.EstimatorConfig:  # the common keys; each kind's: its own test
+            cls = module.EstimatorCommon  # (test_scenario, the kinds' own settings)
         docs = field_docs(cls)
         missing = [f.name for f in dataclasses.fields(cls) if not docs.get(f.name)]
         assert missing == [], f"{top.name}: keys without a docstring: {missing}"

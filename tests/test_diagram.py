@@ -9,7 +9,7 @@ from pydrake.systems.sensors import RgbdSensor
 
 import drake_rodservo
 from drake_rodservo.config.build import load_scenario, start_command
-from drake_rodservo.sim.closed_loop import build_closed_loop
+from drake_rodservo.run.servo import build_loop
 from drake_rodservo.sim.scene import build_scene
 
 pytestmark = pytest.mark.slow
@@ -26,8 +26,9 @@ SERVO = ("feature_extractor", "jacobian_estimator", "gain_adapter", "shape_contr
 
 def test_the_closed_loop_holds_every_piece_named_with_one_update_each():
     s = load_scenario(text=SMALL)
-    loop = build_closed_loop(s)
-    scene = loop.diagram.GetSubsystemByName("rodservo_scene")
+    loop = build_loop(s)
+    station = loop.diagram.GetSubsystemByName("rodservo_station")
+    scene = station.GetSubsystemByName("rodservo_scene")
     assert isinstance(scene.GetSubsystemByName("plant"), MultibodyPlant)
     assert isinstance(scene.GetSubsystemByName("camera"), RgbdSensor)
     period = 1.0 / s.camera.rate_hz
@@ -68,10 +69,10 @@ def test_a_default_context_starts_the_loop_as_the_explicit_start_state_does():
     s = load_scenario(text=SMALL)
     logs = []
     for explicit in (False, True):
-        loop = build_closed_loop(s)
+        loop = build_loop(s)
         context = loop.diagram.CreateDefaultContext()
         if explicit:
-            loop.scene.set_start_state(context)
+            loop.station.scene.set_start_state(context)
         loop.diagram.GetInputPort("target").FixValue(
             context, np.zeros(loop.systems.estimator.estimator.p)
         )

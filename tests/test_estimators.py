@@ -13,7 +13,7 @@ P_, Q_ = 18, 2
 # Settings of the synthetic problems below (the servo's come from the scenario).
 COMMON = dict(initial_covariance=1.0, min_motion=1e-3, deadzone=0.0)
 NOISE = {"ukf": dict(a=1.0, U=1e-4, dU=1e-4, W=0.1), "lkf": dict(Q=1e-4, R=0.1),
-         "rls": dict(forgetting=0.95), "broyden": dict(alpha=0.1),
+         "rls": dict(forgetting=0.95, max_covariance=0.0), "broyden": dict(alpha=0.1),
          "window": dict(size=20, min_excitation=0.1)}  # fmt: skip
 KINDS = list(NOISE)
 
@@ -166,7 +166,7 @@ def test_broyden_meets_the_secant_condition_and_leaves_other_directions(rng):
     half = _est("broyden", 5, 3, alpha=0.5)
     J_half = half.jacobian(half.update(half.initial_state(J0), ds, dr)[0])
     np.testing.assert_allclose(J_half - J0, 0.5 * (J1 - J0), atol=1e-12)
-    with pytest.raises(EstimatorError, match="broyden_alpha"):
+    with pytest.raises(EstimatorError, match="broyden.alpha"):
         _est("broyden", alpha=0.0)
 
 
@@ -189,7 +189,7 @@ def test_window_is_least_squares_over_its_motions_and_keeps_unexcited_directions
     emptied = est.inflate(state, 10.0)  # a recovery: the window restarts from J
     np.testing.assert_array_equal(est.jacobian(emptied), est.jacobian(state))
     assert not np.any(est.unpack(emptied)[1])
-    with pytest.raises(EstimatorError, match="window_size"):
+    with pytest.raises(EstimatorError, match="window.size"):
         _est("window", size=0)
 
 

@@ -189,7 +189,7 @@ def _rgba_image(rgb):
 
 
 def test_the_extractor_completes_a_partial_view_with_the_prior_port(prior):
-    from drake_rodservo.sim.systems import FeatureExtractor
+    from drake_rodservo.servo.systems import FeatureExtractor
 
     extractor = FeatureExtractor(PARAMS, BASIS)
     context = extractor.CreateDefaultContext()

@@ -32,8 +32,10 @@ def test_round_trip_through_yaml():
         ("task: {target: [0.55, 0.3, 90.0]}", "task.target"),
         ("task: {target: [0.55, -0.25]}", "task.target"),
         ("estimator: {kind: ekf}", "estimator.kind"),
-        ("estimator: {ukf_W: 0}", "estimator.ukf_W"),
-        ("estimator: {rls_forgetting: 1.5}", "estimator.rls_forgetting"),
+        ("estimator: {ukf: {W: 0}}", "estimator.ukf.W"),
+        ("estimator: {rls: {forgetting: 1.5}}", "estimator.rls.forgetting"),
+        ("estimator: {ukf_W: 0.1}", "estimator.ukf_W: this key has moved: write estimator.ukf.W"),
+        ("estimator: {ukf: {w: 0.1}}", "estimator.ukf.w: unknown key (did you mean 'W'?)"),
         ("babbling: {steps: -1}", "babbling.steps"),
         ("gain: {criterion: itae}", "gain.criterion"),
         ("gain: {w1: 0.7, w2: 0.7}", "gain.w1"),
@@ -81,3 +83,32 @@ def test_every_scenario_key_is_documented_where_it_is_defined():
             if not documented and "#" not in lines[item.lineno - 1]:
                 missing.append(f"{node.name}.{item.target.id}")
     assert missing == []
+
+
+def test_every_estimator_kinds_own_setting_is_documented_ranged_and_a_scenario_key():
+    """A kind is added in core.estimators alone: its class's own fields become the
+    scenario's ``estimator.KIND`` section, each with its docstring and allowed range."""
+    from drake_rodservo.config.build import RANGES
+    from drake_rodservo.config.reference import field_docs
+    from drake_rodservo.config.scenario import KIND_SECTIONS
+    from drake_rodservo.core.estimators import ESTIMATORS, kind_settings
+
+    for kind, cls in ESTIMATORS.items():
+        own = [f.name for f in kind_settings(cls)]
+        assert sorted(cls.SETTING_RANGES) == sorted(own), kind
+        assert all(field_docs(cls).get(name) for name in own), kind
+        assert all(f"estimator.{kind}.{name}" in RANGES for name in own), kind
+        if own:
+            section = KIND_SECTIONS[kind]()
+            assert [getattr(section, n) for n in own] == [
+                getattr(cls(p=1, q=1), n) for n in own]  # fmt: skip
+
+
+def test_a_kinds_section_reaches_its_estimator():
+    from drake_rodservo.config.build import estimator_of
+
+    s = load_scenario(text="estimator: {kind: rls, rls: {forgetting: 0.9}, ukf: {W: 3.0}}")
+    est = estimator_of(s)
+    assert type(est).__name__ == "RLS" and est.forgetting == 0.9 and est.max_covariance == 10.0
+    s = load_scenario(text="estimator: {kind: ukf, ukf: {W: 3.0}}")
+    assert estimator_of(s).W == 3.0 and estimator_of(s).a == 1.0

@@ -48,15 +48,17 @@ FAST = {
 }
 
 
-def _leaf_keys():
+def _leaf_keys(cls=Scenario, prefix=""):
+    """(key, type) of every leaf: section.key, or section.kind.key in a nested section."""
     keys = []
-    hints = typing.get_type_hints(Scenario)
-    for section in dataclasses.fields(Scenario):
-        cls = hints[section.name]
-        if not dataclasses.is_dataclass(cls):
-            continue  # a list of sections (occluders): tests/test_occlusion.py
-        for f in dataclasses.fields(cls):
-            keys.append((f"{section.name}.{f.name}", typing.get_type_hints(cls)[f.name]))
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        tp, key = hints[f.name], f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(tp):
+            keys += _leaf_keys(tp, f"{key}.")
+        elif cls is not Scenario:
+            keys.append((key, tp))
+        # else a list of sections (occluders): tests/test_occlusion.py
     return keys
 
 
@@ -98,9 +100,11 @@ def scenario_edits(draw):
 @given(scenario_edits())
 def test_any_value_of_any_key_is_refused_by_name_or_runs_to_an_end_reason(edit):
     key, value = edit
-    section, name = key.split(".")
-    data = json.loads(json.dumps(BASE))
-    data.setdefault(section, {})[name] = value
+    *path, name = key.split(".")
+    data = node = json.loads(json.dumps(BASE))
+    for part in path:
+        node = node.setdefault(part, {})
+    node[name] = value
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "s.yaml"
         path.write_text(yaml.safe_dump(data))

@@ -229,12 +229,15 @@ def run_task(job: dict) -> dict:
     that cannot run ends as this task's end (unreached, unobserved, target_refused,
     simulation_failed or task_failed, with its message); the sweep goes on. A target that
     cannot be posed (recording it fails) makes the task ``void``: no servo result."""
+    from drake_rodservo.app.own_systems import resolve_systems
     from drake_rodservo.run.servo import run_servo
     from drake_rodservo.run.target import record_target
 
     s = task_scenario(load_scenario(text=job["scenario"]), job["task"])
+    systems = resolve_systems(job.get("systems"))  # one's own, or None: the scenario's
     t0 = time.perf_counter()
-    result = {**job["task"], "estimator": s.estimator.kind, "converged": False}
+    result = {**job["task"], "estimator": job.get("label") or s.estimator.kind,
+              "converged": False}  # fmt: skip
     try:
         target = record_target(s)
     except Exception as e:  # not posed: void, unless a bug
@@ -247,13 +250,13 @@ def run_task(job: dict) -> dict:
             from drake_rodservo.run.atlas import UnreachableTargetError, guided_servo
 
             try:
-                run = guided_servo(s, target, _atlas(s, job["atlas"]))
+                run = guided_servo(s, target, _atlas(s, job["atlas"]), systems=systems)
             except UnreachableTargetError as e:
                 return {**result, "end_reason": "unreachable", "message": str(e),
                         "atlas_verdict": "unreachable", "atlas_distance_px": e.verdict.distance_px,
                         "wall_time_s": time.perf_counter() - t0}  # fmt: skip
         else:
-            run = run_servo(s, target)
+            run = run_servo(s, target, systems=systems)
     except Exception as e:
         return {**result, **_failed_end(e)}
     m = run.metrics
@@ -415,14 +418,25 @@ def benchmark(
     workers: int | None = None,
     dask: str | None = None,
     atlas: Path | None = None,
+    systems=None,
+    label: str | None = None,
 ) -> dict:
     """Sample, run (in parallel), summarise; write summary.json, tasks.json, a table, plots.
     With `atlas` (a file ``rodservo explore`` wrote for this scenario) every task is first
-    judged by it and, if reachable, guided (``run.atlas.guided_servo``)."""
+    judged by it and, if reachable, guided (``run.atlas.guided_servo``). `systems`: a
+    servo of one's own (a module-level function s -> ServoSystems, or its "module:function"
+    reference: app.own_systems) in place of the scenario's; `label`: its name in the
+    tables (default the estimator's kind)."""
     from drake_rodservo.app import plots
     from drake_rodservo.app.executor import map_tasks
+    from drake_rodservo.app.own_systems import systems_digest, systems_ref
 
     text = dump_scenario(base)
+    own = {}
+    if systems is not None:
+        ref = systems_ref(systems)
+        own = {"systems": ref, "systems_sha256": systems_digest(ref), "label": label or ref}
+    label = own.get("label", label) or base.estimator.kind
     if atlas is not None:
         from drake_rodservo.run.atlas import open_atlas
 
@@ -439,18 +453,19 @@ def benchmark(
                 if posed[cls] < count and voids[cls] <= cap}  # fmt: skip
         if not more:
             break
-        jobs = [{"scenario": text, "task": task, **with_atlas} for cls, n in more.items()
+        jobs = [{"scenario": text, "task": task, **with_atlas, **own} for cls, n in more.items()
                 for task in sample_tasks(base, cls, drawn[cls] + n, seed)[drawn[cls]:]]  # fmt: skip
         for cls, n in more.items():
             drawn[cls] += n
         done: dict = {}
         results += map_tasks(run_task, jobs, workers=workers, dask=dask, cache=out / "cache",
-                             desc=f"benchmark {base.estimator.kind}", stats=done)  # fmt: skip
+                             desc=f"benchmark {label}", stats=done)  # fmt: skip
         stats["cached"] += done["cached"]
     results.sort(key=lambda r: (classes.index(r["class"]), r["index"]))
     wall = time.perf_counter() - t0
     summary = {
-        "estimator": base.estimator.kind,
+        "estimator": label,
+        "systems": own.get("systems"),
         "features": base.features.basis,
         "law": base.controller.law,
         "seed": seed,
@@ -527,15 +542,22 @@ def compare(
     workers: int | None = None,
     dask: str | None = None,
     atlas: Path | None = None,
+    own: dict | None = None,
 ) -> dict:
     """The same tasks (one seed: the same starts and targets) for several estimators, each
     benchmarked into out/KIND/; then one table (comparison.md), one figure (comparison.png)
     and comparison.json, with a paired Wilcoxon test of each estimator's steps to the
-    tolerance against the first estimator's (the reference, ``ukf`` where given)."""
+    tolerance against the first estimator's (the reference, ``ukf`` where given). `own`:
+    label -> a servo of one's own (``benchmark``'s `systems`), run beside the kinds on the
+    same tasks into out/LABEL/."""
     variants = {}
     for kind in kinds:
         variants[kind] = copy.deepcopy(base)
         variants[kind].estimator.kind = kind
+    for label, systems in (own or {}).items():
+        if label in variants:
+            raise ValueError(f"compare: {label!r} names both a kind and a servo of one's own")
+        variants[label] = (copy.deepcopy(base), systems)
     reference = "ukf" if "ukf" in kinds else kinds[0]
     return side_by_side(variants, reference, classes, count, seed, out, workers, dask, atlas)
 
@@ -561,14 +583,17 @@ def twin(
 def side_by_side(variants: dict, reference: str, classes: list[str], count: int, seed: int,
                  out: Path, workers=None, dask=None, atlas=None,
                  column: str = "estimator") -> dict:  # fmt: skip
-    """Each scenario of `variants` (label -> Scenario) benchmarked on the same tasks into
-    out/LABEL/, then paired against `reference` (comparison.md, .json, .png)."""
+    """Each variant (label -> a Scenario, or (Scenario, systems): a servo of one's own, as
+    ``benchmark``'s `systems`) benchmarked on the same tasks into out/LABEL/, then paired
+    against `reference` (comparison.md, .json, .png)."""
     from drake_rodservo.app import plots
 
     summaries, results = {}, {}
-    for label, s in variants.items():
+    for label, variant in variants.items():
+        s, systems = variant if isinstance(variant, tuple) else (variant, None)
         summaries[label] = benchmark(validate(s), classes, count, seed, out / label, workers,
-                                     dask, atlas)  # fmt: skip
+                                     dask, atlas, systems=systems,
+                                     label=label if systems is not None else None)  # fmt: skip
         results[label] = json.loads((out / label / "tasks.json").read_text())
     data = {"seed": seed, "tasks": count, "reference": reference, "summaries": summaries,
             "paired": paired_steps(results, reference, classes), "column": column}  # fmt: skip

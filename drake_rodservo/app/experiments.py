@@ -26,6 +26,7 @@ from drake_rodservo.app import plots
 from drake_rodservo.app.report import save_result
 from drake_rodservo.config.build import (
     babbling_motions,
+    camera_period,
     feature_basis,
     motion_units,
     perception_params,
@@ -105,7 +106,7 @@ def observe_centerlines(s: Scenario, frames: int, amplitude: float = 0.07):
     points, rhos = [], []
     for k in range(frames):
         run.set_command(_wander(k, frames, r0, amplitude))
-        run.advance(1.0 / s.camera.rate_hz)
+        run.advance(camera_period(s))
         try:
             c = extract_centerline(rgb_frame(run.output("color_image")), params)
         except PerceptionError:
@@ -117,7 +118,7 @@ def observe_centerlines(s: Scenario, frames: int, amplitude: float = 0.07):
 
 def feature_noise(s: Scenario, frames: int = 60, step_m: float | None = None) -> dict:
     """The frame-to-frame noise of the features, the procedure that sets the estimators'
-    measurement noise (estimator.ukf_W, lkf_R).
+    measurement noise (estimator.ukf.W, lkf.R).
 
     The gripper moves from robot.start along x at a constant step_m per frame (default:
     the servo's bound, v_max T) for `frames` frames; ds_k = s_k - s_k-1 is the
@@ -134,7 +135,7 @@ def feature_noise(s: Scenario, frames: int = 60, step_m: float | None = None) ->
     feats = []
     for k in range(frames + 1):
         run.set_command(np.r_[r0[:1] - k * step_m, r0[1:]])
-        run.advance(1.0 / s.camera.rate_hz)
+        run.advance(camera_period(s))
         obs = servo.observe(rgb_frame(run.output("color_image")), params, basis)
         if not obs.valid:
             raise PerceptionError(f"frame {k} of the noise measurement: {obs.message}")
@@ -210,7 +211,7 @@ def jacobian_circle_curves(
     for dr in [np.zeros(q), *motions]:  # frame k is seen after motion k - 1
         r = r + units * dr
         run.set_command(r)
-        run.advance(1.0 / s.camera.rate_hz)
+        run.advance(camera_period(s))
         frame = rgb_frame(run.output("color_image"))
         observations.append(servo.observe(frame, params, basis))
     if not all(o.valid for o in observations):
@@ -610,7 +611,7 @@ SENSITIVITY = {
     "perception.num_points": (50, 100, 150),  # the 640 x 480 skeleton has about 166 pixels
     "camera.resolution": ((640, 480), (1280, 960)),
     "babbling.amplitude": (0.002, 0.005, 0.01),
-    "estimator.ukf_U": (1e-4, 1e-3, 1e-2),  # and ukf_dU, the same
+    "estimator.ukf.U": (1e-4, 1e-3, 1e-2),  # and ukf.dU, the same
 }
 SENSITIVITY_SEED = 5
 
@@ -629,12 +630,12 @@ def with_choice(s: Scenario, key: str, value) -> Scenario:
         s.camera.width, s.camera.height = (int(v) for v in value)
     elif key == "babbling.amplitude":
         s.babbling.amplitude = float(value)
-    elif key == "estimator.ukf_U":
-        s.estimator.ukf_U = s.estimator.ukf_dU = float(value)
+    elif key == "estimator.ukf.U":
+        s.estimator.ukf.U = s.estimator.ukf.dU = float(value)
     else:
         raise ValueError(f"key: no sensitivity choice {key!r}")
     if key in ("perception.num_points", "camera.resolution"):
-        s.estimator.ukf_W = s.estimator.lkf_R = measured_noise(s)
+        s.estimator.ukf.W = s.estimator.lkf.R = measured_noise(s)
     return s
 
 
@@ -663,7 +664,7 @@ def _sensitivity_run(job: dict) -> dict:
     except Exception as e:  # a task that cannot run is recorded, the sweep goes on
         return {**job, "end_reason": type(e).__name__, "message": str(e)[:200],
                 "reached_tolerance": False}  # fmt: skip
-    return {**job, "W": st.estimator.ukf_W, **{k: m[k] for k in (
+    return {**job, "W": st.estimator.ukf.W, **{k: m[k] for k in (
         "end_reason", "reached_tolerance", "final_error_px", "settling_step")}}  # fmt: skip
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from drake_rodservo.config.scenario import (
+    KIND_SECTIONS,
     ControllerConfig,
     FeatureConfig,
     PerceptionConfig,
@@ -25,6 +26,7 @@ from drake_rodservo.config.scenario import (
 )
 from drake_rodservo.core.babbling import babbling_increments
 from drake_rodservo.core.end_rules import EndRuleParams
+from drake_rodservo.core.estimators import ESTIMATORS
 from drake_rodservo.core.estimators import make_estimator as _make_estimator
 from drake_rodservo.core.features import FeatureBasis
 from drake_rodservo.core.gains import CRITERIA, SCALINGS, GainAdapter
@@ -85,18 +87,7 @@ RANGES = {
     "estimator.min_motion": (0.0, 10.0),
     "estimator.deadzone": (0.0, 1e4),
     "estimator.min_visible_fraction": (0.0, 1.0),
-    "estimator.ukf_a": (1e-3, 10.0),
-    "estimator.ukf_U": (0.0, 1e3),
-    "estimator.ukf_dU": (0.0, 1e3),
-    "estimator.ukf_W": (1e-9, 1e6),
-    "estimator.lkf_Q": (0.0, 1e3),
-    "estimator.lkf_R": (1e-9, 1e6),
-    "estimator.rls_forgetting": (1e-3, 1.0),
-    "estimator.rls_max_covariance": (0.0, 1e6),
     "estimator.initial_jacobian_scale": (0.0, 1e3),
-    "estimator.broyden_alpha": (1e-6, 1.0),
-    "estimator.window_size": (1, 10000),
-    "estimator.window_min_excitation": (1e-9, 1e6),
     "estimator.oracle_every": (0, 100000),
     "estimator.oracle_step": (1e-4, 100.0),
     "estimator.seed": (0, 2**32 - 1),
@@ -149,12 +140,19 @@ RANGES = {
     "hardware.stale_command_s": (0.01, 10.0),
     "hardware.camera_timeout_s": (0.05, 60.0),
 }
+RANGES.update(
+    {  # each estimator kind's own settings: their ranges are its class's
+        f"estimator.{kind}.{name}": limits
+        for kind, cls in ESTIMATORS.items()
+        for name, limits in cls.SETTING_RANGES.items()
+    }
+)
 CHOICES = {
     "camera.renderer": ("vtk", "gl"),
     "perception.sampling": ("uniform", "fps"),
     "perception.color": ("fixed", "auto"),
     "features.basis": ("bspline", "polynomial", "bezier", "nurbs", "sinusoidal"),
-    "estimator.kind": ("ukf", "lkf", "rls", "broyden", "window", "oracle"),
+    "estimator.kind": tuple(ESTIMATORS),  # the kinds, listed once: core.estimators
     "estimator.initial_jacobian": ("zeros", "random"),
     "gain.criterion": CRITERIA,
     "gain.scaling": SCALINGS,
@@ -184,8 +182,10 @@ LISTS = {  # key: (length, allowed range of each entry)
 
 
 def _get(s: Scenario, key: str):
-    section, name = key.split(".")
-    return getattr(getattr(s, section), name)
+    value = s
+    for name in key.split("."):  # section.key or section.kind.key
+        value = getattr(value, name)
+    return value
 
 
 def _in(value, low, high) -> bool:
@@ -238,7 +238,7 @@ def validate(s: Scenario) -> Scenario:
     p = s.plant
     _check(p.diff_ik_time_step >= p.time_step, "plant.diff_ik_time_step",
            "must be >= plant.time_step", p.diff_ik_time_step)  # fmt: skip
-    _check(1.0 / s.camera.rate_hz >= 2 * p.time_step, "camera.rate_hz",
+    _check(camera_period(s) >= 2 * p.time_step, "camera.rate_hz",
            f"the camera period must span at least two plant steps ({2 * p.time_step:g} s)",
            s.camera.rate_hz)  # fmt: skip
     c = s.perception
@@ -407,31 +407,26 @@ def gain_adapter(s: Scenario) -> GainAdapter:
 
 
 def estimator_of(s: Scenario):
-    """The Jacobian estimator of a scenario, for p features and q motion coordinates."""
+    """The Jacobian estimator of a scenario, for p features and q motion coordinates: its
+    kind's class (core.estimators.ESTIMATORS) with the common settings and the kind's own
+    section (``estimator.KIND``)."""
     e = s.estimator
     p, q = feature_basis(s.features).size, s.robot.num_commands
     common = dict(
         initial_covariance=e.initial_covariance, min_motion=e.min_motion, deadzone=e.deadzone
     )
-    if e.kind == "ukf":
-        return _make_estimator("ukf", p, q, a=e.ukf_a, U=e.ukf_U, dU=e.ukf_dU, W=e.ukf_W, **common)
-    if e.kind == "lkf":
-        return _make_estimator("lkf", p, q, Q=e.lkf_Q, R=e.lkf_R, **common)
-    if e.kind == "broyden":
-        return _make_estimator("broyden", p, q, alpha=e.broyden_alpha, **common)
-    if e.kind == "window":
-        return _make_estimator("window", p, q, size=e.window_size,
-                               min_excitation=e.window_min_excitation, **common)  # fmt: skip
-    if e.kind == "oracle":
-        return _make_estimator("oracle", p, q, **common)
-    return _make_estimator(
-        "rls", p, q, forgetting=e.rls_forgetting, max_covariance=e.rls_max_covariance, **common
-    )
+    own = dataclasses.asdict(getattr(e, e.kind)) if e.kind in KIND_SECTIONS else {}
+    return _make_estimator(e.kind, p, q, **common, **own)
+
+
+def camera_period(s: Scenario) -> float:
+    """The camera period T (s): one frame, one update of every servo system."""
+    return 1.0 / s.camera.rate_hz
 
 
 def command_bound(s: Scenario):
     """Per-coordinate bound |dr_i| <= v_max T of one control period, in controller units."""
-    k, period = s.controller, 1.0 / s.camera.rate_hz
+    k, period = s.controller, camera_period(s)
     speeds = np.array([k.v_max, k.v_max, k.v_max_yaw][: s.robot.num_commands])
     return speeds * period / motion_units(s)
 
@@ -511,7 +506,7 @@ def servo_params(s: Scenario) -> ServoParams:
         bound=command_bound(s),
         babbling=babbling_motions(s),
         motion_units=motion_units(s),
-        period=1.0 / s.camera.rate_hz,
+        period=camera_period(s),
         J0=initial_jacobian(s),
         r0=start_command(s),
         law=s.controller.law,
@@ -569,5 +564,5 @@ def oracle_params(s: Scenario, every: int | None = None):
         motion_units=motion_units(s),
         step=s.estimator.oracle_step,
         every=every,
-        period=1.0 / s.camera.rate_hz,
+        period=camera_period(s),
     )

@@ -74,15 +74,36 @@ def markdown() -> str:
             cls = item
         doc = inspect.getdoc(cls) or ""
         lines += [doc.split("\n\n")[0].replace("\n", " "), ""]
-        lines += ["| key | type | default | meaning |", "|---|---|---|---|"]
-        docs = field_docs(cls)
-        for f in dataclasses.fields(cls):
-            key = f"{top.name}.{f.name}"
-            meaning = docs.get(f.name, "").replace("|", "\\|") + _checked(key)
-            kind = str(f.type).replace("|", "or")
-            lines.append(f"| `{f.name}` | {kind} | {_default(f)} | {meaning} |")
-        lines.append("")
+        sections = []
+        if cls is module.EstimatorConfig:  # the common keys, then a section per kind
+            sections = list(module.KIND_SECTIONS.items())
+            cls = module.EstimatorCommon
+        lines += _table(top.name, cls, field_docs(cls))
+        for kind, section in sections:
+            estimator = section.estimator_class
+            lines += [f"### `{top.name}.{kind}`", "",
+                      f"The {kind} estimator's own settings (`core.estimators."
+                      f"{estimator.__name__}`: {_first_line(estimator)}).", ""]  # fmt: skip
+            lines += _table(f"{top.name}.{kind}", section, field_docs(estimator))
+    lines += ["## Migration", "",
+              "Keys of older scenarios, refused with their new name:", "",
+              "| old key | now |", "|---|---|"]  # fmt: skip
+    lines += [f"| `{old}` | `{new}` |" for old, new in module.MOVED_KEYS.items()]
+    lines.append("")
     return "\n".join(lines)
+
+
+def _first_line(cls) -> str:
+    return (inspect.getdoc(cls) or "").split("\n\n")[0].replace("\n", " ").rstrip(".")
+
+
+def _table(prefix: str, cls, docs: dict) -> list[str]:
+    lines = ["| key | type | default | meaning |", "|---|---|---|---|"]
+    for f in dataclasses.fields(cls):
+        meaning = docs.get(f.name, "").replace("|", "\\|") + _checked(f"{prefix}.{f.name}")
+        kind = str(f.type).replace("|", "or")
+        lines.append(f"| `{f.name}` | {kind} | {_default(f)} | {meaning} |")
+    return lines + [""]
 
 
 if __name__ == "__main__":

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import yaml
 
+from drake_rodservo.core.estimators import ESTIMATORS, kind_settings
+
 
 def _models_dir() -> Path:
     """The models folder: the repository's models/, installed as drake_rodservo.models."""
@@ -237,8 +239,11 @@ class FeatureConfig:
 
 
 @dataclass
-class EstimatorConfig:
-    """Jacobian estimator (Section III-B); J is in pixels per controller motion unit."""
+class EstimatorCommon:
+    """Jacobian estimator (Section III-B); J is in pixels per controller motion unit. Each
+    kind's own settings are a section named after it (``estimator.ukf.W``), made from the
+    kind's class in core.estimators (its fields, defaults, docs and ranges): a kind is
+    added in that one module."""
 
     kind: str = "ukf"
     """ukf (the paper's), lkf (Qian and Su 2002), rls (Hosoda and Asada 1994), broyden (the
@@ -256,33 +261,6 @@ class EstimatorConfig:
     deadzone: float = 0.0
     """Skip updates whose prediction error ||ds - J dr|| is below this (px); 0 = the paper.
     About 7 px with NURBS features stops the estimate drifting near the target."""
-    ukf_a: float = 1.0
-    """Sigma-point scaling a of eq. (31) and the weights of eq. (19)."""
-    ukf_U: float = 1e-4
-    """Process noise U of eq. (19)."""
-    ukf_dU: float = 1e-4
-    """Stabilising term dU added to U (eq. 19): the UKF equals a linear KF with Q = U + dU."""
-    ukf_W: float = 0.0714
-    """Measurement noise variance (px^2) of ds, set by ``rodservo noise`` (the procedure is
-    in app.experiments.feature_noise): 0.0714 for the default B-spline n = 8 features with
-    the arm drawn (measured 2026-12-15), 20.7 for the paper's NURBS n = 8
-    (models/paper.scenarios.yaml)."""
-    lkf_Q: float = 1e-4
-    """Process noise Q of the linear KF."""
-    lkf_R: float = 0.0714
-    """As ukf_W."""
-    rls_forgetting: float = 0.95
-    """Forgetting factor of RLS, in (0, 1]."""
-    rls_max_covariance: float = 10.0
-    """Cap on the eigenvalues of RLS's covariance (0 = none, as Hosoda and Asada): with
-    forgetting < 1 it winds up during long motion in one direction (0.87 -> 146 measured)."""
-    broyden_alpha: float = 0.1
-    """Gain alpha in (0, 1] of the Broyden update (1: the secant condition exactly)."""
-    window_size: int = 20
-    """Motions in the window's least squares."""
-    window_min_excitation: float = 1.0
-    """Directions of the window's motions whose singular value is below this (controller
-    units) are not fitted: J keeps its previous value there (core.estimators.Window)."""
     oracle_every: int = 10
     """Frames between evaluations of the true Jacobian (sim.oracle) in a simulated run, for
     the estimate's error in the metrics (0: none); the oracle estimator evaluates every
@@ -295,6 +273,37 @@ class EstimatorConfig:
     """Standard deviation (px per motion unit) of the entries of a random J0."""
     seed: int = 0
     """Seed of a random initial_jacobian."""
+
+
+def _kind_section(kind: str, cls) -> type:
+    """The scenario section of an estimator kind's own settings: a dataclass of the fields
+    its class (core.estimators) adds to the common ones, with their defaults."""
+    own = [(f.name, f.type, field(default=f.default)) for f in kind_settings(cls)]
+    section = dataclasses.make_dataclass(f"{cls.__name__}Settings", own)
+    section.__module__ = __name__
+    section.__doc__ = (f"The {kind} estimator's own settings (core.estimators.{cls.__name__}"
+                       "; the class's docstring says what it does).")  # fmt: skip
+    section.estimator_class = cls
+    globals()[section.__name__] = section  # a module attribute, as a class written out
+    return section
+
+
+KIND_SECTIONS = {kind: _kind_section(kind, cls) for kind, cls in ESTIMATORS.items()
+                 if kind_settings(cls)}  # fmt: skip
+"""Estimator kind -> the dataclass of its section (kinds without own settings have none)."""
+
+EstimatorConfig = dataclasses.make_dataclass(
+    "EstimatorConfig",
+    [(kind, section, field(default_factory=section)) for kind, section in KIND_SECTIONS.items()],
+    bases=(EstimatorCommon,),
+)
+EstimatorConfig.__module__ = __name__
+EstimatorConfig.__doc__ = EstimatorCommon.__doc__
+
+MOVED_KEYS = {f"estimator.{kind}_{f.name}": f"estimator.{kind}.{f.name}"
+              for kind, section in KIND_SECTIONS.items()
+              for f in dataclasses.fields(section)}  # fmt: skip
+"""Keys of older scenarios (flat estimator keys such as estimator.ukf_W) -> their names now."""
 
 
 @dataclass
@@ -597,8 +606,13 @@ def _from_dict(cls, data, path: str = ""):
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     for key in data:
+        moved = MOVED_KEYS.get(f"{prefix}{key}")
+        if moved is not None:
+            raise ScenarioError(f"{prefix}{key}: this key has moved: write {moved} (a section "
+                                "per estimator kind; docs/CONFIG.md, Migration)")  # fmt: skip
         if key not in names:
-            close = difflib.get_close_matches(str(key)[:80], names, n=1)
+            same_case = [n for n in names if n.lower() == str(key).lower()]
+            close = same_case or difflib.get_close_matches(str(key)[:80], names, n=1)
             hint = f" (did you mean '{close[0]}'?)" if close else ""
             raise ScenarioError(f"{prefix}{str(key)[:80]}: unknown key{hint}; known keys: "
                                 f"{', '.join(names)}")  # fmt: skip

@@ -27,7 +27,8 @@ raises EstimatorError.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import ClassVar
 
 import numpy as np
 
@@ -55,8 +56,12 @@ def _symmetric_pd(P: np.ndarray, floor: float) -> np.ndarray:
 
 
 @dataclass(frozen=True, kw_only=True)
-class _EstimatorBase:
-    """Settings common to every estimator (the scenario's ``estimator`` section)."""
+class EstimatorBase:
+    """Settings common to every estimator (the scenario's ``estimator`` section), and the
+    flat-state machinery. An estimator of one's own subclasses it (a frozen, keyword-only
+    dataclass) and defines ``_step(x, P, ds, dr, weight) -> (x, P)``: x = vec J's rows, P
+    its covariance_size x covariance_size matrix; ``servo.systems.JacobianEstimator``
+    then runs it in the loop (examples/own_estimator.py)."""
 
     p: int  # features
     q: int  # motion coordinates
@@ -65,6 +70,9 @@ class _EstimatorBase:
     deadzone: float = 0.0  # px; 0: none
     covariance_floor: float = 1e-9
     """Numerical floor of P's eigenvalues (not a tuning knob)."""
+
+    SETTING_RANGES: ClassVar[dict] = {}
+    """A kind's own settings (``kind_settings``): name -> (lowest, highest) allowed."""
 
     @property
     def n(self) -> int:
@@ -161,13 +169,22 @@ class _EstimatorBase:
 
 
 @dataclass(frozen=True, kw_only=True)
-class UKF(_EstimatorBase):
+class UKF(EstimatorBase):
     """The paper's UKF, eq. (31), (19), (21)."""
 
-    a: float = 1.0  # sigma-point scaling
-    U: float = 1e-4  # process noise
-    dU: float = 1e-4  # stabilising term added to U
-    W: float = 0.03  # measurement noise (px^2)
+    a: float = 1.0
+    """Sigma-point scaling a of eq. (31) and the weights of eq. (19)."""
+    U: float = 1e-4
+    """Process noise U of eq. (19)."""
+    dU: float = 1e-4
+    """Stabilising term dU added to U (eq. 19): the UKF equals a linear KF with Q = U + dU."""
+    W: float = 0.0714
+    """Measurement noise variance (px^2) of ds, set by ``rodservo noise`` (the procedure is
+    in app.experiments.feature_noise): 0.0714 for the default B-spline n = 8 features with
+    the arm drawn (measured 2026-12-15), 20.7 for the paper's NURBS n = 8
+    (models/paper.scenarios.yaml)."""
+
+    SETTING_RANGES = {"a": (1e-3, 10.0), "U": (0.0, 1e3), "dU": (0.0, 1e3), "W": (1e-9, 1e6)}
 
     def weights(self) -> np.ndarray:
         """Sigma-point weights of eq. (19): w_0 = 1 - 1/a^2, w_i = 1 / (2 p q a^2)."""
@@ -200,11 +217,15 @@ class UKF(_EstimatorBase):
 
 
 @dataclass(frozen=True, kw_only=True)
-class LinearKF(_EstimatorBase):
+class LinearKF(EstimatorBase):
     """Qian and Su (2002): x_k = x_k-1 + eta (cov Q), y_k = M_k x_k + nu (cov R)."""
 
-    Q: float = 1e-4  # process noise
-    R: float = 0.03  # measurement noise (px^2)
+    Q: float = 1e-4
+    """Process noise Q of the linear KF."""
+    R: float = 0.0714
+    """Measurement noise variance (px^2) of ds, as the UKF's W."""
+
+    SETTING_RANGES = {"Q": (0.0, 1e3), "R": (1e-9, 1e6)}
 
     def _step(self, x, P, ds, dr, weight):
         P_pred = P.copy()
@@ -213,7 +234,7 @@ class LinearKF(_EstimatorBase):
 
 
 @dataclass(frozen=True, kw_only=True)
-class RLS(_EstimatorBase):
+class RLS(EstimatorBase):
     """Hosoda and Asada (1994): exponentially weighted RLS, forgetting factor `forgetting`.
 
     With forgetting < 1 the covariance winds up along directions the motion does not
@@ -223,7 +244,12 @@ class RLS(_EstimatorBase):
     """
 
     forgetting: float = 0.95
-    max_covariance: float = 0.0
+    """Forgetting factor of RLS, in (0, 1]."""
+    max_covariance: float = 10.0
+    """Cap on the eigenvalues of RLS's covariance (0 = none, as Hosoda and Asada): with
+    forgetting < 1 it winds up during long motion in one direction (0.87 -> 146 measured)."""
+
+    SETTING_RANGES = {"forgetting": (1e-3, 1.0), "max_covariance": (0.0, 1e6)}
 
     @property
     def covariance_size(self) -> int:
@@ -244,7 +270,7 @@ class RLS(_EstimatorBase):
 
 
 @dataclass(frozen=True, kw_only=True)
-class Broyden(_EstimatorBase):
+class Broyden(EstimatorBase):
     """Broyden's rank-one secant update, the field's model-free default (Broyden 1965;
     Jagersand et al., ICRA 1997; Navarro-Alarcon et al., T-RO 2016):
     J_k = J_k-1 + alpha (ds - J_k-1 dr) dr^T / (dr^T dr).
@@ -256,10 +282,13 @@ class Broyden(_EstimatorBase):
     """
 
     alpha: float = 0.1
+    """Gain alpha in (0, 1] of the Broyden update (1: the secant condition exactly)."""
+
+    SETTING_RANGES = {"alpha": (1e-6, 1.0)}
 
     def __post_init__(self):
         if not 0 < self.alpha <= 1:
-            raise EstimatorError(f"broyden_alpha: must lie in (0, 1], got {self.alpha}")
+            raise EstimatorError(f"broyden.alpha: must lie in (0, 1], got {self.alpha}")
 
     @property
     def covariance_size(self) -> int:
@@ -272,7 +301,7 @@ class Broyden(_EstimatorBase):
 
 
 @dataclass(frozen=True, kw_only=True)
-class Window(_EstimatorBase):
+class Window(EstimatorBase):
     """Least squares of J over the last `size` motions (after Lagneau et al., RA-L 2020).
 
     With DR (q x m) and DS (p x m) the window's motions and feature changes as columns
@@ -293,13 +322,18 @@ class Window(_EstimatorBase):
     """
 
     size: int = 20
+    """Motions in the window's least squares."""
     min_excitation: float = 1.0
+    """Directions of the window's motions whose singular value is below this (controller
+    units) are not fitted: J keeps its previous value there."""
+
+    SETTING_RANGES = {"size": (1, 10000), "min_excitation": (1e-9, 1e6)}
 
     def __post_init__(self):
         if self.size < 1:
-            raise EstimatorError(f"window_size: must be >= 1, got {self.size}")
+            raise EstimatorError(f"window.size: must be >= 1, got {self.size}")
         if not self.min_excitation > 0:
-            raise EstimatorError(f"window_min_excitation: must be > 0, got {self.min_excitation}")
+            raise EstimatorError(f"window.min_excitation: must be > 0, got {self.min_excitation}")
 
     @property
     def covariance_size(self) -> int:
@@ -339,7 +373,7 @@ class Window(_EstimatorBase):
 
 
 @dataclass(frozen=True, kw_only=True)
-class Oracle(_EstimatorBase):
+class Oracle(EstimatorBase):
     """No estimate: J is the true Jacobian handed in by the simulator (sim.oracle), the
     ceiling of a Jacobian-based servo. ``update`` learns nothing from ds; estimate_frame
     puts the true J in the state whenever one is given."""
@@ -352,6 +386,14 @@ class Oracle(_EstimatorBase):
 
     def _step(self, x, P, ds, dr, weight):
         return x, P
+
+
+def kind_settings(cls) -> list:
+    """The dataclass fields an estimator class adds to EstimatorBase's: a kind's own
+    settings (the scenario's ``estimator.KIND`` section; their allowed ranges are the
+    class's ``SETTING_RANGES``)."""
+    common = {f.name for f in fields(EstimatorBase)}
+    return [f for f in fields(cls) if f.name not in common]
 
 
 ESTIMATORS = {

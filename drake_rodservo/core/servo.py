@@ -1,7 +1,7 @@
 """The per-frame servo policy as plain Python: the composition of its five pieces.
 
 ``step(params, state, s_k, s_target) -> (state, StepOut)`` runs, for the camera frame k,
-the pieces that the Drake Diagram runs as LeafSystems (``sim.systems``), in the order of
+the pieces that the Drake Diagram runs as LeafSystems (``servo.systems``), in the order of
 the dataflow, each written once in its own core module:
 
 1. ``core.supervisor.assess``: the shape error e_k = s_k - s* (eq. 26) and what the

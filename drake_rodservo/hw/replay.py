@@ -1,6 +1,6 @@
 """A recorded run as a station: its camera frames and what its station reported, frame by frame.
 
-``build_replay_station`` returns a Diagram with the scene's port names (input
+``build_replay_station`` returns a station (``servo.station``) with the scene's port names (input
 ``command``, ignored; outputs ``color_image``: frame k at k T; ``command_clipped`` and
 ``gripper_pose``: the run's record at frame k) so that the five servo systems re-run on a
 run's own images (``run.replay``).
@@ -12,6 +12,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
+
+from drake_rodservo.servo.station import Station
 
 
 class RecordedFrames(LeafSystem):
@@ -61,4 +63,4 @@ def build_replay_station(frames, clipped, poses, q: int, period: float):
         builder.ExportOutput(recorded.GetOutputPort(name), name)
     diagram = builder.Build()
     diagram.set_name("rodservo_station")
-    return diagram
+    return Station(diagram)

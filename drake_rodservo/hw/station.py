@@ -1,7 +1,7 @@
 """The hardware station: the rig behind the simulated scene's port names.
 
-``build_hardware_station(s, control, receive)`` returns a Diagram named rodservo_station
-with the ports the servo systems use of the scene (``sim.closed_loop``): input
+``build_hardware_station(s, control, receive)`` returns a station (``servo.station``)
+whose Diagram, named rodservo_station, has the ports the servo uses of any station: input
 ``command``; outputs ``color_image``, ``command_clipped`` and ``gripper_pose`` (measured),
 plus ``status`` (the fault's index in hw.ur_driver.FAULTS). ``control`` and ``receive``
 are ur_rtde's RTDEControlInterface and RTDEReceiveInterface (or fakes with their names).
@@ -12,12 +12,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder
 
+from drake_rodservo.config.build import camera_period
 from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.rig import CommandLimits, RigFrames
 from drake_rodservo.hw.camera import VideoCamera
 from drake_rodservo.hw.ur_driver import URDriver, URDriverParams
+from drake_rodservo.servo.station import Station
 
 
 def rig_frames(s: Scenario) -> RigFrames:
@@ -33,7 +35,7 @@ def driver_params(s: Scenario) -> URDriverParams:
         frames=rig_frames(s),
         limits=CommandLimits(tuple(h.workspace), h.max_step_m, math.radians(h.max_step_deg)),
         num_commands=s.robot.num_commands,
-        period=1.0 / s.camera.rate_hz,
+        period=camera_period(s),
         rate_hz=h.rate_hz,
         lookahead_s=h.lookahead_s,
         gain=h.servo_gain,
@@ -45,10 +47,13 @@ def driver_params(s: Scenario) -> URDriverParams:
 
 
 @dataclass
-class HardwareStation:
-    diagram: Diagram
-    driver: URDriver
-    camera: VideoCamera
+class HardwareStation(Station):
+    """The rig (servo.station's ports); its faults end a run by name, ``stop`` stops the
+    arm and the camera, and its loop runs at `realtime` times real time."""
+
+    driver: URDriver = None
+    camera: VideoCamera = None
+    realtime: float = 1.0
 
     @property
     def fault(self) -> tuple[str, str]:
@@ -61,6 +66,9 @@ class HardwareStation:
                                    ).rstrip()  # fmt: skip
         return "none", ""
 
+    def prepare(self, simulator) -> None:
+        simulator.set_target_realtime_rate(self.realtime)
+
     def stop(self) -> None:
         """Stop the arm (servoStop, stopScript) and the camera; on every way out."""
         try:
@@ -69,7 +77,8 @@ class HardwareStation:
             self.camera.stop()
 
 
-def build_hardware_station(s: Scenario, control, receive) -> HardwareStation:
+def build_hardware_station(s: Scenario, control, receive, realtime: float = 1.0
+                           ) -> HardwareStation:  # fmt: skip
     builder = DiagramBuilder()
     camera = VideoCamera(s.hardware.camera, s.camera.width, s.camera.height,
                          s.hardware.camera_timeout_s)  # fmt: skip
@@ -86,4 +95,4 @@ def build_hardware_station(s: Scenario, control, receive) -> HardwareStation:
         builder.ExportOutput(driver.GetOutputPort(name), name)
     diagram = builder.Build()
     diagram.set_name("rodservo_station")
-    return HardwareStation(diagram, driver, camera)
+    return HardwareStation(diagram, driver, camera, realtime)

@@ -264,7 +264,7 @@ class UnreachableTargetError(ValueError):
 
 
 def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
-                 frames_dir: Path | None = None, on_frame=None):  # fmt: skip
+                 frames_dir: Path | None = None, on_frame=None, systems=None):  # fmt: skip
     """Verdict, then (reachable) guidance along the atlas to the target's entry, on to
     where that entry's plane puts the target (``Verdict.pose``), and the servo from there;
     raises UnreachableTargetError before any motion for an unreachable one. A target the
@@ -274,18 +274,19 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
     the threshold: the best it has), and the servo again from there (one history, the
     stall's run first). The result's metrics add the verdict and the guidance (stops,
     simulated time, wall time; ``after_stall``). `meshcat`, `on_step`, `frames_dir`,
-    `on_frame`: as ``run_servo``'s, for the servo."""
+    `on_frame`, `systems`: as ``run_servo``'s, for the servo."""
     from drake_rodservo.core.servo import observe
     from drake_rodservo.run.history import History
     from drake_rodservo.run.metrics import run_metrics
     from drake_rodservo.run.servo import (
-        _finish,
+        build_loop,
         copy_scene_state,
         frame_saver,
+        loop_rebuilder,
+        run_loop,
         scene_run_of,
         with_learned_colors,
     )
-    from drake_rodservo.sim.closed_loop import build_closed_loop
     from drake_rodservo.sim.motion import RodNotAtRestError, SceneRun, UnreachableGripError
     from drake_rodservo.sim.scene import build_scene, rgb_frame
 
@@ -301,10 +302,11 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
         if verdict.kind == "reachable":
             run, before = SceneRun.start(build_scene(s)), None
         else:
-            loop = build_closed_loop(s, meshcat=meshcat)
+            loop = build_loop(s, systems, meshcat)
             context = loop.diagram.CreateDefaultContext()
             loop.diagram.GetInputPort("target").FixValue(context, target.features)
-            result = _finish(s, target, loop, context, on_step=on_step, on_frame=saver)
+            result = run_loop(loop, context, target, loop_rebuilder(systems, meshcat),
+                              on_step=on_step, on_frame=saver)  # fmt: skip
             if result.end_reason != "stalled":
                 result.metrics.update(metrics)
                 return result
@@ -351,18 +353,18 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
         if J0 is not None:
             guided.babbling.steps = 0  # the atlas' J instead (a recovery babbles if wrong)
         validate(guided)
-        loop = build_closed_loop(guided, meshcat=meshcat)
+        loop = build_loop(guided, systems, meshcat)
         context = loop.diagram.CreateDefaultContext()
-        copy_scene_state(run.scene, run.context, loop.scene, context)
+        copy_scene_state(run.scene, run.context, loop.station.scene, context)
         if J0 is not None:
             system = loop.systems.estimator
             system.set_state(context, system.estimator.initial_state(J0))
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
         guidance_wall = time.perf_counter() - t0
         shift = 0 if before is None else len(before)  # the stall's frames come first
-        result = _finish(guided, target, loop, context, on_step=on_step,
-                         on_frame=None if saver is None else (
-                             lambda k, rgb: saver(k + shift, rgb)))  # fmt: skip
+        result = run_loop(loop, context, target, loop_rebuilder(systems, meshcat),
+                          on_step=on_step, on_frame=None if saver is None else (
+                              lambda k, rgb: saver(k + shift, rgb)))  # fmt: skip
     if before is not None:  # one history: the stall's run, then this one's (times after)
         result.history.time = result.history.time + run.time
         result.history = History.concatenate([before, result.history])

@@ -48,7 +48,7 @@ class History:
     def from_logs(
         cls, logs: dict[str, np.ndarray], time: np.ndarray, target: np.ndarray, motion_units
     ) -> History:
-        """The history of a run from the closed loop's frame logs (sim.closed_loop.LOGGED:
+        """The history of a run from the closed loop's frame logs (servo.loop.LOGGED:
         name -> (size, K) array, column k recorded at time k T, before frame k's updates).
 
         A frame without a rod shows the last valid features (the error's reference) and

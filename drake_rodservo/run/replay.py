@@ -15,13 +15,13 @@ import numpy as np
 import yaml
 from pydrake.systems.analysis import Simulator
 
-from drake_rodservo.config.build import load_scenario
+from drake_rodservo.config.build import camera_period, load_scenario
 from drake_rodservo.core.perception import PerceptionError
 from drake_rodservo.hw.recording import frames
 from drake_rodservo.hw.replay import build_replay_station
 from drake_rodservo.run.history import History
-from drake_rodservo.run.servo import frame_history
-from drake_rodservo.sim.closed_loop import build_closed_loop
+from drake_rodservo.run.servo import SystemsFactory, frame_history
+from drake_rodservo.servo.loop import ServoSystems, build_closed_loop
 
 
 class ReplayError(ValueError):
@@ -48,16 +48,23 @@ def _recorded_end(run_dir: Path) -> str | None:
         return None
 
 
-def replay(run_dir: Path, changes: dict | None = None) -> dict:
+def replay(run_dir: Path, changes: dict | None = None,
+           systems: SystemsFactory | None = None) -> dict:  # fmt: skip
     """Re-run the servo systems on a run's frames (`changes`: {section: {key: value}} over
-    its scenario); the commands compared with the recorded ones."""
+    its scenario; `systems(s)`: systems of one's own, default the scenario's); the
+    commands compared with the recorded ones."""
     run_dir = Path(run_dir)
     for name in ("scenario.yaml", "history.npz"):
         if not (run_dir / name).is_file():
             raise ReplayError(f"replay {run_dir}: no {name} (not a run folder of rodservo)")
     data = yaml.safe_load((run_dir / "scenario.yaml").read_text())
     for section, values in (changes or {}).items():
-        data.setdefault(section, {}).update(values)
+        for key, value in values.items():  # a key may name a kind's section: ukf.W
+            node = data.setdefault(section, {})
+            *path, last = key.split(".")
+            for part in path:
+                node = node.setdefault(part, {})
+            node[last] = value
     s = load_scenario(text=yaml.safe_dump(data))
     recorded = History.load(run_dir / "history.npz")
     with np.load(run_dir / "history.npz") as arrays:
@@ -68,8 +75,9 @@ def replay(run_dir: Path, changes: dict | None = None) -> dict:
         raise ReplayError(f"replay {run_dir}: no frame to replay")
     station = build_replay_station(frames[:count], recorded.command_clipped[:count],
                                    recorded.gripper_pose[:count], s.robot.num_commands,
-                                   1.0 / s.camera.rate_hz)  # fmt: skip
-    loop = build_closed_loop(s, station=station)
+                                   camera_period(s))  # fmt: skip
+    make = ServoSystems.from_scenario if systems is None else systems
+    loop = build_closed_loop(s, station, make(s))
     context = loop.diagram.CreateDefaultContext()
     loop.diagram.GetInputPort("target").FixValue(context, target)
     simulator = Simulator(loop.diagram, context)

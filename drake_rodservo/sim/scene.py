@@ -41,7 +41,12 @@ from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, Leaf
 from pydrake.systems.primitives import ConstantVectorSource, Multiplexer
 from pydrake.systems.sensors import CameraConfig, RgbdSensor
 
-from drake_rodservo.config.build import rod_geometry, start_command, workspace_guard
+from drake_rodservo.config.build import (
+    camera_period,
+    rod_geometry,
+    start_command,
+    workspace_guard,
+)
 from drake_rodservo.config.scenario import MODELS_DIR, Scenario
 from drake_rodservo.core.linalg import solve
 from drake_rodservo.core.rod_statics import static_equilibrium
@@ -412,7 +417,7 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
         if s.twin.enabled:  # the rig's camera: frames 1-3 periods old
             from drake_rodservo.sim.twin import FrameDelay
 
-            delay = builder.AddSystem(FrameDelay(1.0 / s.camera.rate_hz,
+            delay = builder.AddSystem(FrameDelay(camera_period(s),
                                                  tuple(s.twin.frame_delay), s.twin.seed,
                                                  s.camera.width, s.camera.height))  # fmt: skip
             builder.Connect(color, delay.image_port)

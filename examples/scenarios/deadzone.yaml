@@ -4,6 +4,6 @@
 # once the rod barely moves.
 perception: {sampling: fps, smoothing: 0.0, refine_ends: false}
 features: {basis: nurbs, order: 8}
-estimator: {ukf_W: 20.7, lkf_R: 20.7, rls_max_covariance: 0.0, deadzone: 7.0}
+estimator: {ukf: {W: 20.7}, lkf: {R: 20.7}, rls: {max_covariance: 0.0}, deadzone: 7.0}
 controller: {law: clip}
 recovery: {max_attempts: 0}

@@ -124,7 +124,7 @@ def probes(folder: Path, rng) -> list[tuple[str, str]]:
                   ("controller", "{stop_on_clip: Yes}", "controller.stop_on_clip"),
                   ("camera", "{render_robot: ON}", "camera.render_robot"),
                   ("controller", "{hold_steps: 1_0}", "controller.hold_steps"),
-                  ("estimator", "{window_size: 1:00:00}", "estimator.window_size"))  # fmt: skip
+                  ("estimator", "{window: {size: 1:00:00}}", "estimator.window.size"))  # fmt: skip
     for key, value, names in yaml_cases:
         yaml_path = folder / f"s_{len(rows)}.yaml"
         yaml_path.write_text(f"{key}: {value}\n")

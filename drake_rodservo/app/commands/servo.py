@@ -261,8 +261,8 @@ def _run_on_the_rig(s, args) -> int:
     """`rodservo run --hardware`: the same Diagram on a UR arm and a camera (run.hardware)."""
     from drake_rodservo.app.report import save_result
     from drake_rodservo.app.video import VideoSink
-    from drake_rodservo.hw.station import build_hardware_station
     from drake_rodservo.run.hardware import run_hardware
+    from drake_rodservo.run.station import make_station
     from drake_rodservo.run.target import target_from_image
 
     h = s.hardware
@@ -297,7 +297,7 @@ def _run_on_the_rig(s, args) -> int:
     control = control_module.RTDEControlInterface(h.robot_host, h.rate_hz)
     try:
         receive = receive_module.RTDEReceiveInterface(h.robot_host)
-        station = build_hardware_station(s, control, receive)
+        station = make_station(s, hardware=(control, receive))
     except BaseException:
         if h.mode == "speedL":
             control.speedStop(2.0)
@@ -373,7 +373,7 @@ def cmd_noise(args) -> int:
         f"{m['basis']} n = {m['order']}: per-step signal {m['signal_px']:.3f} px, noise "
         f"{m['noise_px']:.3f} px over {m['frames']} frames of {m['step_mm']:.3f} mm\n"
         f"measurement noise W = R = {m['W_px2']:.4g} px^2 "
-        f"(estimator: {{ukf_W: {m['W_px2']:.3g}, lkf_R: {m['W_px2']:.3g}}})"
+        f"(estimator: {{ukf: {{W: {m['W_px2']:.3g}}}, lkf: {{R: {m['W_px2']:.3g}}}}})"
     )
     return 0
 

@@ -1,47 +1,49 @@
-"""The whole closed loop of the paper as one Diagram: camera to robot and back.
+"""The closed loop of the paper as one Diagram: a station's camera to its robot and back.
 
 ```
-scene.color_image -> feature_extractor -> features, valid, visible_fraction
+station.color_image -> feature_extractor -> features, valid, visible_fraction
 features, valid, s* -> servo_supervisor -> error, directive ---------+
 features, valid, visible_fraction, directive -> jacobian_estimator -> jacobian
 jacobian, controller.command -> servo_supervisor -> motion, active
 jacobian, error, active -> gain_adapter -> gain
-jacobian, error, gain, motion -> shape_controller -> dr (-> estimator), command -> scene
+jacobian, error, gain, motion -> shape_controller -> dr (-> estimator), command -> station
 jacobian_estimator.prediction (from its state) -> feature_extractor.prior
 s* -> feature_extractor.target (its curve's length: the rod's length in the image)
-scene.command_clipped -> servo_supervisor (the end rules)
-scene.true_centerline -> true_jacobian (-> jacobian_estimator.true_jacobian: oracle kind only)
+station.command_clipped -> servo_supervisor (the end rules)
+station.true_jacobian -> jacobian_estimator.true_jacobian (an estimator that asks for it)
 ```
 
 Every system updates once per camera period T at offsets 0; the order within a frame is
-the dataflow (``sim.systems``). ``connect_servo`` wires the five systems by port names
-(for a diagram of one's own). The closed loop exports input ``target`` (s*) and the
-outputs named in ``LOGGED``; with ``log=True`` a ``VectorLogSink`` at period T records
-each of them (frame k at k T), from which ``run.history.History.from_logs`` builds a run's
-history. The scene's evaluation outputs ``true_centerline`` and ``gripper_pose`` are
-never read by the servo; ``true_jacobian`` (sim.oracle, where estimator.oracle_every > 0 or
-the estimator is the oracle) reads the true centerline: it is the oracle estimator's J and,
-logged, the truth the other estimates' error is measured against.
+the dataflow (``servo.systems``). ``connect_servo`` wires the five systems by port names
+(for a diagram of one's own); ``build_closed_loop(station, systems)`` wires them to a
+station (``servo.station``: the simulated scene, the rig or a recording) and is pure
+wiring: it builds nothing of its own. ``ServoSystems.from_scenario(s, estimator=...)``
+makes the five systems of a scenario, any of them replaced by one's own. The closed loop
+exports input ``target`` (s*) and the outputs named in ``LOGGED`` that exist; with
+``log=True`` a ``VectorLogSink`` at period T records each of them (frame k at k T), from
+which ``run.history.History.from_logs`` builds a run's history. The station's
+``true_centerline``, ``gripper_pose`` and ``true_jacobian`` are logged where the station
+has them and never read by the servo, but for ``true_jacobian`` by an estimator whose
+``uses_true_jacobian`` is true (the oracle kind).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from drake_rodservo.config.build import (
+    camera_period,
     end_rule_params,
-    oracle_frames,
     perception_params,
     servo_params,
 )
 from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.servo import ServoState
-from drake_rodservo.sim.oracle import TrueJacobian
-from drake_rodservo.sim.scene import Scene, build_scene
-from drake_rodservo.sim.systems import (
+from drake_rodservo.servo.station import Station
+from drake_rodservo.servo.systems import (
     FeatureExtractor,
     GainAdapter,
     JacobianEstimator,
@@ -50,7 +52,10 @@ from drake_rodservo.sim.systems import (
     check_wiring,
 )
 
-# Exported output -> (system, its port): what a run's history is made of.
+STATION = "station"  # LOGGED's name for the station's own outputs
+
+# Exported output -> (system, its port): what a run's history is made of (the station's
+# outputs where the station has them).
 LOGGED = {
     "features": ("feature_extractor", "features"),
     "valid": ("feature_extractor", "valid"),
@@ -66,9 +71,10 @@ LOGGED = {
     "dr": ("shape_controller", "dr"),
     "controller_status": ("shape_controller", "status"),
     "command": ("shape_controller", "command"),
-    "command_clipped": ("rodservo_scene", "command_clipped"),
-    "true_centerline": ("rodservo_scene", "true_centerline"),
-    "gripper_pose": ("rodservo_scene", "gripper_pose"),
+    "command_clipped": (STATION, "command_clipped"),
+    "true_centerline": (STATION, "true_centerline"),
+    "gripper_pose": (STATION, "gripper_pose"),
+    "true_jacobian": (STATION, "true_jacobian"),
 }
 
 
@@ -83,20 +89,30 @@ class ServoSystems:
     controller: ShapeController
 
     @classmethod
-    def from_scenario(cls, s: Scenario) -> ServoSystems:
+    def from_scenario(cls, s: Scenario, **replacements) -> ServoSystems:
         """The five systems of scenario s: the scenario's sections mapped onto each
-        system's own settings (config.build), the one place a Scenario is read."""
+        system's own settings (config.build), the one place a Scenario is read.
+        `replacements`: systems of one's own in place of the defaults, by field name
+        (``extractor``, ``estimator``, ``supervisor``, ``adapter``, ``controller``); each
+        keeps the default's name and ports (``servo.systems``)."""
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(replacements) - set(names))
+        if unknown:
+            raise TypeError(f"ServoSystems.from_scenario: no system {', '.join(unknown)} to "
+                            f"replace (these are: {', '.join(names)})")  # fmt: skip
         params = servo_params(s)
         period = params.period
-        return cls(
-            FeatureExtractor(perception_params(s.perception), params.basis, period),
-            JacobianEstimator(
-                params.estimator, params.J0, period, params.min_visible_fraction
-            ),  # fmt: skip
-            ServoSupervisor(params.supervisor(), end_rule_params(s.controller), params.r0),
-            GainAdapter(params.adapter, params.p, params.q, period),
-            ShapeController(params.control(), params.p),
-        )
+        makers = {
+            "extractor": lambda: FeatureExtractor(perception_params(s.perception),
+                                                  params.basis, period),
+            "estimator": lambda: JacobianEstimator(params.estimator, params.J0, period,
+                                                   params.min_visible_fraction),
+            "supervisor": lambda: ServoSupervisor(params.supervisor(),
+                                                  end_rule_params(s.controller), params.r0),
+            "adapter": lambda: GainAdapter(params.adapter, params.p, params.q, period),
+            "controller": lambda: ShapeController(params.control(), params.p),
+        }  # fmt: skip
+        return cls(**{name: replacements.get(name) or makers[name]() for name in names})
 
     def all(self) -> list:
         return [self.extractor, self.estimator, self.supervisor, self.adapter, self.controller]
@@ -121,14 +137,14 @@ class ServoSystems:
 
 @dataclass
 class ClosedLoop:
+    """A built closed loop: its Diagram, the station and systems in it, and its loggers."""
+
     scenario: Scenario
     diagram: Diagram
-    scene: Scene | None  # None for a hardware station
+    station: Station
     systems: ServoSystems
     period: float
     loggers: dict = field(default_factory=dict)  # LOGGED name -> VectorLogSink
-    oracle: TrueJacobian | None = None  # the true Jacobian, where the scenario asks for it
-    rebuild: object = None  # s -> the Diagram of scenario s built like this one's (None: rig)
 
     @property
     def supervisor(self) -> ServoSupervisor:
@@ -156,16 +172,13 @@ def connect_servo(builder: DiagramBuilder, systems: ServoSystems) -> None:
     builder.Connect(ctl.GetOutputPort("command"), sup.GetInputPort("command"))
 
 
-def build_closed_loop(s: Scenario, meshcat=None, log: bool = True, station=None) -> ClosedLoop:
-    """The closed-loop Diagram for scenario s (see the module docstring). `station`: a
-    Diagram with the scene's ports (input command; outputs color_image, command_clipped,
-    gripper_pose), e.g. hw.station's rig, in place of the simulated scene (then no truth
-    is logged and there is no oracle)."""
-    period = 1.0 / s.camera.rate_hz
-    scene = build_scene(s, with_camera=True, meshcat=meshcat) if station is None else None
+def build_closed_loop(s: Scenario, station: Station, systems: ServoSystems,
+                      log: bool = True) -> ClosedLoop:  # fmt: skip
+    """The closed-loop Diagram of `systems` around `station` (see the module docstring);
+    `s`: the scenario they were made from (its camera period paces the loggers)."""
+    period = camera_period(s)
     builder = DiagramBuilder()
-    world = builder.AddSystem(scene.diagram if station is None else station)
-    systems = ServoSystems.from_scenario(s)
+    world = builder.AddSystem(station.diagram)
     for system in systems.all():
         builder.AddSystem(system)
     connect_servo(builder, systems)
@@ -173,25 +186,19 @@ def build_closed_loop(s: Scenario, meshcat=None, log: bool = True, station=None)
     builder.Connect(systems.controller.GetOutputPort("command"), world.GetInputPort("command"))
     builder.Connect(world.GetOutputPort("command_clipped"),
                     systems.supervisor.GetInputPort("command_clipped"))  # fmt: skip
+    if world.HasOutputPort("true_jacobian") and getattr(
+            systems.estimator, "uses_true_jacobian", False):  # fmt: skip
+        builder.Connect(world.GetOutputPort("true_jacobian"),
+                        systems.estimator.GetInputPort("true_jacobian"))  # fmt: skip
     builder.ExportInput(systems.supervisor.GetInputPort("target"), "target")
     builder.ConnectInput("target", systems.extractor.GetInputPort("target"))
     by_name = {system.get_name(): system for system in systems.all()}
-    by_name[world.get_name()] = world
-    logged = {name: (world.get_name() if system == "rodservo_scene" else system, port)
-              for name, (system, port) in LOGGED.items()
-              if system != "rodservo_scene" or world.HasOutputPort(port)}  # fmt: skip
-    oracle = None
-    if station is None and oracle_frames(s) > 0:  # the simulation's truth: the oracle
-        oracle = builder.AddSystem(TrueJacobian.from_scenario(s))
-        builder.Connect(world.GetOutputPort("true_centerline"), oracle.centerline_port)
-        if s.estimator.kind == "oracle":  # else only logged: the servo never sees it
-            builder.Connect(oracle.GetOutputPort("true_jacobian"),
-                            systems.estimator.GetInputPort("true_jacobian"))  # fmt: skip
-        by_name[oracle.get_name()] = oracle
-        logged["true_jacobian"] = (oracle.get_name(), "true_jacobian")
     loggers = {}
-    for name, (system, port) in logged.items():
-        output = by_name[system].GetOutputPort(port)
+    for name, (system, port) in LOGGED.items():
+        source = world if system == STATION else by_name[system]
+        if not source.HasOutputPort(port):
+            continue
+        output = source.GetOutputPort(port)
         builder.ExportOutput(output, name)
         if log:
             loggers[name] = LogVectorOutput(output, builder, publish_period=period)
@@ -201,6 +208,4 @@ def build_closed_loop(s: Scenario, meshcat=None, log: bool = True, station=None)
     check_wiring(builder, systems.all())  # a required input left open: named, not defaulted
     diagram = builder.Build()
     diagram.set_name("rodservo_closed_loop")
-    rebuild = None if station is not None else (
-        lambda s2: build_closed_loop(s2, meshcat=meshcat, log=log).diagram)  # fmt: skip
-    return ClosedLoop(s, diagram, scene, systems, period, loggers, oracle, rebuild)
+    return ClosedLoop(s, diagram, station, systems, period, loggers)

@@ -6,9 +6,9 @@ inputs (direct feedthrough), so that within a frame the order is the dataflow al
 
 ```
 color_image -> FeatureExtractor -> features s_k, valid, visible_fraction
-s_k, s* -> ServoSupervisor.error e_k, .directive (skip / inflate)
+s_k, s* -> ServoSupervisor.error e_k, .directive (EstimatorDirective: skip / inflate)
 s_k, directive -> JacobianEstimator -> jacobian J_k         (its dr input: for the update)
-J_k, r_k-1 -> ServoSupervisor.motion (mode, scripted dr), .active
+J_k, r_k-1 -> ServoSupervisor.motion (MotionRequest: mode, scripted dr), .active
 J_k, e_k, active -> GainAdapter -> gain lambda_k
 J_k, e_k, lambda_k, motion -> ShapeController -> dr_k; command r_k-1 (from state only)
 ```
@@ -20,7 +20,7 @@ port at every plant step, and a perception output then re-runs perception each t
 log at k T records frame k.
 
 Each constructor takes the cores' small settings objects (never a Scenario: the scenario is
-mapped onto them by ``sim.closed_loop.ServoSystems.from_scenario``, through config.build).
+mapped onto them by ``servo.loop.ServoSystems.from_scenario``, through config.build).
 A system's numbers are Drake numeric Parameters (``system.settings``, a NumericSettings:
 ``settings.set(context, lambda0=...)`` changes them in one Context, no rebuild); sizes,
 kinds and the period shape ports and state and stay constructor arguments. A state made
@@ -48,6 +48,31 @@ from drake_rodservo.core.servo import Observation, curve_length, observe
 DEFAULT_PERIOD = 1.0 / 30.0  # s: the paper's 30 Hz camera
 
 
+@dataclasses.dataclass(frozen=True)
+class EstimatorDirective:
+    """What the supervisor tells the estimator for this frame (its ``directive`` port)."""
+
+    skip: bool = False
+    """No update from this frame's jump (a probe's frame on another branch)."""
+    inflation: float = 0.0
+    """> 0: inflate the covariance by it after the update (a recovery starts)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class MotionRequest:
+    """What the supervisor asks of the controller for this frame (its ``motion`` port)."""
+
+    mode: int = SERVO
+    """core.control's HOLD (keep the command), SERVO (the control law) or SCRIPTED."""
+    scripted: tuple[float, ...] = ()
+    """The scripted motion dr (controller units; babbling, recovery, probe), q entries; empty
+    unless SCRIPTED."""
+
+    def motion(self, q: int) -> np.ndarray:
+        """The scripted dr as a vector of q entries (zeros where none is given)."""
+        return np.array(self.scripted, dtype=float) if self.scripted else np.zeros(q)
+
+
 def _cache(system: LeafSystem, description: str, calc, prerequisites) -> object:
     """A cache entry holding a Python object computed by calc(context)."""
 
@@ -61,9 +86,19 @@ def _cache(system: LeafSystem, description: str, calc, prerequisites) -> object:
     )
 
 
-def _vector_input(system: LeafSystem, name: str, default) -> object:
-    """A vector input whose model value (``Allocate()``) is `default`."""
-    return system.DeclareVectorInputPort(name, BasicVector(np.asarray(default, dtype=float)))
+def _vector_input(system: LeafSystem, name: str, default, required: bool = False) -> object:
+    """A vector input whose model value (``Allocate()``) is `default`; `required`: the
+    system cannot run without it (``check_wiring`` names it when left open)."""
+    port = system.DeclareVectorInputPort(name, BasicVector(np.asarray(default, dtype=float)))
+    return _require(system, port) if required else port
+
+
+def _require(system: LeafSystem, port):
+    """Declare `port` a required input of `system` (``required_inputs``); returns it."""
+    if not hasattr(system, "_required_inputs"):
+        system._required_inputs = []
+    system._required_inputs.append(port.get_name())
+    return port
 
 
 def _vector_of(source, field):
@@ -73,6 +108,18 @@ def _vector_of(source, field):
         output.SetFromVector(field(source.Eval(context)))
 
     return calc
+
+
+def _message_input(system: LeafSystem, name: str, default) -> object:
+    """An input carrying a message (a frozen dataclass) whose model value is `default`."""
+    return system.DeclareAbstractInputPort(name, AbstractValue.Make(default))
+
+
+def _message(port, context):
+    """A message input's value: its model value when not connected."""
+    if port.HasValue(context):
+        return port.Eval(context)
+    return port.Allocate().get_value()
 
 
 def _frame_features(features_port, valid_port, context) -> np.ndarray | None:
@@ -181,14 +228,10 @@ class WiringError(ValueError):
 
 
 def required_inputs(system: LeafSystem) -> list[str]:
-    """The input ports of a system that its ``pydrake_system`` docstring does not mark
-    (optional): an unconnected one would silently read its model value."""
-    doc = type(system).__doc__ or ""
-    if "input_ports:" not in doc:
-        return []
-    block = doc.split("input_ports:", 1)[1].split("output_ports:", 1)[0]
-    names = [line.strip()[2:] for line in block.splitlines() if line.strip().startswith("- ")]
-    return [n for n in names if not n.endswith("(optional)")]
+    """The input ports a system declared required (``_vector_input(..., required=True)``):
+    an unconnected one would silently read its model value. A system of one's own declares
+    its own the same way (or has none)."""
+    return list(getattr(system, "_required_inputs", []))
 
 
 def check_wiring(builder, systems) -> None:
@@ -250,9 +293,8 @@ class FeatureExtractor(LeafSystem):
         self.settings = NumericSettings(self, perception, (
             "max_gap", "smoothing", "max_gap_fraction", "min_visible_fraction",
             "prior_std_px", "point_std_px"))  # fmt: skip
-        self.image_port = self.DeclareAbstractInputPort(
-            "color_image", AbstractValue.Make(ImageRgba8U())
-        )
+        self.image_port = _require(self, self.DeclareAbstractInputPort(
+            "color_image", AbstractValue.Make(ImageRgba8U())))  # fmt: skip
         # The features this frame is expected to show (NaN or unconnected: no prior).
         self.prior_port = _vector_input(self, "prior", np.full(p, np.nan))
         # s*: its curve's length is the rod's length in the image (for partial views).
@@ -312,8 +354,8 @@ class JacobianEstimator(LeafSystem):
     Discrete state: the estimator's flat state (vec J and its covariance), the last valid
     features s_prev (NaN before any) and the motion commanded since they were seen. The
     update reads ``dr`` (this frame's motion dr_k, from the controller) to latch it; no
-    output depends on it. ``directive`` (from the supervisor, [skip, inflation]; default
-    [0, 0]): skip this frame's update (a probe's jump), inflate the covariance by
+    output depends on it. ``directive`` (from the supervisor, an EstimatorDirective;
+    default: neither): skip this frame's update (a probe's jump), inflate the covariance by
     `inflation` after it (a recovery). ``true_jacobian`` (optional, default NaN): the
     simulator's true J (sim.oracle.TrueJacobian), taken as the estimate by the ``oracle``
     kind and ignored by every other. Outputs: ``jacobian`` J_k (p q, rows of J),
@@ -357,12 +399,12 @@ class JacobianEstimator(LeafSystem):
             self, _Visibility(float(min_visible_fraction)), ("min_visible_fraction",)
         )
         J0 = np.zeros((p, q)) if J0 is None else np.asarray(J0, dtype=float)
-        self.features_port = _vector_input(self, "features", np.zeros(p))
-        self.valid_port = _vector_input(self, "valid", [0.0])
+        self.features_port = _vector_input(self, "features", np.zeros(p), required=True)
+        self.valid_port = _vector_input(self, "valid", [0.0], required=True)
         self.visible_port = _vector_input(self, "visible_fraction", [1.0])
-        self.directive_port = _vector_input(self, "directive", [0.0, 0.0])
+        self.directive_port = _message_input(self, "directive", EstimatorDirective())
         self.true_jacobian_port = _vector_input(self, "true_jacobian", np.full(p * q, np.nan))
-        self.dr_port = _vector_input(self, "dr", np.zeros(q))
+        self.dr_port = _vector_input(self, "dr", np.zeros(q), required=True)
         self._x = self.DeclareDiscreteState(estimator.initial_state(J0))
         self._s_prev = self.DeclareDiscreteState(np.full(p, np.nan))
         self._dr_since = self.DeclareDiscreteState(np.zeros(q))
@@ -386,6 +428,12 @@ class JacobianEstimator(LeafSystem):
     @property
     def estimator(self):
         return self._est
+
+    @property
+    def uses_true_jacobian(self) -> bool:
+        """True where the estimate is the simulator's true J (the oracle kind): the closed
+        loop then connects a station's ``true_jacobian`` to it."""
+        return bool(getattr(self._est, "uses_truth", False))
 
     def set_state(self, root_context, x, s_prev=None, dr_since_prev=None) -> None:
         """Set the estimator's flat state x, the last valid features (None: none) and the
@@ -413,7 +461,7 @@ class JacobianEstimator(LeafSystem):
         return np.array(s) if np.isfinite(s).all() else None
 
     def _calc_estimate(self, context):
-        skip, inflation = _value(self.directive_port, context)
+        directive = _message(self.directive_port, context)
         return estimate_frame(
             self.settings.of(context),
             np.array(context.get_discrete_state(self._x).get_value()),
@@ -422,8 +470,8 @@ class JacobianEstimator(LeafSystem):
             self._frame_features(context),
             float(_value(self.visible_port, context)[0]),
             self.visibility.of(context).min_visible_fraction,
-            skip=bool(skip > 0.5),
-            inflation=float(inflation),
+            skip=directive.skip,
+            inflation=directive.inflation,
             true_jacobian=_value(self.true_jacobian_port, context),
         )  # eq. (15)-(21)
 
@@ -484,8 +532,8 @@ class GainAdapter(LeafSystem):
         # under scaling "bound"; the initial state under "fixed")
         self.settings = NumericSettings(self, adapter, ("lambda0", "d", "eps", "w1", "w2",
                                                        "margin"))  # fmt: skip
-        self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q))
-        self.error_port = _vector_input(self, "error", np.zeros(p))
+        self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q), required=True)
+        self.error_port = _vector_input(self, "error", np.zeros(p), required=True)
         self.active_port = _vector_input(self, "active", [1.0])
         self._lam = self.DeclareDiscreteState(adapter.initial_state())  # [lambda, d, active]
         self._gain = _cache(
@@ -528,8 +576,8 @@ class ShapeController(LeafSystem):
 
     Law ``clip``: eq. (30), dr = -(lambda I + J^T J)^-1 J^T e, clipped per coordinate to
     |dr_i| <= v_max T; law ``qp``: the minimiser of eq. (28) under that bound and the
-    workspace (``core.control.frame_command``). ``motion`` (from the supervisor; default
-    servo): [mode, scripted dr (q)], mode HOLD / SERVO / SCRIPTED of core.control.
+    workspace (``core.control.frame_command``). ``motion`` (from the supervisor, a MotionRequest;
+    default servo): the mode HOLD / SERVO / SCRIPTED of core.control and a scripted dr.
     Discrete state: the command r (metres, radians); ``command`` is that state (r_k-1 at
     frame k, r_k after its update), so it breaks the loop through the plant. Outputs
     ``dr`` (q, controller units) and ``status`` [saturated, hold] are this frame's.
@@ -556,10 +604,10 @@ class ShapeController(LeafSystem):
         self._p = p
         q = self._q = len(params.bound)
         self.settings = NumericSettings(self, params, ("bound",))  # |dr_i| <= bound_i
-        self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q))
-        self.error_port = _vector_input(self, "error", np.zeros(p))
-        self.gain_port = _vector_input(self, "gain", [1.0])
-        self.motion_port = _vector_input(self, "motion", np.r_[SERVO, np.zeros(q)])
+        self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q), required=True)
+        self.error_port = _vector_input(self, "error", np.zeros(p), required=True)
+        self.gain_port = _vector_input(self, "gain", [1.0], required=True)
+        self.motion_port = _message_input(self, "motion", MotionRequest())
         self._command = self.DeclareDiscreteState(np.asarray(params.r0, dtype=float))
         inputs = {port.ticket() for port in (self.jacobian_port, self.error_port,
                                              self.gain_port, self.motion_port)}  # fmt: skip
@@ -587,15 +635,15 @@ class ShapeController(LeafSystem):
             self._command).get_value())  # fmt: skip
 
     def _calc_frame(self, context):
-        motion = _value(self.motion_port, context)
+        motion = _message(self.motion_port, context)
         return frame_command(
             self.settings.of(context),
             np.array(context.get_discrete_state(self._command).get_value()),
             self.jacobian_port.Eval(context).reshape(self._p, self._q),
             self.error_port.Eval(context),
             float(self.gain_port.Eval(context)[0]),
-            int(round(motion[0])),
-            motion[1:],
+            motion.mode,
+            motion.motion(self._q),
         )  # eq. (30) / (28)
 
     def _calc_status(self, context, output):
@@ -611,8 +659,9 @@ class ServoSupervisor(LeafSystem):
     core.end_rules): the babbling of Remark 2, recovery, probe, holding, and the end.
 
     Outputs of frame k: ``error`` e_k = s_k - s* (p; of the last valid features on a frame
-    without a rod), ``pixel_error`` (RMS px of B s to B s*), ``directive`` [skip,
-    inflation] for the estimator, ``motion`` [mode, scripted dr] for the controller,
+    without a rod), ``pixel_error`` (RMS px of B s to B s*), ``directive`` (an
+    EstimatorDirective: skip, inflation) for the estimator, ``motion`` (a MotionRequest:
+    mode, scripted dr) for the controller,
     ``active`` (1: the control law runs, lambda adapts) and ``status`` [babbling,
     recovering, probing, holding, end code] (end code: index of core.end_rules.END_REASONS,
     -1 while running; a run ends at the frame whose update sets it). Inputs ``jacobian``
@@ -664,11 +713,11 @@ class ServoSupervisor(LeafSystem):
             "probe_radius", "hidden_weight"))  # fmt: skip
         self.end_settings = NumericSettings(self, end_rules, (
             "tolerance_px", "stall_improvement", "diverged_ratio", "diverged_px"))  # fmt: skip
-        self.features_port = _vector_input(self, "features", np.zeros(p))
-        self.valid_port = _vector_input(self, "valid", [0.0])
-        self.target_port = _vector_input(self, "target", np.zeros(p))
-        self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q))
-        self.command_port = _vector_input(self, "command", r0)
+        self.features_port = _vector_input(self, "features", np.zeros(p), required=True)
+        self.valid_port = _vector_input(self, "valid", [0.0], required=True)
+        self.target_port = _vector_input(self, "target", np.zeros(p), required=True)
+        self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q), required=True)
+        self.command_port = _vector_input(self, "command", r0, required=True)
         self.clipped_port = _vector_input(self, "command_clipped", [0.0])
         self.seen_port = _vector_input(self, "seen", np.ones(ERROR_POINTS))
         self._x = NamedState(
@@ -699,13 +748,19 @@ class ServoSupervisor(LeafSystem):
         for name, size, calc, ticket in (
             ("error", p, lambda a: a.error, seen),
             ("pixel_error", 1, lambda a: [a.pixel_error], seen),
-            ("directive", 2, lambda a: [float(a.found), a.inflation], seen),
-            ("motion", 1 + q, lambda m: np.r_[m[1].mode, m[1].scripted], planned),
+            ("directive", EstimatorDirective, _directive, seen),
+            ("motion", MotionRequest, lambda m: _motion_request(m[1]), planned),
             ("active", 1, lambda m: [float(m[1].mode == SERVO)], planned),
         ):
             entry = self._assessment if ticket is seen else self._plan
-            self.DeclareVectorOutputPort(name, size, _vector_of(entry, calc),
-                                         prerequisites_of_calc=ticket)  # fmt: skip
+            if isinstance(size, int):
+                self.DeclareVectorOutputPort(name, size, _vector_of(entry, calc),
+                                             prerequisites_of_calc=ticket)  # fmt: skip
+            else:  # a message (a frozen dataclass) on an abstract port
+                self.DeclareAbstractOutputPort(
+                    name, lambda kind=size: AbstractValue.Make(kind()),
+                    lambda c, out, entry=entry, calc=calc: out.set_value(calc(entry.Eval(c))),
+                    prerequisites_of_calc=ticket)  # fmt: skip
         self.DeclareVectorOutputPort("status", 5, self._calc_status,
                                      prerequisites_of_calc=planned)  # fmt: skip
         self.DeclarePeriodicDiscreteUpdateEvent(params.period, 0.0, self._update)
@@ -798,6 +853,14 @@ class ServoSupervisor(LeafSystem):
         if reason is None:
             return EventStatus.Succeeded()
         return EventStatus.ReachedTermination(self, f"{reason}: {self.end_message(root_context)}")
+
+
+def _directive(a: supervisor.Assessment) -> EstimatorDirective:
+    return EstimatorDirective(skip=bool(a.found), inflation=float(a.inflation))
+
+
+def _motion_request(plan: supervisor.Plan) -> MotionRequest:
+    return MotionRequest(int(plan.mode), tuple(float(x) for x in plan.scripted))
 
 
 @functools.lru_cache(maxsize=8)

@@ -23,16 +23,18 @@ from drake_rodservo.config.build import (
 from drake_rodservo.core import gains, supervisor
 from drake_rodservo.core.control import HOLD, SCRIPTED, SERVO, bound_command, damped_command
 from drake_rodservo.core.servo import Observation, observe
-from drake_rodservo.sim.camera_noise import CameraNoise
-from drake_rodservo.sim.closed_loop import ServoSystems
-from drake_rodservo.sim.oracle import TrueJacobian
-from drake_rodservo.sim.scene import PlanarMotionCommand
-from drake_rodservo.sim.systems import (
+from drake_rodservo.servo.loop import ServoSystems
+from drake_rodservo.servo.systems import (
+    EstimatorDirective,
     GainAdapter,
     JacobianEstimator,
+    MotionRequest,
     ServoSupervisor,
     ShapeController,
 )
+from drake_rodservo.sim.camera_noise import CameraNoise
+from drake_rodservo.sim.oracle import TrueJacobian
+from drake_rodservo.sim.scene import PlanarMotionCommand
 
 
 def _rgba(rgb):
@@ -51,7 +53,9 @@ def _step(system, context):
 
 def _fix(system, context, **values):
     for name, value in values.items():
-        system.GetInputPort(name).FixValue(context, np.atleast_1d(np.asarray(value, float)))
+        message = isinstance(value, (EstimatorDirective, MotionRequest))
+        system.GetInputPort(name).FixValue(
+            context, value if message else np.atleast_1d(np.asarray(value, float)))  # fmt: skip
 
 
 @pytest.fixture
@@ -102,7 +106,7 @@ def test_feature_extractor_latches_the_frame_for_late_readers(scenario):
 @pytest.mark.parametrize("kind", ["ukf", "lkf", "rls", "broyden", "window"])
 def test_estimator_alone_recovers_the_jacobian_of_a_linear_rod(scenario, kind, rng):
     scenario.estimator.kind = kind
-    scenario.estimator.window_min_excitation = 0.3  # these motions are small: 20 x 0.17 units
+    scenario.estimator.window.min_excitation = 0.3  # these motions are small: 20 x 0.17 units
     params = servo_params(scenario)
     estimator = ServoSystems.from_scenario(scenario).estimator
     assert estimator.get_name() == "jacobian_estimator"
@@ -132,11 +136,11 @@ def test_estimator_skips_or_inflates_as_told_and_waits_without_a_rod(params, rng
     _step(estimator, context)  # s_prev = s0, dr_since = dr
     x0 = estimator.get_state(context)[0]
     s1 = rod.features(params.r0 + params.motion_units * dr)
-    for directive, moved in (([1.0, 0.0], False), ([0.0, 0.0], True)):
+    for directive, moved in ((EstimatorDirective(skip=True), False), (EstimatorDirective(), True)):
         _fix(estimator, context, features=s1, directive=directive)
         J = estimator.GetOutputPort("jacobian").Eval(context)
         assert moved != np.array_equal(J, params.estimator.jacobian(x0).reshape(-1))
-    _fix(estimator, context, directive=[0.0, 10.0])  # a recovery: P -> 10 P + P0
+    _fix(estimator, context, directive=EstimatorDirective(inflation=10.0))  # P -> 10 P + P0
     state = estimator.EvalUniquePeriodicDiscreteUpdate(context)
     x_new = state.get_vector(0).get_value()
     updated, _ = params.estimator.update(x0, s1 - s0, dr)
@@ -145,7 +149,7 @@ def test_estimator_skips_or_inflates_as_told_and_waits_without_a_rod(params, rng
         params.estimator.covariance(params.estimator.inflate(updated, 10)),
     )
     # A frame without a rod: no update, and the motion since s_prev adds up.
-    _fix(estimator, context, directive=[0.0, 0.0], valid=0.0, dr=[0.1, 0.1])
+    _fix(estimator, context, directive=EstimatorDirective(), valid=0.0, dr=[0.1, 0.1])
     _step(estimator, context)
     x, s_prev, dr_since = estimator.get_state(context)
     np.testing.assert_array_equal(x, x0)
@@ -214,10 +218,10 @@ def test_controller_runs_scripted_motions_bounded_and_holds(params):
         jacobian=np.ones(params.p * params.q),
         error=np.ones(params.p),
         gain=1.0,
-        motion=np.r_[SCRIPTED, 10 * params.bound],
+        motion=MotionRequest(SCRIPTED, tuple(10 * params.bound)),
     )
     np.testing.assert_allclose(controller.GetOutputPort("dr").Eval(context), params.bound)
-    _fix(controller, context, motion=np.r_[HOLD, params.bound])
+    _fix(controller, context, motion=MotionRequest(HOLD, tuple(params.bound)))
     np.testing.assert_array_equal(controller.GetOutputPort("dr").Eval(context), 0.0)
     assert controller.GetOutputPort("status").Eval(context)[1] == 1.0
 
@@ -236,8 +240,8 @@ def _frame(system, context, s, target, J=None, command=None):
     _fix(system, context, features=s, valid=1.0, target=target,
          jacobian=np.zeros(p * q) if J is None else J, command=command)  # fmt: skip
     status = system.GetOutputPort("status").Eval(context).copy()
-    motion = system.GetOutputPort("motion").Eval(context).copy()
-    directive = system.GetOutputPort("directive").Eval(context).copy()
+    motion = system.GetOutputPort("motion").Eval(context)
+    directive = system.GetOutputPort("directive").Eval(context)
     _step(system, context)
     return status, motion, directive
 
@@ -252,15 +256,16 @@ def test_supervisor_modes_babbling_servo_recovery_holding_end(params, scenario, 
     r = p.r0
     for k in range(3):
         status, motion, _ = _frame(system, context, target + e, target, command=r)
-        assert status[0] == 1 and motion[0] == SCRIPTED
-        np.testing.assert_array_equal(motion[1:], p.babbling[k])
+        assert status[0] == 1 and motion.mode == SCRIPTED
+        np.testing.assert_array_equal(motion.scripted, p.babbling[k])
     status, motion, directive = _frame(system, context, target + e, target, command=r)
-    assert status[0] == 0 and motion[0] == SERVO and directive[1] == 0
+    assert status[0] == 0 and motion.mode == SERVO and directive.inflation == 0
     # The error grows by 30 % and 5 px: a recovery, with the covariance inflated.
     status, motion, directive = _frame(system, context, target + 1.6 * e, target,
                                        command=r + 0.01)  # fmt: skip
-    assert status[1] == 1 and motion[0] == SCRIPTED and directive[1] == p.covariance_inflation
-    while system.GetOutputPort("motion").Eval(context)[0] == SCRIPTED:
+    assert status[1] == 1 and motion.mode == SCRIPTED
+    assert directive == EstimatorDirective(skip=False, inflation=p.covariance_inflation)
+    while system.GetOutputPort("motion").Eval(context).mode == SCRIPTED:
         status, motion, _ = _frame(system, context, target + e, target, command=r)
     for _ in range(2):  # settle below tolerance, then hold
         _frame(system, context, target + 0.01 * e, target, command=r)
@@ -322,6 +327,10 @@ def _outputs(system, context):
             v = np.array(v.data, dtype=float)
         elif hasattr(v, "GetAsMatrix4"):  # a RigidTransform
             v = v.GetAsMatrix4()
+        elif isinstance(v, EstimatorDirective):
+            v = [float(v.skip), v.inflation]
+        elif isinstance(v, MotionRequest):
+            v = [v.mode, *v.scripted]
         values.append(np.array(v, dtype=float, copy=True))
     return values
 
@@ -335,8 +344,8 @@ def _assert_cache_consistent(system, inputs: dict, steps: int = 2):
     def fix(context, values):
         for name, value in values.items():
             port = system.GetInputPort(name)
-            port.FixValue(context, value if isinstance(value, ImageRgba8U)
-                          else np.atleast_1d(np.asarray(value, float)))  # fmt: skip
+            port.FixValue(context, value if isinstance(value, (ImageRgba8U, EstimatorDirective,
+                          MotionRequest)) else np.atleast_1d(np.asarray(value, float)))  # fmt: skip
 
     def check():
         fresh = system.CreateDefaultContext()
@@ -382,7 +391,11 @@ def test_every_system_gives_a_used_context_the_outputs_of_a_fresh_one(params, sc
                 "features": s,
                 "valid": [1.0, 0.0, 1.0],
                 "visible_fraction": [1.0, 0.7],
-                "directive": [[0, 0], [1, 0], [0, 10]],
+                "directive": [
+                    EstimatorDirective(),
+                    EstimatorDirective(skip=True),
+                    EstimatorDirective(inflation=10.0),
+                ],
                 "true_jacobian": [np.full(p * q, np.nan), J[0], J[1]],
                 "dr": [[0.3, 0.1], [-0.2, 0.4]],
             },
@@ -406,7 +419,11 @@ def test_every_system_gives_a_used_context_the_outputs_of_a_fresh_one(params, sc
             "jacobian": J,
             "error": [10 * (x - s[0]) for x in s[1:]],
             "gain": [2.8, 0.5],
-            "motion": [np.r_[SERVO, 0, 0], np.r_[SCRIPTED, 0.2, 0.1], np.r_[HOLD, 0, 0]],
+            "motion": [
+                MotionRequest(SERVO),
+                MotionRequest(SCRIPTED, (0.2, 0.1)),
+                MotionRequest(HOLD),
+            ],
         },
     )
     _assert_cache_consistent(
@@ -479,8 +496,8 @@ def test_true_jacobian_system_evaluates_every_k_frames_and_feeds_the_oracle(scen
 def test_a_required_input_left_open_is_named_at_build_time(scenario):
     from pydrake.systems.framework import DiagramBuilder
 
-    from drake_rodservo.sim.closed_loop import connect_servo
-    from drake_rodservo.sim.systems import WiringError, check_wiring, required_inputs
+    from drake_rodservo.servo.loop import connect_servo
+    from drake_rodservo.servo.systems import WiringError, check_wiring, required_inputs
 
     assert required_inputs(ServoSystems.from_scenario(scenario).estimator) == [
         "features", "valid", "dr"]  # fmt: skip
@@ -495,6 +512,22 @@ def test_a_required_input_left_open_is_named_at_build_time(scenario):
     builder.ExportInput(systems.extractor.image_port, "color_image")
     builder.ExportInput(systems.supervisor.GetInputPort("target"), "target")
     check_wiring(builder, systems.all())  # now nothing required is open
+
+
+def test_each_systems_docstring_marks_as_optional_exactly_the_inputs_not_declared_required(
+    scenario,
+):
+    """Required inputs are declared with the port (not read from the docstring); the
+    docstring's ``(optional)`` marks say the same."""
+    from drake_rodservo.servo.systems import required_inputs
+
+    for system in ServoSystems.from_scenario(scenario).all():
+        block = type(system).__doc__.split("input_ports:")[1].split("output_ports:")[0]
+        names = [line.strip()[2:] for line in block.splitlines() if line.strip()[:2] == "- "]
+        documented = [n for n in names if not n.endswith("(optional)")]
+        assert documented == required_inputs(system), system.get_name()
+        inputs = [system.get_input_port(i).get_name() for i in range(system.num_input_ports())]
+        assert [n.removesuffix(" (optional)") for n in names] == inputs, system.get_name()
 
 
 # --- Parameters and named state ----------------------------------------------------------
