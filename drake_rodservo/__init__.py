@@ -28,6 +28,7 @@ _EXPORTS = {
     "GainAdapter": "drake_rodservo.servo.systems",
     "ShapeController": "drake_rodservo.servo.systems",
     "ServoSupervisor": "drake_rodservo.servo.systems",
+    "EndRuleMonitor": "drake_rodservo.servo.systems",
     "make_sim_station": "drake_rodservo.sim.station",
     "make_station": "drake_rodservo.run.station",
     "build_loop": "drake_rodservo.run.servo",

@@ -1,4 +1,4 @@
-"""A Diagram of one's own: the scene, the servo's five systems, s* and Drake loggers.
+"""A Diagram of one's own: the scene, the servo's six systems, s* and Drake loggers.
 
     .venv/bin/python examples/own_diagram.py [--scenario FILE] [--seconds 40]
 
@@ -17,6 +17,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from drake_rodservo import (
+    EndRuleMonitor,
     FeatureExtractor,
     GainAdapter,
     JacobianEstimator,
@@ -38,8 +39,8 @@ def build(s, target_features):
                                                    p.period))  # fmt: skip
     estimator = builder.AddSystem(JacobianEstimator(p.estimator, p.J0, p.period,
                                                     p.min_visible_fraction))  # fmt: skip
-    supervisor = builder.AddSystem(ServoSupervisor(p.supervisor(), end_rule_params(s.controller),
-                                                   p.r0))  # fmt: skip
+    supervisor = builder.AddSystem(ServoSupervisor(p.supervisor(), p.r0))
+    end_rules = builder.AddSystem(EndRuleMonitor(end_rule_params(s.controller), p.period))
     adapter = builder.AddSystem(GainAdapter(p.adapter, p.p, p.q, p.period))
     controller = builder.AddSystem(ShapeController(p.control(), p.p))
     s_star = builder.AddSystem(ConstantVectorSource(target_features))
@@ -67,7 +68,8 @@ def build(s, target_features):
     connect(controller, "dr", estimator, "dr")
     connect(controller, "command", supervisor, "command")
     connect(controller, "command", scene, "command")
-    connect(scene, "command_clipped", supervisor, "command_clipped")
+    connect(supervisor, "progress", end_rules, "progress")
+    connect(scene, "command_clipped", end_rules, "command_clipped")
     period = 1.0 / s.camera.rate_hz  # log frame k at k T, as the systems update
     logs = {
         name: LogVectorOutput(system.GetOutputPort(port), builder, period)
@@ -77,7 +79,7 @@ def build(s, target_features):
             ("dr", controller, "dr"),
         )
     }
-    return builder.Build(), supervisor, logs
+    return builder.Build(), end_rules, logs
 
 
 def main() -> None:
@@ -87,16 +89,16 @@ def main() -> None:
     args = parser.parse_args()
     s = load_scenario(args.scenario)
     target = record_target(s)
-    diagram, supervisor, logs = build(s, target.features)
+    diagram, end_rules, logs = build(s, target.features)
     simulator = Simulator(diagram)  # a default Context is the start pose
-    simulator.set_monitor(supervisor.monitor)  # the end rules end the simulation
+    simulator.set_monitor(end_rules.monitor)  # the end rules end the simulation
     simulator.Initialize()
     simulator.AdvanceTo(args.seconds)
     context = simulator.get_context()
     errors = logs["pixel_error"].FindLog(context).data()[0]
-    print(f"{supervisor.end_reason(context) or 'still running'}: {supervisor.end_message(context)}")
+    print(f"{end_rules.end_reason(context) or 'still running'}: {end_rules.end_message(context)}")
     print(
-        f"{supervisor.frames(context)} frames, pixel error {errors[0]:.1f} -> "
+        f"{end_rules.frames(context)} frames, pixel error {errors[0]:.1f} -> "
         f"{np.nanmin(errors[-5:]):.2f} px, lambda {logs['gain'].FindLog(context).data()[0, -1]}"
     )
 

@@ -15,6 +15,7 @@ from drake_rodservo.config.build import end_rule_params
 from drake_rodservo.core.control import ERROR_POINTS
 from drake_rodservo.servo.loop import ServoSystems, connect_servo
 from drake_rodservo.servo.systems import (
+    EndRuleMonitor,
     GainAdapter,
     JacobianEstimator,
     ServoSupervisor,
@@ -81,22 +82,23 @@ LOGGED = {
     "gain": ("gain_adapter", "gain"),
     "error": ("servo_supervisor", "error"),
     "pixel_error": ("servo_supervisor", "pixel_error"),
-    "supervisor_status": ("servo_supervisor", "status"),
+    "supervisor_status": ("end_rules", "status"),
 }
 
 
 def servo_diagram(params, controller_config, rod, target, spoil=None):
-    """The four numeric servo systems fed by a FeatureStream, with loggers at the period."""
+    """The numeric servo systems fed by a FeatureStream, with loggers at the period."""
 
     builder = DiagramBuilder()
     estimator = JacobianEstimator(params.estimator, params.J0, params.period,
                                   params.min_visible_fraction)  # fmt: skip
-    supervisor = ServoSupervisor(params.supervisor(), end_rule_params(controller_config), params.r0)
+    supervisor = ServoSupervisor(params.supervisor(), params.r0)
     adapter = GainAdapter(params.adapter, params.p, params.q, params.period)
     controller = ShapeController(params.control(), params.p)
-    systems = [estimator, supervisor, adapter, controller]
+    end_rules = EndRuleMonitor(end_rule_params(controller_config), params.period)
+    systems = [estimator, supervisor, adapter, controller, end_rules]
     stream = FeatureStream(rod, params.r0, params.period, spoil)
-    servo = ServoSystems(stream, estimator, supervisor, adapter, controller)
+    servo = ServoSystems(stream, estimator, supervisor, adapter, controller, end_rules)
     for system in servo.all():
         builder.AddSystem(system)
     connect_servo(builder, servo)

@@ -21,7 +21,7 @@ babbling: {steps: 6}
 """
 
 SERVO = ("feature_extractor", "jacobian_estimator", "gain_adapter", "shape_controller",
-         "servo_supervisor")  # fmt: skip
+         "servo_supervisor", "end_rules")  # fmt: skip
 
 
 def test_the_closed_loop_holds_every_piece_named_with_one_update_each():

@@ -37,13 +37,13 @@ def _pure(params, k_config, rod, target, frames, spoil=None):
 def _simulated(params, k_config, rod, target, frames, spoil=None):
     diagram, systems, logs = servo_diagram(params, k_config, rod, target, spoil)
     simulator = Simulator(diagram)
-    simulator.set_monitor(systems.supervisor.monitor)
+    simulator.set_monitor(systems.end_rules.monitor)
     simulator.Initialize()
     context = simulator.get_context()
     simulator.AdvanceTo(frames * params.period)
-    count = systems.supervisor.frames(context)
+    count = systems.end_rules.frames(context)
     data = {name: log.FindLog(context).data()[:, :count] for name, log in logs.items()}
-    return data, systems.supervisor.end_reason(context), count
+    return data, systems.end_rules.end_reason(context), count
 
 
 def _compare(params, k_config, make_rod, target, frames, spoil=None):

@@ -25,10 +25,12 @@ from drake_rodservo.core.control import HOLD, SCRIPTED, SERVO, bound_command, da
 from drake_rodservo.core.servo import Observation, observe
 from drake_rodservo.servo.loop import ServoSystems
 from drake_rodservo.servo.systems import (
+    EndRuleMonitor,
     EstimatorDirective,
     GainAdapter,
     JacobianEstimator,
     MotionRequest,
+    ServoProgress,
     ServoSupervisor,
     ShapeController,
 )
@@ -51,9 +53,12 @@ def _step(system, context):
                     .period_sec())  # fmt: skip
 
 
+MESSAGES = (EstimatorDirective, MotionRequest, ServoProgress)  # on abstract ports
+
+
 def _fix(system, context, **values):
     for name, value in values.items():
-        message = isinstance(value, (EstimatorDirective, MotionRequest))
+        message = isinstance(value, MESSAGES)
         system.GetInputPort(name).FixValue(
             context, value if message else np.atleast_1d(np.asarray(value, float)))  # fmt: skip
 
@@ -230,51 +235,60 @@ def test_controller_runs_scripted_motions_bounded_and_holds(params):
 
 
 def _supervisor(params, scenario, **changes):
+    """The supervisor and the end rules it feeds, each with its own Context."""
     p = dataclasses.replace(params, **changes)
-    system = ServoSupervisor(p.supervisor(), end_rule_params(scenario.controller), p.r0)
-    return system, system.CreateDefaultContext(), p
+    system = ServoSupervisor(p.supervisor(), p.r0)
+    end = EndRuleMonitor(end_rule_params(scenario.controller), p.period)
+    return system, end, system.CreateDefaultContext(), end.CreateDefaultContext(), p
 
 
-def _frame(system, context, s, target, J=None, command=None):
+def _frame(system, end, context, end_context, s, target, J=None, command=None):
+    """One frame of both: the supervisor's progress handed to the end rules."""
     p, q = system.settings.settings.p, system.settings.settings.q
     _fix(system, context, features=s, valid=1.0, target=target,
          jacobian=np.zeros(p * q) if J is None else J, command=command)  # fmt: skip
-    status = system.GetOutputPort("status").Eval(context).copy()
+    progress = system.GetOutputPort("progress").Eval(context)
+    end.GetInputPort("progress").FixValue(end_context, progress)
+    status = end.GetOutputPort("status").Eval(end_context).copy()
     motion = system.GetOutputPort("motion").Eval(context)
     directive = system.GetOutputPort("directive").Eval(context)
     _step(system, context)
+    _step(end, end_context)
     return status, motion, directive
 
 
 def test_supervisor_modes_babbling_servo_recovery_holding_end(params, scenario, rng):
     scenario.controller.settle_steps, scenario.controller.hold_steps = 2, 2
-    system, context, p = _supervisor(params, scenario, babbling=params.babbling[:3],
-                                     max_recoveries=1)  # fmt: skip
+    system, end, context, end_context, p = _supervisor(
+        params, scenario, babbling=params.babbling[:3], max_recoveries=1)  # fmt: skip
+    both = (system, end, context, end_context)
     target = rng.normal(200, 20, p.p)
     e = rng.normal(0, 1, p.p)
     e *= 10 / supervisor.pixel_error(p.basis, target + e, target)  # 10 px
     r = p.r0
     for k in range(3):
-        status, motion, _ = _frame(system, context, target + e, target, command=r)
+        status, motion, _ = _frame(*both, target + e, target, command=r)
         assert status[0] == 1 and motion.mode == SCRIPTED
         np.testing.assert_array_equal(motion.scripted, p.babbling[k])
-    status, motion, directive = _frame(system, context, target + e, target, command=r)
+    status, motion, directive = _frame(*both, target + e, target, command=r)
     assert status[0] == 0 and motion.mode == SERVO and directive.inflation == 0
     # The error grows by 30 % and 5 px: a recovery, with the covariance inflated.
-    status, motion, directive = _frame(system, context, target + 1.6 * e, target,
+    status, motion, directive = _frame(*both, target + 1.6 * e, target,
                                        command=r + 0.01)  # fmt: skip
     assert status[1] == 1 and motion.mode == SCRIPTED
     assert directive == EstimatorDirective(skip=False, inflation=p.covariance_inflation)
     while system.GetOutputPort("motion").Eval(context).mode == SCRIPTED:
-        status, motion, _ = _frame(system, context, target + e, target, command=r)
+        status, motion, _ = _frame(*both, target + e, target, command=r)
     for _ in range(2):  # settle below tolerance, then hold
-        _frame(system, context, target + 0.01 * e, target, command=r)
-    assert system.GetOutputPort("status").Eval(context)[3] == 1  # holding
-    assert system.end_reason(context) is None
+        _frame(*both, target + 0.01 * e, target, command=r)
+    progress = system.GetOutputPort("progress").Eval(context)
+    end.GetInputPort("progress").FixValue(end_context, progress)
+    assert end.GetOutputPort("status").Eval(end_context)[3] == 1  # holding
+    assert end.end_reason(end_context) is None
     for _ in range(2):
-        _frame(system, context, target + 0.01 * e, target, command=r)
-    assert system.end_reason(context) == "converged"
-    assert "held 2 steps" in system.end_message(context)
+        _frame(*both, target + 0.01 * e, target, command=r)
+    assert end.end_reason(end_context) == "converged"
+    assert "held 2 steps" in end.end_message(end_context)
 
 
 @pytest.mark.parametrize(("growth", "recovers"), [(1.4 * 10, False), (10 + 6.0, True),
@@ -331,6 +345,8 @@ def _outputs(system, context):
             v = [float(v.skip), v.inflation]
         elif isinstance(v, MotionRequest):
             v = [v.mode, *v.scripted]
+        elif isinstance(v, ServoProgress):
+            v = [v.pixel_error, v.valid, v.babbling, v.recovering, v.probing]
         values.append(np.array(v, dtype=float, copy=True))
     return values
 
@@ -344,8 +360,8 @@ def _assert_cache_consistent(system, inputs: dict, steps: int = 2):
     def fix(context, values):
         for name, value in values.items():
             port = system.GetInputPort(name)
-            port.FixValue(context, value if isinstance(value, (ImageRgba8U, EstimatorDirective,
-                          MotionRequest)) else np.atleast_1d(np.asarray(value, float)))  # fmt: skip
+            kept = isinstance(value, (ImageRgba8U, *MESSAGES))
+            port.FixValue(context, value if kept else np.atleast_1d(np.asarray(value, float)))
 
     def check():
         fresh = system.CreateDefaultContext()
@@ -434,6 +450,17 @@ def test_every_system_gives_a_used_context_the_outputs_of_a_fresh_one(params, sc
             "target": [s[0], s[1]],
             "jacobian": J,
             "command": [params.r0, params.r0 + 0.01],
+        },
+        steps=4,
+    )
+    _assert_cache_consistent(
+        ServoSystems.from_scenario(scenario).end_rules,
+        {
+            "progress": [
+                ServoProgress(3.0, True),
+                ServoProgress(2.0, False, probing=True),
+                ServoProgress(1.0, True, babbling=True),
+            ],
             "command_clipped": [0.0, 1.0],
         },
         steps=4,
@@ -576,23 +603,30 @@ def test_a_systems_numbers_are_parameters_a_context_changes_without_a_rebuild(pa
     assert not np.allclose(ja, jb)
 
 
-def test_the_supervisors_state_is_named_and_its_thresholds_are_parameters(params, scenario):
-    system = ServoSupervisor(params.supervisor(), end_rule_params(scenario.controller), params.r0)
+def test_the_supervisors_and_end_rules_state_is_named_and_thresholds_are_parameters(
+    params, scenario
+):
+    system = ServoSupervisor(params.supervisor(), params.r0)
     context = system.CreateDefaultContext()
-    for name in ("kind", "best_px", "best_command", "s_ref", "end_code", "end_recent",
-                 "frames_done", "last_pixel_error"):  # fmt: skip
+    for name in ("kind", "best_px", "best_command", "s_ref"):
         system.state_index(name)
     best = context.get_discrete_state(system.state_index("best_command")).get_value()
     np.testing.assert_array_equal(best, params.r0)
-    assert context.get_discrete_state(system.state_index("end_code")).get_value()[0] == -1
-    assert len(context.get_discrete_state(system.state_index("end_recent")).get_value()) == (
-        scenario.controller.stall_window)  # fmt: skip
     with pytest.raises(KeyError, match="no state 'best'; it has: kind, pos"):
         system.state_index("best")
-    system.end_settings.set(context, tolerance_px=7.5)
-    assert system._rules(context).k.tolerance_px == 7.5
+    end = EndRuleMonitor(end_rule_params(scenario.controller), params.period)
+    end_context = end.CreateDefaultContext()
+    for name in ("end_code", "end_recent", "frames_done", "last_pixel_error"):
+        end.state_index(name)
+    assert end_context.get_discrete_state(end.state_index("end_code")).get_value()[0] == -1
+    assert len(end_context.get_discrete_state(end.state_index("end_recent")).get_value()) == (
+        scenario.controller.stall_window)  # fmt: skip
+    with pytest.raises(KeyError, match="end_rules has no state 'kind'"):
+        end.state_index("kind")
+    end.settings.set(end_context, tolerance_px=7.5)
+    assert end._rules(end_context).k.tolerance_px == 7.5
     with pytest.raises(TypeError, match="EndRuleParams"):
-        ServoSupervisor(params.supervisor(), scenario.controller, params.r0)
+        EndRuleMonitor(scenario.controller)
 
 
 def test_camera_noise_writes_the_noisy_frame_into_its_output_and_leaves_the_input():

@@ -1,4 +1,4 @@
-"""Replay a run: the five servo systems re-run on the run's own camera frames.
+"""Replay a run: the servo systems re-run on the run's own camera frames.
 
 A run folder (``rodservo run --save-video``, every ``--hardware`` run) holds
 ``scenario.yaml``, ``history.npz`` (with s*) and ``camera.mkv`` (every frame the servo saw,
@@ -82,9 +82,9 @@ def replay(run_dir: Path, changes: dict | None = None,
     loop.diagram.GetInputPort("target").FixValue(context, target)
     simulator = Simulator(loop.diagram, context)
     simulator.Initialize()
-    supervisor = loop.supervisor
-    while supervisor.frames(context) < count and supervisor.end_reason(context) is None:
-        simulator.AdvanceTo((supervisor.frames(context) + 1) * loop.period)
+    end = loop.end_rules
+    while end.frames(context) < count and end.end_reason(context) is None:
+        simulator.AdvanceTo((end.frames(context) + 1) * loop.period)
     again = frame_history(loop, context)
     n = min(len(again), count)
     d_command = np.abs(again.command[:n] - recorded.command[:n]).max(axis=1)
@@ -96,7 +96,7 @@ def replay(run_dir: Path, changes: dict | None = None,
         "max_command_difference_m": float(d_command.max()) if n else 0.0,
         "max_dr_difference": float(d_dr.max()) if n else 0.0,
         "first_different_frame": int(parted[0]) if len(parted) else None,
-        "end_reason": supervisor.end_reason(context),
+        "end_reason": end.end_reason(context),
         "recorded_end_reason": _recorded_end(run_dir),
         "changes": changes or {},
     }

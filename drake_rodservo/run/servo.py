@@ -5,7 +5,7 @@ loop and the image gives s*; then the closed loop (``servo.loop`` around the sim
 station, ``sim.station``) starts from robot.start, from a default Context, and uses the
 image alone. ``run_loop`` is the one frame runner of every run, simulated or on the rig
 (``run.hardware``). Drake's loggers record every frame (``run.history.History.from_logs``);
-the supervisor's end rules (``core.end_rules``) and the station's faults end the
+the end rules (``core.end_rules``, servo.systems.EndRuleMonitor) and the station's faults end the
 simulation through the Simulator's monitor.
 """
 
@@ -57,7 +57,7 @@ by default, or one's own (``lambda s: ServoSystems.from_scenario(s, estimator=..
 def build_loop(s: Scenario, systems: SystemsFactory | None = None, meshcat=None,
                log: bool = True) -> ClosedLoop:  # fmt: skip
     """The simulated closed loop of scenario s: its station (sim.station) and `systems(s)`
-    (default: the scenario's own five)."""
+    (default: the scenario's own)."""
     make = ServoSystems.from_scenario if systems is None else systems
     return build_closed_loop(s, make_sim_station(s, meshcat), make(s), log)
 
@@ -110,7 +110,7 @@ def frame_reporter(loop: ClosedLoop, context, on_frame):
 
     def report():
         if on_frame is not None:
-            k = loop.supervisor.frames(context)
+            k = loop.end_rules.frames(context)
             if abs(context.get_time() - k * loop.period) < 1e-9:
                 image = loop.diagram.GetOutputPort("color_image").Eval(context)
                 on_frame(k, np.asarray(rgb_frame(image)))
@@ -119,18 +119,18 @@ def frame_reporter(loop: ClosedLoop, context, on_frame):
 
 
 def start_simulator(loop: ClosedLoop, context, resume: bool = False) -> Simulator:
-    """A Simulator of the closed loop whose monitor ends it at the supervisor's end or at
+    """A Simulator of the closed loop whose monitor ends it at the end rules' end or at
     the station's first fault, prepared by the station (the rig: real time). `resume`:
     the Context holds a run's state; no initialisation event may reset it (the
     differential IK starts from the measured joints at initialisation)."""
     simulator = Simulator(loop.diagram, context)
-    station, supervisor = loop.station, loop.supervisor
+    station, end = loop.station, loop.end_rules
 
     def monitor(root_context):
         fault = station.fault[0]
         if fault != "none":
             return EventStatus.ReachedTermination(loop.diagram, fault)
-        return supervisor.monitor(root_context)
+        return end.monitor(root_context)
 
     simulator.set_monitor(monitor)
     station.prepare(simulator)
@@ -146,7 +146,7 @@ def run_loop(loop: ClosedLoop, context, target: Target, rebuild=None,
     every way out; the history (after `before`, the frames already run elsewhere) from
     the loggers; metrics. `rebuild(s)`: the loop's Diagram for scenario s (the
     simulation's finer-step retry). With `share`, keep the state after babbling."""
-    station, supervisor = loop.station, loop.supervisor
+    station, end = loop.station, loop.end_rules
     reason, message, exit_code = None, "", None
     try:
         simulator = start_simulator(loop, context, resume=before is not None)
@@ -161,15 +161,15 @@ def run_loop(loop: ClosedLoop, context, target: Target, rebuild=None,
         except KeyboardInterrupt as e:  # Ctrl-C, SIGTERM, SIGHUP (io.signals)
             reason, exit_code = "interrupted", signals.exit_code(e)
             message = (f"interrupted ({signals.describe(e)}) after "
-                       f"{supervisor.frames(context)} frames")  # fmt: skip
+                       f"{end.frames(context)} frames")  # fmt: skip
         except SimulationError as e:
             reason, message = "simulation_failed", str(e)
         wall = time.perf_counter() - wall0
     finally:
         station.stop()  # the arm stopped on every way out
     if reason is None:
-        reason = supervisor.end_reason(context)
-        message = supervisor.end_message(context)
+        reason = end.end_reason(context)
+        message = end.end_message(context)
     history = frame_history(loop, context)
     if before is not None:
         history = History.concatenate([before, history])
@@ -193,21 +193,21 @@ class EmptyRunError(RuntimeError):
 
 def _run_frames(loop, context, simulator, on_step, share, save_frame, check_signal,
                 advancer) -> tuple[str | None, str]:  # fmt: skip
-    """Advance frame by frame until the supervisor's end rules end the run (None, '') or
+    """Advance frame by frame until the end rules end the run (None, '') or
     the station faults (its fault and message); a signal noted meanwhile is raised
     between frames (``io.signals.deferred``)."""
-    supervisor, station = loop.supervisor, loop.station
+    end, station = loop.end_rules, loop.station
     while True:
-        frame = supervisor.frames(context)
+        frame = end.frames(context)
         advancer.advance(simulator, (frame + 1) * loop.period, f"servoing (frame {frame})")
         if on_step is not None:
-            on_step(frame, {"pixel_error": supervisor.last_pixel_error(context)})
-        if share is not None and supervisor.frames(context) == share.frames:
+            on_step(frame, {"pixel_error": end.last_pixel_error(context)})
+        if share is not None and end.frames(context) == share.frames:
             share.keep(loop, context)
         fault, why = station.fault
         if fault != "none":
             return fault, why
-        if supervisor.end_reason(context) is not None:
+        if end.end_reason(context) is not None:
             return None, ""
         save_frame()
         check_signal()
@@ -215,7 +215,7 @@ def _run_frames(loop, context, simulator, on_step, share, save_frame, check_sign
 
 def frame_history(loop: ClosedLoop, context) -> History:
     """The frames whose update ran, from the closed loop's loggers."""
-    frames = loop.supervisor.frames(context)
+    frames = loop.end_rules.frames(context)
     logs = {name: sink.FindLog(context) for name, sink in loop.loggers.items()}
     t0 = min((log.sample_times()[0] for log in logs.values() if log.num_samples()), default=0)
     first = int(round(t0 / loop.period))

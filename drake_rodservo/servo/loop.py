@@ -4,21 +4,21 @@
 station.color_image -> feature_extractor -> features, valid, visible_fraction
 features, valid, s* -> servo_supervisor -> error, directive ---------+
 features, valid, visible_fraction, directive -> jacobian_estimator -> jacobian
-jacobian, controller.command -> servo_supervisor -> motion, active
+jacobian, controller.command -> servo_supervisor -> motion, active, progress
 jacobian, error, active -> gain_adapter -> gain
 jacobian, error, gain, motion -> shape_controller -> dr (-> estimator), command -> station
 jacobian_estimator.prediction (from its state) -> feature_extractor.prior
 s* -> feature_extractor.target (its curve's length: the rod's length in the image)
-station.command_clipped -> servo_supervisor (the end rules)
+servo_supervisor.progress, station.command_clipped -> end_rules -> status (the monitor)
 station.true_jacobian -> jacobian_estimator.true_jacobian (an estimator that asks for it)
 ```
 
 Every system updates once per camera period T at offsets 0; the order within a frame is
-the dataflow (``servo.systems``). ``connect_servo`` wires the five systems by port names
+the dataflow (``servo.systems``). ``connect_servo`` wires the six systems by port names
 (for a diagram of one's own); ``build_closed_loop(station, systems)`` wires them to a
 station (``servo.station``: the simulated scene, the rig or a recording) and is pure
 wiring: it builds nothing of its own. ``ServoSystems.from_scenario(s, estimator=...)``
-makes the five systems of a scenario, any of them replaced by one's own. The closed loop
+makes the six systems of a scenario, any of them replaced by one's own. The closed loop
 exports input ``target`` (s*) and the outputs named in ``LOGGED`` that exist; with
 ``log=True`` a ``VectorLogSink`` at period T records each of them (frame k at k T), from
 which ``run.history.History.from_logs`` builds a run's history. The station's
@@ -44,6 +44,7 @@ from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.servo import ServoState
 from drake_rodservo.servo.station import Station
 from drake_rodservo.servo.systems import (
+    EndRuleMonitor,
     FeatureExtractor,
     GainAdapter,
     JacobianEstimator,
@@ -66,7 +67,7 @@ LOGGED = {
     "estimator_diagnostics": ("jacobian_estimator", "diagnostics"),
     "error": ("servo_supervisor", "error"),
     "pixel_error": ("servo_supervisor", "pixel_error"),
-    "supervisor_status": ("servo_supervisor", "status"),
+    "supervisor_status": ("end_rules", "status"),
     "gain": ("gain_adapter", "gain"),
     "dr": ("shape_controller", "dr"),
     "controller_status": ("shape_controller", "status"),
@@ -80,20 +81,23 @@ LOGGED = {
 
 @dataclass
 class ServoSystems:
-    """The five systems of the servo, each a LeafSystem named after its piece."""
+    """The servo's systems, each a LeafSystem named after its piece: the card's four
+    (extractor, estimator, gain adapter, controller) and, beyond the paper, the
+    supervisor's motion modes and the end rules."""
 
     extractor: FeatureExtractor
     estimator: JacobianEstimator
     supervisor: ServoSupervisor
     adapter: GainAdapter
     controller: ShapeController
+    end_rules: EndRuleMonitor
 
     @classmethod
     def from_scenario(cls, s: Scenario, **replacements) -> ServoSystems:
-        """The five systems of scenario s: the scenario's sections mapped onto each
-        system's own settings (config.build), the one place a Scenario is read.
-        `replacements`: systems of one's own in place of the defaults, by field name
-        (``extractor``, ``estimator``, ``supervisor``, ``adapter``, ``controller``); each
+        """The systems of scenario s: the scenario's sections mapped onto each system's
+        own settings (config.build), the one place a Scenario is read. `replacements`:
+        systems of one's own in place of the defaults, by field name (``extractor``,
+        ``estimator``, ``supervisor``, ``adapter``, ``controller``, ``end_rules``); each
         keeps the default's name and ports (``servo.systems``)."""
         names = [f.name for f in fields(cls)]
         unknown = sorted(set(replacements) - set(names))
@@ -107,15 +111,15 @@ class ServoSystems:
                                                   params.basis, period),
             "estimator": lambda: JacobianEstimator(params.estimator, params.J0, period,
                                                    params.min_visible_fraction),
-            "supervisor": lambda: ServoSupervisor(params.supervisor(),
-                                                  end_rule_params(s.controller), params.r0),
+            "supervisor": lambda: ServoSupervisor(params.supervisor(), params.r0),
             "adapter": lambda: GainAdapter(params.adapter, params.p, params.q, period),
             "controller": lambda: ShapeController(params.control(), params.p),
+            "end_rules": lambda: EndRuleMonitor(end_rule_params(s.controller), period),
         }  # fmt: skip
         return cls(**{name: replacements.get(name) or makers[name]() for name in names})
 
     def all(self) -> list:
-        return [self.extractor, self.estimator, self.supervisor, self.adapter, self.controller]
+        return [getattr(self, f.name) for f in fields(self)]
 
     def set_state(self, root_context, state: ServoState, frames: int = 0,
                   last_pixel_error: float = float("nan")) -> None:  # fmt: skip
@@ -124,8 +128,9 @@ class ServoSystems:
                                  state.dr_since_prev)  # fmt: skip
         self.adapter.set_state(root_context, state.gain)
         self.controller.set_command(root_context, state.command)
-        self.supervisor.set_state(root_context, state.supervisor, frames=frames,
-                                  last_pixel_error=last_pixel_error)  # fmt: skip
+        self.supervisor.set_state(root_context, state.supervisor)
+        self.end_rules.set_state(root_context, frames=frames,
+                                 last_pixel_error=last_pixel_error)  # fmt: skip
 
     def get_state(self, root_context) -> ServoState:
         """The systems' state as a core.servo.ServoState."""
@@ -147,13 +152,14 @@ class ClosedLoop:
     loggers: dict = field(default_factory=dict)  # LOGGED name -> VectorLogSink
 
     @property
-    def supervisor(self) -> ServoSupervisor:
-        return self.systems.supervisor
+    def end_rules(self) -> EndRuleMonitor:
+        """The run's end: frames, end reason and message, the monitor."""
+        return self.systems.end_rules
 
 
 def connect_servo(builder: DiagramBuilder, systems: ServoSystems) -> None:
-    """Wire the five systems to each other by port names (not to a camera or robot)."""
-    x, est, sup, gain, ctl = systems.all()
+    """Wire the servo's systems to each other by port names (not to a camera or robot)."""
+    x, est, sup, gain, ctl, end = systems.all()
     for name in ("features", "valid"):
         builder.Connect(x.GetOutputPort(name), sup.GetInputPort(name))
         builder.Connect(x.GetOutputPort(name), est.GetInputPort(name))
@@ -170,6 +176,7 @@ def connect_servo(builder: DiagramBuilder, systems: ServoSystems) -> None:
     builder.Connect(gain.GetOutputPort("gain"), ctl.GetInputPort("gain"))
     builder.Connect(ctl.GetOutputPort("dr"), est.GetInputPort("dr"))
     builder.Connect(ctl.GetOutputPort("command"), sup.GetInputPort("command"))
+    builder.Connect(sup.GetOutputPort("progress"), end.GetInputPort("progress"))
 
 
 def build_closed_loop(s: Scenario, station: Station, systems: ServoSystems,
@@ -185,7 +192,7 @@ def build_closed_loop(s: Scenario, station: Station, systems: ServoSystems,
     builder.Connect(world.GetOutputPort("color_image"), systems.extractor.image_port)
     builder.Connect(systems.controller.GetOutputPort("command"), world.GetInputPort("command"))
     builder.Connect(world.GetOutputPort("command_clipped"),
-                    systems.supervisor.GetInputPort("command_clipped"))  # fmt: skip
+                    systems.end_rules.GetInputPort("command_clipped"))  # fmt: skip
     if world.HasOutputPort("true_jacobian") and getattr(
             systems.estimator, "uses_true_jacobian", False):  # fmt: skip
         builder.Connect(world.GetOutputPort("true_jacobian"),

@@ -1,4 +1,4 @@
-"""The servo's five LeafSystems, one per piece of the method: thin shells around the cores.
+"""The servo's LeafSystems, one per piece of the method: thin shells around the cores.
 
 Each system has one periodic update at the camera period T (offset 0) and outputs, for
 frame k, the value its update latches at k T, computed from its state and this frame's
@@ -71,6 +71,22 @@ class MotionRequest:
     def motion(self, q: int) -> np.ndarray:
         """The scripted dr as a vector of q entries (zeros where none is given)."""
         return np.array(self.scripted, dtype=float) if self.scripted else np.zeros(q)
+
+
+@dataclasses.dataclass(frozen=True)
+class ServoProgress:
+    """What the supervisor tells the end rules of this frame (its ``progress`` port)."""
+
+    pixel_error: float = float("nan")
+    """RMS px of B s to B s* (of the last valid features on a frame without a rod)."""
+    valid: bool = False
+    """The frame held a usable rod."""
+    babbling: bool = False
+    """Babbling (Remark 2): the end rules do not judge this frame."""
+    recovering: bool = False
+    """A recovery's motions."""
+    probing: bool = False
+    """A compass probe's motions (neither a stall nor a divergence)."""
 
 
 def _cache(system: LeafSystem, description: str, calc, prerequisites) -> object:
@@ -655,25 +671,19 @@ class ShapeController(LeafSystem):
 
 
 class ServoSupervisor(LeafSystem):
-    """The servo's modes beyond the paper and the run's end rules (core.supervisor,
-    core.end_rules): the babbling of Remark 2, recovery, probe, holding, and the end.
+    """The servo's motion modes beyond the paper (core.supervisor): the babbling of Remark
+    2, recovery, the compass probe and holding.
 
     Outputs of frame k: ``error`` e_k = s_k - s* (p; of the last valid features on a frame
     without a rod), ``pixel_error`` (RMS px of B s to B s*), ``directive`` (an
     EstimatorDirective: skip, inflation) for the estimator, ``motion`` (a MotionRequest:
-    mode, scripted dr) for the controller,
-    ``active`` (1: the control law runs, lambda adapts) and ``status`` [babbling,
-    recovering, probing, holding, end code] (end code: index of core.end_rules.END_REASONS,
-    -1 while running; a run ends at the frame whose update sets it). Inputs ``jacobian``
-    (J_k) and ``command`` (r_k-1, the controller's state) serve the motion plan only;
-    ``command_clipped`` (the scene's workspace guard; default 0) the end rules only.
-    Discrete state, one group per named part (``state_index(name)``): the supervisor's
-    (core.supervisor.SupervisorLayout: kind, pos, ..., s_ref), the end rules' (prefixed
-    ``end_``: end_steps, ..., end_code, end_recent) and ``frames_done``,
-    ``last_pixel_error``. Numeric Parameters: ``settings`` (the recovery's and the probe's
-    numbers) and ``end_settings`` (tolerance_px, stall_improvement, diverged_ratio,
-    diverged_px).
-    ``monitor`` ends a simulation at the end (``Simulator.set_monitor``).
+    mode, scripted dr) for the controller, ``active`` (1: the control law runs, lambda
+    adapts) and ``progress`` (a ServoProgress: this frame's error, whether it held a rod,
+    and the mode) for the end rules (EndRuleMonitor). Inputs ``jacobian`` (J_k) and
+    ``command`` (r_k-1, the controller's state) serve the motion plan only. Discrete state,
+    one group per named part (``state_index(name)``): core.supervisor.SupervisorLayout's
+    (kind, pos, ..., s_ref). Numeric Parameters: ``settings`` (the recovery's and the
+    probe's numbers).
 
     .. pydrake_system::
 
@@ -684,7 +694,6 @@ class ServoSupervisor(LeafSystem):
         - target
         - jacobian
         - command
-        - command_clipped (optional)
         - seen (optional)
         output_ports:
         - error
@@ -692,43 +701,27 @@ class ServoSupervisor(LeafSystem):
         - directive
         - motion
         - active
-        - status
+        - progress
     """
 
-    def __init__(self, params: supervisor.SupervisorParams, end_rules: EndRuleParams, r0):
-        """`params`: the core's settings; `end_rules`: the end rules' thresholds
-        (``config.build.end_rule_params`` of a scenario); `r0`: the start command (the first
-        best pose)."""
+    def __init__(self, params: supervisor.SupervisorParams, r0):
+        """`params`: the core's settings; `r0`: the start command (the first best pose)."""
         super().__init__()
         self.set_name("servo_supervisor")
-        if not isinstance(end_rules, EndRuleParams):
-            raise TypeError(f"servo_supervisor: end_rules must be a core.end_rules."
-                            f"EndRuleParams (config.build.end_rule_params maps a scenario's "
-                            f"controller section), got {type(end_rules).__name__}")  # fmt: skip
         p, q = params.p, params.q
         self._layout = supervisor.SupervisorLayout(p, q)
-        rules = EndRules(end_rules)
         self.settings = NumericSettings(self, params, (
             "recovery_ratio", "recovery_px", "covariance_inflation", "floor_px",
             "probe_radius", "hidden_weight"))  # fmt: skip
-        self.end_settings = NumericSettings(self, end_rules, (
-            "tolerance_px", "stall_improvement", "diverged_ratio", "diverged_px"))  # fmt: skip
         self.features_port = _vector_input(self, "features", np.zeros(p), required=True)
         self.valid_port = _vector_input(self, "valid", [0.0], required=True)
         self.target_port = _vector_input(self, "target", np.zeros(p), required=True)
         self.jacobian_port = _vector_input(self, "jacobian", np.zeros(p * q), required=True)
         self.command_port = _vector_input(self, "command", r0, required=True)
-        self.clipped_port = _vector_input(self, "command_clipped", [0.0])
         self.seen_port = _vector_input(self, "seen", np.ones(ERROR_POINTS))
         self._x = NamedState(
             self, self._layout.slices, self._layout.initial(params, np.asarray(r0, dtype=float))
         )
-        self._end = NamedState(self, rules.slices(), rules.initial(), prefix="end_")
-        self._end_code = self._end.index("end_code")
-        self._frames = self.DeclareDiscreteState([0.0])
-        self._last_px = self.DeclareDiscreteState([np.nan])
-        self._named = {**self._x.groups, **self._end.groups, "frames_done": self._frames,
-                       "last_pixel_error": self._last_px}  # fmt: skip
         frame = {port.ticket() for port in (self.features_port, self.valid_port,
                                             self.target_port, self.seen_port)} | {
             self.xd_ticket(), self.all_parameters_ticket()}  # fmt: skip
@@ -761,19 +754,17 @@ class ServoSupervisor(LeafSystem):
                     name, lambda kind=size: AbstractValue.Make(kind()),
                     lambda c, out, entry=entry, calc=calc: out.set_value(calc(entry.Eval(c))),
                     prerequisites_of_calc=ticket)  # fmt: skip
-        self.DeclareVectorOutputPort("status", 5, self._calc_status,
-                                     prerequisites_of_calc=planned)  # fmt: skip
+        self.DeclareAbstractOutputPort(
+            "progress", lambda: AbstractValue.Make(ServoProgress()), self._calc_progress,
+            prerequisites_of_calc=planned)  # fmt: skip
         self.DeclarePeriodicDiscreteUpdateEvent(params.period, 0.0, self._update)
 
     def state_index(self, name: str):
         """The discrete state group of a named part (the class docstring lists them)."""
-        if name not in self._named:
+        if name not in self._x.groups:
             raise KeyError(f"servo_supervisor has no state {name!r}; it has: "
-                           f"{', '.join(self._named)}")  # fmt: skip
-        return self._named[name]
-
-    def _rules(self, context) -> EndRules:
-        return _end_rules(self.end_settings.of(context))
+                           f"{', '.join(self._x.groups)}")  # fmt: skip
+        return self._x.groups[name]
 
     def _frame_features(self, context):
         return _frame_features(self.features_port, self.valid_port, context)
@@ -793,38 +784,107 @@ class ServoSupervisor(LeafSystem):
         return supervisor.plan(params, self._layout, x, a, J,
                                np.array(self.command_port.Eval(context)), s_k)  # fmt: skip
 
-    def _calc_status(self, context, output):
-        plan = self._plan.Eval(context)[1]
-        end, rules = self._end.get(context), self._rules(context)
-        holding, code = float(rules.holding(end)), rules.get(end, "code")
-        output.SetFromVector([plan.babbling, plan.recovering, plan.probing, holding, code])
+    def _calc_progress(self, context, output):
+        a, plan = self._assessment.Eval(context), self._plan.Eval(context)[1]
+        output.set_value(ServoProgress(float(a.pixel_error), bool(a.valid), bool(plan.babbling),
+                                       bool(plan.recovering), bool(plan.probing)))  # fmt: skip
 
     def _update(self, context, state):
-        x, plan = self._plan.Eval(context)
-        a = self._assessment.Eval(context)
-        end = self._end.get(context)
-        if not plan.babbling:
-            clipped = _value(self.clipped_port, context)[0] > 0.5
-            end = self._rules(context).update(end, a.pixel_error, a.valid, clipped, plan.probing)
+        x, _ = self._plan.Eval(context)
         self._x.write(state, x)
-        self._end.write(state, end)
-        frames = context.get_discrete_state(self._frames).get_value()[0]
-        state.get_mutable_vector(self._frames).SetFromVector([frames + 1])
-        state.get_mutable_vector(self._last_px).SetFromVector([a.pixel_error])
 
-    def set_state(self, root_context, x, end=None, frames: int = 0,
-                  last_pixel_error: float = np.nan) -> None:  # fmt: skip
-        """Set the supervisor's flat state x (core.supervisor.SupervisorLayout), the end
-        rules' (default: initial) and the count of frames done."""
-        context = self.GetMyMutableContextFromRoot(root_context)
-        self._x.set(context, x)
-        self._end.set(context, self._rules(context).initial() if end is None else end)
-        context.SetDiscreteState(int(self._frames), [float(frames)])
-        context.SetDiscreteState(int(self._last_px), [last_pixel_error])
+    def set_state(self, root_context, x) -> None:
+        """Set the supervisor's flat state x (core.supervisor.SupervisorLayout)."""
+        self._x.set(self.GetMyMutableContextFromRoot(root_context), x)
 
     def get_state(self, root_context) -> np.ndarray:
         """The supervisor's flat state x of a Context."""
         return self._x.get(self.GetMyContextFromRoot(root_context))
+
+
+class EndRuleMonitor(LeafSystem):
+    """The run's end rules (core.end_rules): converged, drifted, stalled, diverged,
+    lost_rod, workspace, max_steps; and the monitor that ends a simulation there.
+
+    Input ``progress`` (the supervisor's ServoProgress of this frame) and
+    ``command_clipped`` (the station's workspace guard; default 0). Output ``status``
+    [babbling, recovering, probing, holding, end code] (end code: index of
+    core.end_rules.END_REASONS, -1 while running; a run ends at the frame whose update
+    sets it). Babbling frames are not judged. Discrete state, one group per named part
+    (``state_index(name)``): the end rules' (prefixed ``end_``: end_steps, ..., end_code,
+    end_recent), ``frames_done`` and ``last_pixel_error``. Numeric Parameters:
+    ``settings`` (tolerance_px, stall_improvement, diverged_ratio, diverged_px).
+    ``monitor`` ends a simulation at the end (``Simulator.set_monitor``).
+
+    .. pydrake_system::
+
+        name: end_rules
+        input_ports:
+        - progress
+        - command_clipped (optional)
+        output_ports:
+        - status
+    """
+
+    def __init__(self, params: EndRuleParams, period: float = DEFAULT_PERIOD):
+        """`params`: the end rules' thresholds (``config.build.end_rule_params`` maps a
+        scenario's controller section onto them); `period`: the camera's (s)."""
+        super().__init__()
+        self.set_name("end_rules")
+        if not isinstance(params, EndRuleParams):
+            raise TypeError(f"end_rules: params must be a core.end_rules.EndRuleParams "
+                            f"(config.build.end_rule_params maps a scenario's controller "
+                            f"section), got {type(params).__name__}")  # fmt: skip
+        rules = EndRules(params)
+        self.settings = NumericSettings(self, params, (
+            "tolerance_px", "stall_improvement", "diverged_ratio", "diverged_px"))  # fmt: skip
+        self.progress_port = _require(self, _message_input(self, "progress", ServoProgress()))
+        self.clipped_port = _vector_input(self, "command_clipped", [0.0])
+        self._end = NamedState(self, rules.slices(), rules.initial(), prefix="end_")
+        self._end_code = self._end.index("end_code")
+        self._frames = self.DeclareDiscreteState([0.0])
+        self._last_px = self.DeclareDiscreteState([np.nan])
+        self._named = {**self._end.groups, "frames_done": self._frames,
+                       "last_pixel_error": self._last_px}  # fmt: skip
+        frame = {self.progress_port.ticket(), self.xd_ticket(), self.all_parameters_ticket()}
+        self.DeclareVectorOutputPort("status", 5, self._calc_status, prerequisites_of_calc=frame)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+
+    def state_index(self, name: str):
+        """The discrete state group of a named part (the class docstring lists them)."""
+        if name not in self._named:
+            raise KeyError(f"end_rules has no state {name!r}; it has: "
+                           f"{', '.join(self._named)}")  # fmt: skip
+        return self._named[name]
+
+    def _rules(self, context) -> EndRules:
+        return _end_rules(self.settings.of(context))
+
+    def _calc_status(self, context, output):
+        m = _message(self.progress_port, context)
+        end, rules = self._end.get(context), self._rules(context)
+        holding, code = float(rules.holding(end)), rules.get(end, "code")
+        output.SetFromVector([m.babbling, m.recovering, m.probing, holding, code])
+
+    def _update(self, context, state):
+        m = _message(self.progress_port, context)
+        end = self._end.get(context)
+        if not m.babbling:
+            clipped = _value(self.clipped_port, context)[0] > 0.5
+            end = self._rules(context).update(end, m.pixel_error, m.valid, clipped, m.probing)
+        self._end.write(state, end)
+        frames = context.get_discrete_state(self._frames).get_value()[0]
+        state.get_mutable_vector(self._frames).SetFromVector([frames + 1])
+        state.get_mutable_vector(self._last_px).SetFromVector([m.pixel_error])
+
+    def set_state(self, root_context, end=None, frames: int = 0,
+                  last_pixel_error: float = np.nan) -> None:  # fmt: skip
+        """Set the end rules' state (default: initial), the count of frames done and the
+        last frame's pixel error."""
+        context = self.GetMyMutableContextFromRoot(root_context)
+        self._end.set(context, self._rules(context).initial() if end is None else end)
+        context.SetDiscreteState(int(self._frames), [float(frames)])
+        context.SetDiscreteState(int(self._last_px), [last_pixel_error])
 
     # The run's end, read from a Context (this system's own or a containing one's).
     def frames(self, root_context) -> int:
