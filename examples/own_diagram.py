@@ -1,10 +1,13 @@
-"""A Diagram of one's own: the scene, the servo's six systems, s* and Drake loggers.
+"""A Diagram of one's own: a scene, the servo's six systems, s* and Drake loggers.
 
     .venv/bin/python examples/own_diagram.py [--scenario FILE] [--seconds 40]
 
-Every connection is made here by port name, so any system can be replaced by one's own
-(another estimator, a gain rule, a real camera). The target s* is recorded first, open
-loop (``record_target``); the servo then sees only the camera image.
+The servo's systems are wired to each other by ``connect_servo`` (the loop's order,
+composed once); the rest is connected here by port name: the scene's camera into the
+extractor, the controller's command into the scene, s* from a ConstantVectorSource, and
+loggers. Any system can be one's own (``ServoSystems.from_scenario(s, estimator=...)``),
+as can the scene (a station with the ports of ``servo.station``). The target s* is
+recorded first, open loop (``record_target``); the servo then sees only the camera image.
 """
 
 from __future__ import annotations
@@ -17,69 +20,42 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from drake_rodservo import (
-    EndRuleMonitor,
-    FeatureExtractor,
-    GainAdapter,
-    JacobianEstimator,
-    ServoSupervisor,
-    ShapeController,
+    ServoSystems,
     build_scene,
+    connect_servo,
     load_scenario,
     record_target,
 )
-from drake_rodservo.config.build import end_rule_params, perception_params, servo_params
+from drake_rodservo.config.build import camera_period
 
 
 def build(s, target_features):
     builder = DiagramBuilder()
     scene = builder.AddSystem(build_scene(s).diagram)  # UR5, rod, camera: "rodservo_scene"
-    # each system from its own settings (the cores' dataclasses); the scenario maps onto them
-    p = servo_params(s)
-    extractor = builder.AddSystem(FeatureExtractor(perception_params(s.perception), p.basis,
-                                                   p.period))  # fmt: skip
-    estimator = builder.AddSystem(JacobianEstimator(p.estimator, p.J0, p.period,
-                                                    p.min_visible_fraction))  # fmt: skip
-    supervisor = builder.AddSystem(ServoSupervisor(p.supervisor(), p.r0))
-    end_rules = builder.AddSystem(EndRuleMonitor(end_rule_params(s.controller), p.period))
-    adapter = builder.AddSystem(GainAdapter(p.adapter, p.p, p.q, p.period))
-    controller = builder.AddSystem(ShapeController(p.control(), p.p))
+    servo = ServoSystems.from_scenario(s)  # each system from the scenario's settings
+    for system in servo.all():
+        builder.AddSystem(system)
+    connect_servo(builder, servo)  # the six to each other
     s_star = builder.AddSystem(ConstantVectorSource(target_features))
 
     def connect(a, out, b, into):
         builder.Connect(a.GetOutputPort(out), b.GetInputPort(into))
 
-    connect(scene, "color_image", extractor, "color_image")
-    connect(s_star, "y0", extractor, "target")
-    connect(estimator, "prediction", extractor, "prior")
-    for name in ("features", "valid"):
-        connect(extractor, name, supervisor, name)
-        connect(extractor, name, estimator, name)
-    connect(extractor, "visible_fraction", estimator, "visible_fraction")
-    connect(extractor, "seen", supervisor, "seen")
-    connect(s_star, "y0", supervisor, "target")
-    connect(supervisor, "directive", estimator, "directive")
-    for system in (supervisor, adapter, controller):
-        connect(estimator, "jacobian", system, "jacobian")
-    for system in (adapter, controller):
-        connect(supervisor, "error", system, "error")
-    connect(supervisor, "active", adapter, "active")
-    connect(supervisor, "motion", controller, "motion")
-    connect(adapter, "gain", controller, "gain")
-    connect(controller, "dr", estimator, "dr")
-    connect(controller, "command", supervisor, "command")
-    connect(controller, "command", scene, "command")
-    connect(supervisor, "progress", end_rules, "progress")
-    connect(scene, "command_clipped", end_rules, "command_clipped")
-    period = 1.0 / s.camera.rate_hz  # log frame k at k T, as the systems update
+    connect(scene, "color_image", servo.extractor, "color_image")
+    connect(s_star, "y0", servo.extractor, "target")
+    connect(s_star, "y0", servo.supervisor, "target")
+    connect(servo.controller, "command", scene, "command")
+    connect(scene, "command_clipped", servo.end_rules, "command_clipped")
+    period = camera_period(s)  # log frame k at k T, as the systems update
     logs = {
         name: LogVectorOutput(system.GetOutputPort(port), builder, period)
         for name, system, port in (
-            ("pixel_error", supervisor, "pixel_error"),
-            ("gain", adapter, "gain"),
-            ("dr", controller, "dr"),
+            ("pixel_error", servo.supervisor, "pixel_error"),
+            ("gain", servo.adapter, "gain"),
+            ("dr", servo.controller, "dr"),
         )
     }
-    return builder.Build(), end_rules, logs
+    return builder.Build(), servo.end_rules, logs
 
 
 def main() -> None:

@@ -111,10 +111,10 @@ def prepare(work: Path) -> dict[str, str]:
 
     from drake_rodservo.app.video import VideoSink
     from drake_rodservo.config.build import load_scenario, perception_params
-    from drake_rodservo.core.perception import held_end_seed
+    from drake_rodservo.core.perception import held_end_seed, rgb_frame
     from drake_rodservo.io.outputs import write_image
     from drake_rodservo.sim.motion import SceneRun
-    from drake_rodservo.sim.scene import build_scene, rgb_frame
+    from drake_rodservo.sim.scene import build_scene
 
     (work / "my.yaml").write_text(readme_scenario())
     s = load_scenario()

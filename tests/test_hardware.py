@@ -211,10 +211,11 @@ def rig_files(tmp_path_factory):
     """A video of the rod at robot.start (the camera) and a photograph of the target."""
     from drake_rodservo.app.video import VideoSink
     from drake_rodservo.config.build import load_scenario
+    from drake_rodservo.core.perception import rgb_frame
     from drake_rodservo.io.outputs import write_image
     from drake_rodservo.run.target import record_target
     from drake_rodservo.sim.motion import SceneRun
-    from drake_rodservo.sim.scene import build_scene, rgb_frame
+    from drake_rodservo.sim.scene import build_scene
 
     folder = tmp_path_factory.mktemp("rig")
     s = load_scenario(text="task: {target: [0.49, 0.07, 90.0]}")

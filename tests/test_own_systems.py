@@ -4,6 +4,7 @@ goes through the benchmark's API beside the UKF and gets the same rows, table an
 
 import ast
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -42,9 +43,14 @@ def test_the_servo_package_imports_no_station():
                     assert not name.startswith(f"drake_rodservo.{layer}"), (path.name, name)
 
 
-def test_the_rig_runner_imports_no_scene_or_renderer():
-    text = (ROOT / "drake_rodservo" / "run" / "hardware.py").read_text()
-    assert "drake_rodservo.sim" not in text and "vtk" not in text.lower()
+def test_the_rig_runner_and_the_replay_load_no_simulated_station():
+    """run.hardware and run.replay, and all they import, load nothing of sim/ (no scene,
+    no renderer): the rig runs the servo and the frame runner alone."""
+    code = ("import sys, drake_rodservo.run.hardware, drake_rodservo.run.replay; "
+            "print([m for m in sys.modules if m.startswith('drake_rodservo.sim')])")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout  # fmt: skip
+    assert out.strip() == "[]"
 
 
 def test_replacements_take_the_place_of_the_defaults_and_a_wrong_name_is_refused(

@@ -313,10 +313,11 @@ def test_a_seed_that_cannot_be_found_next_to_the_marker_asks_for_a_pixel(kind, c
 def test_a_scenario_with_color_auto_learns_the_rod_in_its_first_frame():
     from drake_rodservo.config.build import feature_basis
     from drake_rodservo.core.control import pixel_error
+    from drake_rodservo.core.perception import rgb_frame
     from drake_rodservo.core.servo import observe
     from drake_rodservo.run.target import with_learned_colors
     from drake_rodservo.sim.motion import SceneRun
-    from drake_rodservo.sim.scene import build_scene, rgb_frame
+    from drake_rodservo.sim.scene import build_scene
 
     s = load_scenario()
     assert with_learned_colors(s) is s  # fixed colours: nothing to learn
@@ -356,9 +357,9 @@ def test_a_seed_on_the_rods_shaded_rim_still_learns_the_rod():
     rim (a blend of rod and table), grew a few pixels and were refused ("is it on the
     rod?"): 171 of 330 here. Retried at their neighbours, they learn the rod: the whole rod
     is found from (nearly) every one; the rest are named, never a background's range."""
-    from drake_rodservo.core.perception import held_end_seed
+    from drake_rodservo.core.perception import held_end_seed, rgb_frame
     from drake_rodservo.sim.motion import SceneRun
-    from drake_rodservo.sim.scene import build_scene, rgb_frame
+    from drake_rodservo.sim.scene import build_scene
 
     s = load_scenario()
     rgb = np.array(rgb_frame(SceneRun.start(build_scene(s)).output("color_image")))[..., :3]

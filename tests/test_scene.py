@@ -163,8 +163,8 @@ def test_cropped_render_is_the_full_render_but_for_a_few_edge_pixels(scenario):
     up to 12 grey levels, measured), and the features differ by less than 0.02 px."""
     from drake_rodservo.config.build import feature_basis, perception_params
     from drake_rodservo.core.control import pixel_error
+    from drake_rodservo.core.perception import rgb_frame
     from drake_rodservo.core.servo import observe
-    from drake_rodservo.sim.scene import rgb_frame
 
     params, basis = perception_params(scenario.perception), feature_basis(scenario.features)
     scenario.camera.render_robot = False
@@ -189,9 +189,8 @@ def test_cropped_render_with_the_arm_is_the_full_render_in_the_window(scenario, 
     from drake_rodservo.config.build import feature_basis, perception_params
     from drake_rodservo.config.scenario import OccluderConfig
     from drake_rodservo.core.control import pixel_error
-    from drake_rodservo.core.perception import _hsv, _in_range
+    from drake_rodservo.core.perception import _hsv, _in_range, rgb_frame
     from drake_rodservo.core.servo import observe
-    from drake_rodservo.sim.scene import rgb_frame
 
     params, basis = perception_params(scenario.perception), feature_basis(scenario.features)
     scenario.camera.render_robot = True

@@ -144,8 +144,9 @@ class FullView:
 
     def __call__(self, grip: tuple[float, float, float], rod=None) -> bool:
         """`rod`: another RodConfig of the same length and links (a task's profile)."""
+        from drake_rodservo.core.perception import rgb_frame
         from drake_rodservo.core.servo import observe
-        from drake_rodservo.sim.scene import rgb_frame, start_positions
+        from drake_rodservo.sim.scene import start_positions
 
         posed = copy.deepcopy(self.s)
         posed.robot.start = list(grip)

@@ -37,13 +37,13 @@ from drake_rodservo.config.build import (
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core import servo
 from drake_rodservo.core.features import BASES, FeatureBasis, fit_batch
-from drake_rodservo.core.perception import PerceptionError, extract_centerline
+from drake_rodservo.core.perception import PerceptionError, extract_centerline, rgb_frame
 from drake_rodservo.io.outputs import write_text
 from drake_rodservo.run.metrics import t1_open_loop
 from drake_rodservo.run.servo import run_servo, run_servos
 from drake_rodservo.run.target import record_target
 from drake_rodservo.sim.motion import SceneRun
-from drake_rodservo.sim.scene import build_scene, rgb_frame
+from drake_rodservo.sim.scene import build_scene
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,9 @@ from drake_rodservo.app import plots
 from drake_rodservo.config.build import command_bound, motion_units
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.io.outputs import write_image, write_text
+from drake_rodservo.run.frames import ServoResult
 from drake_rodservo.run.metrics import jacobian_errors
-from drake_rodservo.run.servo import ServoResult, run_servo
+from drake_rodservo.run.servo import run_servo
 from drake_rodservo.run.target import Target, record_target
 
 

@@ -106,6 +106,14 @@ class Centerline:
         return self.points.reshape(-1)
 
 
+def rgb_frame(image) -> np.ndarray:
+    """The RGB array of a camera frame (an ImageRgba8U, or anything with ``data``, or an
+    RGB(A) array); a station's ``color_image`` already is the frame as the camera
+    delivers it (noise included)."""
+    data = np.asarray(image.data if hasattr(image, "data") else image)
+    return cv2.cvtColor(data, cv2.COLOR_RGBA2RGB) if data.shape[-1] == 4 else data
+
+
 def as_rgb(image: np.ndarray) -> np.ndarray:
     """Validate an (H, W, 3 or 4) uint8 RGB(A) image and return its RGB view."""
     return as_pixels(image)[:, :, :3]

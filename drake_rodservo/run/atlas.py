@@ -103,10 +103,11 @@ def explore_scenario(s: Scenario, out: Path, spacing: float = 0.03,
     docstring). Progress is kept in `out`'s ``.partial.npz`` sibling every stop; a later
     call with the same arguments resumes from it (driving the path up to where it
     stopped, without frames), so an interrupted exploration loses at most one stop."""
+    from drake_rodservo.core.perception import rgb_frame
     from drake_rodservo.core.servo import observe
     from drake_rodservo.run.target import with_learned_colors
     from drake_rodservo.sim.motion import SceneRun, SimulationError, UnreachableGripError
-    from drake_rodservo.sim.scene import build_scene, rgb_frame
+    from drake_rodservo.sim.scene import build_scene
 
     out = Path(out)
     poses, segments, offsets = lattice(s, spacing, yaw_offsets_deg)
@@ -275,6 +276,7 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
     stall's run first). The result's metrics add the verdict and the guidance (stops,
     simulated time, wall time; ``after_stall``). `meshcat`, `on_step`, `frames_dir`,
     `on_frame`, `systems`: as ``run_servo``'s, for the servo."""
+    from drake_rodservo.core.perception import rgb_frame
     from drake_rodservo.core.servo import observe
     from drake_rodservo.run.history import History
     from drake_rodservo.run.metrics import run_metrics
@@ -288,7 +290,7 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
         with_learned_colors,
     )
     from drake_rodservo.sim.motion import RodNotAtRestError, SceneRun, UnreachableGripError
-    from drake_rodservo.sim.scene import build_scene, rgb_frame
+    from drake_rodservo.sim.scene import build_scene
 
     s = with_learned_colors(s)
     verdict = judge(s, atlas, target.features)
@@ -305,8 +307,9 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
             loop = build_loop(s, systems, meshcat)
             context = loop.diagram.CreateDefaultContext()
             loop.diagram.GetInputPort("target").FixValue(context, target.features)
-            result = run_loop(loop, context, target, loop_rebuilder(systems, meshcat),
-                              on_step=on_step, on_frame=saver)  # fmt: skip
+            result = run_loop(loop, context, target.true_centerline,
+                              loop_rebuilder(systems, meshcat), on_step=on_step,
+                              on_frame=saver)  # fmt: skip
             if result.end_reason != "stalled":
                 result.metrics.update(metrics)
                 return result
@@ -362,7 +365,7 @@ def guided_servo(s: Scenario, target, atlas: Atlas, meshcat=None, on_step=None,
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
         guidance_wall = time.perf_counter() - t0
         shift = 0 if before is None else len(before)  # the stall's frames come first
-        result = run_loop(loop, context, target, loop_rebuilder(systems, meshcat),
+        result = run_loop(loop, context, target.true_centerline, loop_rebuilder(systems, meshcat),
                           on_step=on_step, on_frame=None if saver is None else (
                               lambda k, rgb: saver(k + shift, rgb)))  # fmt: skip
     if before is not None:  # one history: the stall's run, then this one's (times after)

@@ -15,13 +15,7 @@ import numpy as np
 
 from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.rig import RigError
-from drake_rodservo.run.servo import (
-    EmptyRunError,
-    ServoResult,
-    SystemsFactory,
-    run_loop,
-)
-from drake_rodservo.run.target import Target
+from drake_rodservo.run.frames import EmptyRunError, ServoResult, SystemsFactory, run_loop
 from drake_rodservo.servo.loop import ServoSystems, build_closed_loop
 
 
@@ -36,9 +30,10 @@ def check_start(s: Scenario, station) -> None:
                        f"{s.hardware.start_tolerance_m * 1e3:.1f} mm)")  # fmt: skip
 
 
-def run_hardware(s: Scenario, target: Target, station, on_step=None, on_frame=None,
+def run_hardware(s: Scenario, target, station, on_step=None, on_frame=None,
                  systems: SystemsFactory | None = None) -> ServoResult:  # fmt: skip
-    """Servo on the rig (a hw.station.HardwareStation) to target.features through the
+    """Servo on the rig (a hw.station.HardwareStation) to target.features (a
+    run.target.Target, from a photograph: target_from_image) through the
     frame runner of every run (run.servo.run_loop); `on_frame(k, rgb)` gets every frame
     the servo saw, `on_step(k, {"pixel_error": px})` each frame's error, `systems(s)` the
     servo's systems (as run.servo.run_servo)."""
@@ -52,7 +47,7 @@ def run_hardware(s: Scenario, target: Target, station, on_step=None, on_frame=No
         station.stop()  # the arm stopped on every way out
         raise
     try:
-        result = run_loop(loop, context, target, on_step=on_step, on_frame=on_frame)
+        result = run_loop(loop, context, target.true_centerline, on_step=on_step, on_frame=on_frame)
     except EmptyRunError as e:
         raise RigError(str(e)) from e
     m = result.metrics

@@ -19,8 +19,8 @@ from drake_rodservo.config.build import camera_period, load_scenario
 from drake_rodservo.core.perception import PerceptionError
 from drake_rodservo.hw.recording import frames
 from drake_rodservo.hw.replay import build_replay_station
+from drake_rodservo.run.frames import SystemsFactory, frame_history
 from drake_rodservo.run.history import History
-from drake_rodservo.run.servo import SystemsFactory, frame_history
 from drake_rodservo.servo.loop import ServoSystems, build_closed_loop
 
 

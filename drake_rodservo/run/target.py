@@ -10,12 +10,12 @@ import numpy as np
 
 from drake_rodservo.config.build import feature_basis, perception_params, project_to_image
 from drake_rodservo.config.scenario import Scenario, dump_scenario
-from drake_rodservo.core.perception import PerceptionError, held_end_seed, rod_colors
+from drake_rodservo.core.perception import PerceptionError, held_end_seed, rgb_frame, rod_colors
 from drake_rodservo.core.rod_statics import wrap_angle
 from drake_rodservo.core.servo import observe, observe_held
 from drake_rodservo.run.threads import single_threaded
 from drake_rodservo.sim.motion import RodNotAtRestError, SceneRun, SimulationError
-from drake_rodservo.sim.scene import build_scene, rgb_frame
+from drake_rodservo.sim.scene import build_scene
 
 
 @dataclass

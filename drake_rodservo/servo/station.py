@@ -15,6 +15,14 @@ from dataclasses import dataclass
 
 from pydrake.systems.framework import Diagram
 
+
+class StationError(RuntimeError):
+    """A station that cannot go on (a simulation's solver failed, say): the frame runner
+    ends the run with ``end_reason`` and this message."""
+
+    end_reason = "station_failed"
+
+
 REQUIRED_PORTS = {"inputs": ("command",), "outputs": ("color_image", "command_clipped")}
 
 

@@ -13,6 +13,7 @@ import numpy as np
 from pydrake.systems.analysis import InitializeParams, Simulator
 
 from drake_rodservo.config.build import start_command, workspace_guard
+from drake_rodservo.servo.station import StationError
 from drake_rodservo.sim.scene import Scene
 
 
@@ -20,8 +21,10 @@ class UnreachableGripError(ValueError):
     """A grip pose outside the set the rod and robot allow."""
 
 
-class SimulationError(RuntimeError):
+class SimulationError(StationError):
     """The physics failed (Drake's solver did not converge); the message says where."""
+
+    end_reason = "simulation_failed"
 
 
 class RodNotAtRestError(SimulationError):

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from pydrake.common.schema import Transform
 from pydrake.common.value import AbstractValue
@@ -64,13 +63,6 @@ def make_parser(plant: MultibodyPlant) -> Parser:
     parser = Parser(plant)
     parser.package_map().AddPackageXml(str(PACKAGE_XML))
     return parser
-
-
-def rgb_frame(image) -> np.ndarray:
-    """The RGB array of a camera frame (an ImageRgba8U or an RGB(A) array); the scene's
-    ``color_image`` already is the frame as the camera delivers it (noise included)."""
-    data = np.asarray(image.data if hasattr(image, "data") else image)
-    return cv2.cvtColor(data, cv2.COLOR_RGBA2RGB) if data.shape[-1] == 4 else data
 
 
 def X_W_clamp(s: Scenario) -> RigidTransform:

@@ -53,9 +53,10 @@ def shape_record(run) -> dict:
 
 def cmd_shape(args) -> int:
     """Move the gripper to a grip pose, check it got there, write the rod's shape."""
+    from drake_rodservo.core.perception import rgb_frame
     from drake_rodservo.run.target import check_reached
     from drake_rodservo.sim.motion import SceneRun
-    from drake_rodservo.sim.scene import build_scene, rgb_frame
+    from drake_rodservo.sim.scene import build_scene
 
     check_output_file(args.out, "--out", inputs=[args.scenario], force=args.force)
     if args.image is not None:
@@ -86,8 +87,9 @@ def cmd_scene_demo(args) -> int:
     """Move the gripper along a short path, saving camera frames and a plot of the shapes."""
     from drake_rodservo.app.plots import plot_world_shapes
     from drake_rodservo.config.build import start_command
+    from drake_rodservo.core.perception import rgb_frame
     from drake_rodservo.sim.motion import SceneRun
-    from drake_rodservo.sim.scene import build_scene, rgb_frame
+    from drake_rodservo.sim.scene import build_scene
 
     s = load_scenario(args.scenario)
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
