@@ -13,7 +13,7 @@ loop's own commands (the same motion, replayed frame by frame without a camera):
 less that is the loop's glue (Drake's events, the loggers, the Python systems of the
 scene), and perception + servo + glue is issue 34's figure.
 
-    .venv/bin/python benchmarks/bench_frame.py [--full-render] [--repeat N]
+    .venv/bin/python benchmarks/bench_frame.py [--full-render] [--renderer raster] [--repeat N]
 
 ``--full-render`` renders every frame whole (camera.crop_render false), the figure before
 the cropped render with the arm drawn.
@@ -64,7 +64,8 @@ def _instrument() -> None:
     for cls, names in ((systems.JacobianEstimator, ("_calc_estimate", "_update")),
                        (systems.ServoSupervisor, ("_calc_assessment", "_calc_plan", "_update")),
                        (systems.GainAdapter, ("_calc_gain", "_update")),
-                       (systems.ShapeController, ("_calc_frame", "_update"))):  # fmt: skip
+                       (systems.ShapeController, ("_calc_frame", "_update")),
+                       (systems.EndRuleMonitor, ("_update",))):  # fmt: skip
         for name in names:
             _timed(cls, name, "servo")
     _timed(oracle.TrueJacobian, "_update", "oracle")  # the truth for J's error (sim only)
@@ -119,7 +120,7 @@ def measure(s, target, run_servo) -> dict:
 ROWS = (
     ("render", "render (image, noise, copies)"),
     ("perception", "perception (observe)"),
-    ("servo", "servo systems (4)"),
+    ("servo", "servo systems (5)"),
     ("oracle", "oracle (true J, sim only)"),
     ("rest", "rest (plant, IK, loggers, ...)"),
     ("plant_alone", "the plant alone would take"),
@@ -138,16 +139,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--full-render", action="store_true",
                         help="render every frame whole (camera.crop_render false)")  # fmt: skip
+    parser.add_argument("--renderer", choices=("vtk", "gl", "raster"), default="vtk",
+                        help="camera.renderer (default vtk)")  # fmt: skip
     parser.add_argument("--repeat", type=int, default=3,
                         help="calls of the loop (default 3): the machine's spread from call "
                         "to call is up to 2x, so each part is given as min / median")  # fmt: skip
     args = parser.parse_args()
     s = load_scenario()
     s.camera.crop_render = not args.full_render
+    s.camera.renderer = args.renderer
     target = record_target(s)
     _instrument()
     calls = [measure(s, target, run_servo) for _ in range(max(args.repeat, 1))]
-    how = "full render" if args.full_render else "cropped render"
+    how = f"{args.renderer}, " + ("full render" if args.full_render or args.renderer == "raster"
+                                  else "cropped render")  # fmt: skip
     first = calls[0]
 
     def spread(values) -> str:

@@ -148,7 +148,7 @@ RANGES.update(
     }
 )
 CHOICES = {
-    "camera.renderer": ("vtk", "gl"),
+    "camera.renderer": ("vtk", "gl", "raster"),
     "perception.sampling": ("uniform", "fps"),
     "perception.color": ("fixed", "auto"),
     "features.basis": ("bspline", "polynomial", "bezier", "nurbs", "sinusoidal"),

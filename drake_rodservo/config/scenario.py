@@ -123,7 +123,8 @@ class CameraConfig:
     rate_hz: float = 30.0
     """Frames per second: the control period T = 1 / rate_hz of every servo system."""
     renderer: str = "vtk"
-    """"vtk" works headless everywhere; "gl" is faster but needs an X display."""
+    """"vtk" works headless everywhere; "gl" is faster but needs an X display; "raster"
+    (sim.raster) draws the scene's boxes and cylinders as polygons on the CPU."""
     render_robot: bool = True
     """Render the arm and gripper (grey, outside the rod's and the marker's colour ranges):
     they pass over the rod in some poses. false: the paper's un-occluded view (the

@@ -52,6 +52,7 @@ from drake_rodservo.core.rod_statics import static_equilibrium
 from drake_rodservo.sim import ur5_model
 from drake_rodservo.sim.camera_noise import CameraNoise
 from drake_rodservo.sim.cropped_camera import CroppedColorCamera
+from drake_rodservo.sim.raster import RasterCamera
 from drake_rodservo.sim.rod import RodHandles, add_elastic_rod
 
 PACKAGE_XML = MODELS_DIR / "package.xml"
@@ -233,6 +234,7 @@ def _add_ur5_controller_plant(s: Scenario) -> MultibodyPlant:
 
 
 RENDERER = "rodservo_renderer"
+VTK_CLEAR_COLOR = (204 / 255, 229 / 255, 1.0, 1.0)  # RenderEngineVtkParams' default
 
 
 def camera_config(s: Scenario) -> CameraConfig:
@@ -263,6 +265,10 @@ def X_W_camera(s: Scenario) -> RigidTransform:
 
 def _make_camera(s: Scenario, scene_graph, clear_color=None) -> RgbdSensor:
     c = s.camera
+    if c.renderer == "raster":  # sim.raster: this project's CPU rasteriser, on the query
+        background = VTK_CLEAR_COLOR if clear_color is None else (
+            clear_color.r(), clear_color.g(), clear_color.b(), clear_color.a())  # fmt: skip
+        return RasterCamera(scene_graph, _camera_core(s), X_W_camera(s), background)
     params = RenderEngineGlParams() if c.renderer == "gl" else RenderEngineVtkParams()
     if clear_color is not None:  # an Rgba; VTK wants its r, g, b as an array
         rgb = np.array([clear_color.r(), clear_color.g(), clear_color.b()])
@@ -389,7 +395,9 @@ def build_scene(s: Scenario, with_camera: bool = True, meshcat=None) -> Scene:
         camera = builder.AddSystem(_make_camera(s, scene_graph, clear_color))
         builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
         color = camera.color_image_output_port()
-        if clear_color is not None and s.camera.crop_render:
+        if s.camera.renderer == "raster":
+            pass  # it draws only the shapes: no window to crop
+        elif clear_color is not None and s.camera.crop_render:
             cropped = builder.AddSystem(
                 CroppedColorCamera(scene_graph, _camera_core(s), X_W_camera(s))
             )
