@@ -128,7 +128,7 @@ def _stopped_after(calls, last_sent: str = "servoL", stop: str = "servoStop") ->
     [
         ("emergency_stop", "emergency stop",
          lambda arm, control: setattr(arm, "emergency_stop", True)),
-        ("connection_lost", "connection is lost",
+        ("connection_lost", "the control link (RTDE, port 30004) is down",
          lambda arm, control: setattr(control, "_connected", False)),
         ("connection_lost", "RuntimeError: RTDE timeout", lambda arm, control: setattr(
             control, "servoL", lambda *a: (_ for _ in ()).throw(RuntimeError("RTDE timeout")))),
@@ -230,10 +230,11 @@ def rig_files(tmp_path_factory):
 
 
 def _rig_scenario(folder: Path, max_steps: int, timeout: float = 10.0,
-                  box: str = "[0.3, 0.7, -0.3, 0.35]") -> Path:  # fmt: skip
-    path = folder / f"rig_{max_steps}_{timeout}_{len(box)}.yaml"
+                  box: str = "[0.3, 0.7, -0.3, 0.35]",
+                  host: str = "127.0.0.1") -> Path:  # fmt: skip
+    path = folder / f"rig_{max_steps}_{timeout}_{len(box)}_{host}.yaml"
     path.write_text(
-        f"hardware: {{robot_host: fake-ur, camera: {folder / 'camera.mkv'}, "
+        f"hardware: {{robot_host: {host}, camera: {folder / 'camera.mkv'}, "
         f"workspace: {box}, max_step_m: 0.005, camera_timeout_s: {timeout}}}\n"
         f"task: {{target_image: {folder / 'target.png'}}}\n"
         "babbling: {steps: 6}\n"
@@ -243,9 +244,47 @@ def _rig_scenario(folder: Path, max_steps: int, timeout: float = 10.0,
     return path
 
 
+START_POSE = [0.5, 0.06, 0.2, math.pi, 0.0, 0.0]  # robot.start's TCP in the base frame
+NAMES = {24: "servoL", 10: "speedL", 16: "servoStop", 15: "speedStop", 255: "stopScript"}
+
+
+class _Rig:
+    """A UR controller emulator (tests/ur_emulator.py) on its own loopback address, for the
+    real ur_rtde client of a `rodservo run --hardware` in another process."""
+
+    count = 0
+
+    def __init__(self, **settings):
+        from ur_emulator import EmulatorProcess
+
+        _Rig.count += 1
+        self.host = f"127.0.44.{_Rig.count}"
+        self.emulator = EmulatorProcess(self.host, start_pose=START_POSE, **settings)
+
+    def calls(self) -> list:
+        """The commands the robot's script processed, as (time, name, [args]) like the
+        fake's log: servoL's pose its first argument."""
+        state = self.emulator.state()
+        return [(state["t0"] + t, NAMES.get(c, str(c)), [v[:6]]) for t, c, v in
+                state["commands"]]  # fmt: skip
+
+
+@pytest.fixture
+def rig():
+    pytest.importorskip("rtde_control", reason="ur-rtde's wheels: Linux x86_64 only")
+    made = []
+
+    def make(**settings) -> _Rig:
+        made.append(_Rig(**settings))
+        return made[-1]
+
+    yield make
+    for r in made:
+        r.emulator.close()
+
+
 def _start(folder: Path, scenario: Path, log: Path, **env) -> subprocess.Popen:
-    environment = {**os.environ, "PYTHONPATH": str(FAKE), "FAKE_RTDE_LOG": str(log),
-                   "FAKE_RTDE_START": f"0.5,0.06,0.2,{math.pi},0,0", **env}  # fmt: skip
+    environment = {**os.environ, **env}
     return subprocess.Popen(
         [sys.executable, "-m", "drake_rodservo.app.cli", "run", str(scenario), "--hardware",
          "--yes", "--out", str(folder / f"out_{log.stem}"), "--force"],
@@ -259,18 +298,19 @@ def _calls(log: Path) -> list:
 
 
 @pytest.mark.slow
-def test_run_hardware_streams_inside_the_workspace_ends_named_and_stops_the_arm(rig_files):
+def test_run_hardware_streams_inside_the_workspace_ends_named_and_stops_the_arm(rig_files, rig):
+    r = rig()
     log = rig_files / "plain.jsonl"
-    proc = _start(rig_files, _rig_scenario(rig_files, 30), log)
+    proc = _start(rig_files, _rig_scenario(rig_files, 30, host=r.host), log)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err[-3000:]
-    calls = _calls(log)
+    calls = r.calls()
     servo = [c for c in calls if c[1] == "servoL"]
     assert len(servo) >= 10
     poses = np.array([c[2][0] for c in servo])
     assert np.all((0.3 <= poses[:, 0]) & (poses[:, 0] <= 0.7) & (-0.3 <= poses[:, 1])
                   & (poses[:, 1] <= 0.35))  # fmt: skip
-    assert np.all(poses[:, 2] == 0.2)  # one height
+    np.testing.assert_allclose(poses[:, 2], 0.2, atol=1e-12)  # one height
     names = [c[1] for c in calls]
     assert names.index("servoStop") > max(i for i, n in enumerate(names) if n == "servoL")
     assert names[-2:] == ["servoStop", "stopScript"]
@@ -283,33 +323,34 @@ def test_run_hardware_streams_inside_the_workspace_ends_named_and_stops_the_arm(
 
 
 @pytest.mark.slow
-def test_sigint_on_the_rig_exits_130_and_stops_the_arm_after_the_signal(rig_files):
+def test_sigint_on_the_rig_exits_130_and_stops_the_arm_after_the_signal(rig_files, rig):
+    r = rig()
     log = rig_files / "sigint.jsonl"
-    proc = _start(rig_files, _rig_scenario(rig_files, 5000), log)
+    proc = _start(rig_files, _rig_scenario(rig_files, 5000, host=r.host), log)
     deadline = time.time() + 90
-    while sum(c[1] == "servoL" for c in _calls(log)) < 20 and time.time() < deadline:
+    while sum(c[1] == "servoL" for c in r.calls()) < 20 and time.time() < deadline:
         time.sleep(0.2)
-    t_signal = time.time()
+    t_signal = time.monotonic()  # the emulator's clock
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err[-3000:]
-    stops = [c for c in _calls(log) if c[1] == "servoStop"]
+    stops = [c for c in r.calls() if c[1] == "servoStop"]
     assert stops and stops[-1][0] >= t_signal
 
 
 @pytest.mark.slow
-def test_a_protective_stop_ends_the_run_by_its_name(rig_files):
+def test_a_protective_stop_ends_the_run_by_its_name(rig_files, rig):
+    r = rig(protective_stop_after=40)
     log = rig_files / "pstop.jsonl"
-    proc = _start(rig_files, _rig_scenario(rig_files, 5000), log,
-                  FAKE_RTDE_PROTECTIVE_STOP_AFTER="40")  # fmt: skip
+    proc = _start(rig_files, _rig_scenario(rig_files, 5000, host=r.host), log)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err[-3000:]
     metrics = json.loads((rig_files / "out_pstop" / "metrics.json").read_text())
     assert metrics["end_reason"] == "protective_stop", metrics["message"]
-    calls = _calls(log)
-    names = [c[1] for c in calls]
-    assert names[-2:] == ["servoStop", "stopScript"]
-    assert sum(n == "servoL" for n in names) <= 41  # none after the stop took effect
+    names = [c[1] for c in r.calls()]
+    # ur_rtde refuses to send a stop during a protective stop (it returns False): the
+    # driver's stop calls are made and fail quietly; no servoL after the stop took effect
+    assert sum(n == "servoL" for n in names) <= 42
 
 
 @pytest.mark.slow
@@ -338,11 +379,12 @@ def test_replay_reproduces_a_runs_commands_and_shows_where_a_change_parts(tmp_pa
 
 
 @pytest.mark.slow
-def test_a_rig_run_replays_to_its_own_commands(rig_files):
+def test_a_rig_run_replays_to_its_own_commands(rig_files, rig):
     from drake_rodservo.run.replay import replay
 
+    r = rig()
     log = rig_files / "replayed.jsonl"
-    proc = _start(rig_files, _rig_scenario(rig_files, 30), log)
+    proc = _start(rig_files, _rig_scenario(rig_files, 30, host=r.host), log)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err[-3000:]
     r = replay(rig_files / "out_replayed")
@@ -361,15 +403,16 @@ def test_a_rig_run_replays_to_its_own_commands(rig_files):
     ],
 )
 def test_a_lost_camera_or_a_refused_command_ends_the_run_and_stops_the_arm(
-    rig_files, name, timeout, box, reason
+    rig_files, rig, name, timeout, box, reason
 ):
+    r = rig()
     log = rig_files / f"{name}.jsonl"
-    proc = _start(rig_files, _rig_scenario(rig_files, 5000, timeout, box), log)
+    proc = _start(rig_files, _rig_scenario(rig_files, 5000, timeout, box, host=r.host), log)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err[-3000:]
     metrics = json.loads((rig_files / f"out_{name}" / "metrics.json").read_text())
     assert metrics["end_reason"] == reason, metrics["message"]
-    calls = _calls(log)
+    calls = r.calls()
     names = [c[1] for c in calls]
     assert names[-2:] == ["servoStop", "stopScript"]
     x0, x1 = (float(v) for v in box.strip("[]").split(",")[:2])

@@ -137,6 +137,7 @@ RANGES = {
     "hardware.speed_gain": (0.1, 100.0),
     "hardware.max_speed_m_s": (1e-3, 0.5),
     "hardware.start_tolerance_m": (1e-4, 0.1),
+    "hardware.start_tolerance_deg": (0.01, 30.0),
     "hardware.stale_command_s": (0.01, 10.0),
     "hardware.camera_timeout_s": (0.05, 60.0),
 }

@@ -515,7 +515,11 @@ class HardwareConfig:
     max_step_deg: float = 2.0
     """A command may turn the tool at most this far from the previous one (deg; q = 3)."""
     start_tolerance_m: float = 0.005
-    """The arm must stand within this of robot.start (and at tool_height) to begin."""
+    """The TCP must stand within this of robot.start's position in all three coordinates
+    (x, y, and z at tool_height) to begin: the run is refused otherwise, no motion made."""
+    start_tolerance_deg: float = 2.0
+    """... and its orientation within this angle of the start's (tool_rotation turned by
+    robot.start's yaw)."""
     stale_command_s: float = 0.5
     """No new command for this long: the streaming stops the arm (a watchdog)."""
     camera_timeout_s: float = 2.0

@@ -77,11 +77,12 @@ class HardwareStation(Station):
             self.camera.stop()
 
 
-def build_hardware_station(s: Scenario, control, receive, realtime: float = 1.0
-                           ) -> HardwareStation:  # fmt: skip
+def build_hardware_station(s: Scenario, control, receive, realtime: float = 1.0,
+                           camera: VideoCamera | None = None) -> HardwareStation:  # fmt: skip
     builder = DiagramBuilder()
-    camera = VideoCamera(s.hardware.camera, s.camera.width, s.camera.height,
-                         s.hardware.camera_timeout_s)  # fmt: skip
+    if camera is None:
+        camera = VideoCamera(s.hardware.camera, s.camera.width, s.camera.height,
+                             s.hardware.camera_timeout_s)  # fmt: skip
     try:
         driver = URDriver(control, receive, driver_params(s))
     except BaseException:

@@ -26,7 +26,8 @@ from scipy.spatial.transform import Rotation
 from drake_rodservo.core.rig import CommandLimits, RigFrames, check_command
 
 FAULTS = ("none", "protective_stop", "emergency_stop", "connection_lost", "command_refused",
-          "stale_command", "camera_lost")  # fmt: skip
+          "stale_command", "camera_lost", "program_stopped", "data_frozen",
+          "command_failed")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,8 @@ class URDriverParams:
     max_speed: float = 0.05  # m/s (speedL)
     max_yaw_rate: float = 1.0  # rad/s (speedL)
     acceleration: float = 0.5  # m/s^2 (speedL's)
+    frozen_s: float = 0.1  # s without a new robot timestamp: the data froze (data_frozen)
+    watchdog_hz: float = 10.0  # ur_rtde's watchdog: the script stops the arm below this rate
 
 
 def speed_toward(p: URDriverParams, pose, target) -> list[float]:
@@ -60,6 +63,12 @@ def speed_toward(p: URDriverParams, pose, target) -> list[float]:
     return [*v.tolist(), *w.tolist()]
 
 
+def _timestamp(receive) -> float | None:
+    """The robot's own clock (RTDE's timestamp, s), None where the client has none."""
+    get = getattr(receive, "getTimestamp", None)
+    return None if get is None else float(get())
+
+
 class _Streamer:
     """The thread that talks to the robot (every ur_rtde call is made from it, but the stop)."""
 
@@ -68,8 +77,15 @@ class _Streamer:
         self.lock = threading.Lock()
         self.target, self.handed = None, 0.0
         self.pose = receive.getActualTCPPose()
+        self.stamp = (_timestamp(receive), time.perf_counter())  # robot time, when it moved
+        self.pose_at = time.perf_counter()  # when self.pose was read with a fresh stamp
         self.fault, self.fault_message = "none", ""
         self.sent = 0
+        self.stop_errors: list[str] = []  # stop calls that failed (the link gone), said
+        # ur_rtde's watchdog: the control script stops the arm if this process stalls
+        # (kicked every period below)
+        self.watchdog = bool(getattr(control, "setWatchdog", None)) and control.setWatchdog(
+            p.watchdog_hz)  # fmt: skip
         self.done = threading.Event()
         self.thread = threading.Thread(target=self._run, name=f"ur_{p.mode}", daemon=True)
         self.thread.start()
@@ -83,19 +99,45 @@ class _Streamer:
             if self.fault == "none":
                 self.fault, self.fault_message = fault, message
 
+    def health(self) -> tuple[str, str] | None:
+        """The robot's first fault seen on the wire, or None: a dead link either way, data
+        that stopped (the robot's timestamp frozen for frozen_s), a protective or emergency
+        stop, the control program not running."""
+        p, c, r = self.p, self.control, self.receive
+        if not r.isConnected():
+            return "connection_lost", "the receive link (RTDE, port 30004) is down"
+        if not c.isConnected():
+            return "connection_lost", "the control link (RTDE, port 30004) is down"
+        stamp, now = _timestamp(r), time.perf_counter()
+        if stamp is not None and stamp != self.stamp[0]:
+            self.stamp = (stamp, now)
+        elif stamp is not None and now - self.stamp[1] > p.frozen_s:
+            return "data_frozen", (f"the robot's data stopped: its timestamp stood at "
+                                   f"{stamp:.3f} s for {now - self.stamp[1]:.2f} s")  # fmt: skip
+        if r.isProtectiveStopped():
+            return "protective_stop", ("the robot reports a protective stop (clear it on the "
+                                       "teach pendant)")  # fmt: skip
+        if r.isEmergencyStopped():
+            return "emergency_stop", "the robot reports an emergency stop"
+        running = getattr(c, "isProgramRunning", None)
+        if running is not None and not running():
+            return "program_stopped", (
+                "the control script is not running on the robot (a "
+                "stop on the pendant, another program, a script error)"
+            )
+        return None
+
     def _run(self) -> None:
         p, c, r = self.p, self.control, self.receive
         try:
             while not self.done.is_set():
                 t0 = c.initPeriod()
-                if r.isProtectiveStopped():
-                    return self.set_fault("protective_stop", "the robot reports a protective "
-                                          "stop (clear it on the teach pendant)")  # fmt: skip
-                if r.isEmergencyStopped():
-                    return self.set_fault("emergency_stop", "the robot reports an emergency stop")
-                if not c.isConnected():
-                    return self.set_fault("connection_lost", "the control connection is lost")
+                fault = self.health()
+                if fault is not None:
+                    return self.set_fault(*fault)
+                pose = r.getActualTCPPose()
                 with self.lock:
+                    self.pose, self.pose_at = pose, self.stamp[1]
                     target, handed, fault = self.target, self.handed, self.fault
                 if fault != "none":
                     return None
@@ -103,13 +145,13 @@ class _Streamer:
                     if time.perf_counter() - handed > p.stale_command_s:
                         why = f"no new command for {p.stale_command_s} s (the loop stalled)"
                         return self.set_fault("stale_command", why)
-                    # a refused servoL: the next round names the cause (a stop, the
-                    # connection), after the period like any other (no unpaced retry)
-                    if self._send(target):
-                        self.sent += 1
-                pose = r.getActualTCPPose()
-                with self.lock:
-                    self.pose = pose
+                    if not self._send(target):  # the robot refused it: say why, stop
+                        refused = ("command_failed", f"{p.mode} returned False (the robot "
+                                   "refused the command)")  # fmt: skip
+                        return self.set_fault(*(self.health() or refused))
+                    self.sent += 1
+                if self.watchdog:
+                    c.kickWatchdog()
                 c.waitPeriod(t0)
         except Exception as e:  # the driver library failed: the connection, for the run
             self.set_fault("connection_lost", f"ur_rtde: {type(e).__name__}: {e}")
@@ -125,19 +167,21 @@ class _Streamer:
         p, c = self.p, self.control
         if p.mode == "speedL":
             with self.lock:
-                pose = self.pose
+                pose, age = self.pose, time.perf_counter() - self.pose_at
+            if age > 2.0 / p.rate_hz:  # no fresh pose this period: a velocity from an old
+                return c.speedL([0.0] * 6, p.acceleration, 1.0 / p.rate_hz)  # one runs away
             return c.speedL(speed_toward(p, pose, target), p.acceleration, 1.0 / p.rate_hz)
         return c.servoL(target, 0.0, 0.0, 1.0 / p.rate_hz, p.lookahead_s, p.gain)
 
     def stop_arm(self) -> None:
-        """servoStop (speedStop in speedL mode), then stopScript, even if the first fails."""
-        try:
-            if self.p.mode == "speedL":
-                self.control.speedStop(2.0)
-            else:
-                self.control.servoStop(2.0)
-        finally:
-            self.control.stopScript()
+        """servoStop (speedStop in speedL mode), then stopScript; never raises: a call that
+        fails (the link gone) is kept in ``stop_errors`` and the next is still made."""
+        first = "speedStop" if self.p.mode == "speedL" else "servoStop"
+        for name, args in ((first, (2.0,)), ("stopScript", ())):
+            try:
+                getattr(self.control, name)(*args)
+            except Exception as e:  # noqa: BLE001 (the stop path goes on, and says so)
+                self.stop_errors.append(f"{name}: {type(e).__name__}: {e}")
 
 
 class URDriver(LeafSystem):
@@ -187,10 +231,18 @@ class URDriver(LeafSystem):
     def commands_sent(self) -> int:
         return self._streamer.sent
 
+    @property
+    def stop_errors(self) -> list[str]:
+        """Stop calls that failed on the way out (the link gone), each named."""
+        return list(self._streamer.stop_errors)
+
     def measured_pose(self) -> np.ndarray:
+        return self.params.frames.to_world(self.measured_base_pose())
+
+    def measured_base_pose(self) -> np.ndarray:
+        """The TCP pose [x, y, z, rx, ry, rz] in the robot's base frame, as read."""
         with self._streamer.lock:
-            pose = self._streamer.pose
-        return self.params.frames.to_world(pose)
+            return np.array(self._streamer.pose, dtype=float)
 
     def stop(self) -> None:
         """End the streaming and stop the arm (servoStop or speedStop, then stopScript);

@@ -1,17 +1,21 @@
 """A servo run on the rig: the same Diagram, the hardware station behind its ports.
 
-``run_hardware`` builds the closed loop around a hw.station.HardwareStation, checks the
-arm stands at robot.start, and runs Drake's Simulator at real time
-(``set_target_realtime_rate(1)``) frame by frame until an end rule of the supervisor, a
-fault of the station (its name is the end reason: protective_stop, emergency_stop,
-connection_lost, command_refused, stale_command, camera_lost) or a signal. The station is
-stopped (the arm: servoStop, stopScript) on every way out. The history and metrics are a
-simulated run's, without the truth (no true shape, no oracle).
+``run_hardware`` checks that the arm stands at robot.start in all six coordinates, builds
+the closed loop around a hw.station.HardwareStation and runs it through the frame runner
+of every run (run.frames.run_loop) at real time until an end rule, a fault of the
+station (its name is the end reason: protective_stop, emergency_stop, connection_lost,
+data_frozen, program_stopped, command_refused, command_failed, stale_command,
+camera_lost) or a signal. The station is stopped (the arm: servoStop, stopScript) on
+every way out. The history and metrics are a simulated run's, without the truth (no true
+shape, no oracle), plus the rig's counts.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.rig import RigError
@@ -20,14 +24,27 @@ from drake_rodservo.servo.loop import ServoSystems, build_closed_loop
 
 
 def check_start(s: Scenario, station) -> None:
-    """The arm stands within hardware.start_tolerance_m of robot.start, else RigError."""
-    at = station.driver.measured_pose()
-    goal = np.array(s.robot.start[:2])
-    miss = float(np.hypot(*(at[:2] - goal)))
-    if not np.all(np.isfinite(at)) or miss > s.hardware.start_tolerance_m:
-        raise RigError(f"the arm stands at ({at[0]:.4f}, {at[1]:.4f}) m, {miss * 1e3:.1f} mm from "
-                       f"robot.start {s.robot.start[:2]}; jog it there first (allowed "
-                       f"{s.hardware.start_tolerance_m * 1e3:.1f} mm)")  # fmt: skip
+    """The TCP stands at robot.start in all six coordinates (within hardware.
+    start_tolerance_m in x, y, z and start_tolerance_deg in orientation), else RigError
+    before any motion: the first servo command would otherwise move the arm there at
+    servo speed (a plunge from above, a turn)."""
+    h, driver = s.hardware, station.driver
+    at = driver.measured_base_pose()
+    x, y, yaw_deg = s.robot.start
+    goal = np.array(driver.params.frames.to_base(np.array([x, y, math.radians(yaw_deg)])))
+    if at.shape != (6,) or not np.all(np.isfinite(at)):
+        raise RigError(f"the arm's pose reads {at.tolist()}: not a pose (the robot's data?)")
+    miss = at[:3] - goal[:3]
+    turn = math.degrees((Rotation.from_rotvec(at[3:]) * Rotation.from_rotvec(goal[3:]).inv()
+                         ).magnitude())  # fmt: skip
+    if np.linalg.norm(miss) > h.start_tolerance_m or turn > h.start_tolerance_deg:
+        raise RigError(
+            f"the TCP stands at {np.round(at[:3], 4).tolist()} m (base frame), "
+            f"{np.linalg.norm(miss) * 1e3:.1f} mm from robot.start's "
+            f"{np.round(goal[:3], 4).tolist()} (dx, dy, dz {np.round(miss * 1e3, 1).tolist()} "
+            f"mm) and turned {turn:.1f} deg from its orientation; jog it there first "
+            f"(allowed {h.start_tolerance_m * 1e3:.1f} mm, {h.start_tolerance_deg:g} deg)"
+        )
 
 
 def run_hardware(s: Scenario, target, station, on_step=None, on_frame=None,
@@ -53,6 +70,7 @@ def run_hardware(s: Scenario, target, station, on_step=None, on_frame=None,
     m = result.metrics
     m["hardware"] = {
         "commands_sent": station.driver.commands_sent,
+        "stop_errors": station.driver.stop_errors,  # stop calls that failed (the link gone)
         "camera_frames": station.camera.frames,
         "achieved_realtime_rate": m["sim_time_s"] / m["wall_time_s"]
         if m["wall_time_s"] > 0 else None,

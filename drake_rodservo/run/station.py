@@ -17,10 +17,11 @@ from drake_rodservo.sim.station import make_sim_station
 
 
 def make_station(s: Scenario, meshcat=None, hardware: tuple | None = None,
-                 realtime: float = 1.0) -> Station:  # fmt: skip
+                 realtime: float = 1.0, camera=None) -> Station:  # fmt: skip
     """The station of scenario s: simulated (`meshcat`: draw it), or the rig where
-    `hardware` is (control, receive), run at `realtime` times real time."""
+    `hardware` is (control, receive), run at `realtime` times real time (`camera`: an
+    opened hw.camera.VideoCamera, default opened here)."""
     if hardware is None:
         return make_sim_station(s, meshcat)
     control, receive = hardware
-    return build_hardware_station(s, control, receive, realtime)
+    return build_hardware_station(s, control, receive, realtime, camera)

@@ -129,9 +129,11 @@ class RasterCamera(LeafSystem):
         w, h = info.width(), info.height()
         self._background = np.broadcast_to(self.clear, (h, w, 4)).copy()
         self.color_port = self.DeclareAbstractOutputPort(
-            "color_image", lambda: AbstractValue.Make(ImageRgba8U(w, h)), self._calc_color)
+            "color_image", lambda: AbstractValue.Make(ImageRgba8U(w, h)), self._calc_color
+        )
         self.label_port = self.DeclareAbstractOutputPort(
-            "label_image", lambda: AbstractValue.Make(ImageLabel16I(w, h)), self._calc_label)
+            "label_image", lambda: AbstractValue.Make(ImageLabel16I(w, h)), self._calc_label
+        )
 
     def color_image_output_port(self):
         return self.color_port
@@ -243,8 +245,10 @@ def _cylinders_parts(size, rgb, R, p, K) -> list:
     half = 0.5 * np.maximum(size[:, 1] - 2 * inset, 0.5 * size[:, 1])[:, None]
     axis = R[:, :, 2]
     ends = np.stack([p - half * axis, p + half * axis], axis=1)  # (n, 2, 3)
-    ring = radius[:, :, None] * (_RING[None, :, 0:1] * R[None, :, :, 0].transpose(1, 0, 2)
-                                 + _RING[None, :, 1:2] * R[None, :, :, 1].transpose(1, 0, 2))
+    ring = radius[:, :, None] * (
+        _RING[None, :, 0:1] * R[None, :, :, 0].transpose(1, 0, 2)
+        + _RING[None, :, 1:2] * R[None, :, :, 1].transpose(1, 0, 2)
+    )
     towards = -p / np.linalg.norm(p, axis=1, keepdims=True)
     side = np.cross(axis, towards)
     side_norm = np.linalg.norm(side, axis=1, keepdims=True)
@@ -263,8 +267,13 @@ def _cylinders_parts(size, rgb, R, p, K) -> list:
     # every point to project: the two circles, then the bands' corners
     circles = (ends[:, :, None, :] + ring[:, None, :, :]).reshape(len(p), -1, 3)
     s = (1.0 - np.arange(1, BANDS) / BANDS)[None, :, None, None]  # (1, B - 1, 1, 1)
-    corners = (ends[:, None, [0, 0, 1, 1], :] + np.array([-1, 1, 1, -1])[None, None, :, None]
-               * s * radius[:, :, None, None] * side[:, None, None, :])  # (n, B - 1, 4, 3)
+    corners = (
+        ends[:, None, [0, 0, 1, 1], :]
+        + np.array([-1, 1, 1, -1])[None, None, :, None]
+        * s
+        * radius[:, :, None, None]
+        * side[:, None, None, :]
+    )  # (n, B - 1, 4, 3)
     points = np.concatenate([circles, corners.reshape(len(p), -1, 3)], axis=1)
     zs = points[:, :, 2]
     uv = np.stack([fx * points[:, :, 0] / zs + cx + OFFSET[0],

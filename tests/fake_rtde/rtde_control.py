@@ -32,11 +32,11 @@ class RTDEControlInterface:
     """rtde_control.RTDEControlInterface(hostname, frequency=-1.0, flags=..., ur_cap_port=
     50002, rt_priority=..., gui_priority=...)."""
 
-    FLAG_USE_EXT_UR_CAP = 1
-    FLAG_VERBOSE = 2
-    FLAG_UPLOAD_SCRIPT = 4
+    FLAG_UPLOAD_SCRIPT = 1  # the real values (ur_rtde 1.6.5, read on the wire)
+    FLAG_USE_EXT_UR_CAP = 2
+    FLAG_VERBOSE = 4
 
-    def __init__(self, hostname: str, frequency: float = -1.0, flags: int = 4,
+    def __init__(self, hostname: str, frequency: float = -1.0, flags: int = 1,
                  ur_cap_port: int = 50002, rt_priority: int = 0,
                  gui_priority: int = 0):  # fmt: skip
         from rtde_receive import ARM
@@ -44,7 +44,7 @@ class RTDEControlInterface:
         if os.environ.get("FAKE_RTDE_REFUSE"):
             raise RuntimeError(f"ur_rtde: could not connect to the robot at {hostname}")
         self.hostname, self.frequency, self._arm = hostname, frequency, ARM
-        self._connected = True
+        self._connected, self._running = True, True
         _log("RTDEControlInterface", hostname, frequency)
 
     def servoL(self, pose, speed, acceleration, time_, lookahead_time, gain) -> bool:  # noqa: N803
@@ -69,13 +69,20 @@ class RTDEControlInterface:
 
     def stopScript(self) -> None:
         _log("stopScript")
+        self._running = False
+
+    def isProgramRunning(self) -> bool:
+        return self._running
 
     def initPeriod(self):
-        return time.perf_counter()
+        """As ur_rtde's: a datetime.timedelta (steady clock), for waitPeriod."""
+        import datetime
+
+        return datetime.timedelta(seconds=time.monotonic())
 
     def waitPeriod(self, t_cycle_start) -> None:
         period = 1.0 / (self.frequency if self.frequency > 0 else 125.0)
-        delay = period - (time.perf_counter() - t_cycle_start)
+        delay = period - (time.monotonic() - t_cycle_start.total_seconds())
         if delay > 0:
             time.sleep(delay)
 

@@ -98,5 +98,9 @@ class RTDEReceiveInterface:
     def isConnected(self) -> bool:
         return True
 
+    def getTimestamp(self) -> float:
+        """The robot's clock (s): it advances as a live robot's does."""
+        return time.monotonic()
+
     def disconnect(self) -> None:
         pass

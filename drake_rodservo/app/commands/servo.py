@@ -259,10 +259,23 @@ def _rig_modules():
     return rtde_control, rtde_receive
 
 
+def _connect(interface, host: str, *args):
+    """An ur_rtde interface; its errors (remote control off, a script that does not start)
+    as a RigError that names the robot."""
+    from drake_rodservo.core.rig import RigError
+
+    try:
+        return interface(host, *args)
+    except RuntimeError as e:
+        raise RigError(f"hardware.robot_host {host}: {interface.__name__}: {e}") from e
+
+
 def _run_on_the_rig(s, args) -> int:
     """`rodservo run --hardware`: the same Diagram on a UR arm and a camera (run.hardware)."""
     from drake_rodservo.app.report import save_result
     from drake_rodservo.app.video import VideoSink
+    from drake_rodservo.hw.camera import VideoCamera
+    from drake_rodservo.hw.link import check_robot
     from drake_rodservo.run.hardware import run_hardware
     from drake_rodservo.run.station import make_station
     from drake_rodservo.run.target import target_from_image
@@ -296,16 +309,27 @@ def _run_on_the_rig(s, args) -> int:
             print("not started", file=sys.stderr)
             return 0
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
-    control = control_module.RTDEControlInterface(h.robot_host, h.rate_hz)
+    # the camera first (a missing one must not start and stop the robot's program), then
+    # the robot's ports checked with a timeout (ur_rtde has none), then ur_rtde
+    camera = VideoCamera(h.camera, s.camera.width, s.camera.height, h.camera_timeout_s)
     try:
-        receive = receive_module.RTDEReceiveInterface(h.robot_host)
-        station = make_station(s, hardware=(control, receive))
+        check_robot(h.robot_host)
+        control = _connect(control_module.RTDEControlInterface, h.robot_host, h.rate_hz)
     except BaseException:
-        if h.mode == "speedL":
-            control.speedStop(2.0)
-        else:
-            control.servoStop(2.0)
-        control.stopScript()
+        camera.stop()
+        raise
+    try:
+        receive = _connect(receive_module.RTDEReceiveInterface, h.robot_host)
+        station = make_station(s, hardware=(control, receive), camera=camera)
+    except BaseException:
+        camera.stop()
+        for name, call in (("stop", lambda: (control.speedStop if h.mode == "speedL"
+                                             else control.servoStop)(2.0)),
+                           ("stopScript", control.stopScript)):  # fmt: skip
+            try:
+                call()
+            except Exception as e:  # noqa: BLE001 (the link may be gone: say it, go on)
+                print(f"--hardware: {name} failed: {e}", file=sys.stderr)
         raise
     video = VideoSink(out / "camera.mkv", s.camera.rate_hz)  # every frame, for a replay
     try:
