@@ -463,3 +463,19 @@ def test_in_speedl_mode_a_fault_stops_the_velocity_from_the_thread_at_once(fake_
     finally:
         driver.stop()
     assert _stopped_after(rtde_control.CALLS, "speedL", "speedStop")
+
+
+@pytest.mark.slow
+def test_no_robot_at_the_address_exits_2_with_one_sentence_and_no_traceback(rig_files, rig):
+    """Nothing listens at the address: the camera opens, the robot's ports are refused, the
+    run ends at once with exit 2 and the sentence, and nothing is left running."""
+    log = rig_files / "norobot.jsonl"
+    t0 = time.monotonic()
+    proc = _start(rig_files, _rig_scenario(rig_files, 30, host="127.0.46.99"), log)
+    _, err = proc.communicate(timeout=60)
+    took = time.monotonic() - t0
+    assert proc.returncode == 2, err[-2000:]
+    lines = [line for line in err.splitlines() if line.startswith("rodservo run:")]
+    assert len(lines) == 1 and "refused the connection: is the robot on" in lines[0]
+    assert "Traceback" not in err
+    assert took < 30  # the interpreter's start and the camera's first frame, no waiting
