@@ -14,6 +14,10 @@ from contextlib import contextmanager
 from pathlib import Path
 
 RUN_MARKER = ".rodservo-run"  # written into every results folder a run fills
+# A run's (or a benchmark's) own files: what a replay, a report and a reader of the folder
+# rely on; no other command's --out may name one of them in such a folder.
+RUN_FILES = ("scenario.yaml", "history.npz", "metrics.json", "camera.mkv", "summary.json",
+             "tasks.json", "benchmark.md", "comparison.json", "comparison.md")  # fmt: skip
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
 
@@ -88,6 +92,10 @@ def check_output_file(path: Path, flag: str, inputs=(), image: bool = False,
     for other in inputs:
         if other is not None and same_file(path, other):
             raise OutputError(f"{flag} {path}: is an input of this command; it would be lost")
+    if path.name in RUN_FILES and (path.parent / RUN_MARKER).exists():
+        raise OutputError(f"{flag} {path}: is {path.name} of the results in {path.parent}; "
+                          "another command never replaces a run's own files (--force "
+                          "neither): choose another name")  # fmt: skip
     if path.exists() and not force and not written_by_rodservo(path):
         raise OutputError(f"{flag} {path}: exists and is not an output of rodservo; pass "
                           "--force to replace it")  # fmt: skip

@@ -21,6 +21,7 @@ from drake_rodservo.app.commands.common import (
 from drake_rodservo.config.build import load_scenario
 from drake_rodservo.core.gains import CRITERIA
 from drake_rodservo.io.outputs import (
+    RUN_FILES,
     OutputError,
     check_output_file,
     prepare_run_folder,
@@ -362,16 +363,23 @@ def _setting(text: str):
 
 def cmd_replay(args) -> int:
     """Re-run the servo systems on a run's recorded frames; compare the commands."""
-    from drake_rodservo.run.replay import replay
+    from drake_rodservo.run.replay import check_changes, replay
 
     changes: dict = {}
     for text in args.set or []:
         section, key, value = _setting(text)
         changes.setdefault(section, {})[key] = value
+    check_changes(changes)  # refused before any work, as the output path
+    if args.out is not None:  # checked before the replay runs, not after
+        run = Path(args.run_dir)
+        check_output_file(args.out, "--out", inputs=[run / n for n in RUN_FILES],
+                          force=args.force)  # fmt: skip
     r = replay(args.run_dir, changes)
     same = r["first_different_frame"] is None
-    print(f"replayed {r['frames_replayed']} of {r['frames_recorded']} recorded frames "
-          f"({'the run' if not changes else f'with {changes}'}): "
+    compared = r["frames_compared"]
+    print(f"compared {compared} frames ({'the run' if not changes else f'with {changes}'}; "
+          f"the log holds {r['frames_logged']}, the video {r['frames_in_video']}"
+          + (f": {r['shortfall']}, only {compared} compared" if r["shortfall"] else "") + "): "
           + ("the same commands" if same else f"the commands part at frame "
              f"{r['first_different_frame']}")
           + f" (max |delta r| {r['max_command_difference_m']:.3g} m, max |delta dr| "
@@ -444,6 +452,8 @@ def register(sub) -> None:
     rp.add_argument("--set", nargs="+", metavar="SECTION.KEY=VALUE", default=None,
                     help="settings changed for the replay, e.g. gain.criterion=ise")  # fmt: skip
     rp.add_argument("--out", type=Path, default=None, help="also write the comparison (JSON)")
+    rp.add_argument("--force", action="store_true",
+                    help="replace an --out file this tool did not write")  # fmt: skip
     rp.set_defaults(func=cmd_replay)
 
     sh = sub.add_parser("shape", help="move the gripper to a grip pose and record the rod shape")
