@@ -3,16 +3,19 @@
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
 LOCK ?= requirements/py311.lock
+# The stamp names the lock it installed (newest: LOCK empty), so that switching back to
+# the lock reinstalls the locked versions; an install removes the other stamps.
+STAMP := $(VENV)/.installed-$(if $(LOCK),$(notdir $(LOCK)),newest)
 PIP_VERSION := 26.3.1
 
-.PHONY: demo test bench docs-check lint lock clean
+.PHONY: demo test bench docs-check lint lock lock-name clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet "pip==$(PIP_VERSION)"
 	$(BIN)/python -m pip install --quiet $(if $(LOCK),-c $(LOCK)) -e ".[test]"
+	rm -f $(VENV)/.installed $(VENV)/.installed-*
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -35,7 +38,10 @@ lint: $(STAMP)
 
 # Refresh the lock: the newest versions pyproject.toml's ranges admit on Python 3.11 (uv
 # resolves; pip installs). Run the tests after it, and commit the lock only if they pass.
-lock: $(STAMP)
+lock-name:
+	@test -n "$(LOCK)" || { echo "make lock: LOCK is empty: name the file to write (make lock LOCK=requirements/py311.lock)" >&2; exit 2; }
+
+lock: lock-name $(STAMP)
 	$(BIN)/python -m pip install --quiet uv
 	$(BIN)/uv pip compile pyproject.toml --extra test --upgrade --python-version 3.11 \
 		--python-platform x86_64-manylinux_2_34 --custom-compile-command "make lock" \

@@ -479,3 +479,24 @@ def test_no_robot_at_the_address_exits_2_with_one_sentence_and_no_traceback(rig_
     assert len(lines) == 1 and "refused the connection: is the robot on" in lines[0]
     assert "Traceback" not in err
     assert took < 30  # the interpreter's start and the camera's first frame, no waiting
+
+
+@pytest.mark.parametrize(
+    ("hardware", "rest", "words"),
+    [("", "estimator: {kind: oracle}", "oracle needs the simulated rod"),
+     (", workspace: [0.3, 0.45, -0.3, 0.3]", "", "lies outside hardware.workspace"),
+     (", max_step_m: 0.0002", "", "below one servo step")],
+)  # fmt: skip
+def test_what_the_scenario_alone_decides_is_refused_before_any_device(tmp_path, hardware, rest,
+                                                                      words, capsys):  # fmt: skip
+    """Neither the camera (its file does not exist) nor the robot (nothing listens at the
+    address) is touched: the scenario's own contradiction is named first, exit 2."""
+    from drake_rodservo.app.cli import main
+
+    scenario = tmp_path / "rig.yaml"
+    scenario.write_text(
+        f"hardware: {{robot_host: 127.0.47.1, camera: {tmp_path / 'no_camera.mkv'}{hardware}}}\n"
+        f"task: {{target_image: {tmp_path / 'no_goal.png'}}}\n{rest}\n")  # fmt: skip
+    assert main(["run", str(scenario), "--hardware", "--yes", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "no_camera" not in err and "refused the connection" not in err

@@ -91,6 +91,17 @@ def with_learned_colors(s: Scenario) -> Scenario:
 MAX_TARGET_IMAGE_BYTES = 200_000_000
 
 
+def _header_size(path: Path) -> tuple[int, int] | None:
+    """(width, height) from an image file's header, without decoding it; None if unknown."""
+    try:
+        from PIL import Image
+
+        with Image.open(path) as image:
+            return image.size
+    except Exception:  # noqa: BLE001 (not an image PIL knows: OpenCV will say)
+        return None
+
+
 def target_from_image(s: Scenario, path: Path) -> Target:
     """s* from a photograph of the desired shape (task.target_image) taken by the scenario's
     camera: the scenario's perception and features on it, as on a servo frame (no prior:
@@ -104,6 +115,10 @@ def target_from_image(s: Scenario, path: Path) -> Target:
                               else f"{where}: not a regular file")  # fmt: skip
     if path.stat().st_size > MAX_TARGET_IMAGE_BYTES:
         raise PerceptionError(f"{where}: {path.stat().st_size} bytes is no camera frame")
+    header = _header_size(path)  # read before decoding (a small PNG can be huge decoded)
+    if header is not None and header != (s.camera.width, s.camera.height):
+        raise PerceptionError(f"{where}: {header[0]} x {header[1]} px (its header), the "
+                              f"camera's frames are {s.camera.width} x {s.camera.height}")
     bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if bgr is None:
         raise PerceptionError(f"{where}: not an image OpenCV can read")

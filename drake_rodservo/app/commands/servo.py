@@ -271,6 +271,29 @@ def _connect(interface, host: str, *args):
         raise RigError(f"hardware.robot_host {host}: {interface.__name__}: {e}") from e
 
 
+def _check_rig_scenario(s) -> None:
+    """What the scenario alone decides about a rig run, refused before a camera or a
+    robot is opened: the oracle (it needs the simulated rod), a start outside the
+    workspace box, a step bound below one servo step."""
+    from drake_rodservo.config.build import camera_period
+
+    h = s.hardware
+    if s.estimator.kind == "oracle":
+        raise OutputError("--hardware: estimator.kind oracle needs the simulated rod's true "
+                          "Jacobian; a rig has none: choose ukf, lkf, rls, broyden or window")
+    x0, x1, y0, y1 = h.workspace
+    x, y = s.robot.start[:2]
+    if not (x0 <= x <= x1 and y0 <= y <= y1):
+        raise OutputError(f"--hardware: robot.start ({x}, {y}) lies outside hardware."
+                          f"workspace x [{x0}, {x1}], y [{y0}, {y1}]: no command could be "
+                          "sent")  # fmt: skip
+    step = s.controller.v_max * camera_period(s)
+    if h.max_step_m < step:
+        raise OutputError(f"--hardware: hardware.max_step_m {h.max_step_m} m is below one "
+                          f"servo step (controller.v_max x T = {step:.4g} m): every full "
+                          "step would be refused")  # fmt: skip
+
+
 def _run_on_the_rig(s, args) -> int:
     """`rodservo run --hardware`: the same Diagram on a UR arm and a camera (run.hardware)."""
     from drake_rodservo.app.report import save_result
@@ -287,6 +310,7 @@ def _run_on_the_rig(s, args) -> int:
     if not s.task.target_image:
         raise OutputError("--hardware: on the rig s* comes from a photograph of the desired "
                           "shape: set task.target_image")  # fmt: skip
+    _check_rig_scenario(s)  # everything the scenario alone decides, before any device
     if s.perception.color == "auto":
         learn = "`rodservo colors FRAME --at U V`"
         raise OutputError("--hardware: perception.color auto learns from a simulated frame; "
