@@ -56,15 +56,7 @@ def test_a_bad_target_image_is_named(tmp_path, scenario):
 
 def test_a_photograph_of_another_size_is_refused_from_its_header_before_decoding(tmp_path):
     """The size is read from the file's header (a small PNG can decode to gigabytes)."""
-    import cv2
-    import numpy as np
-    import pytest as _pytest
-
-    from drake_rodservo.config.build import load_scenario
-    from drake_rodservo.core.perception import PerceptionError
-    from drake_rodservo.run.target import target_from_image
-
     path = tmp_path / "big.png"
     cv2.imwrite(str(path), np.zeros((960, 1280, 3), np.uint8))
-    with _pytest.raises(PerceptionError, match=r"1280 x 960 px \(its header\), the camera's"):
+    with pytest.raises(PerceptionError, match=r"1280 x 960 px \(its header\), the camera's"):
         target_from_image(load_scenario(), path)
