@@ -66,7 +66,7 @@ def test_a_profile_sets_each_joints_stiffness_and_rest_angle():
     ("stiffness_profile: [[0, 1, 2]]", "each knot must be [s / L, value]"),
     ("stiffness_profile: [[1.5, 1]]", "every s / L must lie in [0, 1]"),
     ("rest_curvature_profile: [[0, 3]], rest_curvature: 1.0", "not both"),
-    ("rest_curvature_profile: [[0, 20], [1, 20]]", "less than 180 degrees in all"),
+    ("rest_curvature_profile: [[0, 20], [1, 20]]", "less than 180 degrees from the clamp"),
 ])  # fmt: skip
 def test_a_bad_profile_is_named(text, says):
     with pytest.raises(ScenarioError, match=r"rod\.(stiffness|rest_curvature)_profile") as e:

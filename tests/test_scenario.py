@@ -36,6 +36,14 @@ def test_round_trip_through_yaml():
         ("estimator: {rls: {forgetting: 1.5}}", "estimator.rls.forgetting"),
         ("estimator: {ukf_W: 0.1}", "estimator.ukf_W: this key has moved: write estimator.ukf.W"),
         ("estimator: {ukf: {w: 0.1}}", "estimator.ukf.w: unknown key (did you mean 'W'?)"),
+        (
+            "rod: {stiffness_profile: [[0, 1], [0.5, 1], [0.5, 50], [0.5, 2], [1, 1]]}",
+            "rod.stiffness_profile: three knots at s / L = 0.5",
+        ),
+        (
+            "rod: {rest_curvature_profile: [[0, 25], [0.5, 25], [0.5, -25], [1, -25]]}",
+            "rod.rest_curvature_profile: must turn the rod by less than 180 degrees from the clamp",
+        ),
         ("babbling: {steps: -1}", "babbling.steps"),
         ("gain: {criterion: itae}", "gain.criterion"),
         ("gain: {w1: 0.7, w2: 0.7}", "gain.w1"),

@@ -222,10 +222,7 @@ def validate(s: Scenario) -> Scenario:
            "give one of rod.rest_curvature (uniform) and rod.rest_curvature_profile, not both",
            r.rest_curvature_profile)  # fmt: skip
     if r.rest_curvature_profile:
-        turn = float(np.sum(rod_geometry(r).rest_angles))
-        _check(abs(turn) < math.pi, "rod.rest_curvature_profile",
-               f"must bend the rod by less than 180 degrees in all (it bends it by "
-               f"{math.degrees(turn):.0f})", r.rest_curvature_profile)  # fmt: skip
+        _check_rest_shape(rod_geometry(r), r.rest_curvature_profile)
     _check(0 <= b.stretch_margin <= r.length / 2, "robot.stretch_margin",
            "must lie in [0, rod.length / 2]", b.stretch_margin)  # fmt: skip
     _check(b.min_clamp_distance < r.length - b.stretch_margin, "robot.min_clamp_distance",
@@ -288,12 +285,44 @@ def validate(s: Scenario) -> Scenario:
     return s
 
 
+def _check_rest_shape(geometry, knots) -> None:
+    """The unloaded rod a rest-curvature profile makes, before any simulation: it turns by
+    less than 180 degrees between the clamp and any point (the net turn alone lets two
+    halves each coil 430 degrees), and it does not cross itself."""
+    key = "rod.rest_curvature_profile"
+    heading = np.concatenate([[0.0], np.cumsum(geometry.rest_angles)])  # of each link
+    worst = int(np.argmax(np.abs(heading)))
+    _check(abs(heading[worst]) < math.pi, key, f"must turn the rod by less than 180 degrees "
+           f"from the clamp to any point (it turns {math.degrees(heading[worst]):.0f} by "
+           f"link {worst}: a clamped rod cannot hold that coil)", knots)  # fmt: skip
+    steps = geometry.link_lengths[:, None] * np.c_[np.cos(heading), np.sin(heading)]
+    points = np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
+    for i in range(len(steps)):  # segments i and j > i + 1 must not cross
+        for j in range(i + 2, len(steps)):
+            if _segments_cross(points[i], points[i + 1], points[j], points[j + 1]):
+                _check(False, key, f"makes a rest shape that crosses itself (links {i} and "
+                       f"{j})", knots)  # fmt: skip
+
+
+def _segments_cross(a, b, c, d) -> bool:
+    """Whether the segments ab and cd cross at a point inside both."""
+
+    def side(p, q, r):
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
+    return side(a, b, c) * side(a, b, d) < 0 and side(c, d, a) * side(c, d, b) < 0
+
+
 def _check_profile(knots, key: str, values: tuple[float, float]) -> None:
-    """[s / L, value] knots: pairs, s in [0, 1] non-decreasing, values in range."""
+    """[s / L, value] knots: pairs, s in [0, 1] non-decreasing (two at one s make a step;
+    a third there would have no effect and is refused), values in range."""
     if not knots:
         return
     _check(all(len(k) == 2 for k in knots), key, "each knot must be [s / L, value]", knots)
     s = [k[0] for k in knots]
+    for a, b, c in zip(s, s[1:], s[2:], strict=False):
+        _check(not (a == b == c), key, f"three knots at s / L = {a:g}: two make a step, a "
+               "third's value would have no effect", knots)  # fmt: skip
     _check(all(0.0 <= x <= 1.0 for x in s), key, "every s / L must lie in [0, 1]", knots)
     _check(all(a <= b for a, b in zip(s, s[1:], strict=False)), key,
            "the knots' s / L must be sorted (non-decreasing; two at one s make a step)",

@@ -117,8 +117,10 @@ def target_from_image(s: Scenario, path: Path) -> Target:
         raise PerceptionError(f"{where}: {path.stat().st_size} bytes is no camera frame")
     header = _header_size(path)  # read before decoding (a small PNG can be huge decoded)
     if header is not None and header != (s.camera.width, s.camera.height):
-        raise PerceptionError(f"{where}: {header[0]} x {header[1]} px (its header), the "
-                              f"camera's frames are {s.camera.width} x {s.camera.height}")
+        raise PerceptionError(
+            f"{where}: {header[0]} x {header[1]} px (its header), the "
+            f"camera's frames are {s.camera.width} x {s.camera.height}"
+        )
     bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if bgr is None:
         raise PerceptionError(f"{where}: not an image OpenCV can read")

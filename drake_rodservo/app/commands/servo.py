@@ -279,8 +279,10 @@ def _check_rig_scenario(s) -> None:
 
     h = s.hardware
     if s.estimator.kind == "oracle":
-        raise OutputError("--hardware: estimator.kind oracle needs the simulated rod's true "
-                          "Jacobian; a rig has none: choose ukf, lkf, rls, broyden or window")
+        raise OutputError(
+            "--hardware: estimator.kind oracle needs the simulated rod's true "
+            "Jacobian; a rig has none: choose ukf, lkf, rls, broyden or window"
+        )
     x0, x1, y0, y1 = h.workspace
     x, y = s.robot.start[:2]
     if not (x0 <= x <= x1 and y0 <= y <= y1):
