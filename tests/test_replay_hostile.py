@@ -130,3 +130,53 @@ def test_replay_refuses_a_users_file_as_out_before_the_replay(run, tmp_path, cap
     assert main(["replay", str(run), "--out", str(mine)]) == 2
     assert "not an output of rodservo" in capsys.readouterr().err
     assert mine.read_text() == '{"mine": true}'
+
+
+def test_a_new_run_in_a_used_folder_clears_the_earlier_runs_files_and_says_which(
+    recorded, tmp_path, capsys
+):
+    """One run, one folder: a run without --save-frames into the folder of one with them
+    removes the earlier frames (the manifest listed them); a replay then finds no frames
+    of this run instead of comparing the earlier run's."""
+    import json
+
+    from drake_rodservo.io.outputs import RUN_MARKER
+
+    folder = tmp_path / "run"
+    shutil.copytree(recorded, folder)
+    manifest = json.loads((folder / RUN_MARKER).read_text())
+    assert manifest["complete"] and "metrics.json" in manifest["files"]
+    assert any(name.startswith("frames/") for name in manifest["files"])
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(SCENARIO)
+    capsys.readouterr()
+    assert main(["run", str(scenario), "--out", str(folder)]) == 0
+    assert "files of the earlier run there" in capsys.readouterr().err
+    assert not list((folder / "frames").glob("*.png"))
+    again = json.loads((folder / RUN_MARKER).read_text())
+    assert again["run_id"] != manifest["run_id"] and again["complete"]
+    assert not any(name.startswith("frames/") for name in again["files"])
+    with pytest.raises(ReplayError, match="no camera.mkv nor frames"):
+        replay(folder)
+
+
+def test_an_interrupted_runs_manifest_says_so_and_its_files_go_with_the_next_run(tmp_path):
+    """The manifest of an interrupted run lists what it wrote; the next run into the folder
+    clears those and keeps a file of the user's (never listed) and the sweep's cache."""
+    import json
+
+    from drake_rodservo.io.outputs import RUN_MARKER, finish_run_folders, prepare_run_folder
+
+    folder = prepare_run_folder(tmp_path / "out")
+    (folder / "summary.json").write_text("{}")
+    (folder / "cache").mkdir()
+    (folder / "cache" / "abc.json").write_text("{}")
+    finish_run_folders(interrupted=True)
+    manifest = json.loads((folder / RUN_MARKER).read_text())
+    assert manifest["interrupted"] and not manifest["complete"]
+    assert manifest["files"] == ["summary.json"]  # the cache is kept on purpose
+    (folder / "mine.txt").write_text("my notes")
+    prepare_run_folder(folder, force=True)
+    finish_run_folders()
+    assert not (folder / "summary.json").exists()
+    assert (folder / "mine.txt").read_text() == "my notes" and (folder / "cache/abc.json").exists()

@@ -44,7 +44,8 @@ def test_a_bad_target_image_is_named(tmp_path, scenario):
     with pytest.raises(PerceptionError, match="target.png: no such file"):
         target_from_image(scenario, tmp_path / "target.png")
     small = _save(tmp_path / "small.png", np.zeros((240, 320, 3), np.uint8))
-    with pytest.raises(PerceptionError, match=r"320 x 240 px, the camera's frames are 640 x 480"):
+    header = r"320 x 240 px .its header., the camera.s frames are 640 x 480"
+    with pytest.raises(PerceptionError, match=header):
         target_from_image(scenario, small)
     empty = _save(tmp_path / "empty.png", np.full((480, 640, 3), 200, np.uint8))
     with pytest.raises(PerceptionError, match="empty.png: holds no usable rod"):

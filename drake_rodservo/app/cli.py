@@ -14,7 +14,7 @@ import sys
 from drake_rodservo.app.commands import perception, servo, sweeps
 from drake_rodservo.app.commands.common import EXIT_BAD_INPUT
 from drake_rodservo.config.scenario import ScenarioError
-from drake_rodservo.io.outputs import OutputError
+from drake_rodservo.io.outputs import OutputError, finish_run_folders
 
 
 class _Defaults(argparse.ArgumentDefaultsHelpFormatter):
@@ -64,16 +64,20 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     prefix = f"rodservo {args.command}"
+    interrupted = False
     try:
         with signals.handled_signals(prefix):
             return args.func(args)
     except KeyboardInterrupt as e:
+        interrupted = True
         print(f"{prefix}: interrupted ({signals.describe(e)})", file=sys.stderr)
         return signals.exit_code(e)
     except _bad_input_errors() as e:
         kind = {"ScenarioError": "bad scenario: ", "UnreachableGripError": "unreachable: "}
         print(f"{prefix}: {kind.get(type(e).__name__, '')}{e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    finally:  # each results folder's manifest: the files its run wrote, whether it ended
+        finish_run_folders(interrupted)
 
 
 if __name__ == "__main__":

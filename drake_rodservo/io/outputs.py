@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import fcntl
 import os
+import sys
+import time
+import uuid
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -73,6 +76,9 @@ def written_by_rodservo(path: Path) -> bool:
                 data = json.loads(first + f.read())
     except (OSError, ValueError):
         return False
+    listed = manifest_files(path.parent)  # a file of a results folder: as its manifest says
+    if listed is not None and path.name in listed:
+        return True
     return isinstance(data, dict) and any(k in data for k in OUR_JSON_KEYS)
 
 
@@ -140,10 +146,104 @@ def prepare_run_folder(path: Path, flag: str = "--out", force: bool = False, inp
     try:
         path.mkdir(parents=True, exist_ok=True)
         lock_folder(path, flag)
-        write_text(path / RUN_MARKER, "results of rodservo; safe to overwrite by rodservo\n")
+        cleared = _clear_earlier_run(path)
+        if cleared:
+            shown = ", ".join(cleared[:6]) + (" ..." if len(cleared) > 6 else "")
+            print(f"{flag} {path}: cleared {len(cleared)} files of the earlier run there "
+                  f"({shown})", file=sys.stderr)  # fmt: skip
+        _write_manifest(path, {"tool": "rodservo", "run_id": uuid.uuid4().hex[:12],
+                               "command": " ".join(sys.argv[1:])[:500], "started": time.time(),
+                               "complete": False, "files": []})  # fmt: skip
+        _prepared.append(path)
     except OSError as e:
         raise OutputError(f"{flag} {path}: cannot write there: {e.strerror}") from e
     return path
+
+
+# -- One run, one folder: the manifest ---------------------------------------------------
+# RUN_MARKER holds a JSON manifest: the run's id, its command, when it started, whether it
+# completed (or was interrupted) and the files it wrote there (but its cache/, which the
+# next run of the same sweep resumes from). A new run into the folder first removes the
+# files the manifest lists (of an unfinished run without a list: those written since it
+# started), so that no file of the earlier run lies beside the new one's.
+KEPT_DIRS = ("cache",)  # a sweep's cache is kept on purpose (its keys hold the code's version)
+_prepared: list[Path] = []  # run folders this process prepared, finished by the CLI
+
+
+def read_manifest(folder: Path) -> dict | None:
+    """The manifest of a results folder, None where there is none (or an older marker)."""
+    import json
+
+    try:
+        data = json.loads((Path(folder) / RUN_MARKER).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and data.get("tool") == "rodservo" else None
+
+
+def _write_manifest(folder: Path, manifest: dict) -> None:
+    import json
+
+    write_text(folder / RUN_MARKER, json.dumps(manifest, indent=1) + "\n")
+
+
+def _run_files(folder: Path, since: float) -> list[str]:
+    """The files under folder written since `since` (relative names), but the marker, the
+    lock and the kept folders."""
+    names = []
+    for path in sorted(folder.rglob("*")):
+        rel = path.relative_to(folder)
+        if (not path.is_file() or any(part in KEPT_DIRS for part in rel.parts[:-1])
+                or rel.name in (RUN_MARKER, LOCK_NAME)):  # fmt: skip
+            continue
+        try:
+            if path.stat().st_mtime >= since:
+                names.append(rel.as_posix())
+        except OSError:
+            continue
+    return names
+
+
+def _clear_earlier_run(folder: Path) -> list[str]:
+    """Remove the files of the run the folder's manifest describes; their names."""
+    manifest = read_manifest(folder)
+    if manifest is None:
+        return []
+    listed = manifest.get("files") or (
+        _run_files(folder, float(manifest.get("started", 0.0))) if not manifest.get("complete")
+        else [])  # fmt: skip
+    cleared = []
+    for name in listed:
+        path = folder / name
+        parts = Path(name).parts
+        if ".." in parts or Path(name).is_absolute() or any(p in KEPT_DIRS for p in parts[:-1]):
+            continue
+        if path.is_file():
+            path.unlink()
+            cleared.append(name)
+    return cleared
+
+
+def finish_run_folders(interrupted: bool = False) -> None:
+    """Record in each run folder this process prepared the files its run wrote, and
+    whether the run completed or was interrupted (the CLI calls it on every way out)."""
+    while _prepared:
+        folder = _prepared.pop()
+        manifest = read_manifest(folder)
+        if manifest is None:
+            continue
+        manifest["files"] = _run_files(folder, float(manifest["started"]))
+        manifest["complete"], manifest["interrupted"] = not interrupted, interrupted
+        try:
+            _write_manifest(folder, manifest)
+        except OSError:
+            pass
+
+
+def manifest_files(folder: Path) -> set[str] | None:
+    """The files a folder's manifest says its last run wrote (None: no manifest)."""
+    manifest = read_manifest(folder)
+    return None if manifest is None else set(manifest.get("files") or [])
 
 
 def _inside(file: Path, folder: Path) -> bool:

@@ -20,6 +20,7 @@ from drake_rodservo.config.build import camera_period, feature_basis, load_scena
 from drake_rodservo.core.perception import PerceptionError
 from drake_rodservo.hw.recording import frames
 from drake_rodservo.hw.replay import build_replay_station
+from drake_rodservo.io.outputs import manifest_files
 from drake_rodservo.run.frames import SystemsFactory, frame_history
 from drake_rodservo.run.history import History
 from drake_rodservo.servo.loop import ServoSystems, build_closed_loop
@@ -30,8 +31,13 @@ class ReplayError(ValueError):
 
 
 def _frames(run_dir: Path) -> list:
+    """The run's frames: its camera.mkv or frames/, those its folder's manifest lists as
+    this run's (a file of an earlier run in the folder is never taken for this run's)."""
+    listed = manifest_files(run_dir)
     for source in (run_dir / "camera.mkv", run_dir / "frames"):
-        if source.exists():
+        ours = listed is None or source.name in listed or any(
+            name.startswith(f"{source.name}/") for name in listed)  # fmt: skip
+        if source.exists() and ours:
             try:
                 return [rgb for _, rgb in frames(source)]
             except PerceptionError as e:
