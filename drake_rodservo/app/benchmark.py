@@ -679,3 +679,90 @@ def comparison_table(data: dict) -> str:
         "Steps / reference: the median ratio on the tasks both reached, Wilcoxon signed-rank p.",
     ]
     return "\n".join(lines) + "\n"
+
+
+def kinematic_floor_s(task: dict, v_max: float, v_max_yaw: float) -> float:
+    """A task's straight-line time at the bound (s): the longest coordinate's move over its
+    per-coordinate velocity bound (x, y at v_max; the yaw at v_max_yaw where it is
+    servoed), the time no servo can beat."""
+    (x0, y0, yaw0), (x1, y1, yaw1) = task["start"], task["target"]
+    floor = max(abs(x1 - x0), abs(y1 - y0)) / v_max
+    cls = CLASSES[task["class"]]
+    if cls["yaw_deg"][1] > 0 and cls.get("servo_yaw", True):
+        floor = max(floor, math.radians(abs(yaw1 - yaw0)) / v_max_yaw)
+    return floor
+
+
+def speed_sweep(base: Scenario, kinds: list[str], speeds: list[float], classes: list[str],
+                count: int, seed: int, out: Path, workers: int | None = None,
+                dask: str | None = None) -> dict:  # fmt: skip
+    """The same seeded tasks at several velocity bounds (controller.v_max, m/s; the yaw
+    bound scaled with it) for each estimator, each benchmarked into out/vSPEED/KIND/; per
+    cell (speed, estimator, class) the tasks held for a camera second (the field's rule),
+    the time to the tolerance and its ratio to the task's kinematic floor (its straight
+    line at the bound), the final error and J's error against the true Jacobian; written
+    as speeds.json, speeds.md and speeds.png."""
+    from drake_rodservo.app import plots
+
+    cells = []
+    for v in speeds:
+        for kind in kinds:
+            s = copy.deepcopy(base)
+            s.estimator.kind = kind
+            s.controller.v_max = float(v)
+            s.controller.v_max_yaw = base.controller.v_max_yaw * float(v) / base.controller.v_max
+            folder = out / f"v{v:g}" / kind
+            benchmark(validate(s), classes, count, seed, folder, workers, dask)
+            rows = json.loads((folder / "tasks.json").read_text())
+            for cls in classes:
+                posed = [r for r in rows if r["class"] == cls and not r.get("void")]
+                ratios = [r["time_to_threshold_s"] / kinematic_floor_s(
+                    r, s.controller.v_max, s.controller.v_max_yaw) for r in posed
+                    if r.get("time_to_threshold_s") is not None]  # fmt: skip
+                times = [r.get("time_to_threshold_s") for r in posed]
+                cells.append({
+                    "v_max": float(v), "estimator": kind, "class": cls, "tasks": len(posed),
+                    "held_1s": sum(bool(r.get("held_1s")) for r in posed),
+                    "converged": sum(bool(r.get("converged")) for r in posed),
+                    "median_time_to_tol_s": _median(times), "time_to_tol_iqr_s": _iqr(times),
+                    "median_floor_ratio": _median(ratios), "floor_ratio_iqr": _iqr(ratios),
+                    "median_final_px": _median([r.get("final_error_px") for r in posed]),
+                    "median_jacobian_error": _median(
+                        [r.get("jacobian_error_median") for r in posed]),
+                    "ends": dict(Counter(r["end_reason"] for r in posed)),
+                })  # fmt: skip
+    data = {"seed": seed, "tasks": count, "speeds": [float(v) for v in speeds],
+            "estimators": kinds, "classes": classes, "cells": cells}  # fmt: skip
+    write_text(out / "speeds.json", json.dumps(data, indent=2))
+    write_text(out / "speeds.md", speed_table(data))
+    plots.plot_speed_sweep(data, out / "speeds.png")
+    return data
+
+
+def speed_table(data: dict) -> str:
+    """The speed sweep as a Markdown table, a row per speed, estimator and class."""
+
+    def fmt(v, spec=".2f"):
+        return "-" if v is None else format(v, spec)
+
+    def spread(iqr, spec=".2f"):
+        return "" if iqr is None else f" ({format(iqr[0], spec)}-{format(iqr[1], spec)})"
+
+    lines = [f"The same tasks at each velocity bound (seed {data['seed']}, {data['tasks']} per "
+             "class)", "",
+             "| v_max m/s | estimator | class | held 1 s | converged | median s to tol (IQR) "
+             "| time / kinematic floor (IQR) | median final px | median J error | ends |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for c in data["cells"]:
+        ends = ", ".join(f"{k} {n}" for k, n in sorted(c["ends"].items()))
+        lines.append(
+            f"| {c['v_max']:g} | {c['estimator']} | {c['class']} | {c['held_1s']}/{c['tasks']} "
+            f"| {c['converged']}/{c['tasks']} | {fmt(c['median_time_to_tol_s'])}"
+            f"{spread(c['time_to_tol_iqr_s'])} | {fmt(c['median_floor_ratio'])}"
+            f"{spread(c['floor_ratio_iqr'])} | {fmt(c['median_final_px'])} | "
+            f"{fmt(c['median_jacobian_error'])} | {ends} |")  # fmt: skip
+    lines += ["", "Held 1 s: below controller.tolerance_px for a camera second (the field's "
+              "success rule). Kinematic floor: the task's straight-line time at the bound (the "
+              "longest coordinate's move over its velocity bound); a ratio of 1 is a servo at "
+              "its floor. J error: against the simulated rod's true Jacobian."]  # fmt: skip
+    return "\n".join(lines) + "\n"

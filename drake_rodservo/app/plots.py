@@ -550,3 +550,34 @@ def plot_estimator_comparison(data: dict, path) -> Path:
     ax2.set_title("median and IQR (tasks that reached it)", fontsize=9)
     ax1.legend(fontsize=8, ncol=min(len(kinds), 3))
     return _save(fig, path)
+
+
+def plot_speed_sweep(data: dict, path) -> Path:
+    """Success (held 1 s) and the time to the tolerance over its kinematic floor, against
+    the velocity bound, one line per estimator (the classes pooled)."""
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    for kind in data["estimators"]:
+        cells = [c for c in data["cells"] if c["estimator"] == kind]
+        speeds = data["speeds"]
+        share = [
+            sum(c["held_1s"] for c in cells if c["v_max"] == v)
+            / max(sum(c["tasks"] for c in cells if c["v_max"] == v), 1)
+            for v in speeds
+        ]
+        ratio = [np.nanmedian([np.nan if c["median_floor_ratio"] is None
+                               else c["median_floor_ratio"] for c in cells if c["v_max"] == v])
+                 for v in speeds]  # fmt: skip
+        ax1.plot(speeds, share, "o-", label=kind)
+        ax2.plot(speeds, ratio, "o-", label=kind)
+    for ax in (ax1, ax2):
+        ax.set_xscale("log")
+        ax.set_xlabel("velocity bound v_max (m/s)")
+        ax.grid(alpha=0.3)
+    ax1.set_ylabel("held 1 s (share of tasks)")
+    ax1.set_ylim(0, 1.05)
+    ax2.axhline(1.0, color="k", lw=0.8, ls="--")
+    ax2.set_ylabel("time to tolerance / kinematic floor")
+    ax1.set_title(f"seed {data['seed']}, {data['tasks']} tasks per class", fontsize=9)
+    ax2.set_title("median over classes (tasks that reached it)", fontsize=9)
+    ax1.legend(fontsize=8)
+    return _save(fig, path)

@@ -33,7 +33,15 @@ EXPERIMENTS = ("features", "circle", "tasks", "faults", "gains")
 
 def cmd_benchmark(args) -> int:
     """Seeded random reachable tasks per class, in parallel; summary.json, table, plots."""
-    from drake_rodservo.app.benchmark import benchmark, compare, comparison_table, table, twin
+    from drake_rodservo.app.benchmark import (
+        benchmark,
+        compare,
+        comparison_table,
+        speed_sweep,
+        speed_table,
+        table,
+        twin,
+    )
     from drake_rodservo.app.executor import check_dask
 
     check_dask(args.dask)
@@ -41,6 +49,15 @@ def cmd_benchmark(args) -> int:
     unique(args.classes, "--class")
     kinds = unique(args.estimator or [s.estimator.kind], "--estimator")
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
+    if args.speeds:
+        if args.twin or args.atlas:
+            raise OutputError("--speeds: without --twin or --atlas (one sweep at a time)")
+        data = speed_sweep(s, kinds, unique(args.speeds, "--speeds"), args.classes,
+                           args.tasks, args.seed, out, args.workers, args.dask)  # fmt: skip
+        print(speed_table(data))
+        print(f"results in {out}/ (speeds.md, speeds.json, speeds.png; each cell's benchmark "
+              f"in {out}/vSPEED/KIND/)")  # fmt: skip
+        return 0
     if args.twin:
         if len(kinds) > 1:
             raise OutputError("--twin: one --estimator at a time (the ideal and the twin)")
@@ -212,6 +229,11 @@ def register(sub) -> None:
                     help="also run the rig's latency twin (frames 1-3 periods old, the arm "
                     "lagging 0.1 s at 125 Hz: the twin section) on the same tasks, side by "
                     "side with the ideal simulation")  # fmt: skip
+    bm.add_argument("--speeds", nargs="+", type=number("positive", 1e-4, 0.2), default=None,
+                    metavar="V_MAX",
+                    help="a speed sweep: the same tasks at each controller.v_max (m/s; the "
+                    "yaw bound scaled with it) for each --estimator (speeds.md, speeds.png: "
+                    "success and time over the kinematic floor against speed)")  # fmt: skip
     bm.add_argument("--tasks", type=whole(1, MAX_TASKS), default=30,
                     help=f"tasks per class (at most {MAX_TASKS})")  # fmt: skip
     bm.add_argument(

@@ -1,0 +1,32 @@
+"""The speed sweep: the same tasks at several velocity bounds, against each task's floor."""
+
+import json
+
+import pytest
+
+from drake_rodservo.app.benchmark import kinematic_floor_s, speed_sweep
+from drake_rodservo.config.build import load_scenario
+
+
+def test_the_kinematic_floor_is_the_longest_coordinate_over_its_bound():
+    task = {"class": "small", "start": [0.50, 0.06, 90.0], "target": [0.46, 0.09, 90.0]}
+    assert kinematic_floor_s(task, 0.01, 0.1) == pytest.approx(0.04 / 0.01)
+    turning = {"class": "yaw", "start": [0.50, 0.06, 90.0], "target": [0.49, 0.06, 120.0]}
+    assert kinematic_floor_s(turning, 0.01, 0.1) == pytest.approx(0.5236 / 0.1, rel=1e-3)
+    fixed = {"class": "unreachable", "start": [0.50, 0.06, 90.0], "target": [0.49, 0.06, 120.0]}
+    assert kinematic_floor_s(fixed, 0.01, 0.1) == pytest.approx(1.0)  # its yaw is not servoed
+
+
+def test_a_sweep_runs_the_same_task_at_each_speed_and_measures_it_against_its_floor(tmp_path):
+    data = speed_sweep(load_scenario(), ["ukf"], [0.01, 0.03], ["small"], 1, 21, tmp_path,
+                       workers=1)  # fmt: skip
+    slow, fast = data["cells"]
+    assert (slow["v_max"], fast["v_max"]) == (0.01, 0.03)
+    tasks = [json.loads((tmp_path / f"v{v:g}" / "ukf" / "tasks.json").read_text())[0]
+             for v in (0.01, 0.03)]  # fmt: skip
+    assert tasks[0]["start"] == tasks[1]["start"] and tasks[0]["target"] == tasks[1]["target"]
+    for cell in (slow, fast):
+        assert cell["tasks"] == 1 and cell["median_floor_ratio"] > 0.5  # none beats its floor
+    assert fast["median_time_to_tol_s"] < slow["median_time_to_tol_s"]  # a faster bound
+    assert "| 0.03 | ukf | small |" in (tmp_path / "speeds.md").read_text()
+    assert (tmp_path / "speeds.png").stat().st_size > 1000
