@@ -500,3 +500,54 @@ def test_what_the_scenario_alone_decides_is_refused_before_any_device(tmp_path, 
     assert main(["run", str(scenario), "--hardware", "--yes", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert words in err and "no_camera" not in err and "refused the connection" not in err
+
+
+class _FlakyCapture:
+    """A VideoCapture stand-in for a device: frames of a size, every third read failing."""
+
+    def __init__(self, w=640, h=480):
+        self.frame, self.reads = np.full((h, w, 3), 90, np.uint8), 0
+        self.settings = {}
+
+    def isOpened(self):  # noqa: N802 (OpenCV's name)
+        return True
+
+    def set(self, prop, value):
+        self.settings[prop] = value
+        return True
+
+    def get(self, prop):
+        return 0.0
+
+    def read(self):
+        self.reads += 1
+        time.sleep(0.005)
+        return (False, None) if self.reads % 3 == 0 else (True, self.frame.copy())
+
+    def release(self):
+        pass
+
+
+def test_a_devices_failed_reads_are_counted_not_fatal_and_a_frame_is_not_served_twice():
+    import cv2
+
+    from drake_rodservo.hw.camera import VideoCamera
+
+    capture = _FlakyCapture()
+    camera = VideoCamera("0", 640, 480, timeout_s=1.0, fps=30.0, settle_s=0.05,
+                         capture=capture, device=True)  # fmt: skip
+    try:
+        time.sleep(0.3)
+        assert camera.fault == "none" and camera.read_failures >= 10  # it read on
+        assert camera.exposure_locked and capture.settings[cv2.CAP_PROP_AUTO_EXPOSURE] == 1
+        context = camera.CreateDefaultContext()
+        port = camera.GetOutputPort("color_image")
+        for k in range(5):  # each period's image a new frame: 200 frames/s here
+            context.SetTime(k / 30.0)
+            port.Eval(context)
+        assert camera.repeated_frames == 0
+        assert 0 <= camera.GetOutputPort("frame_age").Eval(context)[0] < 0.1
+        report = camera.report()
+        assert report["read_failures"] >= 10 and report["measured_fps_first_second"] > 50
+    finally:
+        camera.stop()

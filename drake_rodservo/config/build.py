@@ -140,6 +140,7 @@ RANGES = {
     "hardware.start_tolerance_deg": (0.01, 30.0),
     "hardware.stale_command_s": (0.01, 10.0),
     "hardware.camera_timeout_s": (0.05, 60.0),
+    "hardware.camera_settle_s": (0.0, 60.0),
 }
 RANGES.update(
     {  # each estimator kind's own settings: their ranges are its class's

@@ -522,6 +522,11 @@ class HardwareConfig:
     robot.start's yaw)."""
     stale_command_s: float = 0.5
     """No new command for this long: the streaming stops the arm (a watchdog)."""
+    camera_settle_s: float = 1.0
+    """A camera device's auto exposure and white balance are locked this long after it
+    opened (the colour thresholds were learned under fixed light)."""
+    camera_lock_exposure: bool = True
+    """Lock them (false: leave the device's automatic control on)."""
     camera_timeout_s: float = 2.0
     """No new frame for this long: the run ends (lost camera)."""
 

@@ -77,12 +77,18 @@ class HardwareStation(Station):
             self.camera.stop()
 
 
+def open_camera(s: Scenario) -> VideoCamera:
+    """The rig's camera of scenario s (its first frame read)."""
+    h = s.hardware
+    return VideoCamera(h.camera, s.camera.width, s.camera.height, h.camera_timeout_s,
+                       s.camera.rate_hz, h.camera_settle_s, h.camera_lock_exposure)  # fmt: skip
+
+
 def build_hardware_station(s: Scenario, control, receive, realtime: float = 1.0,
                            camera: VideoCamera | None = None) -> HardwareStation:  # fmt: skip
     builder = DiagramBuilder()
     if camera is None:
-        camera = VideoCamera(s.hardware.camera, s.camera.width, s.camera.height,
-                             s.hardware.camera_timeout_s)  # fmt: skip
+        camera = open_camera(s)
     try:
         driver = URDriver(control, receive, driver_params(s))
     except BaseException:
@@ -92,6 +98,7 @@ def build_hardware_station(s: Scenario, control, receive, realtime: float = 1.0,
     builder.AddSystem(driver)
     builder.ExportInput(driver.command_port, "command")
     builder.ExportOutput(camera.GetOutputPort("color_image"), "color_image")
+    builder.ExportOutput(camera.GetOutputPort("frame_age"), "frame_age")
     for name in ("command_clipped", "gripper_pose", "status"):
         builder.ExportOutput(driver.GetOutputPort(name), name)
     diagram = builder.Build()

@@ -72,6 +72,7 @@ def run_hardware(s: Scenario, target, station, on_step=None, on_frame=None,
         "commands_sent": station.driver.commands_sent,
         "stop_errors": station.driver.stop_errors,  # stop calls that failed (the link gone)
         "camera_frames": station.camera.frames,
+        "camera": station.camera.report(),  # delivered size, FOURCC, rate; failures, repeats
         "achieved_realtime_rate": m["sim_time_s"] / m["wall_time_s"]
         if m["wall_time_s"] > 0 else None,
     }  # fmt: skip

@@ -300,8 +300,8 @@ def _run_on_the_rig(s, args) -> int:
     """`rodservo run --hardware`: the same Diagram on a UR arm and a camera (run.hardware)."""
     from drake_rodservo.app.report import save_result
     from drake_rodservo.app.video import VideoSink
-    from drake_rodservo.hw.camera import VideoCamera
     from drake_rodservo.hw.link import check_robot
+    from drake_rodservo.hw.station import open_camera
     from drake_rodservo.run.hardware import run_hardware
     from drake_rodservo.run.station import make_station
     from drake_rodservo.run.target import target_from_image
@@ -338,7 +338,7 @@ def _run_on_the_rig(s, args) -> int:
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
     # the camera first (a missing one must not start and stop the robot's program), then
     # the robot's ports checked with a timeout (ur_rtde has none), then ur_rtde
-    camera = VideoCamera(h.camera, s.camera.width, s.camera.height, h.camera_timeout_s)
+    camera = open_camera(s)
     try:
         check_robot(h.robot_host)
         control = _connect(control_module.RTDEControlInterface, h.robot_host, h.rate_hz)
