@@ -259,13 +259,13 @@ class _Rig:
 
         _Rig.count += 1
         self.host = f"127.0.44.{_Rig.count}"
-        self.emulator = EmulatorProcess(self.host, start_pose=START_POSE, **settings)
+        self.emulator = EmulatorProcess(self.host, **{"start_pose": START_POSE, **settings})
 
     def calls(self) -> list:
         """The commands the robot's script processed, as (time, name, [args]) like the
         fake's log: servoL's pose its first argument."""
         state = self.emulator.state()
-        return [(state["t0"] + t, NAMES.get(c, str(c)), [v[:6]]) for t, c, v in
+        return [(state["t0"] + t, NAMES.get(c, str(c)), [v[:6], v[6:]]) for t, c, v in
                 state["commands"]]  # fmt: skip
 
 
@@ -551,3 +551,30 @@ def test_a_devices_failed_reads_are_counted_not_fatal_and_a_frame_is_not_served_
         assert report["read_failures"] >= 10 and report["measured_fps_first_second"] > 50
     finally:
         camera.stop()
+
+
+@pytest.mark.slow
+def test_an_arm_150_mm_high_is_refused_or_approached_slowly_never_plunged(rig_files, rig):
+    """150 mm above the start and turned: without --approach the run is refused before any
+    motion; with it (and --yes) one straight moveL at approach_speed_m_s brings the TCP
+    there, then the servo runs."""
+    high = [0.5, 0.06, 0.35, math.pi, 0.0, 0.3]
+    r = rig(start_pose=high)
+    refused = _start(rig_files, _rig_scenario(rig_files, 30, host=r.host), rig_files / "a.j")
+    _, err = refused.communicate(timeout=60)
+    assert refused.returncode == 2 and "150.0 mm from robot.start" in err, err[-2000:]
+    assert not [c for c in r.calls() if c[1] in ("servoL", "speedL")]  # nothing moved
+    approached = subprocess.Popen(
+        [sys.executable, "-m", "drake_rodservo.app.cli", "run",
+         str(_rig_scenario(rig_files, 30, host=r.host)), "--hardware", "--yes", "--approach",
+         "--out", str(rig_files / "out_approach"), "--force"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    _, err = approached.communicate(timeout=120)
+    assert approached.returncode == 0, err[-3000:]
+    assert "--approach: the TCP stands 150 mm" in err and "--approach: moved 150 mm" in err
+    names = [c[1] for c in r.calls()]
+    first_servo = names.index("servoL")
+    assert "3" in names[:first_servo]  # the moveL (command 3) came before any servoL
+    move = r.calls()[names.index("3")]
+    assert move[2][0][:3] == pytest.approx([0.5, 0.06, 0.2])  # to the start, straight
+    assert move[2][1][0] == pytest.approx(0.02)  # at hardware.approach_speed_m_s

@@ -50,6 +50,7 @@ VECTOR6 = {"target_q", "target_qd", "target_qdd", "target_current", "target_mome
 REALTIME = {9, 10, 11, 24, 6, 25, 26, 27, 38, 58}  # the script's real-time commands
 PLAYING, STOPPED = 2, 1
 SERVOL, SPEEDL, SPEED_STOP, SERVO_STOP, STOP_SCRIPT, SET_WATCHDOG = 24, 10, 15, 16, 255, 35
+MOVEL = 3
 
 
 def rtde_type(name: str) -> str:
@@ -181,6 +182,14 @@ class UREmulator:
                     self.pose += alpha * (self.target - self.pose)
                 elif self.mode == "speed" and self._timestamp() < self.velocity_until:
                     self.pose += self.velocity * dt
+                elif self.mode == "move":  # moveL: a straight line at its speed, then done
+                    gap = self.move_goal - self.pose
+                    reach = self.move_speed * dt
+                    distance = float(np.linalg.norm(gap[:3]))
+                    if distance <= reach:
+                        self.pose, self.mode, self.script_state = self.move_goal.copy(), "idle", 2
+                    else:
+                        self.pose += gap * (reach / distance)
                 self._script_step()
             time.sleep(dt)
 
@@ -205,7 +214,7 @@ class UREmulator:
             if cmd == STOP_SCRIPT:
                 self.runtime_state, self.script_state = STOPPED, 0
                 self.mode = "idle"
-            else:
+            elif cmd != MOVEL:  # a moveL is done when it arrives (the tick says so)
                 self.script_state = 2
 
     def _process(self, cmd: int):
@@ -220,6 +229,9 @@ class UREmulator:
             self.velocity_until = self._timestamp() + max(d[7], 1.0 / self.rate_hz)
         elif cmd in (SERVO_STOP, SPEED_STOP):
             self.mode, self.velocity[:] = "idle", 0.0
+        elif cmd == MOVEL:
+            self.mode, self.move_goal = "move", np.array(d[:6])
+            self.move_speed = max(d[6], 1e-4)
         elif cmd == SET_WATCHDOG:  # the script's watchdog: no package for 1 / min_hz stops it
             self.watchdog_s = 1.0 / max(d[0], 1e-3)
 

@@ -138,6 +138,7 @@ RANGES = {
     "hardware.max_speed_m_s": (1e-3, 0.5),
     "hardware.start_tolerance_m": (1e-4, 0.1),
     "hardware.start_tolerance_deg": (0.01, 30.0),
+    "hardware.approach_speed_m_s": (1e-3, 0.1),
     "hardware.stale_command_s": (0.01, 10.0),
     "hardware.camera_timeout_s": (0.05, 60.0),
     "hardware.camera_settle_s": (0.0, 60.0),

@@ -517,6 +517,9 @@ class HardwareConfig:
     start_tolerance_m: float = 0.005
     """The TCP must stand within this of robot.start's position in all three coordinates
     (x, y, and z at tool_height) to begin: the run is refused otherwise, no motion made."""
+    approach_speed_m_s: float = 0.02
+    """`run --hardware --approach`: the TCP speed (m/s) of the straight moveL that brings
+    an arm standing elsewhere to robot.start before the servo (after a confirmation)."""
     start_tolerance_deg: float = 2.0
     """... and its orientation within this angle of the start's (tool_rotation turned by
     robot.start's yaw)."""

@@ -63,6 +63,22 @@ def speed_toward(p: URDriverParams, pose, target) -> list[float]:
     return [*v.tolist(), *w.tolist()]
 
 
+def approach(control, receive, goal, speed: float, acceleration: float = 0.1) -> dict:
+    """Bring the TCP to the base-frame pose `goal` by one straight moveL at `speed` (m/s),
+    before any servo (ur_rtde's moveL waits until it arrives); what it moved. RigError
+    when the robot refuses it (a stop, the program not running)."""
+    from drake_rodservo.core.rig import RigError
+
+    at = np.asarray(receive.getActualTCPPose(), dtype=float)
+    distance = float(np.linalg.norm(np.asarray(goal[:3]) - at[:3]))
+    turn = float(np.degrees((Rotation.from_rotvec(goal[3:]) * Rotation.from_rotvec(at[3:])
+                             .inv()).magnitude()))  # fmt: skip
+    if not control.moveL(list(map(float, goal)), float(speed), float(acceleration)):
+        raise RigError(f"the approach to robot.start (moveL {distance * 1e3:.0f} mm at "
+                       f"{speed * 1e3:.0f} mm/s) was refused by the robot")  # fmt: skip
+    return {"distance_m": distance, "turn_deg": turn, "speed_m_s": float(speed)}
+
+
 def _timestamp(receive) -> float | None:
     """The robot's own clock (RTDE's timestamp, s), None where the client has none."""
     get = getattr(receive, "getTimestamp", None)

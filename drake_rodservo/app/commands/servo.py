@@ -260,6 +260,38 @@ def _rig_modules():
     return rtde_control, rtde_receive
 
 
+def _approach(s, control, receive, confirmed: bool) -> None:
+    """`--approach`: an arm away from robot.start is brought there by one slow straight
+    moveL, after a confirmation (or --yes); within the start tolerance, nothing moves."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from drake_rodservo.hw.station import rig_frames
+    from drake_rodservo.hw.ur_driver import approach
+
+    h = s.hardware
+    x, y, yaw_deg = s.robot.start
+    goal = np.array(rig_frames(s).to_base(np.array([x, y, np.radians(yaw_deg)])))
+    at = np.asarray(receive.getActualTCPPose(), dtype=float)
+    miss = float(np.linalg.norm(goal[:3] - at[:3]))
+    turn = float(np.degrees((Rotation.from_rotvec(goal[3:]) * Rotation.from_rotvec(at[3:])
+                             .inv()).magnitude()))  # fmt: skip
+    if miss <= h.start_tolerance_m and turn <= h.start_tolerance_deg:
+        return
+    speed = h.approach_speed_m_s
+    print(f"--approach: the TCP stands {miss * 1e3:.0f} mm and {turn:.1f} deg from robot.start; "
+          f"one straight moveL there at {speed * 1e3:.0f} mm/s ({miss / speed:.1f} s); keep "
+          "the path clear", file=sys.stderr)  # fmt: skip
+    if not confirmed:
+        if not sys.stdin.isatty():
+            raise OutputError("--approach: no terminal to confirm on: pass --yes")
+        if input("approach the start? type yes: ").strip() != "yes":
+            raise OutputError("--approach: not confirmed; the arm did not move")
+    moved = approach(control, receive, goal, h.approach_speed_m_s)
+    print(f"--approach: moved {moved['distance_m'] * 1e3:.0f} mm, turned "
+          f"{moved['turn_deg']:.1f} deg", file=sys.stderr)  # fmt: skip
+
+
 def _connect(interface, host: str, *args):
     """An ur_rtde interface; its errors (remote control off, a script that does not start)
     as a RigError that names the robot."""
@@ -347,6 +379,8 @@ def _run_on_the_rig(s, args) -> int:
         raise
     try:
         receive = _connect(receive_module.RTDEReceiveInterface, h.robot_host)
+        if args.approach:  # before the driver: its watchdog would stop a long moveL
+            _approach(s, control, receive, args.yes)
         station = make_station(s, hardware=(control, receive), camera=camera)
     except BaseException:
         camera.stop()
@@ -468,6 +502,10 @@ def register(sub) -> None:
                     "docs/HARDWARE.md")  # fmt: skip
     rn.add_argument("--yes", action="store_true",
                     help="with --hardware: start without asking to confirm")  # fmt: skip
+    rn.add_argument("--approach", action="store_true",
+                    help="with --hardware: bring an arm standing elsewhere to robot.start by "
+                    "one straight moveL at hardware.approach_speed_m_s, after a "
+                    "confirmation (or --yes); without it such a start is refused")  # fmt: skip
     rn.add_argument("--meshcat", action="store_true",
                     help="show the run in Meshcat (localhost); Enter ends")  # fmt: skip
     rn.set_defaults(func=cmd_run)
