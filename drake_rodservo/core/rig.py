@@ -50,6 +50,17 @@ class RigFrames:
         return np.array([xb + c * x - s * y, yb + s * x + c * y, self.start_yaw + turn])
 
 
+def start_offset(frames: RigFrames, start, tcp) -> tuple[np.ndarray, np.ndarray, float]:
+    """(goal, miss, turn): robot.start (x, y, yaw in degrees, as the scenario gives it) as
+    a TCP pose in B, the measured TCP's position offset from it (m, 3) and its turn from
+    it (degrees)."""
+    x, y, yaw_deg = start
+    goal = np.array(frames.to_base(np.array([x, y, math.radians(yaw_deg)])))
+    tcp = np.asarray(tcp, dtype=float)
+    turn = (Rotation.from_rotvec(tcp[3:6]) * Rotation.from_rotvec(goal[3:]).inv()).magnitude()
+    return goal, tcp[:3] - goal[:3], math.degrees(turn)
+
+
 @dataclass(frozen=True)
 class CommandLimits:
     workspace: tuple[float, float, float, float]  # x_min, x_max, y_min, y_max (m, world)

@@ -12,13 +12,10 @@ shape, no oracle), plus the rig's counts.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from drake_rodservo.config.scenario import Scenario
-from drake_rodservo.core.rig import RigError
+from drake_rodservo.core.rig import RigError, start_offset
 from drake_rodservo.run.frames import EmptyRunError, ServoResult, SystemsFactory, run_loop
 from drake_rodservo.servo.loop import ServoSystems, build_closed_loop
 
@@ -30,13 +27,9 @@ def check_start(s: Scenario, station) -> None:
     servo speed (a plunge from above, a turn)."""
     h, driver = s.hardware, station.driver
     at = driver.measured_base_pose()
-    x, y, yaw_deg = s.robot.start
-    goal = np.array(driver.params.frames.to_base(np.array([x, y, math.radians(yaw_deg)])))
     if at.shape != (6,) or not np.all(np.isfinite(at)):
         raise RigError(f"the arm's pose reads {at.tolist()}: not a pose (the robot's data?)")
-    miss = at[:3] - goal[:3]
-    turn = math.degrees((Rotation.from_rotvec(at[3:]) * Rotation.from_rotvec(goal[3:]).inv()
-                         ).magnitude())  # fmt: skip
+    goal, miss, turn = start_offset(driver.params.frames, s.robot.start, at)
     if np.linalg.norm(miss) > h.start_tolerance_m or turn > h.start_tolerance_deg:
         raise RigError(
             f"the TCP stands at {np.round(at[:3], 4).tolist()} m (base frame), "

@@ -264,18 +264,14 @@ def _approach(s, control, receive, confirmed: bool) -> None:
     """`--approach`: an arm away from robot.start is brought there by one slow straight
     moveL, after a confirmation (or --yes); within the start tolerance, nothing moves."""
     import numpy as np
-    from scipy.spatial.transform import Rotation
 
+    from drake_rodservo.core.rig import start_offset
     from drake_rodservo.hw.station import rig_frames
     from drake_rodservo.hw.ur_driver import approach
 
     h = s.hardware
-    x, y, yaw_deg = s.robot.start
-    goal = np.array(rig_frames(s).to_base(np.array([x, y, np.radians(yaw_deg)])))
-    at = np.asarray(receive.getActualTCPPose(), dtype=float)
-    miss = float(np.linalg.norm(goal[:3] - at[:3]))
-    turn = float(np.degrees((Rotation.from_rotvec(goal[3:]) * Rotation.from_rotvec(at[3:])
-                             .inv()).magnitude()))  # fmt: skip
+    goal, offset, turn = start_offset(rig_frames(s), s.robot.start, receive.getActualTCPPose())
+    miss = float(np.linalg.norm(offset))
     if miss <= h.start_tolerance_m and turn <= h.start_tolerance_deg:
         return
     speed = h.approach_speed_m_s
