@@ -3,6 +3,7 @@
 import json
 
 import pytest
+import yaml
 
 from drake_rodservo.app.benchmark import kinematic_floor_s, speed_sweep
 from drake_rodservo.config.build import load_scenario
@@ -30,3 +31,13 @@ def test_a_sweep_runs_the_same_task_at_each_speed_and_measures_it_against_its_fl
     assert fast["median_time_to_tol_s"] < slow["median_time_to_tol_s"]  # a faster bound
     assert "| 0.03 | ukf | small |" in (tmp_path / "speeds.md").read_text()
     assert (tmp_path / "speeds.png").stat().st_size > 1000
+
+
+def test_with_the_twin_each_estimator_is_swept_also_through_the_rigs_latency(tmp_path):
+    data = speed_sweep(load_scenario(), ["ukf"], [0.02], ["small"], 1, 21, tmp_path,
+                       workers=1, twin=True)  # fmt: skip
+    assert data["estimators"] == ["ukf", "ukf twin"]
+    assert [c["estimator"] for c in data["cells"]] == ["ukf", "ukf twin"]
+    for label, lagged in (("ukf", False), ("ukf_twin", True)):
+        scenario = yaml.safe_load((tmp_path / "v0.02" / label / "scenario.yaml").read_text())
+        assert scenario["twin"]["enabled"] is lagged

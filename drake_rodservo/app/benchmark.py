@@ -695,23 +695,26 @@ def kinematic_floor_s(task: dict, v_max: float, v_max_yaw: float) -> float:
 
 def speed_sweep(base: Scenario, kinds: list[str], speeds: list[float], classes: list[str],
                 count: int, seed: int, out: Path, workers: int | None = None,
-                dask: str | None = None) -> dict:  # fmt: skip
+                dask: str | None = None, twin: bool = False) -> dict:  # fmt: skip
     """The same seeded tasks at several velocity bounds (controller.v_max, m/s; the yaw
     bound scaled with it) for each estimator, each benchmarked into out/vSPEED/KIND/; per
     cell (speed, estimator, class) the tasks held for a camera second (the field's rule),
     the time to the tolerance and its ratio to the task's kinematic floor (its straight
     line at the bound), the final error and J's error against the true Jacobian; written
-    as speeds.json, speeds.md and speeds.png."""
+    as speeds.json, speeds.md and speeds.png. With `twin`, each estimator also with the
+    rig's latency twin (sim.twin: old frames, a lagging arm), labelled "KIND twin"."""
     from drake_rodservo.app import plots
 
     cells = []
+    variants = [(kind, lag) for kind in kinds for lag in ((False, True) if twin else (False,))]
+    labels = [f"{kind} twin" if lag else kind for kind, lag in variants]
     for v in speeds:
-        for kind in kinds:
+        for (kind, lag), label in zip(variants, labels, strict=True):
             s = copy.deepcopy(base)
-            s.estimator.kind = kind
+            s.estimator.kind, s.twin.enabled = kind, lag
             s.controller.v_max = float(v)
             s.controller.v_max_yaw = base.controller.v_max_yaw * float(v) / base.controller.v_max
-            folder = out / f"v{v:g}" / kind
+            folder = out / f"v{v:g}" / label.replace(" ", "_")
             benchmark(validate(s), classes, count, seed, folder, workers, dask)
             rows = json.loads((folder / "tasks.json").read_text())
             for cls in classes:
@@ -721,7 +724,7 @@ def speed_sweep(base: Scenario, kinds: list[str], speeds: list[float], classes: 
                     if r.get("time_to_threshold_s") is not None]  # fmt: skip
                 times = [r.get("time_to_threshold_s") for r in posed]
                 cells.append({
-                    "v_max": float(v), "estimator": kind, "class": cls, "tasks": len(posed),
+                    "v_max": float(v), "estimator": label, "class": cls, "tasks": len(posed),
                     "held_1s": sum(bool(r.get("held_1s")) for r in posed),
                     "converged": sum(bool(r.get("converged")) for r in posed),
                     "median_time_to_tol_s": _median(times), "time_to_tol_iqr_s": _iqr(times),
@@ -732,7 +735,7 @@ def speed_sweep(base: Scenario, kinds: list[str], speeds: list[float], classes: 
                     "ends": dict(Counter(r["end_reason"] for r in posed)),
                 })  # fmt: skip
     data = {"seed": seed, "tasks": count, "speeds": [float(v) for v in speeds],
-            "estimators": kinds, "classes": classes, "cells": cells}  # fmt: skip
+            "estimators": labels, "classes": classes, "cells": cells}  # fmt: skip
     write_text(out / "speeds.json", json.dumps(data, indent=2))
     write_text(out / "speeds.md", speed_table(data))
     plots.plot_speed_sweep(data, out / "speeds.png")

@@ -50,10 +50,11 @@ def cmd_benchmark(args) -> int:
     kinds = unique(args.estimator or [s.estimator.kind], "--estimator")
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
     if args.speeds:
-        if args.twin or args.atlas:
-            raise OutputError("--speeds: without --twin or --atlas (one sweep at a time)")
+        if args.atlas:
+            raise OutputError("--speeds: without --atlas (one sweep at a time)")
         data = speed_sweep(s, kinds, unique(args.speeds, "--speeds"), args.classes,
-                           args.tasks, args.seed, out, args.workers, args.dask)  # fmt: skip
+                           args.tasks, args.seed, out, args.workers, args.dask,
+                           twin=args.twin)  # fmt: skip
         print(speed_table(data))
         print(f"results in {out}/ (speeds.md, speeds.json, speeds.png; each cell's benchmark "
               f"in {out}/vSPEED/KIND/)")  # fmt: skip
@@ -233,7 +234,8 @@ def register(sub) -> None:
                     metavar="V_MAX",
                     help="a speed sweep: the same tasks at each controller.v_max (m/s; the "
                     "yaw bound scaled with it) for each --estimator (speeds.md, speeds.png: "
-                    "success and time over the kinematic floor against speed)")  # fmt: skip
+                    "success and time over the kinematic floor against speed); with --twin "
+                    "each also with the rig's latency twin")  # fmt: skip
     bm.add_argument("--tasks", type=whole(1, MAX_TASKS), default=30,
                     help=f"tasks per class (at most {MAX_TASKS})")  # fmt: skip
     bm.add_argument(
