@@ -53,11 +53,16 @@ class RasterShapeError(ValueError):
     """A geometry the raster camera cannot draw; the message names it."""
 
 
+def lit(cos):
+    """The lit share of a diffuse colour for the cosine (a number or an array) between a
+    surface's normal and the direction to the camera: ambient plus diffuse by the cosine (a
+    headlight, as VTK's default light)."""
+    return np.minimum(1.0, AMBIENT + (1.0 - AMBIENT) * np.clip(cos, 0.0, None))
+
+
 def shade(normal_C: np.ndarray, towards_camera_C: np.ndarray) -> float:
-    """The lit share of a face's diffuse colour: ambient plus diffuse by the cosine between
-    its normal and the direction to the camera (a headlight, as VTK's default light)."""
-    cos = float(np.dot(normal_C, towards_camera_C))
-    return min(1.0, AMBIENT + (1.0 - AMBIENT) * max(cos, 0.0))
+    """The lit share of a face's diffuse colour (``lit`` of its normal's cosine)."""
+    return float(lit(float(np.dot(normal_C, towards_camera_C))))
 
 
 class _Shape:
@@ -145,8 +150,9 @@ class RasterCamera(LeafSystem):
         return self.query_port
 
     def parts(self, query) -> list:
-        """(polygon in 1/16 px, RGBA 0-255, label, depth m) of every visible part at the
-        query's poses, farthest first (a shape's parts in their own order)."""
+        """(polygon in 1/16 px, RGBA 0-255, label) of every visible part at the query's
+        poses, the shapes farthest first (the painter's order of their centres' depths; a
+        shape's parts in their own order)."""
         X_CW = self.X_CW.GetAsMatrix34()
         X_WG = np.array([query.GetPoseInWorld(gid).GetAsMatrix34() for gid in self.ids])
         R = X_CW[:, :3] @ X_WG[:, :, :3]  # (n, 3, 3): R_CG
@@ -158,38 +164,36 @@ class RasterCamera(LeafSystem):
             for i, parts in zip(self._cylinders, _cylinders_parts(
                     self._cylinder_size, self._cylinder_rgb, R[self._cylinders],
                     p[self._cylinders], self.K), strict=True):  # fmt: skip
-                shapes[i] = [(*part, self.shapes[i].label, p[i, 2]) for part in parts]
+                shapes[i] = parts
         order = np.argsort(-p[:, 2], kind="stable")
-        return [part for i in order for part in shapes[i]]
+        return [(polygon, color, self.shapes[i].label) for i in order
+                for polygon, color in shapes[i]]  # fmt: skip
 
     def _calc_color(self, context, output):
         image = output.get_mutable_value().mutable_data
         np.copyto(image, self._background)  # a memcpy (filling with one colour is slower)
-        for polygon, color, _, _ in self.parts(self.query_port.Eval(context)):
+        for polygon, color, _ in self.parts(self.query_port.Eval(context)):
             cv2.fillPoly(image, [polygon], color, lineType=LINE, shift=SHIFT)
 
     def _calc_label(self, context, output):
         image = output.get_mutable_value().mutable_data
         image[:] = int(RenderLabel.kEmpty)
-        for polygon, _, label, _ in self.parts(self.query_port.Eval(context)):
+        for polygon, _, label in self.parts(self.query_port.Eval(context)):
             cv2.fillPoly(image, [polygon], label, lineType=cv2.LINE_8, shift=SHIFT)
 
 
-def _inset(size, X_CG: RigidTransform, K) -> tuple[float, float]:
-    """A cylinder's radius and length less INSET_PX at its depth (OpenCV's fill takes in
-    the pixels on a polygon's edge, VTK the pixels whose centres the shape covers)."""
-    radius, length = size
-    inset = INSET_PX * X_CG.translation()[2] / K[0]
-    return max(radius - inset, 0.5 * radius), max(length - 2 * inset, 0.5 * length)
+def _pixels(points_C: np.ndarray, K) -> np.ndarray:
+    """Pixel coordinates (..., 2) of camera-frame points (..., 3) through the pinhole K
+    (fx, fy, cx, cy), on VTK's image (OFFSET)."""
+    fx, fy, cx, cy = K
+    z = points_C[..., 2]
+    return np.stack([fx * points_C[..., 0] / z + cx + OFFSET[0],
+                     fy * points_C[..., 1] / z + cy + OFFSET[1]], axis=-1)  # fmt: skip
 
 
 def _project(points_C: np.ndarray, K) -> np.ndarray | None:
     """Pixel coordinates (n, 2) of camera-frame points (n, 3), None if any is behind."""
-    fx, fy, cx, cy = K
-    z = points_C[:, 2]
-    if np.any(z <= 1e-6):
-        return None
-    return np.c_[fx * points_C[:, 0] / z + cx + OFFSET[0], fy * points_C[:, 1] / z + cy + OFFSET[1]]
+    return None if np.any(points_C[:, 2] <= 1e-6) else _pixels(points_C, K)
 
 
 def _fixed(pixels: np.ndarray) -> np.ndarray:
@@ -198,13 +202,14 @@ def _fixed(pixels: np.ndarray) -> np.ndarray:
     return hull.reshape(-1, 2)
 
 
-def _color(shape: _Shape, lit: float) -> tuple:
-    rgb = np.clip(np.round(255 * lit * shape.rgba[:3]), 0, 255)
+def _color(shape: _Shape, share: float) -> tuple:
+    rgb = np.clip(np.round(255 * share * shape.rgba[:3]), 0, 255)
     return (*rgb.tolist(), 255.0)
 
 
 def _box_parts(shape: _Shape, X_CG: RigidTransform, K) -> list:
-    """A box's visible faces (those turned to the camera), each shaded by its normal."""
+    """A box's visible faces (those turned to the camera), each shaded by its normal:
+    [(polygon, colour), ...]."""
     half = 0.5 * shape.size
     R, p = X_CG.rotation().matrix(), X_CG.translation()
     inset = INSET_PX * p[2] / K[0]  # metres of half a pixel at the box's depth
@@ -223,8 +228,7 @@ def _box_parts(shape: _Shape, X_CG: RigidTransform, K) -> list:
             pixels = _project(np.array(corners), K)
             if pixels is None:
                 continue
-            parts.append((_fixed(pixels), _color(shape, shade(n_C, towards)), shape.label,
-                          float(center[2])))  # fmt: skip
+            parts.append((_fixed(pixels), _color(shape, shade(n_C, towards))))
     return parts
 
 
@@ -238,9 +242,7 @@ def _cylinders_parts(size, rgb, R, p, K) -> list:
     circles) and BANDS - 1 narrower bands along its axis lit as a round surface (the band
     facing the camera brightest), then the end disc turned to the camera where it shows.
     One numpy pass for all (a cylinder at or behind the camera plane: none)."""
-    fx, fy, cx, cy = K
-    z = p[:, 2:3]
-    inset = INSET_PX * z[:, 0] / fx
+    inset = INSET_PX * p[:, 2] / K[0]
     radius = np.maximum(size[:, 0] - inset, 0.5 * size[:, 0])[:, None]
     half = 0.5 * np.maximum(size[:, 1] - 2 * inset, 0.5 * size[:, 1])[:, None]
     axis = R[:, :, 2]
@@ -257,13 +259,12 @@ def _cylinders_parts(size, rgb, R, p, K) -> list:
     facing *= np.sign(np.sum(facing * towards, axis=1, keepdims=True) + 1e-12)
     cos_facing = np.sum(facing * towards, axis=1)  # of the surface turned to the camera
     cap_cos = np.sum(axis * towards, axis=1)  # > 0: the far end's disc faces the camera
-    lit = np.empty((len(p), BANDS + 1))
+    share = np.empty((len(p), BANDS + 1))
     for k in range(BANDS):
         mid = 1.0 - (k + 0.5) / BANDS
-        lit[:, k] = AMBIENT + (1.0 - AMBIENT) * np.clip(np.sqrt(1 - mid * mid) * cos_facing,
-                                                        0.0, None)  # fmt: skip
-    lit[:, BANDS] = AMBIENT + (1.0 - AMBIENT) * np.abs(cap_cos)
-    colors = np.clip(np.round(lit[:, :, None] * rgb[:, None, :]), 0, 255)
+        share[:, k] = lit(np.sqrt(1 - mid * mid) * cos_facing)
+    share[:, BANDS] = lit(np.abs(cap_cos))
+    colors = np.clip(np.round(share[:, :, None] * rgb[:, None, :]), 0, 255)
     # every point to project: the two circles, then the bands' corners
     circles = (ends[:, :, None, :] + ring[:, None, :, :]).reshape(len(p), -1, 3)
     s = (1.0 - np.arange(1, BANDS) / BANDS)[None, :, None, None]  # (1, B - 1, 1, 1)
@@ -276,9 +277,7 @@ def _cylinders_parts(size, rgb, R, p, K) -> list:
     )  # (n, B - 1, 4, 3)
     points = np.concatenate([circles, corners.reshape(len(p), -1, 3)], axis=1)
     zs = points[:, :, 2]
-    uv = np.stack([fx * points[:, :, 0] / zs + cx + OFFSET[0],
-                   fy * points[:, :, 1] / zs + cy + OFFSET[1]], axis=2)  # fmt: skip
-    fixed = np.round(uv * (1 << SHIFT)).astype(np.int32)
+    fixed = np.round(_pixels(points, K) * (1 << SHIFT)).astype(np.int32)
     out = []
     m = 2 * CIRCLE_POINTS
     for i in range(len(p)):
