@@ -44,9 +44,9 @@ SystemsFactory = Callable[[Scenario], ServoSystems]
 by default, or one's own (``lambda s: ServoSystems.from_scenario(s, estimator=...)``)."""
 
 
-SystemsFactory = Callable[[Scenario], ServoSystems]
-"""How a runner makes the servo's systems for a scenario: ``ServoSystems.from_scenario``
-by default, or one's own (``lambda s: ServoSystems.from_scenario(s, estimator=...)``)."""
+def servo_systems(s: Scenario, systems: SystemsFactory | None = None) -> ServoSystems:
+    """The servo's systems for scenario s: `systems(s)`, or the scenario's own."""
+    return ServoSystems.from_scenario(s) if systems is None else systems(s)
 
 
 def frame_reporter(loop: ClosedLoop, context, on_frame):

@@ -16,8 +16,14 @@ import numpy as np
 
 from drake_rodservo.config.scenario import Scenario
 from drake_rodservo.core.rig import RigError, start_offset
-from drake_rodservo.run.frames import EmptyRunError, ServoResult, SystemsFactory, run_loop
-from drake_rodservo.servo.loop import ServoSystems, build_closed_loop
+from drake_rodservo.run.frames import (
+    EmptyRunError,
+    ServoResult,
+    SystemsFactory,
+    run_loop,
+    servo_systems,
+)
+from drake_rodservo.servo.loop import build_closed_loop
 
 
 def check_start(s: Scenario, station) -> None:
@@ -49,8 +55,7 @@ def run_hardware(s: Scenario, target, station, on_step=None, on_frame=None,
     servo's systems (as run.servo.run_servo)."""
     try:
         check_start(s, station)
-        make = ServoSystems.from_scenario if systems is None else systems
-        loop = build_closed_loop(s, station, make(s))
+        loop = build_closed_loop(s, station, servo_systems(s, systems))
         context = loop.diagram.CreateDefaultContext()
         loop.diagram.GetInputPort("target").FixValue(context, target.features)
     except BaseException:

@@ -21,9 +21,9 @@ from drake_rodservo.core.perception import PerceptionError
 from drake_rodservo.hw.recording import frames
 from drake_rodservo.hw.replay import build_replay_station
 from drake_rodservo.io.outputs import manifest_files
-from drake_rodservo.run.frames import SystemsFactory, frame_history
+from drake_rodservo.run.frames import SystemsFactory, frame_history, servo_systems
 from drake_rodservo.run.history import History
-from drake_rodservo.servo.loop import ServoSystems, build_closed_loop
+from drake_rodservo.servo.loop import build_closed_loop
 
 
 class ReplayError(ValueError):
@@ -154,8 +154,7 @@ def replay(run_dir: Path, changes: dict | None = None,
     station = build_replay_station(frames[:count], recorded.command_clipped[:count],
                                    recorded.gripper_pose[:count], s.robot.num_commands,
                                    camera_period(s))  # fmt: skip
-    make = ServoSystems.from_scenario if systems is None else systems
-    loop = build_closed_loop(s, station, make(s))
+    loop = build_closed_loop(s, station, servo_systems(s, systems))
     context = loop.diagram.CreateDefaultContext()
     loop.diagram.GetInputPort("target").FixValue(context, target)
     simulator = Simulator(loop.diagram, context)
@@ -169,11 +168,10 @@ def replay(run_dir: Path, changes: dict | None = None,
     d_dr = np.abs(again.dr[:n] - recorded.dr[:n]).max(axis=1)
     parted = np.nonzero((d_command > 1e-9) | (d_dr > 1e-9))[0]
     shortfall = None
-    if len(frames) != len(recorded):
-        shorter = "video" if len(frames) < len(recorded) else "log"
-        shortfall = (f"the {shorter} holds {min(len(frames), len(recorded))} frames, the "
-                     f"{'log' if shorter == 'video' else 'video'} "
-                     f"{max(len(frames), len(recorded))}")  # fmt: skip
+    if len(frames) < len(recorded):
+        shortfall = f"the video holds {len(frames)} frames, the log {len(recorded)}"
+    elif len(frames) > len(recorded):
+        shortfall = f"the log holds {len(recorded)} frames, the video {len(frames)}"
     return {
         "frames_logged": int(len(recorded)),
         "frames_in_video": int(len(frames)),

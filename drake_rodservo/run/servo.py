@@ -19,14 +19,20 @@ from drake_rodservo.config.build import servo_params
 from drake_rodservo.config.scenario import Scenario, dump_scenario
 from drake_rodservo.core.servo import initial_state, step
 from drake_rodservo.io.outputs import write_image
-from drake_rodservo.run.frames import ServoResult, SystemsFactory, frame_history, run_loop
+from drake_rodservo.run.frames import (
+    ServoResult,
+    SystemsFactory,
+    frame_history,
+    run_loop,
+    servo_systems,
+)
 from drake_rodservo.run.target import (  # noqa: F401 (record_target: re-export)
     Target,
     record_target,
     with_learned_colors,
 )
 from drake_rodservo.run.threads import single_threaded
-from drake_rodservo.servo.loop import ClosedLoop, ServoSystems, build_closed_loop
+from drake_rodservo.servo.loop import ClosedLoop, build_closed_loop
 from drake_rodservo.sim.motion import SceneRun
 from drake_rodservo.sim.scene import build_scene
 from drake_rodservo.sim.station import make_sim_station
@@ -36,8 +42,7 @@ def build_loop(s: Scenario, systems: SystemsFactory | None = None, meshcat=None,
                log: bool = True) -> ClosedLoop:  # fmt: skip
     """The simulated closed loop of scenario s: its station (sim.station) and `systems(s)`
     (default: the scenario's own)."""
-    make = ServoSystems.from_scenario if systems is None else systems
-    return build_closed_loop(s, make_sim_station(s, meshcat), make(s), log)
+    return build_closed_loop(s, make_sim_station(s, meshcat), servo_systems(s, systems), log)
 
 
 def loop_rebuilder(systems: SystemsFactory | None = None, meshcat=None, log: bool = True):
