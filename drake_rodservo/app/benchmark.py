@@ -350,6 +350,16 @@ def _iqr(values) -> list[float] | None:
     return [float(np.percentile(values, 25)), float(np.percentile(values, 75))] if values else None
 
 
+def fmt(v, spec=".2f") -> str:
+    """A table's number, "-" where there is none."""
+    return "-" if v is None else format(v, spec)
+
+
+def spread(iqr, spec=".2f") -> str:
+    """A table's interquartile range, " (low-high)", empty where there is none."""
+    return "" if not iqr else f" ({format(iqr[0], spec)}-{format(iqr[1], spec)})"
+
+
 def summarize(results: list[dict]) -> dict:
     """Per class: tasks, converged, success rate with its 95 % interval, medians."""
     summary = {}
@@ -493,9 +503,6 @@ def _void_cell(c: dict) -> str:
 def table(summary: dict) -> str:
     """The summary as a Markdown table."""
 
-    def fmt(v, spec=".2f"):
-        return "-" if v is None else format(v, spec)
-
     lines = [
         f"{summary['estimator'].upper()}, {summary['features']} features, law "
         f"{summary['law']}, seed {summary['seed']}, {summary['wall_time_s'] / 60:.1f} min"
@@ -638,12 +645,6 @@ def paired_steps(results: dict, reference: str, classes: list[str]) -> dict:
 def comparison_table(data: dict) -> str:
     """The estimators side by side, a row per class and estimator (Markdown)."""
 
-    def fmt(v, spec=".2f"):
-        return "-" if v is None else format(v, spec)
-
-    def spread(iqr, spec=".0f"):
-        return "" if not iqr else f" ({format(iqr[0], spec)}-{format(iqr[1], spec)})"
-
     ref, column = data["reference"], data.get("column", "estimator")
     lines = [
         f"{column.capitalize()}s on the same tasks (seed {data['seed']}, {data['tasks']} per "
@@ -663,7 +664,8 @@ def comparison_table(data: dict) -> str:
                 f"{pair['median_ratio']:.2f} (p {fmt(pair['wilcoxon_p'], '.2g')})")  # fmt: skip
             lines.append(
                 f"| {cls} | {kind} | {c['converged']}/{c['tasks']} | {c['held_1s']}/{c['tasks']}"
-                f" | {fmt(c['median_approach_steps'], '.0f')}{spread(c['approach_steps_iqr'])}"
+                f" | {fmt(c['median_approach_steps'], '.0f')}"
+                f"{spread(c['approach_steps_iqr'], '.0f')}"
                 f" | {fmt(c['median_time_to_threshold_s'], '.1f')}"
                 f" | {fmt(c['median_final_error_px'])}{spread(c['final_error_px_iqr'], '.2f')}"
                 f" | {fmt(c['median_jacobian_error'])} | {vs}"
@@ -744,12 +746,6 @@ def speed_sweep(base: Scenario, kinds: list[str], speeds: list[float], classes: 
 
 def speed_table(data: dict) -> str:
     """The speed sweep as a Markdown table, a row per speed, estimator and class."""
-
-    def fmt(v, spec=".2f"):
-        return "-" if v is None else format(v, spec)
-
-    def spread(iqr, spec=".2f"):
-        return "" if iqr is None else f" ({format(iqr[0], spec)}-{format(iqr[1], spec)})"
 
     lines = [f"The same tasks at each velocity bound (seed {data['seed']}, {data['tasks']} per "
              "class)", "",
