@@ -50,15 +50,20 @@ class RigFrames:
         return np.array([xb + c * x - s * y, yb + s * x + c * y, self.start_yaw + turn])
 
 
+def pose_offset(tcp, goal) -> tuple[np.ndarray, float]:
+    """(miss, turn): a TCP pose's position offset from a goal pose (m, 3) and its turn from
+    it (degrees); both poses [x, y, z, rx, ry, rz] in one frame."""
+    tcp, goal = np.asarray(tcp, dtype=float), np.asarray(goal, dtype=float)
+    turn = (Rotation.from_rotvec(tcp[3:6]) * Rotation.from_rotvec(goal[3:6]).inv()).magnitude()
+    return tcp[:3] - goal[:3], math.degrees(turn)
+
+
 def start_offset(frames: RigFrames, start, tcp) -> tuple[np.ndarray, np.ndarray, float]:
     """(goal, miss, turn): robot.start (x, y, yaw in degrees, as the scenario gives it) as
-    a TCP pose in B, the measured TCP's position offset from it (m, 3) and its turn from
-    it (degrees)."""
+    a TCP pose in B, and the measured TCP's offset from it (``pose_offset``)."""
     x, y, yaw_deg = start
     goal = np.array(frames.to_base(np.array([x, y, math.radians(yaw_deg)])))
-    tcp = np.asarray(tcp, dtype=float)
-    turn = (Rotation.from_rotvec(tcp[3:6]) * Rotation.from_rotvec(goal[3:]).inv()).magnitude()
-    return goal, tcp[:3] - goal[:3], math.degrees(turn)
+    return (goal, *pose_offset(tcp, goal))
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,13 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 from scipy.spatial.transform import Rotation
 
-from drake_rodservo.core.rig import CommandLimits, RigFrames, check_command
+from drake_rodservo.core.rig import (
+    CommandLimits,
+    RigError,
+    RigFrames,
+    check_command,
+    pose_offset,
+)
 
 FAULTS = ("none", "protective_stop", "emergency_stop", "connection_lost", "command_refused",
           "stale_command", "camera_lost", "program_stopped", "data_frozen",
@@ -67,12 +73,8 @@ def approach(control, receive, goal, speed: float, acceleration: float = 0.1) ->
     """Bring the TCP to the base-frame pose `goal` by one straight moveL at `speed` (m/s),
     before any servo (ur_rtde's moveL waits until it arrives); what it moved. RigError
     when the robot refuses it (a stop, the program not running)."""
-    from drake_rodservo.core.rig import RigError
-
-    at = np.asarray(receive.getActualTCPPose(), dtype=float)
-    distance = float(np.linalg.norm(np.asarray(goal[:3]) - at[:3]))
-    turn = float(np.degrees((Rotation.from_rotvec(goal[3:]) * Rotation.from_rotvec(at[3:])
-                             .inv()).magnitude()))  # fmt: skip
+    miss, turn = pose_offset(receive.getActualTCPPose(), goal)
+    distance = float(np.linalg.norm(miss))
     if not control.moveL(list(map(float, goal)), float(speed), float(acceleration)):
         raise RigError(f"the approach to robot.start (moveL {distance * 1e3:.0f} mm at "
                        f"{speed * 1e3:.0f} mm/s) was refused by the robot")  # fmt: skip
