@@ -9,11 +9,11 @@ MJPG); what it delivered (size, FOURCC, rate, and the rate measured over the fir
 second) is in ``report()``. After ``settle_s`` its auto exposure and white balance are
 locked (the colour thresholds were learned under fixed light). A failed read does not end
 the thread: it is counted and retried, and the camera is lost only when no frame came for
-timeout_s. Each frame keeps the time it was grabbed (and the driver's timestamp where
-OpenCV gives one); ``color_image`` serves the newest, waiting up to one camera period for
-a frame newer than the one it served last (a repeated frame would show the servo a rod
-that did not move); ``frame_age`` is its age (s) at the instant served. ``fault`` names a
-camera that stopped delivering or delivers frames of another size than the scenario's.
+timeout_s. Each frame keeps the time it was grabbed; ``color_image`` serves the newest,
+waiting up to one camera period for a frame newer than the one it served last (a repeated
+frame would show the servo a rod that did not move); ``frame_age`` is its age (s) at the
+instant served. ``fault`` names a camera that stopped delivering or delivers frames of
+another size than the scenario's.
 """
 
 from __future__ import annotations
@@ -74,11 +74,12 @@ class VideoCamera(LeafSystem):
         self.delivered = self._delivered()
         self._lock = threading.Lock()
         self._new = threading.Condition(self._lock)
-        self._frame, self._stamp, self._driver_ms, self.frames = None, None, None, 0
+        self._frame, self._stamp, self.frames = None, None, 0
         self._served = 0  # the count of the frame served last
         self.read_failures = self.repeated_frames = 0
         self._first_stamps: list[float] = []
-        self._settle = (settle_s, lock_exposure and self._device)
+        self._settle_s = settle_s
+        self._lock_pending = lock_exposure and self._device  # until settle_s has passed
         self.exposure_locked = False
         self.fault_message = ""
         self._done = threading.Event()
@@ -139,10 +140,9 @@ class VideoCamera(LeafSystem):
     def _grab(self) -> None:
         next_time = time.perf_counter()
         while not self._done.is_set():
-            settle_s, lock = self._settle
-            if lock and not self.exposure_locked and time.perf_counter() - self._opened > settle_s:
+            if self._lock_pending and time.perf_counter() - self._opened > self._settle_s:
                 self._lock_exposure()
-                self._settle = (settle_s, False)
+                self._lock_pending = False
             ok, bgr = self._capture.read()
             if not ok or bgr is None:
                 if self._file:
@@ -156,10 +156,9 @@ class VideoCamera(LeafSystem):
                                       f"{self.size[0]} x {self.size[1]}")  # fmt: skip
                 return
             rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-            driver_ms = self._capture.get(cv2.CAP_PROP_POS_MSEC)
             now = time.perf_counter()
             with self._new:
-                self._frame, self._stamp, self._driver_ms = rgb, now, driver_ms
+                self._frame, self._stamp = rgb, now
                 self.frames += 1
                 if now - self._opened < 1.0:
                     self._first_stamps.append(now)
