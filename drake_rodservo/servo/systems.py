@@ -138,6 +138,20 @@ def _message(port, context):
     return port.Allocate().get_value()
 
 
+def _entry_output(system: LeafSystem, name: str, kind, entry, calc):
+    """An output computed as calc(entry.Eval(context)) from a cache entry, depending on it
+    alone: a vector of `kind` entries (an int), or a message of class `kind` (a frozen
+    dataclass) on an abstract port."""
+    ticket = {entry.ticket()}
+    if isinstance(kind, int):
+        return system.DeclareVectorOutputPort(name, kind, _vector_of(entry, calc),
+                                              prerequisites_of_calc=ticket)  # fmt: skip
+    return system.DeclareAbstractOutputPort(
+        name, lambda: AbstractValue.Make(kind()),
+        lambda context, out: out.set_value(calc(entry.Eval(context))),
+        prerequisites_of_calc=ticket)  # fmt: skip
+
+
 def _frame_features(features_port, valid_port, context) -> np.ndarray | None:
     """This frame's features, or None when the frame gave no usable rod (not valid, or
     not finite)."""
@@ -737,26 +751,18 @@ class ServoSupervisor(LeafSystem):
                 self.all_parameters_ticket(),
             },
         )
-        seen, planned = {self._assessment.ticket()}, {self._plan.ticket()}
-        for name, size, calc, ticket in (
-            ("error", p, lambda a: a.error, seen),
-            ("pixel_error", 1, lambda a: [a.pixel_error], seen),
-            ("directive", EstimatorDirective, _directive, seen),
-            ("motion", MotionRequest, lambda m: _motion_request(m[1]), planned),
-            ("active", 1, lambda m: [float(m[1].mode == SERVO)], planned),
+        seen, planned = self._assessment, self._plan
+        for name, kind, entry, calc in (
+            ("error", p, seen, lambda a: a.error),
+            ("pixel_error", 1, seen, lambda a: [a.pixel_error]),
+            ("directive", EstimatorDirective, seen, _directive),
+            ("motion", MotionRequest, planned, lambda m: _motion_request(m[1])),
+            ("active", 1, planned, lambda m: [float(m[1].mode == SERVO)]),
         ):
-            entry = self._assessment if ticket is seen else self._plan
-            if isinstance(size, int):
-                self.DeclareVectorOutputPort(name, size, _vector_of(entry, calc),
-                                             prerequisites_of_calc=ticket)  # fmt: skip
-            else:  # a message (a frozen dataclass) on an abstract port
-                self.DeclareAbstractOutputPort(
-                    name, lambda kind=size: AbstractValue.Make(kind()),
-                    lambda c, out, entry=entry, calc=calc: out.set_value(calc(entry.Eval(c))),
-                    prerequisites_of_calc=ticket)  # fmt: skip
+            _entry_output(self, name, kind, entry, calc)
         self.DeclareAbstractOutputPort(
             "progress", lambda: AbstractValue.Make(ServoProgress()), self._calc_progress,
-            prerequisites_of_calc=planned)  # fmt: skip
+            prerequisites_of_calc={planned.ticket()})  # fmt: skip
         self.DeclarePeriodicDiscreteUpdateEvent(params.period, 0.0, self._update)
 
     def state_index(self, name: str):
