@@ -32,7 +32,7 @@ from drake_rodservo.core.features import FeatureBasis
 from drake_rodservo.core.gains import CRITERIA, SCALINGS, GainAdapter
 from drake_rodservo.core.oracle import OracleParams
 from drake_rodservo.core.perception import PerceptionParams, hsv_inside
-from drake_rodservo.core.rod_statics import RodGeometry
+from drake_rodservo.core.rod_statics import RodGeometry, chain_points
 from drake_rodservo.core.servo import ServoParams
 from drake_rodservo.core.workspace import WorkspaceGuard
 
@@ -297,10 +297,9 @@ def _check_rest_shape(geometry, knots) -> None:
     _check(abs(heading[worst]) < math.pi, key, f"must turn the rod by less than 180 degrees "
            f"from the clamp to any point (it turns {math.degrees(heading[worst]):.0f} by "
            f"link {worst}: a clamped rod cannot hold that coil)", knots)  # fmt: skip
-    steps = geometry.link_lengths[:, None] * np.c_[np.cos(heading), np.sin(heading)]
-    points = np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
-    for i in range(len(steps)):  # segments i and j > i + 1 must not cross
-        for j in range(i + 2, len(steps)):
+    points = chain_points(geometry, geometry.rest_angles, np.zeros(2), 0.0)
+    for i in range(len(points) - 1):  # segments i and j > i + 1 must not cross
+        for j in range(i + 2, len(points) - 1):
             if _segments_cross(points[i], points[i + 1], points[j], points[j + 1]):
                 _check(False, key, f"makes a rest shape that crosses itself (links {i} and "
                        f"{j})", knots)  # fmt: skip
