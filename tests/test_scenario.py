@@ -44,6 +44,11 @@ def test_round_trip_through_yaml():
             "rod: {rest_curvature_profile: [[0, 25], [0.5, 25], [0.5, -25], [1, -25]]}",
             "rod.rest_curvature_profile: must turn the rod by less than 180 degrees from the clamp",
         ),
+        (
+            "rod: {rest_curvature_profile: [[0, 5], [0.5, 5], [0.5, -40], [0.55, -40], "
+            "[0.55, 5], [1, 5]]}",
+            "rod.rest_curvature_profile: makes a rest shape that crosses itself",
+        ),
         ("babbling: {steps: -1}", "babbling.steps"),
         ("gain: {criterion: itae}", "gain.criterion"),
         ("gain: {w1: 0.7, w2: 0.7}", "gain.w1"),
