@@ -81,6 +81,19 @@ def approach(control, receive, goal, speed: float, acceleration: float = 0.1) ->
     return {"distance_m": distance, "turn_deg": turn, "speed_m_s": float(speed)}
 
 
+def stop_arm(control, mode: str) -> list[str]:
+    """servoStop (speedStop in speedL mode), then stopScript; never raises: a call that
+    fails (the link gone) is named in the list returned and the next is still made."""
+    errors = []
+    first = "speedStop" if mode == "speedL" else "servoStop"
+    for name, args in ((first, (2.0,)), ("stopScript", ())):
+        try:
+            getattr(control, name)(*args)
+        except Exception as e:  # noqa: BLE001 (the stop path goes on, and says so)
+            errors.append(f"{name}: {type(e).__name__}: {e}")
+    return errors
+
+
 def _timestamp(receive) -> float | None:
     """The robot's own clock (RTDE's timestamp, s), None where the client has none."""
     get = getattr(receive, "getTimestamp", None)
@@ -192,14 +205,8 @@ class _Streamer:
         return c.servoL(target, 0.0, 0.0, 1.0 / p.rate_hz, p.lookahead_s, p.gain)
 
     def stop_arm(self) -> None:
-        """servoStop (speedStop in speedL mode), then stopScript; never raises: a call that
-        fails (the link gone) is kept in ``stop_errors`` and the next is still made."""
-        first = "speedStop" if self.p.mode == "speedL" else "servoStop"
-        for name, args in ((first, (2.0,)), ("stopScript", ())):
-            try:
-                getattr(self.control, name)(*args)
-            except Exception as e:  # noqa: BLE001 (the stop path goes on, and says so)
-                self.stop_errors.append(f"{name}: {type(e).__name__}: {e}")
+        """stop_arm(control, mode), its failures kept in ``stop_errors``."""
+        self.stop_errors += stop_arm(self.control, self.p.mode)
 
 
 class URDriver(LeafSystem):

@@ -330,6 +330,7 @@ def _run_on_the_rig(s, args) -> int:
     from drake_rodservo.app.video import VideoSink
     from drake_rodservo.hw.link import check_robot
     from drake_rodservo.hw.station import open_camera
+    from drake_rodservo.hw.ur_driver import stop_arm
     from drake_rodservo.run.hardware import run_hardware
     from drake_rodservo.run.station import make_station
     from drake_rodservo.run.target import target_from_image
@@ -380,13 +381,8 @@ def _run_on_the_rig(s, args) -> int:
         station = make_station(s, hardware=(control, receive), camera=camera)
     except BaseException:
         camera.stop()
-        for name, call in (("stop", lambda: (control.speedStop if h.mode == "speedL"
-                                             else control.servoStop)(2.0)),
-                           ("stopScript", control.stopScript)):  # fmt: skip
-            try:
-                call()
-            except Exception as e:  # noqa: BLE001 (the link may be gone: say it, go on)
-                print(f"--hardware: {name} failed: {e}", file=sys.stderr)
+        for failed in stop_arm(control, h.mode):  # the link may be gone: say it, go on
+            print(f"--hardware: {failed}", file=sys.stderr)
         raise
     video = VideoSink(out / "camera.mkv", s.camera.rate_hz)  # every frame, for a replay
     try:
