@@ -59,10 +59,12 @@ def resolve_systems(ref: str | None):
 
 
 def systems_digest(ref: str) -> str:
-    """SHA-256 of the source file of the module a reference names."""
+    """SHA-256 of the source file of the module a reference names (executor.file_digest;
+    of the reference itself where the module has no source file)."""
+    from drake_rodservo.app.executor import file_digest
+
     module = importlib.import_module(ref.partition(":")[0])
     try:
-        source = Path(inspect.getsourcefile(module)).read_bytes()
+        return file_digest(Path(inspect.getsourcefile(module)))
     except (TypeError, OSError):
-        source = ref.encode()
-    return hashlib.sha256(source).hexdigest()
+        return hashlib.sha256(ref.encode()).hexdigest()
