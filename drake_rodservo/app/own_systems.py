@@ -15,6 +15,8 @@ import inspect
 import sys
 from pathlib import Path
 
+from drake_rodservo.app.executor import file_digest
+
 
 class OwnSystemsError(ValueError):
     """A servo of one's own that a worker cannot make; the message says why."""
@@ -61,8 +63,6 @@ def resolve_systems(ref: str | None):
 def systems_digest(ref: str) -> str:
     """SHA-256 of the source file of the module a reference names (executor.file_digest;
     of the reference itself where the module has no source file)."""
-    from drake_rodservo.app.executor import file_digest
-
     module = importlib.import_module(ref.partition(":")[0])
     try:
         return file_digest(Path(inspect.getsourcefile(module)))
