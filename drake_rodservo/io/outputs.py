@@ -9,6 +9,7 @@ atomically (a temporary file, then a rename) and every write is checked.
 from __future__ import annotations
 
 import fcntl
+import json
 import os
 import sys
 import time
@@ -63,8 +64,6 @@ OUR_JSON_KEYS = ("features", "frame", "rod_length")  # extract (image, video), s
 def written_by_rodservo(path: Path) -> bool:
     """path holds a JSON (or JSON lines) output of this tool: its first line an object with
     one of OUR_JSON_KEYS (what ``extract`` and ``shape`` write)."""
-    import json
-
     try:
         if not path.is_file() or path.stat().st_size > 50_000_000:
             return False
@@ -172,8 +171,6 @@ _prepared: list[Path] = []  # run folders this process prepared, finished by the
 
 def read_manifest(folder: Path) -> dict | None:
     """The manifest of a results folder, None where there is none (or an older marker)."""
-    import json
-
     try:
         data = json.loads((Path(folder) / RUN_MARKER).read_text())
     except (OSError, ValueError):
@@ -182,8 +179,6 @@ def read_manifest(folder: Path) -> dict | None:
 
 
 def _write_manifest(folder: Path, manifest: dict) -> None:
-    import json
-
     write_text(folder / RUN_MARKER, json.dumps(manifest, indent=1) + "\n")
 
 
