@@ -578,3 +578,20 @@ def test_an_arm_150_mm_high_is_refused_or_approached_slowly_never_plunged(rig_fi
     move = r.calls()[names.index("3")]
     assert move[2][0][:3] == pytest.approx([0.5, 0.06, 0.2])  # to the start, straight
     assert move[2][1][0] == pytest.approx(0.02)  # at hardware.approach_speed_m_s
+
+
+def test_a_stop_call_that_raises_is_named_and_the_next_is_still_made(fake_rtde, scenario):
+    """The link gone on the way out: servoStop raises as ur_rtde's does ('write: Broken
+    pipe'); stop() does not raise, names it in stop_errors, and still calls stopScript."""
+    rtde_control, _ = fake_rtde
+    driver, context, control = _driver(fake_rtde, scenario)
+    _hand(driver, context, [0.5005, 0.06])
+    assert _wait(lambda: driver.commands_sent >= 3) < 2.0
+
+    def broken(a):
+        raise RuntimeError("write: Broken pipe")
+
+    control.servoStop = broken
+    driver.stop()  # must not raise
+    assert driver.stop_errors == ["servoStop: RuntimeError: write: Broken pipe"]
+    assert [c[1] for c in rtde_control.CALLS][-1] == "stopScript"
