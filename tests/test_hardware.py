@@ -481,6 +481,34 @@ def test_no_robot_at_the_address_exits_2_with_one_sentence_and_no_traceback(rig_
     assert took < 30  # the interpreter's start and the camera's first frame, no waiting
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(
+    subprocess.run(["sh", "-c", "unshare -rn true"], capture_output=True).returncode != 0,
+    reason="no user network namespaces here",
+)
+def test_a_silently_dropped_syn_exits_2_within_the_connect_timeout(rig_files):
+    """In a network namespace of the test's own, where the robot's address routes into
+    loopback and its SYN is dropped unanswered: exit 2 and one sentence within the stated
+    connect timeout (hw.link.CONNECT_TIMEOUT_S) past the start, not ur_rtde's 135 s."""
+    from drake_rodservo.hw.link import CONNECT_TIMEOUT_S
+
+    scenario = _rig_scenario(rig_files, 30, host="10.9.0.1")
+    setup = 'ip link set lo up && ip route add 10.9.0.0/24 dev lo && exec "$@"'
+    t0 = time.monotonic()
+    done = subprocess.run(
+        ["unshare", "-rn", "sh", "-c", setup, "sh", sys.executable, "-m",
+         "drake_rodservo.app.cli", "run", str(scenario), "--hardware", "--yes",
+         "--out", str(rig_files / "out_dropped_syn"), "--force"],
+        capture_output=True, text=True, timeout=120)  # fmt: skip
+    took = time.monotonic() - t0
+    assert done.returncode == 2, done.stderr[-2000:]
+    lines = [line for line in done.stderr.splitlines() if line.startswith("rodservo run:")]
+    assert len(lines) == 1 and f"no answer from port 29999 within {CONNECT_TIMEOUT_S:g} s" in (
+        lines[0])  # fmt: skip
+    assert "Traceback" not in done.stderr
+    assert took < 30  # the interpreter's start, the camera's first frame, the timeout
+
+
 @pytest.mark.parametrize(
     ("hardware", "rest", "words"),
     [("", "estimator: {kind: oracle}", "oracle needs the simulated rod"),

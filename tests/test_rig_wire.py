@@ -43,6 +43,7 @@ def wire(scenario):
         host = _host()
         emulator = EmulatorProcess(host, start_pose=start_pose, **settings)
         scenario.hardware.mode = mode
+        scenario.hardware.robot_host = host
         control = rtde_control.RTDEControlInterface(host, 125.0)
         receive = rtde_receive.RTDEReceiveInterface(host)
         driver = URDriver(control, receive, driver_params(scenario))
@@ -98,6 +99,27 @@ def test_each_fault_on_the_wire_ends_the_stream_by_name_within_a_tenth_of_a_seco
     names = [name for _, name, _ in _named(emulator)]
     if reason in ("connection_lost", "data_frozen"):  # the control link still works
         assert names[-2:] == ["servoStop", "stopScript"]
+    assert all("Error" not in e for e in driver.stop_errors), driver.stop_errors
+
+
+@pytest.mark.parametrize("trial", range(3))
+def test_a_control_link_that_ur_rtde_reconnects_by_itself_is_a_fault(wire, trial):
+    """ur_rtde's control side reconnects on its own after its link drops (isConnected false
+    for a few ms at most, every call answered True); measured: 6 of 10 such drops went
+    unseen by the driver without the links' watch. With it, a named end within the
+    watch's period, nothing sent after."""
+    emulator, driver, context = wire()
+    _stream(driver, context, [0.5005, 0.06], lambda: driver.commands_sent >= 20)
+    t_fault = time.monotonic()
+    emulator.call("drop_control")
+    took = _stream(driver, context, [0.5005, 0.06], lambda: driver.fault != "none")
+    assert driver.fault == "connection_lost", driver.fault_message
+    assert "control link" in driver.fault_message or "behind the driver's back" in (
+        driver.fault_message)  # fmt: skip
+    assert took < driver.params.link_check_s + 0.1
+    sent = [t for t, name, _ in _named(emulator) if name == "servoL"]
+    assert not [t for t in sent if t > t_fault + took + 0.01]
+    driver.stop()
     assert all("Error" not in e for e in driver.stop_errors), driver.stop_errors
 
 
@@ -193,6 +215,43 @@ def test_no_robot_at_the_address_is_said_in_one_sentence_at_once():
     finally:
         silent.close()
         silent_rtde.close()
+
+
+def _unshare_works() -> bool:
+    try:
+        return subprocess.run(["unshare", "-rn", "true"], capture_output=True).returncode == 0
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not _unshare_works(), reason="no user network namespaces here")
+def test_no_route_and_a_silently_dropped_syn_are_said_within_the_timeout():
+    """In a network namespace of the test's own (unshare -rn: only loopback): a network
+    with no route, a route marked unreachable, and a route into loopback where the SYN
+    to an address that is not local is dropped without an answer (ur_rtde alone waited
+    135 s on that). No address outside the namespace is ever tried."""
+    code = (
+        "import time\n"
+        "from drake_rodservo.core.rig import RigError\n"
+        "from drake_rodservo.hw.link import check_robot\n"
+        "for host in ('10.7.0.1', '10.8.0.1', '10.9.0.1'):\n"
+        "    t0 = time.monotonic()\n"
+        "    try:\n"
+        "        check_robot(host, timeout_s=1.0)\n"
+        "    except RigError as e:\n"
+        "        print(f'{time.monotonic() - t0:.2f}', e)\n"
+    )
+    setup = ("ip link set lo up && ip route add unreachable 10.8.0.0/24 && "
+             "ip route add 10.9.0.0/24 dev lo && exec \"$0\" -c \"$1\"")  # fmt: skip
+    done = subprocess.run(["unshare", "-rn", "sh", "-c", setup, sys.executable, code],
+                          capture_output=True, text=True, timeout=30)  # fmt: skip
+    lines = done.stdout.splitlines()
+    assert len(lines) == 3, done.stdout + done.stderr
+    (t_net, net), (t_route, route), (t_syn, syn) = (line.split(" ", 1) for line in lines)
+    assert "10.7.0.1: cannot reach it (Network is unreachable)" in net and float(t_net) < 0.5
+    assert "10.8.0.1: cannot reach it (No route to host)" in route and float(t_route) < 0.5
+    assert "10.9.0.1: no answer from port 29999 within 1 s" in syn
+    assert 0.9 < float(t_syn) < 1.5
 
 
 def test_remote_control_off_is_a_rig_error_that_names_the_robot():

@@ -151,6 +151,12 @@ class UREmulator:
             if kind[0] == "receive":
                 self._close(conn)
 
+    def drop_control(self):
+        """Close the RTDE connection that sends inputs (the control interface's)."""
+        for conn, kind in list(self.rtde_connections):
+            if kind[0] == "control":
+                self._close(conn)
+
     def drop_all(self):
         for conn, _ in list(self.rtde_connections):
             self._close(conn)

@@ -48,3 +48,31 @@ def check_robot(host: str, timeout_s: float = CONNECT_TIMEOUT_S) -> str:
                 raise RigError(f"{where}: port {port} answered {greeting[:60]!r}, not a UR "
                                "dashboard server")  # fmt: skip
     return greeting
+
+
+def rtde_links(host: str) -> frozenset | None:
+    """The local (address, port) ends of this process's TCP connections to `host`'s RTDE
+    port (ur_rtde's control and receive links), or None where the system does not say
+    (psutil denied). A link that ur_rtde closed and opened again has a new local end."""
+    import psutil
+
+    try:
+        address = socket.gethostbyname(host)
+        return frozenset(
+            (c.laddr.ip, c.laddr.port) for c in psutil.Process().net_connections("tcp")
+            if c.raddr and c.raddr.ip == address and c.raddr.port == RTDE
+            and c.status == psutil.CONN_ESTABLISHED)  # fmt: skip
+    except (psutil.Error, OSError):
+        return None
+
+
+def reconnected(before: frozenset | None, now: frozenset | None) -> str | None:
+    """What changed between two `rtde_links`, said; None while the same links stand (or
+    where either is unknown)."""
+    if before is None or now is None or now == before:
+        return None
+    gone = sorted(port for _, port in before - now)
+    new = sorted(port for _, port in now - before)
+    return (f"a link to the robot (RTDE, port {RTDE}) was closed and opened again behind the "
+            f"driver's back (local ports {gone} gone, {new} new): ur_rtde reconnects by "
+            "itself; commands were lost, and a re-uploaded script drops the watchdog")  # fmt: skip

@@ -43,6 +43,7 @@ def driver_params(s: Scenario) -> URDriverParams:
         mode=h.mode,
         speed_gain=h.speed_gain,
         max_speed=h.max_speed_m_s,
+        robot_host=h.robot_host or None,
     )
 
 

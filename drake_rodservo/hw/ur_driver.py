@@ -30,10 +30,12 @@ from drake_rodservo.core.rig import (
     check_command,
     pose_offset,
 )
+from drake_rodservo.hw.link import reconnected, rtde_links
 
 FAULTS = ("none", "protective_stop", "emergency_stop", "connection_lost", "command_refused",
           "stale_command", "camera_lost", "program_stopped", "data_frozen",
           "command_failed")  # fmt: skip
+PLAYING = 2  # RTDE's runtime_state while a program runs
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,8 @@ class URDriverParams:
     acceleration: float = 0.5  # m/s^2 (speedL's)
     frozen_s: float = 0.1  # s without a new robot timestamp: the data froze (data_frozen)
     watchdog_hz: float = 10.0  # ur_rtde's watchdog: the script stops the arm below this rate
+    robot_host: str | None = None  # where set, the RTDE links are watched for a reconnect
+    link_check_s: float = 0.2  # s between two looks at the links (psutil: ~5 ms a look)
 
 
 def speed_toward(p: URDriverParams, pose, target) -> list[float]:
@@ -120,6 +124,18 @@ class _Streamer:
         self.done = threading.Event()
         self.thread = threading.Thread(target=self._run, name=f"ur_{p.mode}", daemon=True)
         self.thread.start()
+        if p.robot_host:  # in a thread of its own: a look costs ~5 ms
+            threading.Thread(target=self._watch_links, name="ur_links", daemon=True).start()
+
+    def _watch_links(self) -> None:
+        """ur_rtde's control side reconnects by itself (and may re-upload its script,
+        which drops the watchdog): a link whose local end changed is a fault."""
+        before = rtde_links(self.p.robot_host)
+        while not self.done.wait(self.p.link_check_s) and self.fault == "none":
+            why = reconnected(before, rtde_links(self.p.robot_host))
+            if why is not None:
+                return self.set_fault("connection_lost", why)
+        return None
 
     def hand(self, pose) -> None:
         with self.lock:
@@ -151,10 +167,12 @@ class _Streamer:
         if r.isEmergencyStopped():
             return "emergency_stop", "the robot reports an emergency stop"
         running = getattr(c, "isProgramRunning", None)
-        if running is not None and not running():
+        state = getattr(r, "getRuntimeState", None)  # the receive link's own view: the
+        state = PLAYING if state is None else state()  # control one's stands still while
+        if (running is not None and not running()) or state != PLAYING:  # it reconnects
             return "program_stopped", (
-                "the control script is not running on the robot (a "
-                "stop on the pendant, another program, a script error)"
+                "the control script is not running on the robot (a stop on the pendant, "
+                f"another program, a script error, a re-upload; runtime state {state})"
             )
         return None
 
