@@ -167,12 +167,18 @@ class _Streamer:
         if r.isEmergencyStopped():
             return "emergency_stop", "the robot reports an emergency stop"
         running = getattr(c, "isProgramRunning", None)
-        state = getattr(r, "getRuntimeState", None)  # the receive link's own view: the
-        state = PLAYING if state is None else state()  # control one's stands still while
-        if (running is not None and not running()) or state != PLAYING:  # it reconnects
+        running = True if running is None else running()
+        state = getattr(r, "getRuntimeState", None)  # the receive link's own view
+        state = None if state is None else state()
+        if state not in (None, PLAYING) or (not running and state is None):
             return "program_stopped", (
                 "the control script is not running on the robot (a stop on the pendant, "
-                f"another program, a script error, a re-upload; runtime state {state})"
+                f"another program, a script error; runtime state {state})"
+            )
+        if not running:  # the robot plays, the control link does not see it: ur_rtde is
+            return "connection_lost", (  # reconnecting that link behind the driver's back
+                "the control link (RTDE, port 30004) lost the robot's program while the "
+                "receive link sees it playing: ur_rtde is reconnecting it"
             )
         return None
 
@@ -223,7 +229,9 @@ class _Streamer:
         return c.servoL(target, 0.0, 0.0, 1.0 / p.rate_hz, p.lookahead_s, p.gain)
 
     def stop_arm(self) -> None:
-        """stop_arm(control, mode), its failures kept in ``stop_errors``."""
+        """stop_arm(control, mode), its failures kept in ``stop_errors``. The links are
+        not closed here: ur_rtde 1.6.5's ``disconnect()`` crashed the process (SIGSEGV) in
+        2 of 6 runs while its control link was reconnecting; its own teardown closes them."""
         self.stop_errors += stop_arm(self.control, self.p.mode)
 
 
