@@ -120,3 +120,16 @@ def test_a_stall_its_probe_and_the_other_branch_then_holding(params, scenario):
                             target, 1500)  # fmt: skip
     assert sum(o.probing for o, _ in outs) > 0 and any(h for _, h in outs)
     assert reason == "converged"
+
+
+def test_the_arm_model_on_gives_one_policy_too(params, scenario):
+    """With the latency model on (core.latency: a frame two and a half periods old, an arm
+    lag of 0.1 s), the systems (the controller's second state group, its seen_dr port to
+    the estimator) and core.servo.step still agree frame by frame."""
+    from drake_rodservo.core.latency import ArmModel
+
+    late = dataclasses.replace(params, arm=ArmModel(2.5, 0.1, params.period))
+    target = LinearRod(params, np.random.default_rng(5)).features(params.r0 + [0.01, 0.004])
+    rod = lambda: LinearRod(params, np.random.default_rng(5))  # noqa: E731
+    outs, _ = _compare(late, scenario.controller, rod, target, 300)
+    assert sum(not o.babbling for o, _ in outs) > 100

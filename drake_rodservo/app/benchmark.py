@@ -697,26 +697,36 @@ def kinematic_floor_s(task: dict, v_max: float, v_max_yaw: float) -> float:
 
 def speed_sweep(base: Scenario, kinds: list[str], speeds: list[float], classes: list[str],
                 count: int, seed: int, out: Path, workers: int | None = None,
-                dask: str | None = None, twin: bool = False) -> dict:  # fmt: skip
+                dask: str | None = None, twin: bool = False,
+                compensate: bool = False) -> dict:  # fmt: skip
     """The same seeded tasks at several velocity bounds (controller.v_max, m/s; the yaw
     bound scaled with it) for each estimator, each benchmarked into out/vSPEED/KIND/; per
     cell (speed, estimator, class) the tasks held for a camera second (the field's rule),
     the time to the tolerance and its ratio to the task's kinematic floor (its straight
     line at the bound), the final error and J's error against the true Jacobian; written
     as speeds.json, speeds.md and speeds.png. With `twin`, each estimator also with the
-    rig's latency twin (sim.twin: old frames, a lagging arm), labelled "KIND twin"."""
+    rig's latency twin (sim.twin: old frames, a lagging arm), labelled "KIND twin"; with
+    `compensate` too, also with the servo's latency model set to the twin's nominal
+    latency (controller.frame_age the mean of twin.frame_delay, controller.arm_lag_s
+    twin.command_lag_s; core.latency), labelled "KIND twin+model"."""
     from drake_rodservo.app import plots
 
     cells = []
-    variants = [(kind, lag) for kind in kinds for lag in ((False, True) if twin else (False,))]
-    labels = [f"{kind} twin" if lag else kind for kind, lag in variants]
+    lags = ((False, False),) + (((True, False),) if twin else ()) + (
+        ((True, True),) if twin and compensate else ())  # fmt: skip
+    variants = [(kind, lag, model) for kind in kinds for lag, model in lags]
+    labels = [kind + (" twin" if lag else "") + ("+model" if model else "")
+              for kind, lag, model in variants]  # fmt: skip
     for v in speeds:
-        for (kind, lag), label in zip(variants, labels, strict=True):
+        for (kind, lag, model), label in zip(variants, labels, strict=True):
             s = copy.deepcopy(base)
             s.estimator.kind, s.twin.enabled = kind, lag
+            if model:
+                s.controller.frame_age = float(np.mean(s.twin.frame_delay))
+                s.controller.arm_lag_s = float(s.twin.command_lag_s)
             s.controller.v_max = float(v)
             s.controller.v_max_yaw = base.controller.v_max_yaw * float(v) / base.controller.v_max
-            folder = out / f"v{v:g}" / label.replace(" ", "_")
+            folder = out / f"v{v:g}" / label.replace(" ", "_").replace("+", "_")
             benchmark(validate(s), classes, count, seed, folder, workers, dask)
             rows = json.loads((folder / "tasks.json").read_text())
             for cls in classes:

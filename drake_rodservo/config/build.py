@@ -30,6 +30,7 @@ from drake_rodservo.core.estimators import ESTIMATORS
 from drake_rodservo.core.estimators import make_estimator as _make_estimator
 from drake_rodservo.core.features import FeatureBasis
 from drake_rodservo.core.gains import CRITERIA, SCALINGS, GainAdapter
+from drake_rodservo.core.latency import ArmModel
 from drake_rodservo.core.oracle import OracleParams
 from drake_rodservo.core.perception import PerceptionParams, hsv_inside
 from drake_rodservo.core.rod_statics import RodGeometry, chain_points
@@ -117,6 +118,8 @@ RANGES = {
     "controller.diverged_px": (0.0, 1e4),
     "controller.lost_rod_frames": (1, 10000),
     "controller.hidden_weight": (0.0, 1.0),
+    "controller.frame_age": (0.0, 10.0),
+    "controller.arm_lag_s": (0.0, 1.0),
     "recovery.max_attempts": (0, 20),
     "recovery.error_ratio": (1.01, 100.0),
     "recovery.error_px": (0.0, 1e4),
@@ -551,6 +554,7 @@ def servo_params(s: Scenario) -> ServoParams:
         floor_px=s.controller.tolerance_px,
         min_visible_fraction=s.estimator.min_visible_fraction,
         hidden_weight=s.controller.hidden_weight,
+        arm=ArmModel(s.controller.frame_age, s.controller.arm_lag_s, camera_period(s)),
     )
 
 

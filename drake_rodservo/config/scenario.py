@@ -394,6 +394,14 @@ class ControllerConfig:
     """... and by at least this many pixels."""
     lost_rod_frames: int = 30
     """Lost when this many consecutive frames hold no usable rod."""
+    frame_age: float = 0.0
+    """The latency the servo assumes (core.latency): a frame shows the rod as it was this
+    many camera periods before it reached the servo. With arm_lag_s, the law servoes the
+    error its commands in flight will leave (e + J in_flight: a Smith predictor) and the
+    estimator pairs each ds with the motion the frames show. 0 and 0: off (the paper)."""
+    arm_lag_s: float = 0.0
+    """... and the arm follows the command with a first-order lag of this time constant (s;
+    servoL's lookahead). `benchmark --twin --compensate` sets both from the twin."""
     hidden_weight: float = 0.1
     """Weight, in the control error, of the part of a partial view that was completed from
     the prediction rather than seen (1: the whole completed curve, as a full view; the

@@ -19,6 +19,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from drake_rodservo.core.latency import ArmModel
 from drake_rodservo.core.linalg import SingularMatrixError, solve
 
 
@@ -168,6 +169,7 @@ class ControlParams:
     period: float  # T, seconds: the camera's, of which `bound` is the motion
     law: str = "qp"  # "clip" (the paper: eq. 30, clipped) or "qp" (constraints inside)
     workspace: object | None = None  # a core.workspace.WorkspaceGuard, for law "qp"
+    arm: ArmModel = ArmModel()  # the latency the law assumes (core.latency); off by default
 
     def __post_init__(self):
         if self.law not in ("clip", "qp"):
@@ -182,26 +184,39 @@ class FrameCommand:
     command: np.ndarray  # (q,) r_k = r_k-1 + motion_units dr_k (metres, radians)
     saturated: bool  # a constraint bounded dr
     hold: bool  # no motion: no rod in view, or the law failed (a singular Phi)
+    seen_dr: np.ndarray | None = None  # (q,) the motion the next frame shows against this
+    # one (controller units; the estimator's dr): dr itself unless params.arm is on
+    arm_state: np.ndarray | None = None  # the arm model's state after this frame (None: off)
 
 
 def frame_command(
-    params: ControlParams, command_prev, J, e, lam: float, mode: int, scripted=None
-) -> FrameCommand:
+    params: ControlParams, command_prev, J, e, lam: float, mode: int, scripted=None,
+    arm_state=None,
+) -> FrameCommand:  # fmt: skip
     """dr_k and r_k of one frame. `mode` (core.supervisor): SERVO runs the control law
     (eq. 30 clipped, or eq. 28 under the constraints); SCRIPTED bounds (and, law "qp",
-    keeps in the workspace) the motion `scripted`; HOLD does not move."""
+    keeps in the workspace) the motion `scripted`; HOLD does not move. With the arm model
+    on (params.arm, its state `arm_state`), the law runs on e + J in_flight (core.latency)."""
     q = len(params.bound)
+    units = np.asarray(params.motion_units, dtype=float)
     dr, saturated, hold = np.zeros(q), False, mode not in (SERVO, SCRIPTED)
+    arm = params.arm
     if mode == SCRIPTED:
         dr, saturated = bound_command(np.asarray(scripted, dtype=float), params.bound)
         if params.law == "qp" and params.workspace is not None:
             dr = _project(params, command_prev, dr)
     elif mode == SERVO:
+        if not arm.off:  # the error the commands in flight will leave (a Smith predictor)
+            e = np.asarray(e) + np.asarray(J) @ (arm.in_flight(arm_state, command_prev) / units)
         try:
             dr, saturated = _control_law(params, J, e, lam, command_prev)
         except ControlError:
             dr, hold = np.zeros(q), True
-    return FrameCommand(dr, np.asarray(command_prev) + params.motion_units * dr, saturated, hold)
+    command = np.asarray(command_prev) + params.motion_units * dr
+    if arm.off:
+        return FrameCommand(dr, command, saturated, hold, dr)
+    arm_next, seen = arm.step(arm_state, command_prev, command)
+    return FrameCommand(dr, command, saturated, hold, seen / units, arm_next)
 
 
 def _constraints(params: ControlParams, command) -> tuple[np.ndarray, np.ndarray]:

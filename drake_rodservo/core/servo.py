@@ -32,6 +32,7 @@ from drake_rodservo.core.control import ERROR_POINTS, ControlParams, frame_comma
 from drake_rodservo.core.estimators import estimate_frame, latch_motion
 from drake_rodservo.core.features import FeatureBasis, FeatureError, fit, fit_partial, reconstruct
 from drake_rodservo.core.gains import GainAdapter
+from drake_rodservo.core.latency import ArmModel
 from drake_rodservo.core.perception import (
     Centerline,
     PerceptionError,
@@ -228,6 +229,7 @@ class ServoParams:
     min_visible_fraction: float = 0.0  # below: no estimator update (a partial view)
     probe_radius: float = 0.0  # metres; 0: no probe (a stall recovers by babbling)
     hidden_weight: float = 1.0  # the control error's weight of a partial view's hidden part
+    arm: ArmModel = ArmModel()  # the latency the servo assumes (core.latency); off by default
 
     def __post_init__(self):
         if self.law not in ("clip", "qp"):
@@ -255,8 +257,8 @@ class ServoParams:
     def control(self) -> ControlParams:
         """The shape controller's share of these parameters."""
         return ControlParams(bound=self.bound, motion_units=self.motion_units, r0=self.r0,
-                             period=self.period, law=self.law,
-                             workspace=self.workspace)  # fmt: skip
+                             period=self.period, law=self.law, workspace=self.workspace,
+                             arm=self.arm)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -272,6 +274,7 @@ class ServoState:
     gain: np.ndarray  # the gain adapter's state [lambda_k-1, d, active] (core.gains)
     command: np.ndarray  # r_k-1 (metres, radians; the controller's)
     supervisor: np.ndarray  # the supervisor's flat state (core.supervisor.SupervisorLayout)
+    arm: np.ndarray | None = None  # the arm model's state (core.latency; None: off)
 
 
 @dataclass(frozen=True)
@@ -308,6 +311,7 @@ def initial_state(params: ServoParams) -> ServoState:
         gain=params.adapter.initial_state(),
         command=r0,
         supervisor=layout.initial(params.supervisor(), r0),
+        arm=None if params.arm.off else params.arm.initial(r0),
     )
 
 
@@ -336,9 +340,9 @@ def step(
                                 active=plan.mode == supervisor.SERVO)  # fmt: skip # 4.
     lam = float(gain[0])
     cmd = frame_command(params.control(), state.command, est.jacobian, a.error, lam,
-                        plan.mode, plan.scripted)  # fmt: skip # 5.
-    s_prev, dr_since = latch_motion(state.s_prev, state.dr_since_prev, s_k, cmd.dr)
-    new_state = ServoState(est.state, s_prev, dr_since, gain, cmd.command, sup)
+                        plan.mode, plan.scripted, state.arm)  # fmt: skip # 5.
+    s_prev, dr_since = latch_motion(state.s_prev, state.dr_since_prev, s_k, cmd.seen_dr)
+    new_state = ServoState(est.state, s_prev, dr_since, gain, cmd.command, sup, cmd.arm_state)
     out = StepOut(
         dr=cmd.dr,
         command=cmd.command,

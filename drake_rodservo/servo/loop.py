@@ -127,7 +127,7 @@ class ServoSystems:
         self.estimator.set_state(root_context, state.estimator, state.s_prev,
                                  state.dr_since_prev)  # fmt: skip
         self.adapter.set_state(root_context, state.gain)
-        self.controller.set_command(root_context, state.command)
+        self.controller.set_command(root_context, state.command, state.arm)
         self.supervisor.set_state(root_context, state.supervisor)
         self.end_rules.set_state(root_context, frames=frames,
                                  last_pixel_error=last_pixel_error)  # fmt: skip
@@ -135,9 +135,10 @@ class ServoSystems:
     def get_state(self, root_context) -> ServoState:
         """The systems' state as a core.servo.ServoState."""
         x, s_prev, dr_since = self.estimator.get_state(root_context)
+        arm = getattr(self.controller, "get_arm_state", lambda context: None)(root_context)
         return ServoState(x, s_prev, dr_since, self.adapter.get_state(root_context),
                           self.controller.get_command(root_context),
-                          self.supervisor.get_state(root_context))  # fmt: skip
+                          self.supervisor.get_state(root_context), arm)  # fmt: skip
 
 
 @dataclass
@@ -174,7 +175,10 @@ def connect_servo(builder: DiagramBuilder, systems: ServoSystems) -> None:
     builder.Connect(sup.GetOutputPort("active"), gain.GetInputPort("active"))
     builder.Connect(sup.GetOutputPort("motion"), ctl.GetInputPort("motion"))
     builder.Connect(gain.GetOutputPort("gain"), ctl.GetInputPort("gain"))
-    builder.Connect(ctl.GetOutputPort("dr"), est.GetInputPort("dr"))
+    # the motion the next frame shows (dr itself but with the arm model; a controller of
+    # one's own without that port gives its dr)
+    seen = "seen_dr" if ctl.HasOutputPort("seen_dr") else "dr"
+    builder.Connect(ctl.GetOutputPort(seen), est.GetInputPort("dr"))
     builder.Connect(ctl.GetOutputPort("command"), sup.GetInputPort("command"))
     builder.Connect(sup.GetOutputPort("progress"), end.GetInputPort("progress"))
 

@@ -610,7 +610,10 @@ class ShapeController(LeafSystem):
     default servo): the mode HOLD / SERVO / SCRIPTED of core.control and a scripted dr.
     Discrete state: the command r (metres, radians); ``command`` is that state (r_k-1 at
     frame k, r_k after its update), so it breaks the loop through the plant. Outputs
-    ``dr`` (q, controller units) and ``status`` [saturated, hold] are this frame's.
+    ``dr`` (q, controller units) and ``status`` [saturated, hold] are this frame's;
+    ``seen_dr`` is the motion the next frame will show against this one (the estimator's
+    dr): ``dr`` itself unless the arm model (params.arm, core.latency) is on, when the
+    law also runs on e + J in_flight and a second state group holds the model's poses.
 
     .. pydrake_system::
 
@@ -624,6 +627,7 @@ class ShapeController(LeafSystem):
         - dr
         - status
         - command
+        - seen_dr
     """
 
     def __init__(self, params: ControlParams, p: int):
@@ -639,6 +643,8 @@ class ShapeController(LeafSystem):
         self.gain_port = _vector_input(self, "gain", [1.0], required=True)
         self.motion_port = _message_input(self, "motion", MotionRequest())
         self._command = self.DeclareDiscreteState(np.asarray(params.r0, dtype=float))
+        self._arm = None if params.arm.off else self.DeclareDiscreteState(
+            params.arm.initial(params.r0))  # fmt: skip
         inputs = {port.ticket() for port in (self.jacobian_port, self.error_port,
                                              self.gain_port, self.motion_port)}  # fmt: skip
         self._frame = _cache(self, "frame command", self._calc_frame,
@@ -648,6 +654,8 @@ class ShapeController(LeafSystem):
             self._frame.Eval(c).dr), prerequisites_of_calc=ticket)  # fmt: skip
         self.DeclareVectorOutputPort("status", 2, self._calc_status, prerequisites_of_calc=ticket)
         self.DeclareStateOutputPort("command", self._command)
+        self.DeclareVectorOutputPort("seen_dr", q, lambda c, o: o.SetFromVector(
+            self._frame.Eval(c).seen_dr), prerequisites_of_calc=ticket)  # fmt: skip
         self.DeclarePeriodicDiscreteUpdateEvent(params.period, 0.0, self._update)
 
     @property
@@ -655,10 +663,21 @@ class ShapeController(LeafSystem):
         """The settings it was built with (a Context's: ``settings.of(context)``)."""
         return self.settings.settings
 
-    def set_command(self, root_context, r) -> None:
-        """Set the held command r (metres, radians)."""
-        self.GetMyMutableContextFromRoot(root_context).SetDiscreteState(
-            int(self._command), np.asarray(r, dtype=float))  # fmt: skip
+    def set_command(self, root_context, r, arm_state=None) -> None:
+        """Set the held command r (metres, radians); the arm model's state (if on) to
+        `arm_state`, default the arm at rest at r."""
+        context = self.GetMyMutableContextFromRoot(root_context)
+        context.SetDiscreteState(int(self._command), np.asarray(r, dtype=float))
+        if self._arm is not None:
+            context.SetDiscreteState(int(self._arm), self.params.arm.initial(r) if arm_state
+                                     is None else np.asarray(arm_state, dtype=float))  # fmt: skip
+
+    def get_arm_state(self, root_context) -> np.ndarray | None:
+        """The arm model's state (core.latency), None while it is off."""
+        if self._arm is None:
+            return None
+        return np.array(self.GetMyContextFromRoot(root_context).get_discrete_state(
+            self._arm).get_value())  # fmt: skip
 
     def get_command(self, root_context) -> np.ndarray:
         return np.array(self.GetMyContextFromRoot(root_context).get_discrete_state(
@@ -674,6 +693,7 @@ class ShapeController(LeafSystem):
             float(self.gain_port.Eval(context)[0]),
             motion.mode,
             motion.motion(self._q),
+            None if self._arm is None else context.get_discrete_state(self._arm).get_value(),
         )  # eq. (30) / (28)
 
     def _calc_status(self, context, output):
@@ -681,7 +701,10 @@ class ShapeController(LeafSystem):
         output.SetFromVector([float(frame.saturated), float(frame.hold)])
 
     def _update(self, context, state):
-        state.get_mutable_vector(self._command).SetFromVector(self._frame.Eval(context).command)
+        frame = self._frame.Eval(context)
+        state.get_mutable_vector(self._command).SetFromVector(frame.command)
+        if self._arm is not None:
+            state.get_mutable_vector(self._arm).SetFromVector(frame.arm_state)
 
 
 class ServoSupervisor(LeafSystem):

@@ -49,12 +49,15 @@ def cmd_benchmark(args) -> int:
     unique(args.classes, "--class")
     kinds = unique(args.estimator or [s.estimator.kind], "--estimator")
     out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
+    if args.compensate and not (args.twin and args.speeds):
+        raise OutputError("--compensate: with --twin and --speeds (the servo's latency model "
+                          "beside the twin it models)")  # fmt: skip
     if args.speeds:
         if args.atlas:
             raise OutputError("--speeds: without --atlas (one sweep at a time)")
         data = speed_sweep(s, kinds, unique(args.speeds, "--speeds"), args.classes,
                            args.tasks, args.seed, out, args.workers, args.dask,
-                           twin=args.twin)  # fmt: skip
+                           twin=args.twin, compensate=args.compensate)  # fmt: skip
         print(speed_table(data))
         print(f"results in {out}/ (speeds.md, speeds.json, speeds.png; each cell's benchmark "
               f"in {out}/vSPEED/KIND/)")  # fmt: skip
@@ -236,6 +239,11 @@ def register(sub) -> None:
                     "yaw bound scaled with it) for each --estimator (speeds.md, speeds.png: "
                     "success and time over the kinematic floor against speed); with --twin "
                     "each also with the rig's latency twin")  # fmt: skip
+    bm.add_argument("--compensate", action="store_true",
+                    help="with --twin and --speeds: each estimator also with the servo's "
+                    "latency model set to the twin's (controller.frame_age, arm_lag_s: the "
+                    "law on the error its commands in flight leave, the estimator on the "
+                    "motion the frames show)")  # fmt: skip
     bm.add_argument("--tasks", type=whole(1, MAX_TASKS), default=30,
                     help=f"tasks per class (at most {MAX_TASKS})")  # fmt: skip
     bm.add_argument(
