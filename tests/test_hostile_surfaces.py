@@ -179,6 +179,12 @@ def test_outputs_never_replace_an_unrelated_file_without_force(tmp_path, capsys)
     assert main(["extract", str(image), "--out", str(out), "--force"]) == 0
     assert "features" in json.loads(out.read_text())
     assert main(["extract", str(image), "--out", str(out)]) == 0  # its own output: replaced
+    assert json.loads(out.read_text())["written_by"].startswith("rodservo ")  # the marker
+    lookalike = tmp_path / "mine.json"  # a features key is not rodservo's mark
+    lookalike.write_text('{"features": [1, 2, 3], "mine": true}')
+    assert main(["extract", str(image), "--out", str(lookalike)]) == 2
+    assert "is not an output of rodservo" in capsys.readouterr().err
+    assert json.loads(lookalike.read_text())["mine"] is True
     overlay.write_bytes(b"a picture of mine")
     assert main(["extract", str(image), "--out", str(out), "--overlay", str(overlay)]) == 2
     assert overlay.read_bytes() == b"a picture of mine"

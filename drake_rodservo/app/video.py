@@ -25,7 +25,7 @@ from drake_rodservo.hw.recording import (  # noqa: F401 (the stream's names, re-
     frames,
     is_stream,
 )
-from drake_rodservo.io.outputs import atomic_path
+from drake_rodservo.io.outputs import atomic_path, marked
 
 
 def extract_stream(  # noqa: C901 (one loop over frames, its checks inline)
@@ -77,7 +77,7 @@ def extract_stream(  # noqa: C901 (one loop over frames, its checks inline)
                     if check.notes():
                         record["message"] = "; ".join([m for m in (obs.message, *check.notes())
                                                        if m])  # fmt: skip
-                lines.write(json.dumps(record) + "\n")
+                lines.write(json.dumps(marked(record)) + "\n")
                 counts["frames"] += 1
                 if writer is not None:
                     shown = rgb

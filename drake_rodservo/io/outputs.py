@@ -58,12 +58,26 @@ def _resolved(path: Path, flag: str) -> Path:
         raise OutputError(f"{flag} {path}: cannot be resolved ({e})") from e
 
 
-OUR_JSON_KEYS = ("features", "frame", "rod_length")  # extract (image, video), shape
+WRITTEN_BY = "written_by"  # the key of the marker of a standalone JSON output (``marked``)
+
+
+def marked(record: dict) -> dict:
+    """`record` with the marker that says this tool wrote it (its first key: a JSON lines
+    file's first line says it too), which ``written_by_rodservo`` reads."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        mine = version("drake_rodservo")
+    except PackageNotFoundError:
+        mine = "unknown"
+    return {WRITTEN_BY: f"rodservo {mine}", **record}
 
 
 def written_by_rodservo(path: Path) -> bool:
-    """path holds a JSON (or JSON lines) output of this tool: its first line an object with
-    one of OUR_JSON_KEYS (what ``extract`` and ``shape`` write)."""
+    """path is an output of this tool: listed by its results folder's manifest, or a JSON
+    (or JSON lines) file whose first object carries the marker of ``marked`` (what
+    ``extract``, ``shape`` and ``replay --out`` write). A file that merely looks like one
+    (a ``features`` key, say) is not: it is replaced only with --force."""
     try:
         if not path.is_file() or path.stat().st_size > 50_000_000:
             return False
@@ -78,7 +92,8 @@ def written_by_rodservo(path: Path) -> bool:
     listed = manifest_files(path.parent)  # a file of a results folder: as its manifest says
     if listed is not None and path.name in listed:
         return True
-    return isinstance(data, dict) and any(k in data for k in OUR_JSON_KEYS)
+    mark = data.get(WRITTEN_BY) if isinstance(data, dict) else None
+    return isinstance(mark, str) and mark.startswith("rodservo ")
 
 
 def check_output_file(path: Path, flag: str, inputs=(), image: bool = False,

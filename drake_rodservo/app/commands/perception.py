@@ -16,6 +16,7 @@ from drake_rodservo.config.build import load_scenario
 from drake_rodservo.io.outputs import (
     OutputError,
     check_output_file,
+    marked,
     write_text,
 )
 
@@ -123,7 +124,7 @@ def cmd_extract(args) -> int:
         "complete": check.complete and not c.partial,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_text(args.out, json.dumps(record, indent=2))
+    write_text(args.out, json.dumps(marked(record), indent=2))
     if args.overlay is not None:
         curve = reconstruct(obs.features, np.linspace(0.0, 1.0, 4 * len(obs.rho)), basis)
         save_image(args.overlay, video.draw_overlay(rgb, obs, curve))

@@ -24,6 +24,7 @@ from drake_rodservo.io.outputs import (
     RUN_FILES,
     OutputError,
     check_output_file,
+    marked,
     prepare_run_folder,
     same_file,
     write_text,
@@ -77,7 +78,7 @@ def cmd_shape(args) -> int:
     record["command"] = list(map(float, goal))
     record["reached"] = reached.tolist()
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_text(args.out, json.dumps(record, indent=2))
+    write_text(args.out, json.dumps(marked(record), indent=2))
     if args.image is not None:
         save_image(args.image, rgb_frame(run.output("color_image")))
     print(f"wrote {args.out}")
@@ -438,7 +439,7 @@ def cmd_replay(args) -> int:
           f"{r['max_dr_difference']:.3g} units); end {r['end_reason'] or 'none (frames ran out)'}"
           f", recorded {r['recorded_end_reason']}")  # fmt: skip
     if args.out is not None:
-        write_text(args.out, json.dumps(r, indent=2))
+        write_text(args.out, json.dumps(marked(r), indent=2))
     return 0
 
 
