@@ -375,6 +375,25 @@ def _geodesic(graph, pixels: np.ndarray, end_a: int | None, seed: int) -> np.nda
     return pixels[order[::-1]]
 
 
+INSIDE_SLACK_PX = 10.0  # a path from the anchor this much shorter than the longest: inside
+INSIDE_SLACK_FRACTION = 0.03  # ... or this fraction of the longest, whichever is more
+
+
+def _from_the_end_nearest(graph, pixels: np.ndarray, anchor_index: int, anchor) -> np.ndarray:
+    """The rod's path from its end nearest the anchor: the longest path from the anchor's
+    skeleton pixel where that pixel is at an end (the held end's marker, a start pixel at
+    the rod's end); where it lies inside the rod (a lab's click on the rod's body: measured
+    on a real rope's photograph, the path from there covered 51-90 % of it), the piece's
+    longest path, from its end nearer the anchor."""
+    path = _geodesic(graph, pixels, anchor_index, 0)
+    longest = _geodesic(graph, pixels, None, anchor_index)  # the double sweep: end to end
+    length, whole = _arc(path)[-1], _arc(longest)[-1]
+    if length >= whole - max(INSIDE_SLACK_PX, INSIDE_SLACK_FRACTION * whole):
+        return path
+    first, last = (np.linalg.norm(longest[i] - anchor) for i in (0, -1))
+    return longest if first <= last else longest[::-1]
+
+
 def _pieces(pixels: np.ndarray, graph, min_pixels: int = 8) -> list[np.ndarray]:
     """The longest geodesic path of each connected piece of the skeleton graph."""
     count, labels = connected_components(graph, directed=False)
@@ -471,7 +490,8 @@ def extract_centerline(
     path = None  # the whole-view path, from the end nearest the anchor
     if one_piece and local_anchor is not None:
         # From the end nearest the anchor; also the one piece of a view.
-        path = _geodesic(graph, pixels, int(tree.query(local_anchor)[1]), 0)
+        path = _from_the_end_nearest(graph, pixels, int(tree.query(local_anchor)[1]),
+                                     local_anchor)  # fmt: skip
         pieces = [path]
     else:
         pieces = None if one_piece and guide is None else _pieces(pixels, graph)
@@ -489,7 +509,8 @@ def extract_centerline(
             "rod is held is unknown"
         )
     if path is None:
-        path = _geodesic(graph, pixels, int(tree.query(local_anchor)[1]), 0)
+        path = _from_the_end_nearest(graph, pixels, int(tree.query(local_anchor)[1]),
+                                     local_anchor)  # fmt: skip
     path = path + offset
     _check_one_rod(rm, path)
     if len(path) < params.num_points:
