@@ -19,6 +19,10 @@ ROPE = Path(__file__).parent / "data" / "real" / "trackdlo_rope.png"
 
 @pytest.fixture(scope="module")
 def rope():
+    return rope_reference()
+
+
+def rope_reference():
     """(rgb, reference mask, reference skeleton length px, seeds by kind)."""
     rgb = cv2.cvtColor(cv2.imread(str(ROPE)), cv2.COLOR_BGR2RGB)
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
@@ -61,3 +65,22 @@ def test_a_seed_on_a_real_ropes_body_or_edge_finds_the_whole_rope(rope, kind):
         assert 0.94 * ref_length < c.length_px < 1.06 * ref_length, (seed, c.length_px)
         near, far = (np.linalg.norm(np.asarray(c.path[i]) - seed) for i in (0, -1))
         assert near <= far + 20.0  # from the end nearer the seed (a tie within 20 px either)
+
+
+if __name__ == "__main__":  # the table of docs/RESULTS.md: python tests/test_real_footage.py
+    rgb, ref, ref_length, seeds = rope_reference()
+    params = perception_params(load_scenario().perception)
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    print(f"reference: {ref.sum()} px of rope, skeleton {ref_length} px")
+    print("| seed | (u, v) | learned mask IoU | curve px | of the reference |")
+    print("|---|---|---|---|---|")
+    for kind, points in seeds.items():
+        for seed in points:
+            colors = rod_colors(rgb, seed)
+            mask = cv2.inRange(hsv, np.array(colors.lower), np.array(colors.upper)) > 0
+            learned = dataclasses.replace(params, rod_hsv_lower=tuple(colors.lower),
+                                          rod_hsv_upper=tuple(colors.upper))  # fmt: skip
+            c = extract_centerline(rgb, learned, start=seed)
+            iou = (mask & ref).sum() / (mask | ref).sum()
+            print(f"| {kind} | {seed} | {iou:.2f} | {c.length_px:.0f} | "
+                  f"{c.length_px / ref_length:.2f} |")  # fmt: skip
