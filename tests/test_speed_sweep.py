@@ -41,3 +41,23 @@ def test_with_the_twin_each_estimator_is_swept_also_through_the_rigs_latency(tmp
     for label, lagged in (("ukf", False), ("ukf_twin", True)):
         scenario = yaml.safe_load((tmp_path / "v0.02" / label / "scenario.yaml").read_text())
         assert scenario["twin"]["enabled"] is lagged
+
+
+def test_compensate_adds_the_twin_with_the_servos_latency_model_set_to_the_twins(tmp_path):
+    data = speed_sweep(load_scenario(), ["ukf"], [0.02], ["small"], 1, 21, tmp_path,
+                       workers=1, twin=True, compensate=True)  # fmt: skip
+    assert data["estimators"] == ["ukf", "ukf twin", "ukf twin+model"]
+    model = yaml.safe_load((tmp_path / "v0.02" / "ukf_twin_model" / "scenario.yaml").read_text())
+    assert model["twin"]["enabled"] is True
+    assert model["controller"]["frame_age"] == 2.0  # the mean of twin.frame_delay [1, 3]
+    assert model["controller"]["arm_lag_s"] == 0.1  # twin.command_lag_s
+    plain = yaml.safe_load((tmp_path / "v0.02" / "ukf_twin" / "scenario.yaml").read_text())
+    assert plain["controller"]["frame_age"] == 0.0 and plain["controller"]["arm_lag_s"] == 0.0
+
+
+def test_compensate_without_the_twin_and_a_sweep_is_refused(tmp_path, capsys):
+    from drake_rodservo.app.cli import main
+
+    assert main(["benchmark", "--compensate", "--tasks", "1", "--out", str(tmp_path / "b")]) == 2
+    assert "--compensate: with --twin and --speeds" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()  # refused before the folder is made

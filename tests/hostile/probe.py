@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -166,7 +167,101 @@ def probes(folder: Path, rng) -> list[tuple[str, str]]:
     wall = folder / "wall"
     wall.write_text("x")
     probe("explore --out under a file", ["explore", "--out", str(wall / "a.npz")], str(wall))
+    rows += issue_48_probes(folder, rng)
     return rows
+
+
+def issue_48_probes(folder: Path, rng) -> list[tuple[str, str, str, str, str]]:
+    """Issue 48's kinds (replay, reused folders, rod profiles, the rig's checks, target
+    images, standalone outputs), with other values than tests/test_replay_hostile.py."""
+    rows = []
+
+    def probe(label, argv, names, kept=(), want_ok=False, check=None):
+        kept = [(p, p.read_bytes()) for p in kept]
+        code, err, seconds = rodservo(*argv)
+        verdict = judge(code, err, names, kept, want_ok)
+        if verdict == "clean" and check is not None and not check():
+            verdict = "wrong"
+        first = (err.strip().splitlines() or [""])[-1][:110]
+        rows.append((label, verdict, f"{code}", f"{seconds:.1f}", first))
+
+    scenario = folder / "short.yaml"
+    scenario.write_text(
+        "camera: {render_robot: false}\nbabbling: {steps: 4}\n"
+        "task: {target: [0.5, 0.05, 90.0]}\n"
+        "controller: {max_steps: 12, hold_steps: 2, settle_steps: 2}\n"
+    )
+    run = folder / "rec"
+    code, err, _ = rodservo("run", str(scenario), "--save-frames", "--out", str(run))
+    if code != 0:
+        return [("a recorded run for the replay probes", "traceback" if "Traceback" in err
+                 else "wrong", f"{code}", "-", err.strip()[-110:])]  # fmt: skip
+    own = [run / n for n in ("scenario.yaml", "history.npz", "metrics.json")]
+    for name in ("history.npz", "metrics.json"):
+        probe(f"replay --out its run's {name}", ["replay", str(run), "--out", str(run / name),
+              "--force"], name, own)  # fmt: skip
+    probe("replay --out a folder", ["replay", str(run), "--out", str(folder)], str(folder), own)
+    for setting in ("camera.height=240", "twin.enabled=true", "estimator.kind=oracle",
+                    "rod.length=0.4"):  # fmt: skip
+        probe(f"replay --set {setting}", ["replay", str(run), "--set", setting],
+              setting.split("=")[0], own)  # fmt: skip
+    cut = folder / "cut"
+    shutil.copytree(run, cut)
+    frames = sorted((cut / "frames").iterdir())
+    for extra in frames[len(frames) // 3 :]:
+        extra.unlink()
+    probe("replay a recording cut to a third", ["replay", str(cut)], "", want_ok=True)
+    damaged = folder / "damaged"
+    shutil.copytree(run, damaged)
+    data = (damaged / "history.npz").read_bytes()
+    (damaged / "history.npz").write_bytes(data[: len(data) // 3])
+    probe("replay a history cut to a third", ["replay", str(damaged)], "history.npz")
+    (damaged / "history.npz").write_bytes(rng.bytes(4096))
+    probe("replay a history of random bytes", ["replay", str(damaged)], "history.npz")
+    # a reused folder: a run with frames, then one without, into the same --out
+    reused = folder / "reused"
+    rodservo("run", str(scenario), "--save-frames", "--out", str(reused))
+    probe("a run without frames into a folder with an earlier run's frames",
+          ["run", str(scenario), "--out", str(reused)], "", want_ok=True,
+          check=lambda: not (reused / "frames").exists())  # fmt: skip
+    # rod profiles
+    for label, text, names in (
+        ("three knots at one s", "rod: {stiffness_profile: [[0.0, 1.0], [0.3, 2.0], [0.3, 9.0], "
+         "[0.3, 3.0], [1.0, 1.0]]}", "stiffness_profile"),
+        ("a rest shape turning 200 degrees", "rod: {rest_curvature: [[0.0, 12.0], [1.0, 12.0]]}",
+         "rest_curvature"),
+    ):  # fmt: skip
+        path = folder / f"rod_{len(rows)}.yaml"
+        path.write_text(text + "\n")
+        probe(f"rod profile: {label}", ["run", str(path), "--out", str(folder / f"r{len(rows)}")],
+              names, [path])  # fmt: skip
+    # the rig's checks before any device (nothing listens at 127.0.48.1, no camera file)
+    for label, extra, names in (
+        ("the oracle on the rig", "estimator: {kind: oracle}", "oracle"),
+        ("a workspace without the start", "", "workspace"),
+    ):  # fmt: skip
+        box = ", workspace: [0.6, 0.7, 0.2, 0.3]" if "workspace" in label else ""
+        path = folder / f"rig_{len(rows)}.yaml"
+        path.write_text(f"hardware: {{robot_host: 127.0.48.1, camera: {folder / 'none.mkv'}{box}}}"
+                        f"\ntask: {{target_image: {image_path(folder)}}}\n{extra}\n")  # fmt: skip
+        probe(f"run --hardware: {label}", ["run", str(path), "--hardware", "--yes", "--out",
+              str(folder / f"h{len(rows)}")], names, [path])  # fmt: skip
+    huge = folder / "huge.png"
+    cv2.imwrite(str(huge), np.zeros((12000, 12000), np.uint8))  # small on disk, big decoded
+    path = folder / "huge.yaml"
+    path.write_text(f"task: {{target_image: {huge}}}\n")
+    probe("a 12000 x 12000 target photograph", ["run", str(path), "--out", str(folder / "hg")],
+          "huge.png", [huge])  # fmt: skip
+    look = folder / "lookalike.json"
+    look.write_text(json.dumps({"features": [0.0] * 4, "frame": 0, "notes": "mine"}))
+    probe("extract --out onto a look-alike JSON (features, frame keys)",
+          ["extract", str(image_path(folder)), "--out", str(look)], str(look), [look])  # fmt: skip
+    return rows
+
+
+def image_path(folder: Path) -> Path:
+    """The synthetic rod's frame of probes() (frame.png)."""
+    return folder / "frame.png"
 
 
 def main() -> int:

@@ -48,10 +48,10 @@ def cmd_benchmark(args) -> int:
     s = load_scenario(args.scenario)
     unique(args.classes, "--class")
     kinds = unique(args.estimator or [s.estimator.kind], "--estimator")
-    out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
     if args.compensate and not (args.twin and args.speeds):
         raise OutputError("--compensate: with --twin and --speeds (the servo's latency model "
                           "beside the twin it models)")  # fmt: skip
+    out = prepare_run_folder(args.out, force=args.force, inputs=[args.scenario])
     if args.speeds:
         if args.atlas:
             raise OutputError("--speeds: without --atlas (one sweep at a time)")
