@@ -84,3 +84,22 @@ if __name__ == "__main__":  # the table of docs/RESULTS.md: python tests/test_re
             iou = (mask & ref).sum() / (mask | ref).sum()
             print(f"| {kind} | {seed} | {iou:.2f} | {c.length_px:.0f} | "
                   f"{c.length_px / ref_length:.2f} |")  # fmt: skip
+
+
+def test_a_seed_whose_colours_join_another_object_is_called_ambiguous():
+    """A box of nearly the rod's colour touching the rod: the colours learned at a seed on
+    the rod join the box (far more than the seed's region grew), and the seed is refused
+    as ambiguous rather than a curve along the box called valid."""
+    from synthetic import ROD, draw_rod
+
+    from drake_rodservo.core.perception import PerceptionError
+
+    rgb, points, _ = draw_rod(thickness=7, marker=False, rng=np.random.default_rng(4))
+    u, v = (int(x) for x in points[len(points) // 2])
+    shade = tuple(int(min(c * 0.8, 255)) for c in ROD)  # the rod's hue, a little darker
+    cv2.rectangle(rgb, (u, v + 3), (u + 160, v + 120), shade, -1)  # touching the rod
+    seed = tuple(int(x) for x in points[len(points) // 4])
+    with pytest.raises(PerceptionError, match="ambiguous: the colours learned there make a blob"):
+        rod_colors(rgb, seed)
+    alone = draw_rod(thickness=7, marker=False, rng=np.random.default_rng(4))[0]
+    rod_colors(alone, seed)  # the same rod without the box: learned

@@ -863,8 +863,8 @@ def rod_colors(image: np.ndarray, seed, tolerance=COLOR_TOLERANCE) -> RodColors:
     try:
         return _rod_colors_at(image, seed, tolerance, raw)
     except PerceptionError as first:
-        if "outside the" in str(first):
-            raise
+        if "outside the" in str(first) or isinstance(first, AmbiguousSeedError):
+            raise  # a neighbour would learn the same colours
         u, v = (int(round(x)) for x in np.asarray(seed, dtype=float))
         h, w = as_rgb(image).shape[:2]
         r = SEED_NEIGHBOURHOOD_PX
@@ -937,7 +937,39 @@ def _rod_colors_at(image: np.ndarray, seed, tolerance, raw: np.ndarray) -> RodCo
             f"{lower[1]}-{upper[1]}, V {lower[2]}-{upper[2]}, cover {100 * inside / (h * w):.0f} "
             "% of the image: they swallow the background"
         )
+    _check_rod_like(_in_range(raw, lower, upper), u, v)
     return RodColors(tuple(lower), tuple(upper), region, seed_hsv)
+
+
+class AmbiguousSeedError(PerceptionError):
+    """The colours learned at a seed hold more than a rod (``_check_rod_like``)."""
+
+
+WIDTH_RATIO = 3.0  # the widest point of the learned colours' blob at the seed, at most this
+# times its median width along its skeleton (a real rope's photograph: 1.2 from 20 seeds;
+# a box of the rod's colour touching a 7 px rod: 11)
+
+
+def _check_rod_like(mask: np.ndarray, u: int, v: int) -> None:
+    """The blob of `mask` (the learned colours) at the seed is rod-like: no part of it far
+    wider than the rest (another object of the rod's colour touching it); else the seed is
+    ambiguous (PerceptionError)."""
+    if not mask[v, u]:
+        return
+    _, labels = cv2.connectedComponents(mask, connectivity=8)
+    blob = (labels == labels[v, u]).astype(np.uint8)
+    depth = cv2.distanceTransform(blob, cv2.DIST_L2, 3)
+    skeleton = cv2.ximgproc.thinning(blob * 255) > 0
+    if not skeleton.any():
+        return
+    widest, typical = float(depth.max()), float(np.median(depth[skeleton]))
+    if widest > WIDTH_RATIO * max(typical, 1.0):
+        raise AmbiguousSeedError(
+            f"color seed ({u}, {v}): ambiguous: the colours learned there make a blob "
+            f"{2 * widest:.0f} px wide at its widest, {widest / max(typical, 1.0):.1f} times its "
+            "typical width (another object of the rod's colour touching the rod?): seed on "
+            "the rod away from it, or give the thresholds"
+        )
 
 
 SEED_SEARCH_RADII = (1.5, 8.0)  # where a rod's held end lies from the marker (x its radius)
