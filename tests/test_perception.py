@@ -198,7 +198,7 @@ def test_skeleton_pixels_are_opencvs_thinning():
     for width in (1, 2, 3, 5, 8, 13):
         image, _, _ = draw_rod(thickness=width)
         masks.append(np.where(image[:, :, 2] > 200, 255, 0).astype(np.uint8))
-    for k in range(300):
+    for k in range(100):  # 300 took 22 s of the suite; 100 keep every kind of shape
         h, w = rng.integers(3, 70, 2)
         mask = (rng.random((h, w)) < rng.uniform(0.2, 0.95)).astype(np.uint8) * 255
         if k % 3 == 0:

@@ -43,16 +43,20 @@ def test_with_the_twin_each_estimator_is_swept_also_through_the_rigs_latency(tmp
         assert scenario["twin"]["enabled"] is lagged
 
 
-def test_compensate_adds_the_twin_with_the_servos_latency_model_set_to_the_twins(tmp_path):
-    data = speed_sweep(load_scenario(), ["ukf"], [0.02], ["small"], 1, 21, tmp_path,
-                       workers=1, twin=True, compensate=True)  # fmt: skip
-    assert data["estimators"] == ["ukf", "ukf twin", "ukf twin+model"]
-    model = yaml.safe_load((tmp_path / "v0.02" / "ukf_twin_model" / "scenario.yaml").read_text())
-    assert model["twin"]["enabled"] is True
-    assert model["controller"]["frame_age"] == 2.0  # the mean of twin.frame_delay [1, 3]
-    assert model["controller"]["arm_lag_s"] == 0.1  # twin.command_lag_s
-    plain = yaml.safe_load((tmp_path / "v0.02" / "ukf_twin" / "scenario.yaml").read_text())
-    assert plain["controller"]["frame_age"] == 0.0 and plain["controller"]["arm_lag_s"] == 0.0
+def test_compensate_adds_the_twin_with_the_servos_latency_model_set_to_the_twins():
+    from drake_rodservo.app.benchmark import sweep_scenarios
+
+    made = dict(sweep_scenarios(load_scenario(), ["ukf", "lkf"], 0.05, twin=True,
+                                compensate=True))  # fmt: skip
+    assert list(made) == ["ukf", "ukf twin", "ukf twin+model", "lkf", "lkf twin",
+                          "lkf twin+model"]  # fmt: skip
+    model, plain = made["lkf twin+model"], made["lkf twin"]
+    assert model.twin.enabled and model.estimator.kind == "lkf"
+    assert model.controller.frame_age == 2.0  # the mean of twin.frame_delay [1, 3]
+    assert model.controller.arm_lag_s == 0.1  # twin.command_lag_s
+    assert plain.controller.frame_age == 0.0 and plain.controller.arm_lag_s == 0.0
+    assert model.controller.v_max == 0.05 and model.controller.v_max_yaw == pytest.approx(0.5)
+    assert not made["ukf"].twin.enabled
 
 
 def test_compensate_without_the_twin_and_a_sweep_is_refused(tmp_path, capsys):

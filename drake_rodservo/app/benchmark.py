@@ -695,6 +695,29 @@ def kinematic_floor_s(task: dict, v_max: float, v_max_yaw: float) -> float:
     return floor
 
 
+def sweep_scenarios(base: Scenario, kinds: list[str], v: float, twin: bool = False,
+                    compensate: bool = False) -> list[tuple[str, Scenario]]:  # fmt: skip
+    """The speed sweep's (label, scenario) at the velocity bound v (m/s; the yaw bound
+    scaled with it): each estimator on the ideal station; with `twin` also on the latency
+    twin ("KIND twin"); with `compensate` too, on the twin with the servo's latency model
+    set to the twin's nominal latency ("KIND twin+model": controller.frame_age the mean
+    of twin.frame_delay, controller.arm_lag_s twin.command_lag_s; core.latency)."""
+    lags = ((False, False),) + (((True, False),) if twin else ()) + (
+        ((True, True),) if twin and compensate else ())  # fmt: skip
+    made = []
+    for kind in kinds:
+        for lag, model in lags:
+            s = copy.deepcopy(base)
+            s.estimator.kind, s.twin.enabled = kind, lag
+            if model:
+                s.controller.frame_age = float(np.mean(s.twin.frame_delay))
+                s.controller.arm_lag_s = float(s.twin.command_lag_s)
+            s.controller.v_max = v
+            s.controller.v_max_yaw = base.controller.v_max_yaw * v / base.controller.v_max
+            made.append((kind + (" twin" if lag else "") + ("+model" if model else ""), s))
+    return made
+
+
 def speed_sweep(base: Scenario, kinds: list[str], speeds: list[float], classes: list[str],
                 count: int, seed: int, out: Path, workers: int | None = None,
                 dask: str | None = None, twin: bool = False,
@@ -704,28 +727,14 @@ def speed_sweep(base: Scenario, kinds: list[str], speeds: list[float], classes: 
     cell (speed, estimator, class) the tasks held for a camera second (the field's rule),
     the time to the tolerance and its ratio to the task's kinematic floor (its straight
     line at the bound), the final error and J's error against the true Jacobian; written
-    as speeds.json, speeds.md and speeds.png. With `twin`, each estimator also with the
-    rig's latency twin (sim.twin: old frames, a lagging arm), labelled "KIND twin"; with
-    `compensate` too, also with the servo's latency model set to the twin's nominal
-    latency (controller.frame_age the mean of twin.frame_delay, controller.arm_lag_s
-    twin.command_lag_s; core.latency), labelled "KIND twin+model"."""
+    as speeds.json, speeds.md and speeds.png. `twin`, `compensate`: the stations beside
+    the ideal one (``sweep_scenarios``)."""
     from drake_rodservo.app import plots
 
+    labels = [label for label, _ in sweep_scenarios(base, kinds, 0.01, twin, compensate)]
     cells = []
-    lags = ((False, False),) + (((True, False),) if twin else ()) + (
-        ((True, True),) if twin and compensate else ())  # fmt: skip
-    variants = [(kind, lag, model) for kind in kinds for lag, model in lags]
-    labels = [kind + (" twin" if lag else "") + ("+model" if model else "")
-              for kind, lag, model in variants]  # fmt: skip
     for v in speeds:
-        for (kind, lag, model), label in zip(variants, labels, strict=True):
-            s = copy.deepcopy(base)
-            s.estimator.kind, s.twin.enabled = kind, lag
-            if model:
-                s.controller.frame_age = float(np.mean(s.twin.frame_delay))
-                s.controller.arm_lag_s = float(s.twin.command_lag_s)
-            s.controller.v_max = float(v)
-            s.controller.v_max_yaw = base.controller.v_max_yaw * float(v) / base.controller.v_max
+        for label, s in sweep_scenarios(base, kinds, float(v), twin, compensate):
             folder = out / f"v{v:g}" / label.replace(" ", "_").replace("+", "_")
             benchmark(validate(s), classes, count, seed, folder, workers, dask)
             rows = json.loads((folder / "tasks.json").read_text())
