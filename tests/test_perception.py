@@ -197,14 +197,18 @@ def test_skeleton_pixels_are_opencvs_thinning():
     masks = []
     for width in (1, 2, 3, 5, 8, 13):
         image, _, _ = draw_rod(thickness=width)
-        masks.append(np.where(image[:, :, 2] > 200, 255, 0).astype(np.uint8))
-    for k in range(100):  # 300 took 22 s of the suite; 100 keep every kind of shape
+        # the rod's pixels (blue, not the near-white background: a blue channel over 200
+        # alone took the background, and thinned the whole frame, 3 s a mask)
+        rod = (image[:, :, 2] > 200) & (image[:, :, 0] < 100)
+        masks.append(np.where(rod, 255, 0).astype(np.uint8))
+    for k in range(300):
         h, w = rng.integers(3, 70, 2)
         mask = (rng.random((h, w)) < rng.uniform(0.2, 0.95)).astype(np.uint8) * 255
         if k % 3 == 0:
             mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
         masks.append(mask)
     masks.append(rng.choice(np.array([0, 100, 127, 128, 200, 255], np.uint8), (40, 50)))
+    assert all(0 < np.count_nonzero(m) < 0.2 * m.size for m in masks[:6])  # rods, not frames
     for mask in masks:
         rows, cols = np.nonzero(cv2.ximgproc.thinning(mask))
         np.testing.assert_array_equal(skeleton_pixels(mask), np.c_[cols, rows])
