@@ -9,7 +9,7 @@ LOCK ?= requirements/py311.lock
 STAMP := $(VENV)/.installed-$(if $(LOCK),$(notdir $(LOCK)),newest)
 PIP_VERSION := 26.3.1
 
-.PHONY: demo test bench docs-check lint lock lock-name clean
+.PHONY: demo test test-slow test-all bench docs-check lint lock lock-name clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -21,7 +21,16 @@ $(STAMP): pyproject.toml $(LOCK)
 demo: $(STAMP)
 	$(BIN)/rodservo demo --out out/demo
 
+# The suite in two steps, nothing dropped: `make test` the unit and component tests (about
+# 2.5 min here), `make test-slow` the tests marked slow (closed loops, whole scenes, the
+# command line end to end: about 5.5 min); CI (.ci/run) runs both. `make test-all`: both.
 test: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -q -m slow
+
+test-all: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
