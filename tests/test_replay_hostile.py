@@ -110,7 +110,7 @@ def test_a_setting_a_recording_cannot_apply_is_refused_before_any_work(run, sett
     before = _digest(run)
     assert main(["replay", str(run), "--set", setting]) == 2
     err = capsys.readouterr().err
-    assert setting.split("=")[0].split(".")[0] in err and "Traceback" not in err
+    assert setting.split("=")[0] in err and "Traceback" not in err  # the key itself
     assert _digest(run) == before
 
 
@@ -152,7 +152,7 @@ def test_a_new_run_in_a_used_folder_clears_the_earlier_runs_files_and_says_which
     capsys.readouterr()
     assert main(["run", str(scenario), "--out", str(folder)]) == 0
     assert "files of the earlier run there" in capsys.readouterr().err
-    assert not list((folder / "frames").glob("*.png"))
+    assert not (folder / "frames").exists()  # its files and the folder they emptied
     again = json.loads((folder / RUN_MARKER).read_text())
     assert again["run_id"] != manifest["run_id"] and again["complete"]
     assert not any(name.startswith("frames/") for name in again["files"])

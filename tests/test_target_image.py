@@ -61,3 +61,27 @@ def test_a_photograph_of_another_size_is_refused_from_its_header_before_decoding
     cv2.imwrite(str(path), np.zeros((960, 1280, 3), np.uint8))
     with pytest.raises(PerceptionError, match=r"1280 x 960 px \(its header\), the camera's"):
         target_from_image(load_scenario(), path)
+
+
+def test_a_decompression_bomb_is_refused_from_its_header_in_one_line(tmp_path, capsys):
+    """A 30000 x 30000 PNG header over a few bytes of data: past PIL's own bomb limit
+    (which made the header reader give up, and OpenCV decode 5.5 GB), read from its
+    header all the same; the command line says one line (no PIL warning, no progress)."""
+    import struct
+    import zlib
+
+    from drake_rodservo.app.cli import main
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(
+            ">I", zlib.crc32(kind + data) & 0xFFFFFFFF)  # fmt: skip
+
+    path = tmp_path / "bomb.png"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 30000,
+                     30000, 8, 0, 0, 0, 0)) + chunk(b"IDAT", zlib.compress(b"\0" * 30001))
+                     + chunk(b"IEND", b""))  # fmt: skip
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(f"task: {{target_image: {path}}}\n")
+    assert main(["run", str(scenario), "--out", str(tmp_path / "o")]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and "30000 x 30000 px (its header)" in err[0], err

@@ -87,6 +87,7 @@ def extract_stream(  # noqa: C901 (one loop over frames, its checks inline)
                     writer.write(cv2.cvtColor(shown, cv2.COLOR_RGB2BGR))
                 bar.update(1)
         except BaseException:
+            bar.close(summary=False)  # the error says what happened, not a count
             if shown_tmp is not None:
                 if writer is not None:
                     writer.release()

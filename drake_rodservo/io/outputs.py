@@ -231,6 +231,13 @@ def _clear_earlier_run(folder: Path) -> list[str]:
         if path.is_file():
             path.unlink()
             cleared.append(name)
+    for name in sorted({Path(n).parent for n in cleared}, key=lambda p: -len(p.parts)):
+        folders = [folder / name, *(folder / name).parents]  # emptied folders go too (an
+        for sub in folders[: len(Path(name).parts)]:  # empty frames/ would read as a
+            try:  # recording of no frames)
+                sub.rmdir()
+            except OSError:  # not empty: files of the user's, or another's
+                break
     return cleared
 
 

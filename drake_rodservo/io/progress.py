@@ -24,7 +24,7 @@ class Progress:
         self.bar = tqdm(total=total, initial=initial, desc=desc, unit=unit,
                         disable=not self.tty, file=self.stream)  # fmt: skip
         self.start = self.last = clock()
-        self._printed = None
+        self._printed, self._closed = None, False
 
     def update(self, n: int = 1, note: str = "") -> None:
         self.done += n
@@ -43,13 +43,18 @@ class Progress:
               f"{extra}", file=self.stream, flush=True)  # fmt: skip
         self._printed = self.done
 
-    def close(self) -> None:
-        if not self.tty and self._printed != self.done and self.done:
+    def close(self, summary: bool = True) -> None:
+        """End the bar; off a terminal, the last count (`summary`: not when the work failed,
+        whose error line says what happened). Once: a second call does nothing."""
+        if self._closed:
+            return
+        self._closed = True
+        if summary and not self.tty and self._printed != self.done and self.done:
             self._line("")
         self.bar.close()
 
     def __enter__(self) -> Progress:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, kind, *exc) -> None:
+        self.close(summary=kind is None)

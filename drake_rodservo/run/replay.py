@@ -66,8 +66,9 @@ def check_changes(changes: dict | None) -> None:
     """Refuse, by name, a change a replay cannot apply to recorded frames."""
     for section, values in (changes or {}).items():
         if section not in REPLAYABLE:
-            raise ReplayError(f"replay --set {section}.*: the recorded frames were made with "
-                              f"the run's {section}; a replay changes only "
+            keys = ", ".join(f"{section}.{key}" for key in values) or f"{section}.*"
+            raise ReplayError(f"replay --set {keys}: the recorded frames were made with the "
+                              f"run's {section}; a replay changes only "
                               f"{', '.join(REPLAYABLE)}")  # fmt: skip
         if section == "estimator" and values.get("kind") == "oracle":
             raise ReplayError(

@@ -93,11 +93,19 @@ MAX_TARGET_IMAGE_BYTES = 200_000_000
 
 def _header_size(path: Path) -> tuple[int, int] | None:
     """(width, height) from an image file's header, without decoding it; None if unknown."""
+    import warnings
+
     try:
         from PIL import Image
 
-        with Image.open(path) as image:
-            return image.size
+        limit, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None  # the size is ours to
+        try:  # judge: PIL's decompression-bomb warning (and its error, past twice its limit)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+                with Image.open(path) as image:  # reads the header only
+                    return image.size
+        finally:
+            Image.MAX_IMAGE_PIXELS = limit
     except Exception:  # noqa: BLE001 (not an image PIL knows: OpenCV will say)
         return None
 

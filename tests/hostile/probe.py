@@ -228,8 +228,8 @@ def issue_48_probes(folder: Path, rng) -> list[tuple[str, str, str, str, str]]:
     for label, text, names in (
         ("three knots at one s", "rod: {stiffness_profile: [[0.0, 1.0], [0.3, 2.0], [0.3, 9.0], "
          "[0.3, 3.0], [1.0, 1.0]]}", "stiffness_profile"),
-        ("a rest shape turning 200 degrees", "rod: {rest_curvature: [[0.0, 12.0], [1.0, 12.0]]}",
-         "rest_curvature"),
+        ("a rest shape turning 200 degrees", "rod: {rest_curvature_profile: [[0.0, 12.0], "
+         "[1.0, 12.0]]}", "rest_curvature_profile"),
     ):  # fmt: skip
         path = folder / f"rod_{len(rows)}.yaml"
         path.write_text(text + "\n")

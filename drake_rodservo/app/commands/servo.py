@@ -205,7 +205,8 @@ def _run_scenario(s, out: Path, use_meshcat: bool, force: bool, scenario_path=No
         print(f"rod colour learned from the first frame: perception: {{rod_hsv_lower: "
               f"{c.rod_hsv_lower}, rod_hsv_upper: {c.rod_hsv_upper}, closing_kernel: "
               f"{c.closing_kernel}}}", file=sys.stderr)  # fmt: skip
-    print("recording the target ...", file=sys.stderr, flush=True)
+    if not s.task.target_image:  # a photograph is read, not recorded (and fails at once)
+        print("recording the target ...", file=sys.stderr, flush=True)
     target = record_target(s)
     if atlas is not None:
         verdict = judge(s, atlas, target.features)
