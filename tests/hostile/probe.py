@@ -252,6 +252,19 @@ def issue_48_probes(folder: Path, rng) -> list[tuple[str, str, str, str, str]]:
     path.write_text(f"task: {{target_image: {huge}}}\n")
     probe("a 12000 x 12000 target photograph", ["run", str(path), "--out", str(folder / "hg")],
           "huge.png", [huge])  # fmt: skip
+    # a run into a benchmark's folder: the benchmark's files go (named), none mixed in
+    bench = folder / "bench"
+    rodservo("benchmark", "--tasks", "1", "--class", "small", "--workers", "1", "--out",
+             str(bench))  # fmt: skip
+    probe("a run into a benchmark's folder", ["run", str(scenario), "--out", str(bench)], "",
+          want_ok=True, check=lambda: not (bench / "summary.json").exists()
+          and (bench / "metrics.json").exists())  # fmt: skip
+    # the Makefile: an empty LOCK names what to give, and nothing is installed
+    make = subprocess.run(["make", "-C", str(HERE.parents[1]), "lock", "LOCK="],
+                          capture_output=True, text=True, timeout=TIMEOUT_S)  # fmt: skip
+    said = (make.stderr.strip().splitlines() or [""])[-1][:110]
+    rows.append(("make lock LOCK=", "clean" if make.returncode != 0 and "LOCK is empty" in
+                 make.stderr else "wrong", f"{make.returncode}", "-", said))  # fmt: skip
     look = folder / "lookalike.json"
     look.write_text(json.dumps({"features": [0.0] * 4, "frame": 0, "notes": "mine"}))
     probe("extract --out onto a look-alike JSON (features, frame keys)",
