@@ -577,6 +577,9 @@ def test_a_devices_failed_reads_are_counted_not_fatal_and_a_frame_is_not_served_
         assert 0 <= camera.GetOutputPort("frame_age").Eval(context)[0] < 0.1
         report = camera.report()
         assert report["read_failures"] >= 10 and report["measured_fps_first_second"] > 50
+        age = report["served_frame_age"]  # frames every 5 ms, each served when new: young
+        assert 0 <= age["median_s"] <= age["p90_s"] < 0.05
+        assert age["median_periods"] == pytest.approx(age["median_s"] * 30.0)
     finally:
         camera.stop()
 

@@ -78,6 +78,7 @@ class VideoCamera(LeafSystem):
         self._served = 0  # the count of the frame served last
         self.read_failures = self.repeated_frames = 0
         self._first_stamps: list[float] = []
+        self._served_ages: list[float] = []  # s: each served frame's age since its grab
         self._settle_s = settle_s
         self._lock_pending = lock_exposure and self._device  # until settle_s has passed
         self.exposure_locked = False
@@ -124,10 +125,17 @@ class VideoCamera(LeafSystem):
         """What the camera delivered, for the run's metrics."""
         stamps = self._first_stamps
         measured = (len(stamps) - 1) / (stamps[-1] - stamps[0]) if len(stamps) > 2 else None
+        ages = np.array(self._served_ages)
+        age = None if not len(ages) else {
+            "median_s": float(np.median(ages)), "p90_s": float(np.percentile(ages, 90)),
+            "median_periods": float(np.median(ages) / self.period)}  # fmt: skip
         return {"source": str(self.source), "delivered": self.delivered,
                 "measured_fps_first_second": measured, "frames": self.frames,
                 "read_failures": self.read_failures, "repeated_frames": self.repeated_frames,
-                "exposure_locked": self.exposure_locked}  # fmt: skip
+                "exposure_locked": self.exposure_locked,
+                # since the grab returned: the camera's own exposure, USB and driver
+                # buffering come on top (controller.frame_age is the whole age, in periods)
+                "served_frame_age": age}  # fmt: skip
 
     def _lock_exposure(self) -> None:
         """Lock a device's auto exposure and white balance where it settled (V4L2: 1 is
@@ -189,6 +197,8 @@ class VideoCamera(LeafSystem):
             if self.frames == self._served:
                 self.repeated_frames += 1
             self._served = self.frames
+            if self._stamp is not None:  # how old each served frame was since its grab
+                self._served_ages.append(time.perf_counter() - self._stamp)
             return self._frame, self._stamp
 
     def _calc_image(self, context, output):
