@@ -1,0 +1,1 @@
+controller: {v_max: 0.05, v_max_yaw: 0.5, frame_age: 3.0, arm_lag_s: 0.1}
