@@ -65,3 +65,14 @@ def test_compensate_without_the_twin_and_a_sweep_is_refused(tmp_path, capsys):
     assert main(["benchmark", "--compensate", "--tasks", "1", "--out", str(tmp_path / "b")]) == 2
     assert "--compensate: with --twin and --speeds" in capsys.readouterr().err
     assert not (tmp_path / "b").exists()  # refused before the folder is made
+
+
+def test_the_top_speed_keeps_the_scaled_yaw_bound_inside_its_range():
+    """--speeds accepts up to 0.2 m/s; the yaw bound scaled with it from the defaults
+    (0.1 rad/s at 0.01 m/s) was 2.0000000000000004, refused by the scenario's range."""
+    from drake_rodservo.app.benchmark import sweep_scenarios
+    from drake_rodservo.config.build import validate
+
+    ((_, s),) = sweep_scenarios(load_scenario(), ["ukf"], 0.2)
+    assert s.controller.v_max_yaw == 2.0
+    validate(s)  # accepted

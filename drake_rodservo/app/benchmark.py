@@ -47,6 +47,7 @@ import numpy as np
 from scipy.stats import binomtest
 
 from drake_rodservo.config.build import (
+    RANGES,
     load_scenario,
     project_to_image,
     rod_geometry,
@@ -713,7 +714,10 @@ def sweep_scenarios(base: Scenario, kinds: list[str], v: float, twin: bool = Fal
                 s.controller.frame_age = float(np.mean(s.twin.frame_delay))
                 s.controller.arm_lag_s = float(s.twin.command_lag_s)
             s.controller.v_max = v
-            s.controller.v_max_yaw = base.controller.v_max_yaw * v / base.controller.v_max
+            # the yaw bound scaled with it, within its range (0.2 m/s from the default
+            # 0.01 and 0.1 rad/s gave 2.0000000000000004, over the range's 2: refused)
+            s.controller.v_max_yaw = min(base.controller.v_max_yaw * v / base.controller.v_max,
+                                         RANGES["controller.v_max_yaw"][1])  # fmt: skip
             made.append((kind + (" twin" if lag else "") + ("+model" if model else ""), s))
     return made
 
