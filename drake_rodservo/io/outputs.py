@@ -9,6 +9,7 @@ atomically (a temporary file, then a rename) and every write is checked.
 from __future__ import annotations
 
 import fcntl
+import functools
 import json
 import os
 import sys
@@ -61,16 +62,21 @@ def _resolved(path: Path, flag: str) -> Path:
 WRITTEN_BY = "written_by"  # the key of the marker of a standalone JSON output (``marked``)
 
 
-def marked(record: dict) -> dict:
-    """`record` with the marker that says this tool wrote it (its first key: a JSON lines
-    file's first line says it too), which ``written_by_rodservo`` reads."""
+@functools.cache
+def _marker() -> str:
+    """'rodservo VERSION', read from the installed package's metadata once a process."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
-        mine = version("drake_rodservo")
+        return f"rodservo {version('drake_rodservo')}"
     except PackageNotFoundError:
-        mine = "unknown"
-    return {WRITTEN_BY: f"rodservo {mine}", **record}
+        return "rodservo unknown"
+
+
+def marked(record: dict) -> dict:
+    """`record` with the marker that says this tool wrote it (its first key: a JSON lines
+    file's first line says it too), which ``written_by_rodservo`` reads."""
+    return {WRITTEN_BY: _marker(), **record}
 
 
 def written_by_rodservo(path: Path) -> bool:
@@ -231,13 +237,15 @@ def _clear_earlier_run(folder: Path) -> list[str]:
         if path.is_file():
             path.unlink()
             cleared.append(name)
-    for name in sorted({Path(n).parent for n in cleared}, key=lambda p: -len(p.parts)):
-        folders = [folder / name, *(folder / name).parents]  # emptied folders go too (an
-        for sub in folders[: len(Path(name).parts)]:  # empty frames/ would read as a
-            try:  # recording of no frames)
+    # the folders it emptied go too (an empty frames/ would read as a recording of none),
+    # deepest first, up to the results folder itself
+    for sub in sorted({(folder / n).parent for n in cleared}, key=lambda p: -len(p.parts)):
+        while sub != folder:
+            try:
                 sub.rmdir()
             except OSError:  # not empty: files of the user's, or another's
                 break
+            sub = sub.parent
     return cleared
 
 
