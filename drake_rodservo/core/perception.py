@@ -358,21 +358,29 @@ def _skeleton_graph(mask: np.ndarray, max_gap: float):
     return pixels, tree, graph
 
 
+def _farthest(graph, i: int) -> tuple[int, float, np.ndarray]:
+    """The pixel of i's piece geodesically farthest from i, its distance (px), and the
+    shortest paths' predecessors from i."""
+    dist, pred = dijkstra(graph, directed=False, indices=i, return_predecessors=True)
+    far = int(np.argmax(np.where(np.isfinite(dist), dist, -1)))
+    return far, float(dist[far]), pred
+
+
+def _walk(pixels: np.ndarray, pred: np.ndarray, start: int, end: int) -> np.ndarray:
+    """The pixels of the shortest path from start to end (`pred`: predecessors from start)."""
+    order = [end]
+    while order[-1] != start:
+        order.append(int(pred[order[-1]]))
+    return pixels[order[::-1]]
+
+
 def _geodesic(graph, pixels: np.ndarray, end_a: int | None, seed: int) -> np.ndarray:
     """The longest geodesic path (pixels) of seed's connected piece, from end_a when given
     (else from one end of a double sweep) to the pixel farthest from it."""
-
-    def farthest(i):
-        dist, pred = dijkstra(graph, directed=False, indices=i, return_predecessors=True)
-        return int(np.argmax(np.where(np.isfinite(dist), dist, -1))), pred
-
     if end_a is None:
-        end_a, _ = farthest(seed)
-    end_b, pred = farthest(end_a)
-    order = [end_b]
-    while order[-1] != end_a:
-        order.append(int(pred[order[-1]]))
-    return pixels[order[::-1]]
+        end_a, _, _ = _farthest(graph, seed)
+    end_b, _, pred = _farthest(graph, end_a)
+    return _walk(pixels, pred, end_a, end_b)
 
 
 INSIDE_SLACK_PX = 10.0  # a path from the anchor this much shorter than the longest: inside
@@ -385,11 +393,13 @@ def _from_the_end_nearest(graph, pixels: np.ndarray, anchor_index: int, anchor) 
     the rod's end); where it lies inside the rod (a lab's click on the rod's body: measured
     on a real rope's photograph, the path from there covered 51-90 % of it), the piece's
     longest path, from its end nearer the anchor."""
-    path = _geodesic(graph, pixels, anchor_index, 0)
-    longest = _geodesic(graph, pixels, None, anchor_index)  # the double sweep: end to end
-    length, whole = _arc(path)[-1], _arc(longest)[-1]
+    # one sweep from the anchor gives both the path from it and one end of the longest
+    # path (the double sweep's first half); a second from that end, the longest
+    end, length, pred = _farthest(graph, anchor_index)
+    other, whole, pred_end = _farthest(graph, end)
     if length >= whole - max(INSIDE_SLACK_PX, INSIDE_SLACK_FRACTION * whole):
-        return path
+        return _walk(pixels, pred, anchor_index, end)
+    longest = _walk(pixels, pred_end, end, other)
     first, last = (np.linalg.norm(longest[i] - anchor) for i in (0, -1))
     return longest if first <= last else longest[::-1]
 
